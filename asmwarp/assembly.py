@@ -1,0 +1,225 @@
+"""Assembly input: a folder with one mesh per part, each in its assembled pose.
+
+This is the paper's dataset layout: the file stem is the part id, any format trimesh reads is
+accepted, and an optional ``translation.json`` ``{part_id: [x, y, z]}`` places parts whose
+meshes were saved centred (the legacy rotational layout).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+TRANSLATION_FILE = "translation.json"
+"""Optional per-part offsets, in the mesh files' units."""
+
+IGNORED_SUFFIXES = (".json", ".md", ".txt", ".usda", ".usdc", ".png", ".gif", ".npz")
+"""Files in an assembly folder that are metadata or outputs, not parts."""
+
+
+FLAT_RATIO = 1e-9
+"""A mesh whose thinnest principal spread is below this fraction of its widest is flat."""
+
+
+class InputError(ValueError):
+    """Bad input: names the offending file and the reason. The CLI maps it to exit code 2."""
+
+    def __init__(self, path: str | os.PathLike, reason: str):
+        self.path = str(path)
+        self.reason = reason
+        super().__init__(f"{self.path}: {reason}")
+
+
+@dataclass
+class Part:
+    """One rigid part in its assembled pose."""
+
+    id: str
+    """Part id: the file stem."""
+    mesh: trimesh.Trimesh
+    """Geometry in the assembled pose, in the input's units."""
+    pose: np.ndarray
+    """(4, 4) transform that was applied to the file's vertices to place them (translation.json)."""
+    source: Path | None = None
+    """The file the part was read from (None for parts built in code)."""
+
+
+@dataclass
+class Assembly:
+    """A set of parts in their assembled poses, with provenance."""
+
+    name: str
+    parts: list[Part]
+    source: Path | None = None
+    """The folder it was read from (None when built in code)."""
+    scale: float = 1.0
+    """Scale applied to the file coordinates on load [-]; plans are in the scaled units."""
+    meta: dict = field(default_factory=dict)
+    """Free-form provenance (for example the generator of a built-in fixture)."""
+
+    @property
+    def part_ids(self) -> list[str]:
+        return [p.id for p in self.parts]
+
+    @property
+    def meshes(self) -> list[trimesh.Trimesh]:
+        return [p.mesh for p in self.parts]
+
+    def index(self, part_id: str) -> int:
+        """Position of ``part_id`` in ``parts``; raises KeyError naming the known ids."""
+        for i, p in enumerate(self.parts):
+            if p.id == part_id:
+                return i
+        raise KeyError(f"no part {part_id!r} in assembly {self.name!r} (parts: {', '.join(self.part_ids)})")
+
+    def bounds(self) -> np.ndarray:
+        """(2, 3) axis-aligned bounds of all parts [input units]."""
+        b = np.array([p.mesh.bounds for p in self.parts])
+        return np.array([b[:, 0].min(axis=0), b[:, 1].max(axis=0)])
+
+    def save(self, folder: str | os.PathLike) -> Path:
+        """Write the dataset layout (one OBJ per part in its assembled pose), atomically per file."""
+        from asmwarp.io import atomic_write_bytes
+
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        for p in self.parts:
+            atomic_write_bytes(folder / f"{p.id}.obj", p.mesh.export(file_type="obj").encode())
+        return folder
+
+
+def _mesh_files(folder: Path) -> list[Path]:
+    files = []
+    for f in sorted(folder.iterdir()):
+        if f.name.startswith(".") or f.is_dir() or f.suffix.lower() in IGNORED_SUFFIXES:
+            continue
+        files.append(f)
+    return files
+
+
+def _as_mesh(loaded, path: Path) -> trimesh.Trimesh:
+    """One Trimesh from whatever trimesh returned; an OBJ with several sub-meshes is one part."""
+    if isinstance(loaded, trimesh.Scene):
+        geoms = [g for g in loaded.dump() if isinstance(g, trimesh.Trimesh)]
+        if not geoms:
+            raise InputError(path, "cannot be read as a mesh: it contains no triangle mesh")
+        loaded = trimesh.util.concatenate(geoms) if len(geoms) > 1 else geoms[0]
+    if not isinstance(loaded, trimesh.Trimesh):
+        raise InputError(path, f"is not a triangle mesh (trimesh read a {type(loaded).__name__})")
+    return loaded
+
+
+def validate_mesh(mesh: trimesh.Trimesh, path: str | os.PathLike, *, allow_open: bool = False) -> None:
+    """Raise InputError when a part cannot be simulated: empty, NaN/inf, degenerate or open."""
+    if len(mesh.vertices) == 0 or len(mesh.faces) == 0:
+        raise InputError(path, "mesh is empty (no vertices or faces)")
+    if not np.all(np.isfinite(mesh.vertices)):
+        bad = int((~np.isfinite(mesh.vertices)).any(axis=1).sum())
+        raise InputError(path, f"mesh has {bad} vertices with NaN or inf coordinates")
+    centred = mesh.vertices - mesh.vertices.mean(axis=0)
+    spread = np.linalg.svd(centred, compute_uv=False) if len(centred) >= 3 else np.zeros(3)
+    if mesh.area <= 0.0 or spread[0] <= 0.0 or spread[-1] <= FLAT_RATIO * spread[0]:
+        raise InputError(path, "mesh is degenerate (zero area, or all vertices on a line or plane)")
+    if not allow_open and not mesh.is_watertight:
+        raise InputError(path, "mesh is not watertight (pass --allow-open to accept open meshes)")
+
+
+def load_mesh(path: str | os.PathLike, *, allow_open: bool = False) -> trimesh.Trimesh:
+    """Read one part file with trimesh and validate it. Raises InputError."""
+    path = Path(path)
+    ext = path.suffix.lower().lstrip(".")
+    if ext not in trimesh.available_formats():
+        raise InputError(path, f"unsupported file type '.{ext}' (not a mesh format trimesh reads)")
+    try:
+        # process=False: merging vertices would silently drop NaN ones before validation
+        loaded = trimesh.load(path, process=False, maintain_order=True)
+    except Exception as exc:  # trimesh raises many types for corrupt files
+        raise InputError(path, f"cannot be read as a mesh ({type(exc).__name__}: {exc})") from exc
+    mesh = _as_mesh(loaded, path)
+    if len(mesh.vertices) and not np.all(np.isfinite(mesh.vertices)):
+        bad = int((~np.isfinite(mesh.vertices)).any(axis=1).sum())
+        raise InputError(path, f"mesh has {bad} vertices with NaN or inf coordinates")
+    mesh.merge_vertices()
+    mesh.process(validate=False)
+    validate_mesh(mesh, path, allow_open=allow_open)
+    return mesh
+
+
+def _read_translations(folder: Path) -> dict[str, np.ndarray]:
+    path = folder / TRANSLATION_FILE
+    if not path.exists():
+        return {}
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise InputError(path, f"is not valid JSON ({exc})") from exc
+    if not isinstance(data, dict):
+        raise InputError(path, "must map part ids to [x, y, z]")
+    out = {}
+    for key, val in data.items():
+        try:
+            arr = np.asarray(val, dtype=np.float64)
+        except (TypeError, ValueError):
+            arr = np.full(1, np.nan)
+        if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+            raise InputError(path, f"entry {key!r} must be three finite numbers, got {val!r}")
+        out[str(key)] = arr
+    return out
+
+
+def load_assembly(path: str | os.PathLike, *, allow_open: bool = False, min_parts: int = 2) -> Assembly:
+    """Read an assembly folder (one mesh per part, file stem = part id).
+
+    Args:
+        path: the folder.
+        allow_open: accept meshes that are not watertight (their SDF sign comes from the winding
+            number, which tolerates small holes).
+        min_parts: fewer parts than this is an error (an assembly needs something to take apart).
+
+    Returns:
+        An ``Assembly`` with parts sorted by id, meshes in their assembled pose.
+
+    Raises:
+        InputError: naming the file and the reason.
+    """
+    folder = Path(path)
+    if not folder.exists():
+        raise InputError(folder, "does not exist")
+    if not folder.is_dir():
+        raise InputError(folder, "is not a folder (an assembly is a folder with one mesh per part)")
+    files = _mesh_files(folder)
+    if not files:
+        raise InputError(folder, "contains no mesh files")
+    stems = [f.stem for f in files]
+    dup = sorted({s for s in stems if stems.count(s) > 1})
+    if dup:
+        raise InputError(folder, f"several files share the part id(s) {', '.join(dup)}")
+    translations = _read_translations(folder)
+    unknown = sorted(set(translations) - set(stems))
+    if unknown:
+        raise InputError(folder / TRANSLATION_FILE, f"names parts with no mesh file: {', '.join(unknown)}")
+    parts = []
+    for f in files:
+        mesh = load_mesh(f, allow_open=allow_open)
+        pose = np.eye(4)
+        if f.stem in translations:
+            pose[:3, 3] = translations[f.stem]
+            mesh.apply_transform(pose)
+        parts.append(Part(id=f.stem, mesh=mesh, pose=pose, source=f))
+    if len(parts) < min_parts:
+        raise InputError(folder, f"has {len(parts)} part(s); an assembly needs at least {min_parts}")
+    return Assembly(name=folder.name, parts=parts, source=folder)
+
+
+def assembly_from_meshes(name: str, meshes: dict[str, trimesh.Trimesh], **meta) -> Assembly:
+    """An Assembly from meshes built in code (already in their assembled poses)."""
+    parts = []
+    for pid in sorted(meshes):
+        validate_mesh(meshes[pid], f"<{name}:{pid}>")
+        parts.append(Part(id=pid, mesh=meshes[pid], pose=np.eye(4)))
+    return Assembly(name=name, parts=parts, meta=dict(meta))

@@ -1,0 +1,183 @@
+"""Frozen parameter sets. Every physical or search constant lives here, with its unit.
+
+Lengths are in *simulation units*: every assembly is normalised internally so that its
+bounding box's longest edge is ``SimConfig.box_size`` (the paper's 10-unit cube), and
+every plan is converted back to the input's own units on output. Time is in seconds,
+mass follows from ``SimConfig.density`` (mass per cubic simulation unit).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+
+@dataclass(frozen=True, kw_only=True)
+class SdfConfig:
+    """How a part's signed-distance grid is built (paper, Appendix A)."""
+
+    max_cell: float = 0.05
+    """Largest grid cell edge [unit]; paper App. A: min(0.05, L_i / 20)."""
+    cells_per_extent: int = 20
+    """Minimum number of cells along each axis of the part [-]; paper App. A (L_i / 20)."""
+    margin: float = 0.1
+    """Padding of the grid beyond the part's bounding box [unit]; contacts are culled outside it."""
+    coarse_factor: int = 4
+    """The coarse pre-pass uses cells this many times larger [-] (warp-notes: 1/4 resolution)."""
+    band_cells: float = 1.5
+    """Fine nodes whose coarse value is within this many coarse cell diagonals of the surface
+    get an exact query [-]; the others keep the interpolated coarse value."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class SimConfig:
+    """Penalty-contact rigid-body simulation (paper §4.1 and Table 5)."""
+
+    contact_stiffness: float = 1.0e6
+    """Normal penalty stiffness k_n [force / unit]; paper Table 5."""
+    contact_damping: float = 0.0
+    """Normal damping k_d [force s / unit^2]; paper Table 5."""
+    dt: float = 1.0e-3
+    """Integration time step [s]; paper Table 5."""
+    substeps: int = 100
+    """Time steps per planning step [-]; 100 x 1e-3 s = the paper's planning step of 0.1 s (Table 6)."""
+    density: float = 1.0
+    """Mass density [mass / unit^3]; the official code's density="1". Used for the mass
+    distribution (centre of mass, inertia), and for the mass itself when ``body_mass`` is None."""
+    body_mass: float | None = 1.0
+    """Mass every moving body is scaled to [mass], inertia scaled alike; None keeps density x
+    volume. In a frictionless push from rest, scaling mass and inertia together only rescales
+    time, so this changes no path; it makes one planning step move any free part the same
+    F / (2 m) * (0.1 s)^2 = 0.5 unit, so that search cost does not grow with part size (a
+    10-unit part of density 1 would creep 0.005 unit per step)."""
+    collision_margin: float = 0.01
+    """Penetration allowed beyond each pair's initial penetration [unit]; paper Table 6 and
+    App. B.1: the adaptive threshold is max(initial penetration, 0) + this. As in the official
+    code (col_th), contact force acts only on penetration beyond the threshold."""
+    box_size: float = 10.0
+    """Edge of the cube an assembly is normalised into [unit]; paper App. B.1."""
+    max_edge: float = 0.5
+    """Contact points are the vertices of each part after subdividing to this edge length [unit];
+    paper App. B.1 step 9."""
+
+    @property
+    def planning_dt(self) -> float:
+        """Duration of one planning step [s]."""
+        return self.dt * self.substeps
+
+
+class DisassembledTest:
+    """Names of the tests for "this part is out" (see ``SearchConfig.disassembled``)."""
+
+    HULL = "hull"
+    """Paper §3: the moving part's convex hull misses the rest's hull, and neither bounding box
+    contains the other (as the official code)."""
+    STRICT = "strict"
+    """HULL, plus no SDF contact within ``SearchConfig.strict_clearance`` and the moving part's
+    bounding box outside the rest's."""
+    ALL = (HULL, STRICT)
+
+
+@dataclass(frozen=True, kw_only=True)
+class SearchConfig:
+    """Physics-guided search (paper §4.2, Algorithm 1, and Table 6)."""
+
+    force: float = 100.0
+    """Magnitude of each force action [force]; paper Table 6."""
+    torque: float = 300.0
+    """Magnitude of each torque action [force unit]; the official code applies 3x the force."""
+    translation_threshold: float = 0.05
+    """States closer than this in translation are similar [unit]; paper Table 6 (delta_t)."""
+    rotation_threshold: float = 0.5
+    """... and closer than this in rotation (quaternion geodesic) [rad]; paper Table 6 (delta_r)."""
+    stall_ratio: float = 0.1
+    """A push stops when one planning step moves the part along its action by less than this
+    fraction of the free-flight motion [-]. The paper's "similar to a past state" test cannot
+    tell a blocked part from a heavy or slowly turning one; this one can."""
+    max_time: float = 120.0
+    """Wall-clock budget of one path search [s]; paper §6.3 (120 s per path)."""
+    max_depth: int | None = None
+    """Maximum number of pushes along a path [-]; None means unlimited (paper Alg. 1 d_max)."""
+    max_push_steps: int = 400
+    """Planning steps one push may take before it is cut [-] (40 s of simulated time)."""
+    max_expansions: int | None = None
+    """Budget on expanded search nodes [-]; None means unlimited."""
+    max_worlds: int = 96
+    """Cap on worlds integrated in one batch (frontier nodes x actions) [-]."""
+    disassembled: str = DisassembledTest.HULL
+    """Which test decides that a part is out; see ``DisassembledTest``."""
+    strict_clearance: float = 0.05
+    """SDF clearance the STRICT test requires [unit]."""
+    bounds_margin: float = 0.5
+    """BK-RRT samples translations within the rest's box grown by this fraction of the moving
+    part's size on each side [-] (official code: 0.5)."""
+
+    def replace(self, **changes: Any) -> "SearchConfig":
+        """A copy with some fields changed."""
+        return dataclasses.replace(self, **changes)
+
+
+def config_to_dict(config: Any) -> dict[str, Any]:
+    """A plain-JSON dict of a config dataclass (for plan files)."""
+    return dataclasses.asdict(config)
+
+
+@dataclass(frozen=True, kw_only=True)
+class PrepareConfig:
+    """Dataset pre-processing (paper, Appendix B.1). Each step can be switched off."""
+
+    check_watertight: bool = True
+    """Step 2: drop parts that are not watertight."""
+    remove_duplicates: bool = True
+    """Step 3: drop parts with the same geometry and position as another."""
+    duplicate_tolerance: float = 1e-6
+    """Two parts are duplicates when their sorted vertices agree within this, relative to the
+    assembly's scale [-]."""
+    check_overlap: bool = True
+    """Step 4: drop parts overlapping others by more than ``overlap_fraction`` of their volume."""
+    overlap_fraction: float = 0.10
+    """Largest tolerated overlap [-]; paper App. B.1: 10%."""
+    overlap_samples: int = 2000
+    """Volume samples per part for the overlap estimate [-]."""
+    check_thin: bool = True
+    """Step 5: drop parts whose OBB's thinnest edge is below ``thin_fraction`` of the scale."""
+    thin_fraction: float = 0.01
+    """Thin-part threshold, relative to the assembly's largest bounding-box edge [-]; App. B.1: 1%."""
+    keep_connected: bool = True
+    """Step 6: keep only the largest set of parts connected through touching convex hulls."""
+    normalize: bool = True
+    """Step 7: scale and centre into a cube of edge ``box_size``."""
+    box_size: float = 10.0
+    """Edge of the normalisation cube [unit]; App. B.1: 10."""
+    subdivide: bool = True
+    """Step 9: subdivide so that no edge is longer than ``max_edge``."""
+    max_edge: float = 0.5
+    """Longest edge after subdivision [unit, after normalisation]; App. B.1: 0.5."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class CheckConfig:
+    """The independent plan checker (exact mesh distances, no SDF)."""
+
+    surface_samples: int = 3000
+    """Points sampled on each part's surface (plus its vertices, capped at this) [-]."""
+    tolerance: float = 0.0125
+    """Allowance for the simulator's SDF interpolation error [simulation unit]: about h/4 at the
+    default cell h = 0.05 (warp-notes: trilinear error up to 0.013 near edges)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class PlanConfig:
+    """Everything a planner uses: simulation, SDF and search parameters."""
+
+    sim: SimConfig = SimConfig()
+    sdf: SdfConfig = SdfConfig()
+    search: SearchConfig = SearchConfig()
+
+    def replace(self, **changes: Any) -> "PlanConfig":
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"sim": config_to_dict(self.sim), "sdf": config_to_dict(self.sdf),
+                "search": config_to_dict(self.search)}
