@@ -1,0 +1,107 @@
+"""Per-part signed-distance grids with a content-addressed cache (paper, Appendix A).
+
+The cell size is min(max_cell, L_i / cells_per_extent) along each axis i of the part, the grid
+covers the part's bounding box plus a margin, and the grid is cached under the user cache
+directory keyed by a hash of the mesh and every parameter, never in the input folder.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from asmwarp.config import SdfConfig
+from asmwarp.io import atomic_write_bytes
+
+CACHE_FORMAT = 1
+"""Bumped whenever the grid layout or the build changes, to invalidate old cache entries."""
+CACHE_ENV = "ASMWARP_CACHE_DIR"
+"""Environment variable that overrides the cache folder."""
+
+
+@dataclass(frozen=True)
+class SdfGrid:
+    """A dense grid, x-major, negative inside."""
+
+    values: np.ndarray
+    """(nx, ny, nz) float32 signed distance [unit]."""
+    origin: np.ndarray
+    """(3,) position of node (0, 0, 0) [unit]."""
+    h: np.ndarray
+    """(3,) cell size per axis [unit]."""
+
+    @property
+    def dims(self) -> np.ndarray:
+        return np.array(self.values.shape, dtype=np.int32)
+
+    @property
+    def upper(self) -> np.ndarray:
+        """(3,) position of the last node [unit]."""
+        return self.origin + (self.dims - 1) * self.h
+
+
+def cache_dir() -> Path:
+    """The SDF cache folder: $ASMWARP_CACHE_DIR, else $XDG_CACHE_HOME/asmwarp, else ~/.cache/asmwarp."""
+    env = os.environ.get(CACHE_ENV)
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "asmwarp" / "sdf"
+
+
+def grid_layout(lo: np.ndarray, hi: np.ndarray, config: SdfConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Origin, cell size and node counts for a part with bounds lo..hi [unit]."""
+    extent = np.maximum(hi - lo, np.finfo(np.float32).eps)
+    h = np.minimum(config.max_cell, extent / config.cells_per_extent)
+    origin = lo - config.margin
+    dims = np.ceil((hi + config.margin - origin) / h - 1e-9).astype(np.int32) + 1
+    return origin.astype(np.float64), h.astype(np.float64), dims
+
+
+def mesh_key(vertices: np.ndarray, faces: np.ndarray, config: SdfConfig) -> str:
+    """Content hash of a mesh and the SDF parameters."""
+    digest = hashlib.sha256()
+    digest.update(f"asmwarp-sdf/{CACHE_FORMAT}/{config!r}".encode())
+    digest.update(np.ascontiguousarray(vertices, np.float64).tobytes())
+    digest.update(np.ascontiguousarray(faces, np.int64).tobytes())
+    return digest.hexdigest()
+
+
+def part_sdf(vertices: np.ndarray, faces: np.ndarray, config: SdfConfig, *, device: str,
+             use_cache: bool = True) -> tuple[SdfGrid, bool]:
+    """The SDF grid of one mesh, from the cache when present.
+
+    Args:
+        vertices: (V, 3) [unit]. faces: (F, 3) int.
+        config: grid parameters. device: Warp device for the build.
+        use_cache: read and write the cache.
+    Returns:
+        (grid, cache_hit).
+    """
+    from asmwarp.kernels.sdf import build_sdf
+
+    vertices = np.asarray(vertices, np.float64)
+    key = mesh_key(vertices, faces, config)
+    path = cache_dir() / f"{key}.npz"
+    if use_cache and path.exists():
+        try:
+            with np.load(path) as z:
+                return SdfGrid(values=z["values"], origin=z["origin"], h=z["h"]), True
+        except (OSError, ValueError, KeyError):
+            pass  # a damaged entry is rebuilt and replaced below
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    origin, h, dims = grid_layout(lo, hi, config)
+    values = build_sdf(vertices, faces, origin, h, dims, coarse_factor=config.coarse_factor,
+                       band_cells=config.band_cells, device=device)
+    grid = SdfGrid(values=values.astype(np.float32), origin=origin, h=h)
+    if use_cache:
+        import io
+
+        buf = io.BytesIO()
+        np.savez(buf, values=grid.values, origin=grid.origin, h=grid.h)
+        atomic_write_bytes(path, buf.getvalue())
+    return grid, False

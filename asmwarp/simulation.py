@@ -1,0 +1,312 @@
+"""Host side of the simulator: an assembly turned into device data, and batched planning steps.
+
+``Scene`` normalises an assembly into the simulation cube, builds contact points, mass
+properties and SDF grids, and measures each pair's initial penetration (the adaptive threshold).
+``BatchSim`` owns per-world state for up to ``capacity`` worlds and advances them one planning
+step at a time through ``asmwarp.kernels.rollout``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import trimesh
+import warp as wp
+
+from asmwarp.assembly import Assembly
+from asmwarp.config import SdfConfig, SimConfig
+from asmwarp.sdf import SdfGrid, part_sdf
+
+TILE_LANES_CUDA = 256
+"""Lanes per world on a GPU (warp-notes: one block of 256 threads per world)."""
+
+
+def default_device() -> str:
+    """'cuda' when a CUDA device is present, else 'cpu'."""
+    return "cuda" if wp.is_cuda_available() else "cpu"
+
+
+def lanes_for(device: str) -> int:
+    """Tile width: 1 lane on the CPU (a launch is one thread there), 256 on a GPU."""
+    return 1 if wp.get_device(device).is_cpu else TILE_LANES_CUDA
+
+
+@dataclass
+class PartBody:
+    """One part in simulation units."""
+
+    id: str
+    vertices: np.ndarray
+    """(V, 3) mesh vertices, assembled pose [unit]."""
+    faces: np.ndarray
+    """(F, 3) int."""
+    points: np.ndarray
+    """(N, 3) contact points (vertices after subdividing to max_edge) [unit]."""
+    mass: float
+    """[mass]."""
+    com: np.ndarray
+    """(3,) centre of mass [unit]."""
+    inertia: np.ndarray
+    """(3, 3) inertia about com [mass unit^2]."""
+    sdf: SdfGrid
+
+
+def mass_properties(mesh: trimesh.Trimesh, density: float) -> tuple[float, np.ndarray, np.ndarray]:
+    """Mass, centre of mass and inertia about it; an open mesh uses its convex hull."""
+    body = mesh if mesh.is_volume else mesh.convex_hull
+    props = trimesh.Trimesh(body.vertices, body.faces, process=False)
+    props.density = density
+    return float(props.mass), np.asarray(props.center_mass, float), np.asarray(props.moment_inertia, float)
+
+
+def combine_bodies(parts: list[PartBody]) -> tuple[float, np.ndarray, np.ndarray]:
+    """Mass, centre of mass and inertia (parallel axis) of parts moving as one rigid body."""
+    mass = sum(p.mass for p in parts)
+    com = sum(p.mass * p.com for p in parts) / mass
+    inertia = np.zeros((3, 3))
+    for p in parts:
+        d = p.com - com
+        inertia += p.inertia + p.mass * (np.dot(d, d) * np.eye(3) - np.outer(d, d))
+    return mass, com, inertia
+
+
+@dataclass
+class Scene:
+    """An assembly in simulation units with its device Model. Build with ``Scene.build``."""
+
+    assembly: Assembly
+    sim: SimConfig
+    sdf_config: SdfConfig
+    device: str
+    center: np.ndarray
+    """(3,) input-frame point mapped to the simulation origin [input unit]."""
+    scale: float
+    """Simulation units per input unit."""
+    bodies: list[PartBody]
+    model: object
+    """asmwarp.kernels.types.Model."""
+    initial_penetration: np.ndarray
+    """(nparts, nparts) symmetric SDF penetration in the assembled pose [unit]."""
+    timings: dict = field(default_factory=dict)
+    """Seconds spent in each build stage, and SDF cache hits."""
+
+    @property
+    def nparts(self) -> int:
+        return len(self.bodies)
+
+    @property
+    def part_ids(self) -> list[str]:
+        return [b.id for b in self.bodies]
+
+    def threshold(self, moving: int, fixed: int) -> float:
+        """Adaptive collision threshold of a pair [unit]: max(initial penetration, 0) + margin."""
+        return float(max(self.initial_penetration[moving, fixed], 0.0) + self.sim.collision_margin)
+
+    def to_input(self, matrix_sim: np.ndarray) -> np.ndarray:
+        """Convert (..., 4, 4) rigid transforms from simulation to input coordinates."""
+        s = np.eye(4)
+        s[:3, :3] *= self.scale
+        s[:3, 3] = -self.scale * self.center
+        return np.linalg.inv(s) @ matrix_sim @ s
+
+    @classmethod
+    def build(cls, assembly: Assembly, *, sim: SimConfig = SimConfig(), sdf: SdfConfig = SdfConfig(),
+              device: str | None = None, use_cache: bool = True) -> "Scene":
+        """Normalise, subdivide, build SDFs (cached) and measure initial penetrations."""
+        from asmwarp.kernels.rollout import pair_penetration
+        from asmwarp.kernels.types import Model
+
+        device = device or default_device()
+        t0 = time.perf_counter()
+        lo, hi = assembly.bounds()
+        center = 0.5 * (lo + hi)
+        scale = sim.box_size / float(np.max(hi - lo))
+        bodies = []
+        hits = 0
+        t_sdf = 0.0
+        for part in assembly.parts:
+            v = (np.asarray(part.mesh.vertices, float) - center) * scale
+            f = np.asarray(part.mesh.faces, np.int64)
+            sv, _ = trimesh.remesh.subdivide_to_size(v, f, max_edge=sim.max_edge)
+            mass, com, inertia = mass_properties(trimesh.Trimesh(v, f, process=False), sim.density)
+            ts = time.perf_counter()
+            grid, hit = part_sdf(v, f, sdf, device=device, use_cache=use_cache)
+            t_sdf += time.perf_counter() - ts
+            hits += int(hit)
+            points = np.unique(np.round(sv, 9), axis=0)
+            bodies.append(PartBody(part.id, v, f, points, mass, com, inertia, grid))
+        n = len(bodies)
+        starts = np.zeros(n + 1, np.int32)
+        starts[1:] = np.cumsum([len(b.points) for b in bodies])
+        offsets = np.zeros(n, np.int32)
+        sizes = [b.sdf.values.size for b in bodies]
+        offsets[1:] = np.cumsum(sizes)[:-1]
+        vec3 = lambda a: wp.array(np.asarray(a, np.float32), dtype=wp.vec3, device=device)  # noqa: E731
+        model = Model(
+            nparts=n,
+            sdf_data=wp.array(np.concatenate([b.sdf.values.ravel() for b in bodies]), dtype=float, device=device),
+            sdf_offset=wp.array(offsets, dtype=int, device=device),
+            sdf_dims=wp.array(np.array([b.sdf.dims for b in bodies], np.int32), dtype=wp.vec3i, device=device),
+            sdf_origin=vec3([b.sdf.origin for b in bodies]),
+            sdf_inv_h=vec3([1.0 / b.sdf.h for b in bodies]),
+            box_lo=vec3([b.sdf.origin for b in bodies]),
+            box_hi=vec3([b.sdf.upper for b in bodies]),
+            point_pos=vec3(np.concatenate([b.points for b in bodies])),
+            point_start=wp.array(starts, dtype=int, device=device),
+            pair_deadzone=wp.zeros((n, n), dtype=float, device=device),
+        )
+        pen = wp.zeros((n, n), dtype=float, device=device)
+        pair_penetration(model, pen)
+        one_sided = pen.numpy().astype(np.float64)
+        initial = np.maximum(one_sided, one_sided.T)
+        # contact acts beyond the adaptive threshold, as the official code's col_th
+        model.pair_deadzone.assign((np.maximum(initial, 0.0) + sim.collision_margin).astype(np.float32))
+        timings = {"build_s": time.perf_counter() - t0, "sdf_s": t_sdf, "sdf_cache_hits": hits}
+        return cls(assembly, sim, sdf, device, center, scale, bodies, model, initial, timings)
+
+
+@dataclass
+class StepResult:
+    """Per-world summaries after one planning step (numpy, first ``nworld`` rows)."""
+
+    pos: np.ndarray
+    """(W, 3) centre-of-mass displacement [unit]."""
+    rot: np.ndarray
+    """(W, 4) rotation quaternion, xyzw."""
+    part_pen: np.ndarray
+    """(W, nparts) deepest penetration per non-moving part during the step [unit]."""
+    part_excess: np.ndarray
+    """(W, nparts) deepest penetration beyond the pair's dead zone [unit]; > 0 means touching."""
+    contact_count: np.ndarray
+    """(W,) contacts exerting force at the last substep."""
+
+
+@dataclass(frozen=True)
+class WorldSpec:
+    """One world: which parts move together, which are gone, the start state and the action."""
+
+    moving: tuple[int, ...]
+    absent: tuple[int, ...] = ()
+    pos: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """Centre-of-mass displacement [unit]."""
+    rot: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
+    """Quaternion xyzw."""
+    force: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """[force], world frame."""
+    torque: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """[force unit], world frame, about the centre of mass."""
+
+
+class BatchSim:
+    """Up to ``capacity`` worlds of one scene, advanced together one planning step at a time.
+
+    Device arrays are allocated once; ``load`` uploads the worlds' specs and ``step`` runs one
+    fused launch and reads back only per-world summaries.
+    """
+
+    def __init__(self, scene: Scene, capacity: int, *, rotation: bool):
+        from asmwarp.kernels.types import PART_ABSENT, PART_FIXED, PART_MOVING, Data
+
+        self.scene = scene
+        self.capacity = int(capacity)
+        self.rotation = bool(rotation)
+        self.lanes = lanes_for(scene.device)
+        self._codes = (int(PART_ABSENT), int(PART_FIXED), int(PART_MOVING))
+        d, n, w = scene.device, scene.nparts, self.capacity
+        self.data = Data(
+            nworld=0,
+            part_state=wp.zeros((w, n), dtype=int, device=d),
+            com=wp.zeros(w, dtype=wp.vec3, device=d),
+            mass=wp.ones(w, dtype=float, device=d),
+            inertia=wp.zeros(w, dtype=wp.mat33, device=d),
+            pos=wp.zeros(w, dtype=wp.vec3, device=d),
+            rot=wp.zeros(w, dtype=wp.quat, device=d),
+            lin_vel=wp.zeros(w, dtype=wp.vec3, device=d),
+            ang_vel=wp.zeros(w, dtype=wp.vec3, device=d),
+            force=wp.zeros(w, dtype=wp.vec3, device=d),
+            torque=wp.zeros(w, dtype=wp.vec3, device=d),
+            part_pen=wp.zeros((w, n), dtype=float, device=d),
+            part_excess=wp.zeros((w, n), dtype=float, device=d),
+            contact_count=wp.zeros(w, dtype=int, device=d),
+        )
+        self._body_cache: dict[tuple[int, ...], tuple[float, np.ndarray, np.ndarray]] = {}
+        self.steps_run = 0
+        """Planning steps simulated, summed over worlds."""
+
+    def body(self, moving: tuple[int, ...]) -> tuple[float, np.ndarray, np.ndarray]:
+        """Mass, centre of mass and inertia of a moving set (cached)."""
+        key = tuple(sorted(moving))
+        if key not in self._body_cache:
+            mass, com, inertia = combine_bodies([self.scene.bodies[i] for i in key])
+            target = self.scene.sim.body_mass
+            if target is not None:
+                inertia = inertia * (target / mass)
+                mass = target
+            self._body_cache[key] = (mass, com, inertia)
+        return self._body_cache[key]
+
+    def load(self, worlds: list[WorldSpec]) -> None:
+        """Set the first ``len(worlds)`` worlds; velocities start at zero."""
+        if len(worlds) > self.capacity:
+            raise ValueError(f"{len(worlds)} worlds exceed the capacity of {self.capacity}")
+        absent, fixed, moving_code = self._codes
+        n, w = self.scene.nparts, len(worlds)
+        state = np.full((self.capacity, n), fixed, np.int32)
+        com = np.zeros((self.capacity, 3), np.float32)
+        mass = np.ones(self.capacity, np.float32)
+        inertia = np.zeros((self.capacity, 3, 3), np.float32)
+        pos = np.zeros((self.capacity, 3), np.float32)
+        rot = np.tile(np.array([0, 0, 0, 1], np.float32), (self.capacity, 1))
+        force = np.zeros((self.capacity, 3), np.float32)
+        torque = np.zeros((self.capacity, 3), np.float32)
+        for k, spec in enumerate(worlds):
+            state[k, list(spec.absent)] = absent
+            state[k, list(spec.moving)] = moving_code
+            mass[k], com[k], inertia[k] = self.body(spec.moving)
+            pos[k], rot[k], force[k], torque[k] = spec.pos, spec.rot, spec.force, spec.torque
+        d = self.data
+        d.nworld = w
+        d.part_state.assign(state)
+        d.com.assign(com)
+        d.mass.assign(mass)
+        d.inertia.assign(inertia)
+        d.pos.assign(pos)
+        d.rot.assign(rot)
+        d.force.assign(force)
+        d.torque.assign(torque)
+
+    def step(self, *, zero_velocity: bool = True) -> StepResult:
+        """One planning step of the loaded worlds. Velocities are zeroed first (quasi-static
+        pushes, as the paper's code) unless ``zero_velocity`` is False."""
+        from asmwarp.kernels.rollout import rollout
+
+        d, cfg = self.data, self.scene.sim
+        if d.nworld == 0:
+            raise RuntimeError("no worlds loaded")
+        if zero_velocity:
+            d.lin_vel.zero_()
+            d.ang_vel.zero_()
+        rollout(self.scene.model, d, kn=cfg.contact_stiffness, kd=cfg.contact_damping, dt=cfg.dt,
+                nsubstep=cfg.substeps, rotation=self.rotation, block_dim=self.lanes)
+        self.steps_run += d.nworld
+        w = d.nworld
+        return StepResult(
+            pos=d.pos.numpy()[:w].astype(np.float64),
+            rot=d.rot.numpy()[:w].astype(np.float64),
+            part_pen=d.part_pen.numpy()[:w].astype(np.float64),
+            part_excess=d.part_excess.numpy()[:w].astype(np.float64),
+            contact_count=d.contact_count.numpy()[:w].copy(),
+        )
+
+
+def pose_matrix(com: np.ndarray, pos: np.ndarray, quat_xyzw: np.ndarray) -> np.ndarray:
+    """(4, 4) transform of a body state: x -> com + pos + R (x - com)."""
+    from scipy.spatial.transform import Rotation
+
+    r = Rotation.from_quat(quat_xyzw).as_matrix()
+    m = np.eye(4)
+    m[:3, :3] = r
+    m[:3, 3] = com + pos - r @ com
+    return m

@@ -1,0 +1,256 @@
+"""Signed-distance grids: construction from a triangle mesh, and trilinear sampling.
+
+A grid is dense, x-major (node (i, j, k) at ``offset + (i * ny + j) * nz + k``), negative inside.
+The sign comes from the mesh's generalised winding number, which has no sign errors on a nut's
+symmetry axis where the normal and ray-vote methods fail (warp-notes), and tolerates small holes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+wp.set_module_options({"enable_backward": False})
+
+WINDING_ACCURACY = wp.constant(2.0)
+"""Dipole accuracy of the fast winding number (Warp's default)."""
+WINDING_THRESHOLD = wp.constant(0.5)
+"""Winding number above which a point is inside (Warp's default)."""
+INDEX_EPS = wp.constant(1.0e-4)
+"""Points on a grid's upper face would round past the last cell; clamp by this [cells]."""
+
+
+@wp.func
+def sdf_sample(
+    data: wp.array(dtype=float),
+    offset: int,
+    dims: wp.vec3i,
+    origin: wp.vec3,
+    inv_h: wp.vec3,
+    p: wp.vec3,
+):
+    """Trilinear value and gradient at ``p``: vec4(d, dd/dx, dd/dy, dd/dz) [unit, -].
+
+    Outside the grid the value is the clamped sample plus the distance to the grid box, a
+    conservative (never too deep) estimate; the gradient is the clamped one.
+    """
+    u = wp.cw_mul(p - origin, inv_h)
+    hi = wp.vec3(float(dims[0] - 1), float(dims[1] - 1), float(dims[2] - 1)) - wp.vec3(INDEX_EPS)
+    uc = wp.vec3(wp.clamp(u[0], 0.0, hi[0]), wp.clamp(u[1], 0.0, hi[1]), wp.clamp(u[2], 0.0, hi[2]))
+    i = int(wp.floor(uc[0]))
+    j = int(wp.floor(uc[1]))
+    k = int(wp.floor(uc[2]))
+    fx = uc[0] - float(i)
+    fy = uc[1] - float(j)
+    fz = uc[2] - float(k)
+    sy = dims[2]
+    sx = dims[1] * dims[2]
+    base = offset + i * sx + j * sy + k
+    c000 = data[base]
+    c001 = data[base + 1]
+    c010 = data[base + sy]
+    c011 = data[base + sy + 1]
+    c100 = data[base + sx]
+    c101 = data[base + sx + 1]
+    c110 = data[base + sx + sy]
+    c111 = data[base + sx + sy + 1]
+    # interpolate along z, then y, then x; keep the partials for the analytic gradient
+    c00 = c000 + (c001 - c000) * fz
+    c01 = c010 + (c011 - c010) * fz
+    c10 = c100 + (c101 - c100) * fz
+    c11 = c110 + (c111 - c110) * fz
+    c0 = c00 + (c01 - c00) * fy
+    c1 = c10 + (c11 - c10) * fy
+    d = c0 + (c1 - c0) * fx
+    gx = c1 - c0
+    gy = (c01 - c00) + ((c11 - c10) - (c01 - c00)) * fx
+    dz00 = c001 - c000
+    dz01 = c011 - c010
+    dz10 = c101 - c100
+    dz11 = c111 - c110
+    dz0 = dz00 + (dz01 - dz00) * fy
+    dz1 = dz10 + (dz11 - dz10) * fy
+    gz = dz0 + (dz1 - dz0) * fx
+    outside = wp.length(wp.cw_div(u - uc, inv_h))
+    return wp.vec4(d + outside, gx * inv_h[0], gy * inv_h[1], gz * inv_h[2])
+
+
+@wp.kernel
+def sdf_dense_kernel(
+    # Model:
+    mesh: wp.uint64,
+    origin: wp.vec3,
+    h: wp.vec3,
+    dims: wp.vec3i,
+    max_dist: float,
+    # Data out:
+    sdf_out: wp.array(dtype=float),
+):
+    """Exact signed distance at every node. Launch with dim = nodes."""
+    tid = wp.tid()
+    k = tid % dims[2]
+    j = (tid // dims[2]) % dims[1]
+    i = tid // (dims[1] * dims[2])
+    p = origin + wp.cw_mul(wp.vec3(float(i), float(j), float(k)), h)
+    q = wp.mesh_query_point_sign_winding_number(mesh, p, max_dist, WINDING_ACCURACY, WINDING_THRESHOLD)
+    if q.result:
+        closest = wp.mesh_eval_position(mesh, q.face, q.u, q.v)
+        sdf_out[tid] = q.sign * wp.length(p - closest)
+    else:
+        sdf_out[tid] = max_dist
+
+
+@wp.kernel
+def sdf_refine_kernel(
+    # Model:
+    mesh: wp.uint64,
+    coarse: wp.array(dtype=float),
+    coarse_dims: wp.vec3i,
+    coarse_origin: wp.vec3,
+    coarse_inv_h: wp.vec3,
+    origin: wp.vec3,
+    h: wp.vec3,
+    dims: wp.vec3i,
+    band: float,
+    coarse_diag: float,
+    # Data out:
+    sdf_out: wp.array(dtype=float),
+):
+    """Fine grid: interpolate the coarse grid, and query exactly within ``band`` of the surface.
+    Launch with dim = fine nodes."""
+    tid = wp.tid()
+    k = tid % dims[2]
+    j = (tid // dims[2]) % dims[1]
+    i = tid // (dims[1] * dims[2])
+    p = origin + wp.cw_mul(wp.vec3(float(i), float(j), float(k)), h)
+    c = sdf_sample(coarse, 0, coarse_dims, coarse_origin, coarse_inv_h, p)[0]
+    if wp.abs(c) > band:
+        sdf_out[tid] = c
+        return
+    q = wp.mesh_query_point_sign_winding_number(
+        mesh, p, wp.abs(c) + coarse_diag, WINDING_ACCURACY, WINDING_THRESHOLD
+    )
+    if q.result:
+        closest = wp.mesh_eval_position(mesh, q.face, q.u, q.v)
+        sdf_out[tid] = q.sign * wp.length(p - closest)
+    else:
+        sdf_out[tid] = c
+
+
+@wp.kernel
+def sdf_sample_kernel(
+    # Model:
+    data: wp.array(dtype=float),
+    offset: int,
+    dims: wp.vec3i,
+    origin: wp.vec3,
+    inv_h: wp.vec3,
+    # Data in:
+    points: wp.array(dtype=wp.vec3),
+    # Data out:
+    out: wp.array(dtype=wp.vec4),
+):
+    """Value and gradient at arbitrary points. Launch with dim = points."""
+    tid = wp.tid()
+    out[tid] = sdf_sample(data, offset, dims, origin, inv_h, points[tid])
+
+
+def _grid_dims(lo: np.ndarray, hi: np.ndarray, h: np.ndarray) -> np.ndarray:
+    return (np.ceil((hi - lo) / h - 1e-9).astype(np.int64) + 1).astype(np.int32)
+
+
+def build_sdf(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    origin: np.ndarray,
+    h: np.ndarray,
+    dims: np.ndarray,
+    *,
+    coarse_factor: int,
+    band_cells: float,
+    device: str,
+) -> np.ndarray:
+    """Dense signed-distance grid of a triangle mesh, negative inside.
+
+    A coarse grid (cells ``coarse_factor`` times larger) is computed exactly; each fine node then
+    takes the interpolated coarse value, or an exact query where that value lies within
+    ``band_cells`` coarse cell diagonals of the surface.
+
+    Args:
+        vertices: (V, 3) float [unit]. faces: (F, 3) int.
+        origin: (3,) position of node (0, 0, 0) [unit]. h: (3,) cell size per axis [unit].
+        dims: (3,) node counts.
+    Returns:
+        (dims[0], dims[1], dims[2]) float32 array [unit].
+    """
+    mesh = wp.Mesh(
+        points=wp.array(np.asarray(vertices, np.float32), dtype=wp.vec3, device=device),
+        indices=wp.array(np.asarray(faces, np.int32).ravel(), dtype=wp.int32, device=device),
+        support_winding_number=True,
+    )
+    origin = np.asarray(origin, np.float64)
+    h = np.asarray(h, np.float64)
+    dims = np.asarray(dims, np.int32)
+    hc = h * coarse_factor
+    hi = origin + (dims - 1) * h
+    cdims = _grid_dims(origin, hi, hc)
+    coarse_diag = float(np.linalg.norm(hc))
+    max_dist = float(np.linalg.norm(hi - origin)) + coarse_diag
+    coarse = wp.empty(int(np.prod(cdims)), dtype=float, device=device)
+    wp.launch(
+        sdf_dense_kernel,
+        dim=coarse.shape[0],
+        inputs=[mesh.id, wp.vec3(*origin), wp.vec3(*hc), wp.vec3i(*cdims), max_dist],
+        outputs=[coarse],
+        device=device,
+    )
+    fine = wp.empty(int(np.prod(dims)), dtype=float, device=device)
+    wp.launch(
+        sdf_refine_kernel,
+        dim=fine.shape[0],
+        inputs=[
+            mesh.id, coarse, wp.vec3i(*cdims), wp.vec3(*origin), wp.vec3(*(1.0 / hc)),
+            wp.vec3(*origin), wp.vec3(*h), wp.vec3i(*dims), band_cells * coarse_diag, coarse_diag,
+        ],
+        outputs=[fine],
+        device=device,
+    )
+    return fine.numpy().reshape(tuple(int(d) for d in dims))
+
+
+def build_sdf_exact(vertices, faces, origin, h, dims, *, device: str) -> np.ndarray:
+    """Every node queried exactly (the reference the banded build is tested against)."""
+    mesh = wp.Mesh(
+        points=wp.array(np.asarray(vertices, np.float32), dtype=wp.vec3, device=device),
+        indices=wp.array(np.asarray(faces, np.int32).ravel(), dtype=wp.int32, device=device),
+        support_winding_number=True,
+    )
+    dims = np.asarray(dims, np.int32)
+    out = wp.empty(int(np.prod(dims)), dtype=float, device=device)
+    extent = float(np.linalg.norm((dims - 1) * np.asarray(h)))
+    wp.launch(
+        sdf_dense_kernel,
+        dim=out.shape[0],
+        inputs=[mesh.id, wp.vec3(*origin), wp.vec3(*h), wp.vec3i(*dims), 2.0 * extent],
+        outputs=[out],
+        device=device,
+    )
+    return out.numpy().reshape(tuple(int(d) for d in dims))
+
+
+def sample_sdf(grid: np.ndarray, origin, h, points: np.ndarray, *, device: str) -> np.ndarray:
+    """Sample one grid at points: (N, 4) of (value, gradient) [unit, -]."""
+    grid = np.ascontiguousarray(grid, np.float32)
+    pts = wp.array(np.asarray(points, np.float32), dtype=wp.vec3, device=device)
+    out = wp.empty(pts.shape[0], dtype=wp.vec4, device=device)
+    wp.launch(
+        sdf_sample_kernel,
+        dim=pts.shape[0],
+        inputs=[
+            wp.array(grid.ravel(), dtype=float, device=device), 0, wp.vec3i(*grid.shape),
+            wp.vec3(*np.asarray(origin, np.float32)), wp.vec3(*(1.0 / np.asarray(h, np.float64))), pts,
+        ],
+        outputs=[out],
+        device=device,
+    )
+    return out.numpy()

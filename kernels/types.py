@@ -1,0 +1,93 @@
+"""The device data contract: static ``Model`` and per-world ``Data``.
+
+All lengths are simulation units (the assembly normalised into a 10-unit cube), times seconds.
+A *world* is one candidate rollout: the same assembly, its own moving set, state and action.
+Every per-world array has a leading ``nworld`` dimension.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import warp as wp
+
+PART_ABSENT = wp.constant(0)
+"""``Data.part_state`` value: the part is not in this world (already removed)."""
+PART_FIXED = wp.constant(1)
+"""``Data.part_state`` value: the part is fixed at its assembled pose."""
+PART_MOVING = wp.constant(2)
+"""``Data.part_state`` value: the part belongs to the world's moving rigid body."""
+
+ACC_LEN = 28
+"""Length of the per-lane contact accumulator: force (3), torque (3), the symmetric blocks
+S_ff (6) and S_tt (6) and the full block S_ft (9) of sum(a a^T) with a = [n; r x n], and the
+active contact count (1)."""
+vec_acc = wp.types.vector(length=ACC_LEN, dtype=wp.float32)
+
+
+@dataclass
+class Model:
+    """Static data shared by every world: part geometry and SDF grids.
+
+    Parts are indexed 0..nparts-1. Grids are dense and x-major, concatenated in ``sdf_data``.
+    """
+
+    nparts: int
+    sdf_data: wp.array
+    """(sum of grid nodes,) float: signed distance [unit], negative inside."""
+    sdf_offset: wp.array
+    """(nparts,) int: first node of each part's grid in ``sdf_data``."""
+    sdf_dims: wp.array
+    """(nparts,) vec3i: grid nodes along x, y, z."""
+    sdf_origin: wp.array
+    """(nparts,) vec3: position of node (0, 0, 0) [unit], assembled frame."""
+    sdf_inv_h: wp.array
+    """(nparts,) vec3: inverse cell size per axis [1/unit]."""
+    box_lo: wp.array
+    """(nparts,) vec3: lower corner of the part's grid box [unit]; contacts are culled outside."""
+    box_hi: wp.array
+    """(nparts,) vec3: upper corner of the part's grid box [unit]."""
+    point_pos: wp.array
+    """(npoints,) vec3: contact points (subdivided vertices) in the assembled pose [unit]."""
+    point_start: wp.array
+    """(nparts + 1,) int: part p owns points point_start[p] .. point_start[p + 1] - 1."""
+    pair_deadzone: wp.array
+    """(nparts, nparts) float: each pair's adaptive collision threshold [unit], symmetric:
+    max(initial penetration, 0) + margin. Contact force acts only on penetration beyond it,
+    so CAD overlap at rest launches nothing (the official code's col_th)."""
+
+
+@dataclass
+class Data:
+    """Per-world state. Poses are relative to the assembled state, about the body's centre of mass:
+    a point x0 of the moving body is at  com + pos + rot * (x0 - com)."""
+
+    nworld: int
+    part_state: wp.array
+    """(nworld, nparts) int: PART_ABSENT, PART_FIXED or PART_MOVING."""
+    com: wp.array
+    """(nworld,) vec3: moving body's centre of mass in the assembled pose [unit]."""
+    mass: wp.array
+    """(nworld,) float: moving body's mass [mass]."""
+    inertia: wp.array
+    """(nworld,) mat33: moving body's inertia about its centre of mass, assembled frame [mass unit^2]."""
+    pos: wp.array
+    """(nworld,) vec3: displacement of the centre of mass from the assembled pose [unit]."""
+    rot: wp.array
+    """(nworld,) quat: rotation from the assembled pose, xyzw (Warp's convention)."""
+    lin_vel: wp.array
+    """(nworld,) vec3: centre-of-mass velocity [unit/s]."""
+    ang_vel: wp.array
+    """(nworld,) vec3: angular velocity, world frame [rad/s]."""
+    force: wp.array
+    """(nworld,) vec3: applied force, world frame [force]."""
+    torque: wp.array
+    """(nworld,) vec3: applied torque about the centre of mass, world frame [force unit]."""
+    part_pen: wp.array
+    """(nworld, nparts) float out: deepest penetration involving each non-moving part during the
+    last planning step [unit], >= 0."""
+    part_excess: wp.array
+    """(nworld, nparts) float out: deepest penetration beyond the pair's dead zone [unit], >= 0;
+    > 0 means that part pushed the moving body (it is blocking)."""
+    contact_count: wp.array
+    """(nworld,) int out: contacts exerting force at the last substep."""
