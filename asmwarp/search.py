@@ -1,0 +1,340 @@
+"""Physics-guided search for a removal path (paper §4.2, Algorithm 1) and the BK-RRT baseline.
+
+Both planners advance many *worlds* per launch: a world is one push (a search node and an
+action) for BFS, one tree extension for BK-RRT. States are the moving body's centre-of-mass
+displacement and rotation from the assembled pose, in simulation units.
+
+BFS (Algorithm 1). Expanding a node starts one push per action. A push applies its action one
+planning step (0.1 s, velocities zeroed first) at a time, and ends when
+  - the body is disassembled: success;
+  - it *revisits*: its state is similar (delta_t, delta_r) to a state searched by another push;
+  - it *stalls*: a step moved it along its action by less than ``stall_ratio`` of free flight;
+  - or it reaches ``max_push_steps``.
+A push that stalled or was cut at a state unlike any searched before is enqueued as a node one
+level deeper. Every step's state enters the similarity index, so later pushes stop where
+earlier ones have been. Frontier nodes are expanded concurrently, up to ``max_worlds`` pushes
+in flight, so a GPU stays full; the processing order is fixed, so a seed gives one plan.
+"""
+
+from __future__ import annotations
+
+import enum
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from asmwarp.actions import Action, action_set, random_action, wrench
+from asmwarp.config import SearchConfig
+from asmwarp.separation import SeparationTest
+from asmwarp.similarity import StateIndex, quat_distance
+from asmwarp.simulation import BatchSim, Scene, WorldSpec, pose_matrix
+
+IDENTITY_QUAT = np.array([0.0, 0.0, 0.0, 1.0])
+
+
+class PlanStatus(str, enum.Enum):
+    """Outcome of a path search."""
+
+    SUCCESS = "success"
+    ALREADY_FREE = "already_free"
+    TIMEOUT = "timeout"
+    EXHAUSTED = "exhausted"
+    """The search space (up to max_depth) was explored without success."""
+    ERROR = "error"
+
+
+@dataclass
+class Budget:
+    """Search limits; ask ``exhausted()``."""
+
+    seconds: float | None = None
+    expansions: int | None = None
+    start: float = field(default_factory=time.perf_counter)
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.start
+
+    def out_of_time(self) -> bool:
+        return self.seconds is not None and self.elapsed() >= self.seconds
+
+    def out_of_expansions(self, expanded: int) -> bool:
+        return self.expansions is not None and expanded >= self.expansions
+
+
+@dataclass
+class Segment:
+    """Part of a path driven by one action: the states after each of its planning steps."""
+
+    action: Action
+    pos: list[np.ndarray]
+    rot: list[np.ndarray]
+
+
+@dataclass
+class PathResult:
+    """What a path search found, in simulation units."""
+
+    status: PlanStatus
+    segments: list[Segment]
+    """The path from the assembled state, one segment per push (the best partial on failure)."""
+    nodes_expanded: int = 0
+    sim_steps: int = 0
+    """Planning steps simulated, summed over worlds."""
+    max_penetration: float = 0.0
+    """Deepest SDF penetration along the returned path [unit]."""
+    depth_reached: int = 0
+    directions_tried: list[str] = field(default_factory=list)
+    blocking: dict[str, list[int]] = field(default_factory=dict)
+    """Action label -> indices of the parts that pushed back during that action's root push."""
+    time_s: float = 0.0
+
+    @property
+    def depth(self) -> int:
+        return len(self.segments)
+
+    def states(self) -> tuple[np.ndarray, np.ndarray]:
+        """(F, 3) positions and (F, 4) quaternions, frame 0 = assembled state."""
+        pos = [np.zeros(3)] + [p for s in self.segments for p in s.pos]
+        rot = [IDENTITY_QUAT] + [q for s in self.segments for q in s.rot]
+        return np.array(pos), np.array(rot)
+
+
+class RemovalProblem:
+    """One moving set against the parts still present, with its simulator and tests."""
+
+    def __init__(self, scene: Scene, moving: tuple[int, ...], absent: tuple[int, ...], config: SearchConfig,
+                 *, rotation: bool, capacity: int | None = None):
+        self.scene = scene
+        self.moving = tuple(moving)
+        self.absent = tuple(absent)
+        self.config = config
+        self.rotation = rotation
+        self.fixed = tuple(i for i in range(scene.nparts) if i not in self.moving and i not in self.absent)
+        if not self.fixed:
+            raise ValueError("nothing is left to remove the part from")
+        self.sim = BatchSim(scene, capacity or config.max_worlds, rotation=rotation)
+        self.mass, self.com, self.inertia = self.sim.body(self.moving)
+        verts_m = np.concatenate([scene.bodies[i].vertices for i in self.moving])
+        verts_r = np.concatenate([scene.bodies[i].vertices for i in self.fixed])
+        self.separated = SeparationTest(verts_m, verts_r, mode=config.disassembled, clearance=config.strict_clearance)
+        self.size = float(np.linalg.norm(verts_m.max(axis=0) - verts_m.min(axis=0)))
+        sim = scene.sim
+        # backward Euler from rest: after n steps x = a h^2 n (n + 1) / 2
+        self.free_factor = sim.dt * sim.dt * sim.substeps * (sim.substeps + 1) / 2.0
+
+    def pose(self, pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
+        return pose_matrix(self.com, pos, rot)
+
+    def spec(self, pos: np.ndarray, rot: np.ndarray, action: Action) -> WorldSpec:
+        force, torque = wrench(action, self.config)
+        return WorldSpec(moving=self.moving, absent=self.absent, pos=tuple(pos), rot=tuple(rot),
+                         force=force, torque=torque)
+
+    def progress(self, action: Action, pos0, rot0, pos1, rot1) -> float:
+        """Motion of one planning step along the action, as a fraction of free flight [-]."""
+        axis = np.asarray(action.axis)
+        if action.kind == "torque":
+            dq = Rotation.from_quat(rot1) * Rotation.from_quat(rot0).inv()
+            r = Rotation.from_quat(rot0).as_matrix()
+            inertia = float(axis @ (r @ self.inertia @ r.T) @ axis)
+            free = action.magnitude / inertia * self.free_factor
+            return float(dq.as_rotvec() @ axis) / free
+        free = action.magnitude / self.mass * self.free_factor
+        return float((np.asarray(pos1) - np.asarray(pos0)) @ axis) / free
+
+    def touched(self, excess_row: np.ndarray) -> set[int]:
+        return {int(i) for i in np.nonzero(excess_row > 0.0)[0]}
+
+
+@dataclass
+class _Node:
+    parent: int | None
+    pos: np.ndarray
+    rot: np.ndarray
+    depth: int
+    segment: Segment | None
+
+
+@dataclass
+class _Push:
+    pid: int
+    node: int
+    action: Action
+    pos: np.ndarray
+    rot: np.ndarray
+    segment: Segment
+    max_pen: float = 0.0
+    touched: set = field(default_factory=set)
+
+
+def _path_to(nodes: list[_Node], idx: int, tail: Segment | None = None) -> list[Segment]:
+    segs = [] if tail is None else [tail]
+    while idx is not None and nodes[idx].segment is not None:
+        segs.append(nodes[idx].segment)
+        idx = nodes[idx].parent
+    return segs[::-1]
+
+
+class PlannerBfs:
+    """Algorithm 1 with batched pushes (see the module docstring)."""
+
+    name = "bfs"
+
+    def run(self, problem: RemovalProblem, rng: np.random.Generator, budget: Budget,
+            max_depth: int | None = None) -> PathResult:
+        cfg = problem.config
+        if problem.separated(np.eye(4)):
+            return PathResult(PlanStatus.ALREADY_FREE, [], time_s=budget.elapsed())
+        actions = action_set(cfg, rotation=problem.rotation)
+        index = StateIndex(cfg.translation_threshold, cfg.rotation_threshold, rotation=problem.rotation)
+        nodes = [_Node(None, np.zeros(3), IDENTITY_QUAT.copy(), 0, None)]
+        index.add(nodes[0].pos, nodes[0].rot, owner=-1)
+        queue = deque([0])
+        active: list[_Push] = []
+        result = PathResult(PlanStatus.EXHAUSTED, [], directions_tried=[a.label for a in actions])
+        pen_of_node = {0: 0.0}
+        next_pid = 0
+        best = (0.0, 0)  # (distance from start, node index) of the best partial path
+        while True:
+            if budget.out_of_time():
+                result.status = PlanStatus.TIMEOUT
+                break
+            # fill free world slots with the pushes of whole frontier nodes, in FIFO order
+            while queue and len(active) + len(actions) <= problem.sim.capacity:
+                if budget.out_of_expansions(result.nodes_expanded):
+                    break
+                n = queue.popleft()
+                if max_depth is not None and nodes[n].depth >= max_depth:
+                    continue
+                result.nodes_expanded += 1
+                for a in actions:
+                    active.append(_Push(next_pid, n, a, nodes[n].pos, nodes[n].rot, Segment(a, [], [])))
+                    next_pid += 1
+            if not active:
+                break
+            problem.sim.load([problem.spec(p.pos, p.rot, p.action) for p in active])
+            step = problem.sim.step()
+            result.sim_steps += len(active)
+            still: list[_Push] = []
+            for k, push in enumerate(active):
+                pos, rot = step.pos[k], step.rot[k] / np.linalg.norm(step.rot[k])
+                moved = problem.progress(push.action, push.pos, push.rot, pos, rot)
+                push.pos, push.rot = pos, rot
+                push.segment.pos.append(pos)
+                push.segment.rot.append(rot)
+                push.max_pen = max(push.max_pen, float(step.part_pen[k].max()))
+                push.touched |= problem.touched(step.part_excess[k])
+                node = nodes[push.node]
+                if node.depth == 0:
+                    result.blocking.setdefault(push.action.label, [])
+                    result.blocking[push.action.label] = sorted(set(result.blocking[push.action.label]) | push.touched)
+                if problem.separated(problem.pose(pos, rot)):
+                    result.status = PlanStatus.SUCCESS
+                    result.segments = _path_to(nodes, push.node, push.segment)
+                    result.max_penetration = max(pen_of_node[push.node], push.max_pen)
+                    result.depth_reached = max(result.depth_reached, node.depth + 1)
+                    result.time_s = budget.elapsed()
+                    return result
+                revisit = index.similar(pos, rot, exclude_owner=push.pid)
+                stalled = moved < cfg.stall_ratio
+                capped = len(push.segment.pos) >= cfg.max_push_steps
+                index.add(pos, rot, owner=push.pid)
+                if not (revisit or stalled or capped):
+                    still.append(push)
+                    continue
+                novel = not revisit and not index.similar(pos, rot, exclude_owner=push.pid)
+                if novel:
+                    nodes.append(_Node(push.node, pos, rot, node.depth + 1, push.segment))
+                    idx = len(nodes) - 1
+                    pen_of_node[idx] = max(pen_of_node[push.node], push.max_pen)
+                    queue.append(idx)
+                    result.depth_reached = max(result.depth_reached, node.depth + 1)
+                    dist = float(np.linalg.norm(pos)) + problem.size * float(quat_distance(rot, IDENTITY_QUAT))
+                    if dist > best[0]:
+                        best = (dist, idx)
+            active = still
+            if not active and not queue:
+                break
+        result.segments = _path_to(nodes, best[1])
+        result.max_penetration = pen_of_node[best[1]]
+        result.time_s = budget.elapsed()
+        return result
+
+
+class PlannerBkRrt:
+    """BK-RRT (Zickler and Veloso 2009; paper App. C.1): sample a state in the bounds, extend the
+    nearest tree node by one planning step under a random action. Batches of ``max_worlds``
+    extensions are simulated together."""
+
+    name = "bk-rrt"
+
+    def run(self, problem: RemovalProblem, rng: np.random.Generator, budget: Budget,
+            max_depth: int | None = None) -> PathResult:
+        cfg = problem.config
+        if problem.separated(np.eye(4)):
+            return PathResult(PlanStatus.ALREADY_FREE, [], time_s=budget.elapsed())
+        # translation bounds of the official code: the rest's box grown by the moving part's size
+        verts_m = np.concatenate([problem.scene.bodies[i].vertices for i in problem.moving])
+        m_lo, m_hi = verts_m.min(axis=0), verts_m.max(axis=0)
+        r_lo, r_hi = problem.separated.rest_lo, problem.separated.rest_hi
+        size_m = m_hi - m_lo
+        lower = (r_lo - m_hi) - cfg.bounds_margin * size_m
+        upper = (r_hi - m_lo) + cfg.bounds_margin * size_m
+        pos = [np.zeros(3)]
+        rot = [IDENTITY_QUAT.copy()]
+        parent: list[int] = [-1]
+        segs: list[Segment | None] = [None]
+        pens = [0.0]
+        result = PathResult(PlanStatus.TIMEOUT, [], directions_tried=["random"])
+        batch = problem.sim.capacity
+        while not budget.out_of_time() and not budget.out_of_expansions(result.nodes_expanded):
+            P, Q = np.array(pos), np.array(rot)
+            specs, picks = [], []
+            for _ in range(batch):
+                target = lower + rng.random(3) * (upper - lower)
+                d = np.linalg.norm(P - target, axis=1)
+                if problem.rotation:
+                    qt = Rotation.random(random_state=rng).as_quat()
+                    d = d + problem.size * quat_distance(Q, qt)
+                i = int(np.argmin(d))
+                a = random_action(cfg, rng, rotation=problem.rotation)
+                specs.append(problem.spec(P[i], Q[i], a))
+                picks.append((i, a))
+            problem.sim.load(specs)
+            step = problem.sim.step()
+            result.sim_steps += len(specs)
+            result.nodes_expanded += len(specs)
+            for k, (i, a) in enumerate(picks):
+                p, q = step.pos[k], step.rot[k] / np.linalg.norm(step.rot[k])
+                pos.append(p)
+                rot.append(q)
+                parent.append(i)
+                segs.append(Segment(a, [p], [q]))
+                pens.append(max(pens[i], float(step.part_pen[k].max())))
+                if problem.separated(problem.pose(p, q)):
+                    path, j = [], len(pos) - 1
+                    while j > 0:
+                        path.append(segs[j])
+                        j = parent[j]
+                    result.status = PlanStatus.SUCCESS
+                    result.segments = path[::-1]
+                    result.max_penetration = pens[-1]
+                    result.depth_reached = len(path)
+                    result.time_s = budget.elapsed()
+                    return result
+        far = int(np.argmax(np.linalg.norm(np.array(pos), axis=1)))
+        path, j = [], far
+        while j > 0:
+            path.append(segs[j])
+            j = parent[j]
+        result.segments = path[::-1]
+        result.max_penetration = pens[far]
+        result.depth_reached = len(path)
+        result.time_s = budget.elapsed()
+        return result
+
+
+PLANNERS = {PlannerBfs.name: PlannerBfs, PlannerBkRrt.name: PlannerBkRrt}
