@@ -7,11 +7,13 @@ displacement and rotation from the assembled pose, in simulation units.
 BFS (Algorithm 1). Expanding a node starts one push per action. A push applies its action one
 planning step (0.1 s, velocities zeroed first) at a time, and ends when
   - the body is disassembled: success;
-  - it *revisits*: its state is similar (delta_t, delta_r) to a state searched by another push;
+  - it *revisits*: its state is similar (delta_t, delta_r) to an earlier state of its own path
+    from the root, other than the run of its latest states that are all similar to it (a back
+    and forth, or a cycle; as the official code, which compares with the branch's own path);
   - it *stalls*: a step moved it along its action by less than ``stall_ratio`` of free flight;
   - or it reaches ``max_push_steps``.
-A push that stalled or was cut at a state unlike any searched before is enqueued as a node one
-level deeper. Every step's state enters the similarity index, so later pushes stop where
+A push that stalled or was cut at a state unlike any searched before, by any branch, is
+enqueued as a node one level deeper. Every step's state enters the similarity index, so later pushes stop where
 earlier ones have been. Frontier nodes are expanded concurrently, up to ``max_worlds`` pushes
 in flight, so a GPU stays full; the processing order is fixed, so a seed gives one plan.
 """
@@ -33,6 +35,8 @@ from asmwarp.similarity import StateIndex, quat_distance
 from asmwarp.simulation import BatchSim, Scene, WorldSpec, pose_matrix
 
 IDENTITY_QUAT = np.array([0.0, 0.0, 0.0, 1.0])
+ROOT_OWNER = -1
+"""Owner id of the assembled state in the similarity index."""
 
 
 class PlanStatus(str, enum.Enum):
@@ -156,6 +160,10 @@ class _Node:
     rot: np.ndarray
     depth: int
     segment: Segment | None
+    owners: frozenset
+    """Ids of the pushes on the path from the root to this node (the root's states: -1)."""
+    entry: int
+    """This node's state in the similarity index."""
 
 
 @dataclass
@@ -168,6 +176,8 @@ class _Push:
     segment: Segment
     max_pen: float = 0.0
     touched: set = field(default_factory=set)
+    entries: list = field(default_factory=list)
+    """This push's states in the similarity index, oldest first."""
 
 
 def _path_to(nodes: list[_Node], idx: int, tail: Segment | None = None) -> list[Segment]:
@@ -176,6 +186,18 @@ def _path_to(nodes: list[_Node], idx: int, tail: Segment | None = None) -> list[
         segs.append(nodes[idx].segment)
         idx = nodes[idx].parent
     return segs[::-1]
+
+
+def _similar_run(index: StateIndex, push: _Push, node: _Node, pos, rot) -> set[int]:
+    """The push's latest states, back to its start node, that are all similar to (pos, rot)."""
+    run = set()
+    for idx in reversed(push.entries):
+        if not index.close(idx, pos, rot):
+            return run
+        run.add(idx)
+    if index.close(node.entry, pos, rot):
+        run.add(node.entry)
+    return run
 
 
 class PlannerBfs:
@@ -190,8 +212,8 @@ class PlannerBfs:
             return PathResult(PlanStatus.ALREADY_FREE, [], time_s=budget.elapsed())
         actions = action_set(cfg, rotation=problem.rotation)
         index = StateIndex(cfg.translation_threshold, cfg.rotation_threshold, rotation=problem.rotation)
-        nodes = [_Node(None, np.zeros(3), IDENTITY_QUAT.copy(), 0, None)]
-        index.add(nodes[0].pos, nodes[0].rot, owner=-1)
+        root_entry = index.add(np.zeros(3), IDENTITY_QUAT, owner=ROOT_OWNER)
+        nodes = [_Node(None, np.zeros(3), IDENTITY_QUAT.copy(), 0, None, frozenset({ROOT_OWNER}), root_entry)]
         queue = deque([0])
         active: list[_Push] = []
         result = PathResult(PlanStatus.EXHAUSTED, [], directions_tried=[a.label for a in actions])
@@ -238,16 +260,20 @@ class PlannerBfs:
                     result.depth_reached = max(result.depth_reached, node.depth + 1)
                     result.time_s = budget.elapsed()
                     return result
-                revisit = index.similar(pos, rot, exclude_owner=push.pid)
+                run = _similar_run(index, push, node, pos, rot)
+                path_owners = node.owners | {push.pid}
+                revisit = index.similar(pos, rot, keep=lambda i: index.owner(i) in path_owners and i not in run)
                 stalled = moved < cfg.stall_ratio
                 capped = len(push.segment.pos) >= cfg.max_push_steps
-                index.add(pos, rot, owner=push.pid)
+                entry = index.add(pos, rot, owner=push.pid)
+                push.entries.append(entry)
                 if not (revisit or stalled or capped):
                     still.append(push)
                     continue
-                novel = not revisit and not index.similar(pos, rot, exclude_owner=push.pid)
+                novel = not revisit and not index.similar(pos, rot, keep=lambda i: index.owner(i) != push.pid)
                 if novel:
-                    nodes.append(_Node(push.node, pos, rot, node.depth + 1, push.segment))
+                    nodes.append(_Node(push.node, pos, rot, node.depth + 1, push.segment,
+                                       frozenset(path_owners), entry))
                     idx = len(nodes) - 1
                     pen_of_node[idx] = max(pen_of_node[push.node], push.max_pen)
                     queue.append(idx)

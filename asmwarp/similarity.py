@@ -49,17 +49,21 @@ class StateIndex:
         self._cells[tuple(self._cell(pos))].append(idx)
         return idx
 
-    def similar(self, pos: np.ndarray, rot: np.ndarray, *, exclude_owner: int | None = None) -> bool:
-        """Whether a stored state (not owned by ``exclude_owner``) is similar to (pos, rot)."""
+    def owner(self, idx: int) -> int:
+        return self._owner[idx]
+
+    def close(self, idx: int, pos: np.ndarray, rot: np.ndarray) -> bool:
+        """Whether stored state ``idx`` is similar to (pos, rot)."""
+        if np.linalg.norm(self._pos[idx] - np.asarray(pos)) >= self.dt:
+            return False
+        return not (self.rotation and quat_distance(self._rot[idx], rot) >= self.dr)
+
+    def similar(self, pos: np.ndarray, rot: np.ndarray, keep=None) -> bool:
+        """Whether a stored state accepted by ``keep(idx)`` (all when None) is similar to (pos, rot)."""
         pos = np.asarray(pos, float)
         base = self._cell(pos)
         for off in NEIGHBOUR_OFFSETS:
             for idx in self._cells.get(tuple(base + off), ()):
-                if exclude_owner is not None and self._owner[idx] == exclude_owner:
-                    continue
-                if np.linalg.norm(self._pos[idx] - pos) >= self.dt:
-                    continue
-                if self.rotation and quat_distance(self._rot[idx], rot) >= self.dr:
-                    continue
-                return True
+                if (keep is None or keep(idx)) and self.close(idx, pos, rot):
+                    return True
         return False
