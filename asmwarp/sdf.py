@@ -72,20 +72,21 @@ def mesh_key(vertices: np.ndarray, faces: np.ndarray, config: SdfConfig) -> str:
 
 
 def part_sdf(vertices: np.ndarray, faces: np.ndarray, config: SdfConfig, *, device: str,
-             use_cache: bool = True) -> tuple[SdfGrid, bool]:
+             use_cache: bool = True, watertight: bool = True) -> tuple[SdfGrid, bool]:
     """The SDF grid of one mesh, from the cache when present.
 
     Args:
         vertices: (V, 3) [unit]. faces: (F, 3) int.
         config: grid parameters. device: Warp device for the build.
         use_cache: read and write the cache.
+        watertight: the mesh is closed; when False the winding number signs every node.
     Returns:
         (grid, cache_hit).
     """
     from asmwarp.kernels.sdf import build_sdf
 
     vertices = np.asarray(vertices, np.float64)
-    key = mesh_key(vertices, faces, config)
+    key = mesh_key(vertices, faces, config) + ("" if watertight else "-open")
     path = cache_dir() / f"{key}.npz"
     if use_cache and path.exists():
         try:
@@ -96,7 +97,8 @@ def part_sdf(vertices: np.ndarray, faces: np.ndarray, config: SdfConfig, *, devi
     lo, hi = vertices.min(axis=0), vertices.max(axis=0)
     origin, h, dims = grid_layout(lo, hi, config)
     values = build_sdf(vertices, faces, origin, h, dims, coarse_factor=config.coarse_factor,
-                       band_cells=config.band_cells, device=device)
+                       band_cells=config.band_cells, sign_trust_cells=config.sign_trust_cells,
+                       winding_sign=not watertight, device=device)
     grid = SdfGrid(values=values.astype(np.float32), origin=origin, h=h)
     if use_cache:
         import io

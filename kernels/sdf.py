@@ -1,8 +1,9 @@
 """Signed-distance grids: construction from a triangle mesh, and trilinear sampling.
 
 A grid is dense, x-major (node (i, j, k) at ``offset + (i * ny + j) * nz + k``), negative inside.
-The sign comes from the mesh's generalised winding number, which has no sign errors on a nut's
-symmetry axis where the normal and ray-vote methods fail (warp-notes), and tolerates small holes.
+The far-field sign comes from the mesh's generalised winding number, which has no sign errors on
+a nut's symmetry axis where the normal and ray-vote methods fail (warp-notes) and tolerates
+small holes; next to the surface the pseudo-normal is exact for watertight meshes.
 """
 
 from __future__ import annotations
@@ -16,6 +17,8 @@ WINDING_ACCURACY = wp.constant(2.0)
 """Dipole accuracy of the fast winding number (Warp's default)."""
 WINDING_THRESHOLD = wp.constant(0.5)
 """Winding number above which a point is inside (Warp's default)."""
+NORMAL_EPS = wp.constant(1.0e-3)
+"""Pseudo-normal tie tolerance, a fraction of the mean edge (Warp's default)."""
 INDEX_EPS = wp.constant(1.0e-4)
 """Points on a grid's upper face would round past the last cell; clamp by this [cells]."""
 
@@ -113,6 +116,8 @@ def sdf_refine_kernel(
     dims: wp.vec3i,
     band: float,
     coarse_diag: float,
+    sign_trust: float,
+    winding_sign: int,
     # Data out:
     sdf_out: wp.array(dtype=float),
 ):
@@ -127,14 +132,20 @@ def sdf_refine_kernel(
     if wp.abs(c) > band:
         sdf_out[tid] = c
         return
-    q = wp.mesh_query_point_sign_winding_number(
-        mesh, p, wp.abs(c) + coarse_diag, WINDING_ACCURACY, WINDING_THRESHOLD
-    )
-    if q.result:
-        closest = wp.mesh_eval_position(mesh, q.face, q.u, q.v)
-        sdf_out[tid] = q.sign * wp.length(p - closest)
-    else:
+    # the unsigned query is cheap; the winding number is paid only where the coarse sign is in doubt
+    q = wp.mesh_query_point_no_sign(mesh, p, wp.abs(c) + coarse_diag)
+    if not q.result:
         sdf_out[tid] = c
+        return
+    dist = wp.length(p - wp.mesh_eval_position(mesh, q.face, q.u, q.v))
+    sign = wp.sign(c)
+    if wp.abs(c) < sign_trust:
+        if winding_sign != 0:
+            sign = wp.mesh_query_point_sign_winding_number(mesh, p, dist + coarse_diag, WINDING_ACCURACY,
+                                                           WINDING_THRESHOLD).sign
+        else:
+            sign = wp.mesh_query_point_sign_normal(mesh, p, dist + coarse_diag, NORMAL_EPS).sign
+    sdf_out[tid] = sign * dist
 
 
 @wp.kernel
@@ -168,13 +179,20 @@ def build_sdf(
     *,
     coarse_factor: int,
     band_cells: float,
+    sign_trust_cells: float,
+    winding_sign: bool,
     device: str,
 ) -> np.ndarray:
     """Dense signed-distance grid of a triangle mesh, negative inside.
 
     A coarse grid (cells ``coarse_factor`` times larger) is computed exactly; each fine node then
     takes the interpolated coarse value, or an exact query where that value lies within
-    ``band_cells`` coarse cell diagonals of the surface.
+    ``band_cells`` coarse cell diagonals of the surface. The exact query's sign is the coarse
+    value's where that is further than ``sign_trust_cells`` diagonals from zero (the coarse
+    interpolant errs by less than that), else the angle-weighted pseudo-normal's, which is exact
+    next to a watertight surface and cheap; ``winding_sign`` uses the winding number there
+    instead (for open meshes). The coarse grid's sign is always the winding number's, so the
+    far field is right even on a nut's symmetry axis, where pseudo-normals fail.
 
     Args:
         vertices: (V, 3) float [unit]. faces: (F, 3) int.
@@ -211,6 +229,7 @@ def build_sdf(
         inputs=[
             mesh.id, coarse, wp.vec3i(*cdims), wp.vec3(*origin), wp.vec3(*(1.0 / hc)),
             wp.vec3(*origin), wp.vec3(*h), wp.vec3i(*dims), band_cells * coarse_diag, coarse_diag,
+            sign_trust_cells * coarse_diag, int(winding_sign),
         ],
         outputs=[fine],
         device=device,

@@ -1,0 +1,278 @@
+"""The ``asmwarp`` command line. Each subcommand mirrors a library function.
+
+Exit codes: 0 success, 1 a plan or check that did not succeed, 2 bad input (the message names
+the file and the reason, and nothing is written).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from asmwarp.assembly import InputError
+
+EXIT_OK = 0
+EXIT_FAILED = 1
+EXIT_BAD_INPUT = 2
+BUILTIN_PREFIX = "builtin:"
+
+EPILOG = """units: lengths are the input assembly's own units unless a flag says 'simulation units'
+(the assembly normalised into a 10-unit cube); times are seconds; forces in simulation units.
+examples:
+  asmwarp demo
+  asmwarp plan-path builtin:peg_in_hole --part peg --out plan.json && asmwarp check plan.json
+  asmwarp prepare raw_assembly/ prepared/
+"""
+
+
+def _load(spec: str, *, allow_open: bool):
+    """An assembly from a folder or 'builtin:NAME'."""
+    from asmwarp.assembly import load_assembly
+
+    if spec.startswith(BUILTIN_PREFIX):
+        from asmwarp.fixtures import BUILTIN, builtin
+
+        name = spec[len(BUILTIN_PREFIX):]
+        if name not in BUILTIN:
+            raise InputError(spec, f"no such built-in assembly (have: {', '.join(sorted(BUILTIN))})")
+        asm = builtin(name)
+        asm.meta["builtin"] = name
+        return asm
+    return load_assembly(spec, allow_open=allow_open)
+
+
+def _device(arg: str | None) -> str:
+    import warp as wp
+
+    if arg is None:
+        return "cuda" if wp.is_cuda_available() else "cpu"
+    try:
+        wp.get_device(arg)
+    except Exception as exc:  # warp raises RuntimeError/ValueError for unknown devices
+        raise InputError(f"--device {arg}", f"is not an available Warp device ({exc})") from exc
+    return arg
+
+
+def _plan_config(args):
+    from asmwarp.config import PlanConfig, SearchConfig
+
+    search = SearchConfig()
+    changes = {}
+    if getattr(args, "max_time", None) is not None:
+        changes["max_time"] = args.max_time
+    if getattr(args, "max_depth", None) is not None:
+        changes["max_depth"] = args.max_depth
+    if getattr(args, "max_worlds", None) is not None:
+        changes["max_worlds"] = args.max_worlds
+    if getattr(args, "strict", False):
+        changes["disassembled"] = "strict"
+    return PlanConfig(search=search.replace(**changes))
+
+
+def cmd_plan_path(args) -> int:
+    from asmwarp.disassembly import plan_part_removal, removal_plan
+    from asmwarp.io import atomic_write_json
+    from asmwarp.simulation import Scene
+
+    t0 = time.perf_counter()
+    asm = _load(args.assembly, allow_open=args.allow_open)
+    for pid in args.part:
+        if pid not in asm.part_ids:
+            raise InputError(args.assembly, f"has no part {pid!r} (parts: {', '.join(asm.part_ids)})")
+    device = _device(args.device)
+    config = _plan_config(args)
+    scene = Scene.build(asm, sim=config.sim, sdf=config.sdf, device=device)
+    result = plan_part_removal(asm, args.part, rotation=args.rotation, planner=args.planner, config=config,
+                               rng=np.random.default_rng(args.seed), device=device, scene=scene)
+    plan = removal_plan(asm, [result], planner=args.planner, config=config, seed=args.seed, device=device,
+                        time_s=time.perf_counter() - t0, scene=scene)
+    atomic_write_json(args.out, plan)
+    print(f"{plan['status']}: {'+'.join(result.parts)} in {result.depth} action(s) "
+          f"[{', '.join(a.get('label', '?') for a in result.actions)}], {result.nodes_expanded} nodes, "
+          f"{result.sim_steps} planning steps, max penetration {result.max_penetration:.3g}, "
+          f"{plan['time_s']:.2f} s (setup {scene.timings['build_s']:.2f} s) -> {args.out}")
+    if not result.success:
+        print(f"  blocking parts per action: {json.dumps(result.blocking)}")
+    return EXIT_OK if result.success else EXIT_FAILED
+
+
+def cmd_check(args) -> int:
+    from asmwarp.check import check_plan, load_plan_assembly
+    from asmwarp.io import read_plan
+
+    plan = read_plan(args.plan)
+    asm = load_plan_assembly(plan, args.assembly)
+    report = check_plan(plan, asm)
+    print(report.format())
+    return EXIT_OK if report.valid else EXIT_FAILED
+
+
+def cmd_prepare(args) -> int:
+    from asmwarp.config import PrepareConfig
+    from asmwarp.prepare import prepare
+
+    config = PrepareConfig(
+        check_watertight=not args.no_watertight, remove_duplicates=not args.no_duplicates,
+        check_overlap=not args.no_overlap, check_thin=not args.no_thin,
+        keep_connected=not args.no_connected, normalize=not args.no_normalize,
+        subdivide=not args.no_subdivide,
+    )
+    report = prepare(args.src, args.dst, config, allow_open=args.allow_open)
+    print(report.format())
+    return EXIT_OK
+
+
+def cmd_simulate(args) -> int:
+    from asmwarp.simulation import BatchSim, Scene, WorldSpec
+
+    asm = _load(args.assembly, allow_open=args.allow_open)
+    if args.part not in asm.part_ids:
+        raise InputError(args.assembly, f"has no part {args.part!r} (parts: {', '.join(asm.part_ids)})")
+    device = _device(args.device)
+    scene = Scene.build(asm, device=device)
+    _print_scene(scene)
+    moving = (asm.index(args.part),)
+    rotation = any(abs(t) > 0 for t in args.torque)
+    sim = BatchSim(scene, 1, rotation=rotation)
+    sim.load([WorldSpec(moving=moving, force=tuple(args.force), torque=tuple(args.torque))])
+    t = time.perf_counter()
+    for k in range(args.steps):
+        r = sim.step()
+        print(f"step {k + 1}: displacement {np.round(r.pos[0] / scene.scale, 6).tolist()} (input units), "
+              f"quat xyzw {np.round(r.rot[0], 5).tolist()}, contacts {int(r.contact_count[0])}, "
+              f"max penetration {r.part_pen[0].max() / scene.scale:.3g}")
+    print(f"{args.steps} planning step(s) in {time.perf_counter() - t:.3f} s on {device}")
+    return EXIT_OK
+
+
+def _print_scene(scene) -> None:
+    t = scene.timings
+    print(f"assembly {scene.assembly.name!r}: {scene.nparts} parts, scale {scene.scale:.4g} sim units per "
+          f"input unit, setup {t['build_s']:.2f} s (SDF {t['sdf_s']:.2f} s, {t['sdf_cache_hits']} cached)")
+    for i, b in enumerate(scene.bodies):
+        pen = max((scene.initial_penetration[i, j] for j in range(scene.nparts) if j != i), default=0.0)
+        print(f"  {b.id:>12}: {len(b.points):6d} contact points, SDF {'x'.join(map(str, b.sdf.dims))}, "
+              f"initial penetration {pen / scene.scale:.3g}")
+
+
+def cmd_demo(args) -> int:
+    """Load a built-in assembly, build SDFs, push the part each way once, plan, check."""
+    from asmwarp.actions import action_set
+    from asmwarp.check import check_plan
+    from asmwarp.config import PlanConfig
+    from asmwarp.disassembly import plan_part_removal, removal_plan
+    from asmwarp.io import atomic_write_json
+    from asmwarp.search import RemovalProblem
+    from asmwarp.simulation import Scene
+
+    t0 = time.perf_counter()
+    asm = _load(BUILTIN_PREFIX + args.example, allow_open=False)
+    part = asm.meta["removal"]["part"]
+    device = _device(args.device)
+    config = PlanConfig()
+    scene = Scene.build(asm, sim=config.sim, sdf=config.sdf, device=device)
+    _print_scene(scene)
+    problem = RemovalProblem(scene, (asm.index(part),), (), config.search, rotation=False, capacity=6)
+    actions = action_set(config.search, rotation=False)
+    problem.sim.load([problem.spec(np.zeros(3), np.array([0, 0, 0, 1.0]), a) for a in actions])
+    step = problem.sim.step()
+    print(f"one planning step ({config.sim.planning_dt:g} s) of '{part}' under each force, in one batch:")
+    for k, a in enumerate(actions):
+        print(f"  {a.label:>3}: moved {np.linalg.norm(step.pos[k]) / scene.scale:.4f} (input units), "
+              f"{int(step.contact_count[k])} contacts, max penetration {step.part_pen[k].max() / scene.scale:.2g}")
+    result = plan_part_removal(asm, part, config=config, rng=np.random.default_rng(args.seed), device=device,
+                               scene=scene)
+    plan = removal_plan(asm, [result], planner="bfs", config=config, seed=args.seed, device=device,
+                        time_s=time.perf_counter() - t0, scene=scene)
+    out = Path(args.out)
+    atomic_write_json(out, plan)
+    print(f"plan: {plan['status']}, {result.depth} action(s) "
+          f"[{', '.join(a['label'] for a in result.actions)}], {len(result.frames)} frames -> {out}")
+    report = check_plan(plan, asm)
+    print(report.format())
+    return EXIT_OK if (result.success and report.valid) else EXIT_FAILED
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="asmwarp", description="Physics-based assembly planning by "
+                                     "disassembly (Assemble Them All) on NVIDIA Warp.", epilog=EPILOG,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--verbose", action="store_true", help="show Warp's messages")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def common(p, *, device=True):
+        p.add_argument("--allow-open", action="store_true", help="accept meshes that are not watertight")
+        if device:
+            p.add_argument("--device", default=None, help="cpu, cuda or cuda:N (default: cuda when present, else cpu)")
+
+    p = sub.add_parser("demo", help="run the main job on a built-in example and check the plan")
+    p.add_argument("--example", default="peg_in_hole", help="built-in assembly (default peg_in_hole)")
+    p.add_argument("--out", default="demo_plan.json", help="plan file to write")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default=None, help="cpu, cuda or cuda:N")
+    p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("plan-path", help="plan the removal of one part (paper Alg. 1)", epilog=EPILOG,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("assembly", help="assembly folder, or builtin:NAME")
+    p.add_argument("--part", required=True, action="append", help="moving part id (repeat for a group)")
+    p.add_argument("--rotation", action="store_true", help="12 actions (forces and torques) instead of 6 forces")
+    p.add_argument("--planner", default="bfs", choices=["bfs", "bk-rrt"])
+    p.add_argument("--max-time", type=float, default=None, help="search budget [s] (default 120)")
+    p.add_argument("--max-depth", type=int, default=None, help="maximum pushes along a path (default unlimited)")
+    p.add_argument("--max-worlds", type=int, default=None, help="worlds per batch (default 96)")
+    p.add_argument("--strict", action="store_true", help="stricter 'disassembled' test (bounding boxes apart)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, help="plan file (JSON, schema asmwarp.plan/1)")
+    common(p)
+    p.set_defaults(func=cmd_plan_path)
+
+    p = sub.add_parser("check", help="re-check a plan with exact mesh distances (independent of the simulator)")
+    p.add_argument("plan")
+    p.add_argument("--assembly", default=None, help="assembly folder (default: the one the plan names)")
+    p.set_defaults(func=cmd_check)
+
+    p = sub.add_parser("prepare", help="the paper's dataset pre-processing (App. B.1) into the dataset layout")
+    p.add_argument("src")
+    p.add_argument("dst")
+    for flag, what in [("watertight", "watertight check"), ("duplicates", "duplicate removal"),
+                       ("overlap", "overlap > 10%% check"), ("thin", "thin-part check"),
+                       ("connected", "largest connected subset"), ("normalize", "normalisation into a 10-unit box"),
+                       ("subdivide", "subdivision to edges <= 0.5 (simulation units)")]:
+        p.add_argument(f"--no-{flag}", action="store_true", help=f"skip the {what}")
+    common(p, device=False)
+    p.set_defaults(func=cmd_prepare)
+
+    p = sub.add_parser("simulate", help="push one part with a constant force/torque and print its motion")
+    p.add_argument("assembly")
+    p.add_argument("--part", required=True)
+    p.add_argument("--force", type=float, nargs=3, default=[0.0, 0.0, 100.0], metavar=("FX", "FY", "FZ"),
+                   help="force [simulation units] (default 0 0 100)")
+    p.add_argument("--torque", type=float, nargs=3, default=[0.0, 0.0, 0.0], metavar=("TX", "TY", "TZ"),
+                   help="torque about the centre of mass [simulation units]")
+    p.add_argument("--steps", type=int, default=5, help="planning steps of 0.1 s")
+    common(p)
+    p.set_defaults(func=cmd_simulate)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    import warp as wp
+
+    wp.config.log_level = wp.LOG_INFO if args.verbose else wp.LOG_ERROR
+    try:
+        return args.func(args)
+    except InputError as exc:
+        print(f"asmwarp: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":
+    sys.exit(main())
