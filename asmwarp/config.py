@@ -25,10 +25,11 @@ class SdfConfig:
     """Padding of the grid beyond the part's bounding box [unit]; contacts are culled outside it."""
     coarse_factor: int = 4
     """The coarse pre-pass uses cells this many times larger [-] (warp-notes: 1/4 resolution)."""
-    band_cells: float = 0.5
+    band_cells: float = 0.8
     """Fine nodes whose coarse value is within this many coarse cell diagonals of the surface
-    get an exact query [-]; the others keep the interpolated coarse value (with the default
-    cells: exact within about 0.17 unit, far beyond the deepest contact)."""
+    get an exact query [-]; the others keep the interpolated coarse value. The coarse value errs
+    by at most half a diagonal, so every node within (band_cells - 0.5) diagonals of the surface
+    is exact: about 0.1 unit with the default cells, far beyond the deepest contact."""
     sign_trust_cells: float = 1.0
     """Where the coarse value is further than this many coarse cell diagonals from zero its
     sign is kept, and the costly winding-number sign is skipped [-]."""

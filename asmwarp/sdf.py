@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -91,8 +92,10 @@ def part_sdf(vertices: np.ndarray, faces: np.ndarray, config: SdfConfig, *, devi
     if use_cache and path.exists():
         try:
             with np.load(path) as z:
-                return SdfGrid(values=z["values"], origin=z["origin"], h=z["h"]), True
-        except (OSError, ValueError, KeyError):
+                grid = SdfGrid(values=z["values"], origin=z["origin"], h=z["h"])
+            if grid.values.ndim == 3 and grid.origin.shape == (3,) and grid.h.shape == (3,):
+                return grid, True
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
             pass  # a damaged entry is rebuilt and replaced below
     lo, hi = vertices.min(axis=0), vertices.max(axis=0)
     origin, h, dims = grid_layout(lo, hi, config)
