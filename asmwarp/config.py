@@ -58,8 +58,12 @@ class SimConfig:
     10-unit part of density 1 would creep 0.005 unit per step)."""
     collision_margin: float = 0.01
     """Penetration allowed beyond each pair's initial penetration [unit]; paper Table 6 and
-    App. B.1: the adaptive threshold is max(initial penetration, 0) + this. As in the official
-    code (col_th), contact force acts only on penetration beyond the threshold."""
+    App. B.1: the adaptive threshold is max(initial penetration, 0) + this."""
+    dead_zone_fraction: float = 0.5
+    """Contact force acts on penetration beyond max(initial penetration, 0) + this fraction of
+    ``collision_margin`` [-], so CAD overlap at rest launches nothing (the official code's col_th
+    offsets the SDF the same way) and the rest of the margin absorbs the overshoot of an impact
+    (about velocity x dt) without crossing the threshold."""
     box_size: float = 10.0
     """Edge of the cube an assembly is normalised into [unit]; paper App. B.1."""
     max_edge: float = 0.5

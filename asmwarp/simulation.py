@@ -162,8 +162,8 @@ class Scene:
         pair_penetration(model, pen)
         one_sided = pen.numpy().astype(np.float64)
         initial = np.maximum(one_sided, one_sided.T)
-        # contact acts beyond the adaptive threshold, as the official code's col_th
-        model.pair_deadzone.assign((np.maximum(initial, 0.0) + sim.collision_margin).astype(np.float32))
+        dead_zone = np.maximum(initial, 0.0) + sim.dead_zone_fraction * sim.collision_margin
+        model.pair_deadzone.assign(dead_zone.astype(np.float32))
         timings = {"build_s": time.perf_counter() - t0, "sdf_s": t_sdf, "sdf_cache_hits": hits}
         return cls(assembly, sim, sdf, device, center, scale, bodies, model, initial, timings)
 

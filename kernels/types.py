@@ -52,9 +52,9 @@ class Model:
     point_start: wp.array
     """(nparts + 1,) int: part p owns points point_start[p] .. point_start[p + 1] - 1."""
     pair_deadzone: wp.array
-    """(nparts, nparts) float: each pair's adaptive collision threshold [unit], symmetric:
-    max(initial penetration, 0) + margin. Contact force acts only on penetration beyond it,
-    so CAD overlap at rest launches nothing (the official code's col_th)."""
+    """(nparts, nparts) float: penetration [unit] beyond which contact force acts, symmetric:
+    the initial penetration plus part of the collision margin, so CAD overlap at rest launches
+    nothing (the official code's col_th)."""
 
 
 @dataclass

@@ -1,0 +1,210 @@
+"""The contact simulator against closed-form motion and the outcomes the paper relies on.
+
+Scenes are built once per module (SDFs cached in the session's temporary cache) and every test
+reuses the two kernel modules, so nothing here compiles a new kernel.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from asmwarp import fixtures
+from asmwarp.assembly import assembly_from_meshes
+from asmwarp.config import SimConfig
+from asmwarp.simulation import BatchSim, Scene, WorldSpec
+
+FORCE = 100.0
+AXES = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0), "+z": (0, 0, 1), "-z": (0, 0, -1)}
+
+
+def push(scene: Scene, part: str, force, *, steps: int, rotation=False, torque=(0.0, 0.0, 0.0)):
+    """Positions and summaries of one world pushed for ``steps`` planning steps."""
+    sim = BatchSim(scene, 1, rotation=rotation)
+    sim.load([WorldSpec(moving=(scene.part_ids.index(part),), force=tuple(force), torque=tuple(torque))])
+    out = []
+    for _ in range(steps):
+        r = sim.step()
+        # the next step starts where this one ended, from rest
+        sim.data.pos.assign(r.pos.astype(np.float32))
+        out.append(r)
+    return out
+
+
+def free_flight(n: int, accel: float, dt: float) -> float:
+    """Backward Euler from rest under constant acceleration: x_n = a dt^2 n (n + 1) / 2."""
+    return accel * dt * dt * n * (n + 1) / 2.0
+
+
+@pytest.fixture(scope="module")
+def peg(device):
+    return Scene.build(fixtures.peg_in_hole(), device=device)
+
+
+@pytest.fixture(scope="module")
+def washer(device):
+    return Scene.build(fixtures.washer_on_shaft(), device=device)
+
+
+@pytest.fixture(scope="module")
+def apart(device):
+    """Two boxes far apart: the moving one is in free flight."""
+    a = trimesh.creation.box((2.0, 2.0, 2.0))
+    b = trimesh.creation.box((1.0, 3.0, 2.0))
+    b.apply_translation((6.0, 0.0, 0.0))
+    return Scene.build(assembly_from_meshes("apart", {"a": a, "b": b}), device=device)
+
+
+def test_free_flight_translation_matches_closed_form(apart):
+    sim = apart.sim
+    sub = sim.substeps
+    r = push(apart, "a", (0.0, 0.0, FORCE), steps=1)[0]
+    expected = free_flight(sub, FORCE / sim.body_mass, sim.dt)
+    np.testing.assert_allclose(r.pos[0], [0.0, 0.0, expected], rtol=1e-5, atol=1e-6)
+    assert r.contact_count[0] == 0
+    # continuing without zeroing the velocity: x(2n) from rest
+    bs = BatchSim(apart, 1, rotation=False)
+    bs.load([WorldSpec(moving=(0,), force=(FORCE, 0.0, 0.0))])
+    bs.step()
+    r2 = bs.step(zero_velocity=False)
+    np.testing.assert_allclose(r2.pos[0, 0], free_flight(2 * sub, FORCE / sim.body_mass, sim.dt), rtol=1e-5)
+    # and the continuous solution within the O(dt) of backward Euler
+    t = 2 * sub * sim.dt
+    np.testing.assert_allclose(r2.pos[0, 0], 0.5 * FORCE / sim.body_mass * t * t, rtol=2.0 / (2 * sub))
+
+
+def test_free_flight_rotation_matches_closed_form(apart):
+    """A torque about a principal axis of a box: theta_n = (tau / I) dt^2 n (n + 1) / 2."""
+    bs = BatchSim(apart, 1, rotation=True)
+    mass, com, inertia = bs.body((0,))
+    torque = 300.0
+    bs.load([WorldSpec(moving=(0,), torque=(0.0, 0.0, torque))])
+    r = bs.step()
+    theta = free_flight(apart.sim.substeps, torque / inertia[2, 2], apart.sim.dt)
+    expected = np.array([0.0, 0.0, np.sin(theta / 2), np.cos(theta / 2)])
+    np.testing.assert_allclose(r.rot[0], expected, atol=1e-5)
+    np.testing.assert_allclose(r.pos[0], 0.0, atol=1e-6)
+
+
+def test_washer_on_tilted_shaft_slides_off_under_a_vertical_force(washer):
+    """Paper Fig. 2: a frictionless washer follows the shaft for any force with a positive
+    projection on its axis."""
+    from asmwarp.separation import SeparationTest
+
+    asm = washer.assembly
+    axis = np.asarray(asm.meta["removal"]["direction"])
+    tilt = np.degrees(np.arccos(axis[2]))
+    assert tilt == pytest.approx(30.0, abs=1e-6)
+    results = push(washer, "washer", np.array(AXES["+z"]) * FORCE, steps=40)
+    iw = washer.part_ids.index("washer")
+    ib = washer.part_ids.index("base")
+    sep = SeparationTest(washer.bodies[iw].vertices, washer.bodies[ib].vertices, mode="hull", clearance=0.0)
+    out = next(k for k, r in enumerate(results) if sep(_pose(r.pos[0])))
+    travel = washer.assembly.meta["removal"]["travel"] * washer.scale
+    clearance = washer.assembly.meta["params"]["clearance"] * washer.scale
+    for r in results[:out]:
+        along = r.pos[0] @ axis
+        off_axis = np.linalg.norm(r.pos[0] - along * axis)
+        # on the shaft it can only slide along the axis, within the clearance and dead zone
+        assert off_axis <= clearance + washer.threshold(iw, ib) + 1e-3
+    assert results[out].pos[0] @ axis >= 0.5 * travel  # it rode the shaft a long way up
+    # penetration stays within the pair's adaptive threshold
+    assert max(r.part_pen[0].max() for r in results) <= washer.threshold(iw, ib)
+    assert all(np.isfinite(r.pos).all() for r in results)
+
+
+@pytest.mark.parametrize("direction", ["+x", "-x", "+y", "-y", "-z"])
+def test_peg_pushed_against_the_hole_stays_in(peg, direction):
+    ip, ib = peg.part_ids.index("peg"), peg.part_ids.index("block")
+    results = push(peg, "peg", np.array(AXES[direction]) * FORCE, steps=5)
+    clearance = peg.assembly.meta["params"]["clearance"] * peg.scale
+    moved = results[-1].pos[0]
+    # it can travel the clearance plus the threshold's dead zone, no further
+    assert np.linalg.norm(moved) <= clearance + peg.threshold(ip, ib) + 1e-3
+    for r in results:
+        assert np.isfinite(r.pos).all()
+        assert r.part_pen[0, ib] <= peg.threshold(ip, ib)
+        assert r.part_excess[0, ib] > 0.0  # the block pushed back: it is the blocking part
+    assert results[-1].contact_count[0] > 0
+
+
+def test_peg_pushed_along_its_axis_comes_out(peg):
+    from asmwarp.separation import SeparationTest
+
+    ip, ib = peg.part_ids.index("peg"), peg.part_ids.index("block")
+    sep = SeparationTest(peg.bodies[ip].vertices, peg.bodies[ib].vertices, mode="hull", clearance=0.0)
+    results = push(peg, "peg", np.array(AXES["+z"]) * FORCE, steps=15)
+    depth = peg.assembly.meta["removal"]["travel"] * peg.scale
+    out = next(k for k, r in enumerate(results) if sep(_pose(r.pos[0])))
+    clearance = peg.assembly.meta["params"]["clearance"] * peg.scale
+    assert results[out].pos[0, 2] >= depth - clearance  # not out before the bottom clears the top
+    assert np.abs(results[out].pos[0, :2]).max() < 1e-3  # straight up
+    assert max(r.part_pen[0].max() for r in results) <= peg.threshold(ip, ib)
+
+
+def _pose(pos):
+    m = np.eye(4)
+    m[:3, 3] = pos
+    return m
+
+
+def test_batch_equals_separate_runs_and_is_deterministic(peg, device):
+    """W worlds in one launch give the trajectories of W single-world runs, bit for bit on the CPU."""
+    ip = peg.part_ids.index("peg")
+    specs = [WorldSpec(moving=(ip,), force=tuple(np.array(a) * FORCE)) for a in AXES.values()]
+    batch = BatchSim(peg, len(specs), rotation=True)
+    batch.load(specs)
+    together = [batch.step() for _ in range(2)]
+    for k, spec in enumerate(specs):
+        one = BatchSim(peg, 1, rotation=True)
+        one.load([spec])
+        alone = [one.step() for _ in range(2)]
+        for a, b in zip(together, alone):
+            if device == "cpu":
+                np.testing.assert_array_equal(a.pos[k], b.pos[0])
+                np.testing.assert_array_equal(a.rot[k], b.rot[0])
+            else:  # GPU reductions may sum in another order
+                np.testing.assert_allclose(a.pos[k], b.pos[0], atol=1e-5)
+    again = BatchSim(peg, len(specs), rotation=True)
+    again.load(specs)
+    repeat = [again.step() for _ in range(2)]
+    if device == "cpu":
+        np.testing.assert_array_equal(repeat[-1].pos, together[-1].pos)
+
+
+def test_initial_overlap_up_to_the_threshold_launches_nothing(device):
+    """CAD parts that interpenetrate at rest (here by 0.03) stay put with no action, and a push
+    into the overlap meets the penalty beyond the adaptive threshold only."""
+    a = trimesh.creation.box((2.0, 2.0, 2.0))
+    b = trimesh.creation.box((2.0, 2.0, 2.0))
+    b.apply_translation((2.0 - 0.03, 0.0, 0.0))
+    scene = Scene.build(assembly_from_meshes("overlap", {"a": a, "b": b}), device=device)
+    overlap = 0.03 * scene.scale
+    assert scene.initial_penetration[0, 1] == pytest.approx(overlap, abs=2e-3)
+    rest = push(scene, "a", (0.0, 0.0, 0.0), steps=3)
+    np.testing.assert_allclose(rest[-1].pos[0], 0.0, atol=1e-6)
+    pressed = push(scene, "a", (FORCE, 0.0, 0.0), steps=5)
+    assert all(np.isfinite(r.pos).all() for r in pressed)
+    # it may close the dead zone, then the penalty holds it within the threshold
+    assert pressed[-1].pos[0, 0] <= SimConfig().collision_margin
+    assert max(r.part_pen[0].max() for r in pressed) <= scene.threshold(0, 1)
+
+
+def test_stiff_contact_is_stable_where_explicit_euler_is_not(peg):
+    """Thousands of contacts at k_n = 1e6 and dt = 1e-3: dt * sqrt(N k_n / m) >> 2, far past the
+    explicit limit, and the implicit step stays bounded while the peg is driven hard into the floor."""
+    force = 50 * FORCE
+    results = push(peg, "peg", (0.0, 0.0, -force), steps=5)
+    n = results[-1].contact_count[0]
+    assert peg.sim.dt * np.sqrt(n * peg.sim.contact_stiffness / peg.sim.body_mass) > 2.0
+    ib, ip = peg.part_ids.index("block"), peg.part_ids.index("peg")
+    gap = peg.assembly.meta["params"]["clearance"] * peg.scale + peg.threshold(ip, ib)
+    impact_speed = np.sqrt(2.0 * force / peg.sim.body_mass * gap)
+    for r in results:
+        assert np.isfinite(r.pos).all() and np.isfinite(r.rot).all()
+        # the first impact overshoots by at most one step of travel, no blow-up
+        assert r.part_excess[0, ib] <= impact_speed * peg.sim.dt
+    # pushes that start in contact (from rest) meet no impact: one point alone would hold
+    # the force with a depth of F / k_n
+    assert results[-1].part_excess[0, ib] <= force / peg.sim.contact_stiffness
