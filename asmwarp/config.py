@@ -104,6 +104,9 @@ class SearchConfig:
     """A push stops when one planning step moves the part along its action by less than this
     fraction of the free-flight motion [-]. The paper's "similar to a past state" test cannot
     tell a blocked part from a heavy or slowly turning one; this one can."""
+    stall_patience: int = 2
+    """Consecutive slow steps that end a push which has already moved [-] (a rattling screw jams
+    for a step now and then); a push that does not move in its first step ends at once."""
     max_time: float = 120.0
     """Wall-clock budget of one path search [s]; paper §6.3 (120 s per path)."""
     max_depth: int | None = None
@@ -112,8 +115,10 @@ class SearchConfig:
     """Planning steps one push may take before it is cut [-] (40 s of simulated time)."""
     max_expansions: int | None = None
     """Budget on expanded search nodes [-]; None means unlimited."""
-    max_worlds: int = 96
-    """Cap on worlds integrated in one batch (frontier nodes x actions) [-]."""
+    max_worlds: int | None = None
+    """Cap on worlds integrated in one batch (frontier nodes x actions) [-]. None: one node's
+    actions on the CPU, where a launch runs on one thread and a wider batch only reorders the
+    same work (and starves a long push), and ``simulation.GPU_WORLDS`` on a GPU."""
     disassembled: str = DisassembledTest.HULL
     """Which test decides that a part is out; see ``DisassembledTest``."""
     strict_clearance: float = 0.05

@@ -7,13 +7,16 @@ displacement and rotation from the assembled pose, in simulation units.
 BFS (Algorithm 1). Expanding a node starts one push per action. A push applies its action one
 planning step (0.1 s, velocities zeroed first) at a time, and ends when
   - the body is disassembled: success;
-  - it *revisits*: its state is similar (delta_t, delta_r) to an earlier state of its own path
-    from the root, other than the run of its latest states that are all similar to it (a back
-    and forth, or a cycle; as the official code, which compares with the branch's own path);
-  - it *stalls*: a step moved it along its action by less than ``stall_ratio`` of free flight;
+  - it *cycles*: its state is similar (delta_t, delta_r) to one of its own earlier states from
+    which it has since travelled more than twice the threshold along its action (a ring spun
+    once around its shaft); rattling in place within the threshold is not a cycle;
+  - it *stalls*: a step moved it along its action by less than ``stall_ratio`` of free flight
+    (its first step, or ``stall_patience`` steps in a row later);
   - or it reaches ``max_push_steps``.
-A push that stalled or was cut at a state unlike any searched before, by any branch, is
-enqueued as a node one level deeper. Every step's state enters the similarity index, so later pushes stop where
+A push that stalled or was cut at a state unlike any searched before, by any branch (the
+paper's similarity test), is enqueued as a node one level deeper. The similarity test is not
+applied to a push while it moves: with the paper's delta_r = 0.5 rad, a screw turning 0.1 rad
+per step would look like the force pushes beside it and be cut before it can unscrew. Every step's state enters the similarity index, so later pushes stop where
 earlier ones have been. Frontier nodes are expanded concurrently, up to ``max_worlds`` pushes
 in flight, so a GPU stays full; the processing order is fixed, so a seed gives one plan.
 """
@@ -32,7 +35,7 @@ from asmwarp.actions import Action, action_set, random_action, wrench
 from asmwarp.config import SearchConfig
 from asmwarp.separation import SeparationTest
 from asmwarp.similarity import StateIndex, quat_distance
-from asmwarp.simulation import BatchSim, Scene, WorldSpec, pose_matrix
+from asmwarp.simulation import BatchSim, Scene, WorldSpec, default_worlds, pose_matrix
 
 IDENTITY_QUAT = np.array([0.0, 0.0, 0.0, 1.0])
 ROOT_OWNER = -1
@@ -119,7 +122,9 @@ class RemovalProblem:
         self.fixed = tuple(i for i in range(scene.nparts) if i not in self.moving and i not in self.absent)
         if not self.fixed:
             raise ValueError("nothing is left to remove the part from")
-        self.sim = BatchSim(scene, capacity or config.max_worlds, rotation=rotation)
+        nactions = len(action_set(config, rotation=rotation))
+        self.sim = BatchSim(scene, capacity or config.max_worlds or default_worlds(scene.device, nactions),
+                            rotation=rotation)
         self.mass, self.com, self.inertia = self.sim.body(self.moving)
         verts_m = np.concatenate([scene.bodies[i].vertices for i in self.moving])
         verts_r = np.concatenate([scene.bodies[i].vertices for i in self.fixed])
@@ -137,17 +142,23 @@ class RemovalProblem:
         return WorldSpec(moving=self.moving, absent=self.absent, pos=tuple(pos), rot=tuple(rot),
                          force=force, torque=torque)
 
+    def free_motion(self, action: Action, rot) -> float:
+        """How far one planning step from rest carries the body in free flight along the action:
+        a distance [unit] for a force, an angle [rad] for a torque."""
+        axis = np.asarray(action.axis)
+        if action.kind == "torque":
+            r = Rotation.from_quat(rot).as_matrix()
+            inertia = float(axis @ (r @ self.inertia @ r.T) @ axis)
+            return action.magnitude / inertia * self.free_factor
+        return action.magnitude / self.mass * self.free_factor
+
     def progress(self, action: Action, pos0, rot0, pos1, rot1) -> float:
         """Motion of one planning step along the action, as a fraction of free flight [-]."""
         axis = np.asarray(action.axis)
         if action.kind == "torque":
             dq = Rotation.from_quat(rot1) * Rotation.from_quat(rot0).inv()
-            r = Rotation.from_quat(rot0).as_matrix()
-            inertia = float(axis @ (r @ self.inertia @ r.T) @ axis)
-            free = action.magnitude / inertia * self.free_factor
-            return float(dq.as_rotvec() @ axis) / free
-        free = action.magnitude / self.mass * self.free_factor
-        return float((np.asarray(pos1) - np.asarray(pos0)) @ axis) / free
+            return float(dq.as_rotvec() @ axis) / self.free_motion(action, rot0)
+        return float((np.asarray(pos1) - np.asarray(pos0)) @ axis) / self.free_motion(action, rot0)
 
     def touched(self, excess_row: np.ndarray) -> set[int]:
         return {int(i) for i in np.nonzero(excess_row > 0.0)[0]}
@@ -160,10 +171,6 @@ class _Node:
     rot: np.ndarray
     depth: int
     segment: Segment | None
-    owners: frozenset
-    """Ids of the pushes on the path from the root to this node (the root's states: -1)."""
-    entry: int
-    """This node's state in the similarity index."""
 
 
 @dataclass
@@ -176,8 +183,12 @@ class _Push:
     segment: Segment
     max_pen: float = 0.0
     touched: set = field(default_factory=set)
-    entries: list = field(default_factory=list)
-    """This push's states in the similarity index, oldest first."""
+    slow: int = 0
+    """Consecutive steps with too little progress."""
+    travel: float = 0.0
+    """Distance [unit] or angle [rad] travelled along the action so far."""
+    travel_at: dict = field(default_factory=dict)
+    """Index entry -> ``travel`` when this push stored it."""
 
 
 def _path_to(nodes: list[_Node], idx: int, tail: Segment | None = None) -> list[Segment]:
@@ -186,18 +197,6 @@ def _path_to(nodes: list[_Node], idx: int, tail: Segment | None = None) -> list[
         segs.append(nodes[idx].segment)
         idx = nodes[idx].parent
     return segs[::-1]
-
-
-def _similar_run(index: StateIndex, push: _Push, node: _Node, pos, rot) -> set[int]:
-    """The push's latest states, back to its start node, that are all similar to (pos, rot)."""
-    run = set()
-    for idx in reversed(push.entries):
-        if not index.close(idx, pos, rot):
-            return run
-        run.add(idx)
-    if index.close(node.entry, pos, rot):
-        run.add(node.entry)
-    return run
 
 
 class PlannerBfs:
@@ -212,8 +211,8 @@ class PlannerBfs:
             return PathResult(PlanStatus.ALREADY_FREE, [], time_s=budget.elapsed())
         actions = action_set(cfg, rotation=problem.rotation)
         index = StateIndex(cfg.translation_threshold, cfg.rotation_threshold, rotation=problem.rotation)
-        root_entry = index.add(np.zeros(3), IDENTITY_QUAT, owner=ROOT_OWNER)
-        nodes = [_Node(None, np.zeros(3), IDENTITY_QUAT.copy(), 0, None, frozenset({ROOT_OWNER}), root_entry)]
+        index.add(np.zeros(3), IDENTITY_QUAT, owner=ROOT_OWNER)
+        nodes = [_Node(None, np.zeros(3), IDENTITY_QUAT.copy(), 0, None)]
         queue = deque([0])
         active: list[_Push] = []
         result = PathResult(PlanStatus.EXHAUSTED, [], directions_tried=[a.label for a in actions])
@@ -260,20 +259,22 @@ class PlannerBfs:
                     result.depth_reached = max(result.depth_reached, node.depth + 1)
                     result.time_s = budget.elapsed()
                     return result
-                run = _similar_run(index, push, node, pos, rot)
-                path_owners = node.owners | {push.pid}
-                revisit = index.similar(pos, rot, keep=lambda i: index.owner(i) in path_owners and i not in run)
-                stalled = moved < cfg.stall_ratio
+                push.travel += moved * problem.free_motion(push.action, push.rot)
+                lag = 2.0 * (cfg.translation_threshold if push.action.kind == "force" else 2.0 * cfg.rotation_threshold)
+                cycled = index.similar(pos, rot, keep=lambda i: i in push.travel_at
+                                       and push.travel - push.travel_at[i] > lag)
+                push.slow = push.slow + 1 if moved < cfg.stall_ratio else 0
+                first = len(push.segment.pos) == 1
+                stalled = push.slow >= (1 if first else cfg.stall_patience)
                 capped = len(push.segment.pos) >= cfg.max_push_steps
                 entry = index.add(pos, rot, owner=push.pid)
-                push.entries.append(entry)
-                if not (revisit or stalled or capped):
+                push.travel_at[entry] = push.travel
+                if not (cycled or stalled or capped):
                     still.append(push)
                     continue
-                novel = not revisit and not index.similar(pos, rot, keep=lambda i: index.owner(i) != push.pid)
+                novel = not cycled and not index.similar(pos, rot, keep=lambda i: index.owner(i) != push.pid)
                 if novel:
-                    nodes.append(_Node(push.node, pos, rot, node.depth + 1, push.segment,
-                                       frozenset(path_owners), entry))
+                    nodes.append(_Node(push.node, pos, rot, node.depth + 1, push.segment))
                     idx = len(nodes) - 1
                     pen_of_node[idx] = max(pen_of_node[push.node], push.max_pen)
                     queue.append(idx)

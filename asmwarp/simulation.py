@@ -21,11 +21,18 @@ from asmwarp.sdf import SdfGrid, part_sdf
 
 TILE_LANES_CUDA = 256
 """Lanes per world on a GPU (warp-notes: one block of 256 threads per world)."""
+GPU_WORLDS = 1024
+"""Default world cap of a search on a GPU: warp-notes' probe peaked at 1024-8192 worlds."""
 
 
 def default_device() -> str:
     """'cuda' when a CUDA device is present, else 'cpu'."""
     return "cuda" if wp.is_cuda_available() else "cpu"
+
+
+def default_worlds(device: str, actions: int) -> int:
+    """World cap of a search when none is configured (see ``SearchConfig.max_worlds``)."""
+    return actions if wp.get_device(device).is_cpu else max(actions, GPU_WORLDS)
 
 
 def lanes_for(device: str) -> int:
