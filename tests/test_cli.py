@@ -1,0 +1,131 @@
+"""The command line: outcomes, exit codes, and bad input that writes nothing."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from asmwarp.cli import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, main
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def write_peg_folder(folder: Path) -> Path:
+    from asmwarp.fixtures import peg_in_hole
+
+    folder.mkdir(parents=True, exist_ok=True)
+    peg_in_hole().save(folder)
+    return folder
+
+
+def test_plan_path_then_check_on_a_folder(tmp_path, capsys):
+    src = write_peg_folder(tmp_path / "peg")
+    out = tmp_path / "plan.json"
+    code = main(["plan-path", str(src), "--part", "peg", "--device", "cpu", "--seed", "1", "--out", str(out)])
+    assert code == EXIT_OK
+    plan = json.loads(out.read_text())
+    assert plan["status"] == "success" and plan["device"] == "cpu" and plan["seed"] == 1
+    assert plan["assembly"]["source"] == str(src.resolve())
+    step = plan["disassembly"][0]
+    assert step["parts"] == ["peg"] and step["actions"][0]["label"] == "+z"
+    assert main(["check", str(out)]) == EXIT_OK
+    assert "VALID" in capsys.readouterr().out
+
+
+def test_check_rejects_a_tampered_plan(tmp_path, capsys):
+    src = write_peg_folder(tmp_path / "peg")
+    out = tmp_path / "plan.json"
+    assert main(["plan-path", str(src), "--part", "peg", "--device", "cpu", "--out", str(out)]) == EXIT_OK
+    plan = json.loads(out.read_text())
+    # push every frame sideways by 0.3 (input units): straight through the block's wall
+    for frame in plan["disassembly"][0]["frames"][1:]:
+        frame["peg"][0][3] += 0.3
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(plan))
+    assert main(["check", str(bad)]) == EXIT_FAILED
+    assert "INVALID" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "argv_tail,reason",
+    [
+        (["plan-path", "{missing}", "--part", "peg"], "does not exist"),
+        (["plan-path", "{empty}", "--part", "peg"], "contains no mesh files"),
+        (["plan-path", "{peg}", "--part", "nope"], "has no part 'nope'"),
+        (["plan-path", "builtin:nothing", "--part", "x"], "no such built-in"),
+        (["plan-path", "{peg}", "--part", "peg", "--device", "tpu"], "not an available Warp device"),
+        (["plan-path", "{nan}", "--part", "a"], "NaN or inf"),
+        (["plan-path", "{open}", "--part", "a"], "not watertight"),
+        (["check", "{garbage}"], "not a readable JSON plan"),
+    ],
+)
+def test_bad_input_exits_2_naming_the_file_and_writes_nothing(tmp_path, capsys, argv_tail, reason):
+    peg = write_peg_folder(tmp_path / "peg")
+    (tmp_path / "empty").mkdir()
+    nan = tmp_path / "nan"
+    nan.mkdir()
+    trimesh.creation.box().export(nan / "b.obj")
+    (nan / "a.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 nan 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n")
+    opened = tmp_path / "open"
+    opened.mkdir()
+    trimesh.creation.box().export(opened / "b.obj")
+    box = trimesh.creation.box()
+    trimesh.Trimesh(box.vertices, box.faces[:-2]).export(opened / "a.obj")
+    (tmp_path / "garbage.json").write_text("{not json")
+    paths = {"missing": tmp_path / "missing", "empty": tmp_path / "empty", "peg": peg, "nan": nan,
+             "open": opened, "garbage": tmp_path / "garbage.json"}
+    out = tmp_path / "out.json"
+    argv = [a.format(**paths) for a in argv_tail]
+    if argv[0] == "plan-path":
+        argv += ["--out", str(out)]
+    assert main(argv) == EXIT_BAD_INPUT
+    err = capsys.readouterr().err
+    assert reason in err
+    assert err.count("\n") == 1  # one clear message
+    assert not out.exists()
+
+
+def test_prepare_cli_reports_parts(tmp_path, capsys):
+    src = write_peg_folder(tmp_path / "peg")
+    dst = tmp_path / "prepared"
+    assert main(["prepare", str(src), str(dst)]) == EXIT_OK
+    assert sorted(p.name for p in dst.iterdir()) == ["block.obj", "peg.obj", "prepare.json"]
+    report = capsys.readouterr().out
+    assert "peg" in report and "block" in report
+
+
+def test_simulate_prints_motion(capsys):
+    assert main(["simulate", "builtin:peg_in_hole", "--part", "peg", "--force", "0", "0", "100", "--steps", "2",
+                 "--device", "cpu"]) == EXIT_OK
+    out = capsys.readouterr().out
+    assert out.count("step ") >= 2 and "contacts" in out
+
+
+def test_help_states_units():
+    proc = subprocess.run([sys.executable, "-m", "asmwarp.cli", "plan-path", "--help"], capture_output=True,
+                          text=True, check=True)
+    assert "[s]" in proc.stdout and "units" in proc.stdout
+
+
+def test_wheel_installs_kernels_under_asmwarp_only(tmp_path):
+    """`kernels/` ships as asmwarp.kernels, never as a top-level `kernels` package (PyPI has one)."""
+    proc = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
+                           "-w", str(tmp_path), str(ROOT)], capture_output=True, text=True)
+    if proc.returncode != 0:
+        pytest.fail(proc.stderr)
+    (wheel,) = tmp_path.glob("asmwarp-*.whl")
+    names = zipfile.ZipFile(wheel).namelist()
+    assert "asmwarp/kernels/rollout.py" in names and "asmwarp/kernels/sdf.py" in names
+    assert "asmwarp/schemas/plan.schema.json" in names
+    assert not any(n.startswith("kernels/") for n in names)
+    import asmwarp.kernels.rollout as rollout
+
+    assert Path(rollout.__file__).name == "rollout.py"
+    assert np.isfinite(rollout.ACC_LEN)

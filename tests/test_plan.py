@@ -1,0 +1,183 @@
+"""Path planning (paper Alg. 1 and BK-RRT) on assemblies built in code, every plan re-checked by
+the independent checker (exact mesh distances, no SDF)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from asmwarp import fixtures
+from asmwarp.check import check_plan
+from asmwarp.config import CheckConfig, PlanConfig
+from asmwarp.disassembly import plan_part_removal, removal_plan
+from asmwarp.io import SCHEMA_FILE
+from asmwarp.search import PlanStatus
+from asmwarp.simulation import Scene
+
+CHECK = CheckConfig(surface_samples=1000)
+"""Fewer surface samples than the default keep the exact checks quick; still every frame."""
+
+
+def plan_and_check(asm, part, *, device, rotation=False, planner="bfs", seed=0, max_time=60.0, scene=None):
+    scene = scene or Scene.build(asm, device=device)
+    result = plan_part_removal(asm, part, rotation=rotation, planner=planner, rng=np.random.default_rng(seed),
+                               device=device, scene=scene, max_time=max_time)
+    plan = removal_plan(asm, [result], planner=planner, config=PlanConfig(), seed=seed, device=device,
+                        time_s=result.time_s, scene=scene)
+    return result, plan
+
+
+def assert_valid(plan, asm):
+    report = check_plan(plan, asm, CHECK)
+    assert report.valid, report.format()
+    return report
+
+
+@pytest.fixture(scope="module")
+def peg(device):
+    asm = fixtures.peg_in_hole()
+    return asm, Scene.build(asm, device=device)
+
+
+def test_peg_comes_out_with_one_action_along_its_axis(peg, device):
+    asm, scene = peg
+    result, plan = plan_and_check(asm, "peg", device=device, scene=scene)
+    assert result.status == PlanStatus.SUCCESS
+    assert [a["label"] for a in result.actions] == ["+z"]
+    frames = np.array([f["peg"] for f in result.frames])
+    np.testing.assert_allclose(frames[0], np.eye(4))
+    # a pure translation straight up, in the input's units
+    np.testing.assert_allclose(frames[:, :3, :3], np.broadcast_to(np.eye(3), frames[:, :3, :3].shape), atol=1e-9)
+    assert np.abs(frames[-1, :2, 3]).max() < 1e-3
+    assert frames[-1, 2, 3] >= asm.meta["removal"]["travel"] - asm.meta["params"]["clearance"]
+    assert_valid(plan, asm)
+
+
+def test_plan_file_follows_the_schema(peg, device, tmp_path):
+    jsonschema = pytest.importorskip("jsonschema")
+    asm, scene = peg
+    _, plan = plan_and_check(asm, "peg", device=device, scene=scene)
+    from asmwarp.io import atomic_write_json, read_plan
+
+    path = atomic_write_json(tmp_path / "plan.json", plan)
+    loaded = read_plan(path)
+    jsonschema.validate(loaded, json.loads(SCHEMA_FILE.read_text()))
+    assert loaded["config"]["search"]["force"] == 100.0
+    assert loaded["config"]["sim"]["contact_stiffness"] == 1e6
+    assert list(tmp_path.iterdir()) == [path]  # no temporary file left behind
+
+
+def test_l_channel_needs_two_actions(device):
+    asm = fixtures.l_channel()
+    result, plan = plan_and_check(asm, "slider", device=device)
+    assert result.status == PlanStatus.SUCCESS
+    assert [a["label"] for a in result.actions] == ["+x", "+z"]
+    assert result.depth == 2
+    assert_valid(plan, asm)
+
+
+def test_tilted_washer_slides_off_under_an_axis_force(device):
+    asm = fixtures.washer_on_shaft()
+    result, plan = plan_and_check(asm, "washer", device=device)
+    assert result.status == PlanStatus.SUCCESS
+    assert result.depth == 1 and result.actions[0]["label"] in ("+z", "+x")
+    assert_valid(plan, asm)
+
+
+@pytest.mark.parametrize("maker,part", [(fixtures.peg_in_hole, "peg"), (fixtures.washer_on_shaft, "washer")])
+def test_randomly_rotated_copies(maker, part, device):
+    """No removal direction along an axis: axis-aligned forces still slide the part out."""
+    asm = fixtures.rotated(maker(), np.random.default_rng(7))
+    direction = np.asarray(asm.meta["removal"]["direction"])
+    assert np.abs(direction).max() < 0.95
+    result, plan = plan_and_check(asm, part, device=device)
+    assert result.status == PlanStatus.SUCCESS
+    moved = result.frames[-1][part][:3, 3]
+    assert moved @ direction > 0.5 * np.linalg.norm(moved)  # it left along the true direction
+    assert_valid(plan, asm)
+
+
+@pytest.fixture(scope="module")
+def bolt(device):
+    asm = fixtures.bolt_and_nut(turns=1.0)
+    return asm, Scene.build(asm, device=device)
+
+
+def test_threaded_nut_cannot_come_off_with_forces_only(bolt, device):
+    asm, scene = bolt
+    result, plan = plan_and_check(asm, "nut", device=device, scene=scene, max_time=60.0)
+    assert result.status in (PlanStatus.EXHAUSTED, PlanStatus.TIMEOUT)
+    assert set(result.blocking) == {"+x", "-x", "+y", "-y", "+z", "-z"}
+    assert all(parts == ["bolt"] for parts in result.blocking.values())
+    plan_dict = plan["disassembly"][0]
+    assert plan_dict["directions_tried"] and "depth_reached" in plan_dict
+    assert check_plan(plan, asm, CHECK).steps[0].violations == 0  # the partial path is still valid
+
+
+def test_threaded_nut_unscrews_with_torques(bolt, device):
+    asm, scene = bolt
+    result, plan = plan_and_check(asm, "nut", device=device, scene=scene, rotation=True, max_time=120.0)
+    assert result.status == PlanStatus.SUCCESS
+    assert any(a["kind"] == "torque" and a["axis"][2] != 0 for a in result.actions)
+    # it turned about z while rising: a screw motion (sum the frame-to-frame turns, since the
+    # final matrix alone is only known modulo a full turn)
+    from scipy.spatial.transform import Rotation
+
+    mats = np.array([f["nut"][:3, :3] for f in result.frames])
+    turned = sum(Rotation.from_matrix(b @ a.T).as_rotvec()[2] for a, b in zip(mats[:-1], mats[1:]))
+    rise = result.frames[-1]["nut"][2, 3]
+    removal = asm.meta["removal"]
+    assert rise > 0.5 * removal["travel"]
+    # the helix: rise = pitch * turns, within the clearance's play
+    np.testing.assert_allclose(rise, removal["pitch"] * removal["handedness"] * turned / (2 * np.pi), atol=0.25)
+    assert_valid(plan, asm)
+
+
+def test_bk_rrt_solves_the_peg(peg, device):
+    asm, scene = peg
+    result, plan = plan_and_check(asm, "peg", device=device, scene=scene, planner="bk-rrt", seed=3,
+                                  max_time=120.0)
+    assert result.status == PlanStatus.SUCCESS
+    assert_valid(plan, asm)
+
+
+def test_same_seed_gives_the_same_plan(peg, device):
+    if device != "cpu":
+        pytest.skip("bit-for-bit determinism is promised on the CPU only")
+    asm, scene = peg
+    a, _ = plan_and_check(asm, "peg", device=device, scene=scene, planner="bk-rrt", seed=5, max_time=120.0)
+    b, _ = plan_and_check(asm, "peg", device=device, scene=scene, planner="bk-rrt", seed=5, max_time=120.0)
+    assert a.status == b.status == PlanStatus.SUCCESS
+    assert len(a.frames) == len(b.frames)
+    for fa, fb in zip(a.frames, b.frames):
+        np.testing.assert_array_equal(fa["peg"], fb["peg"])
+    c, _ = plan_and_check(asm, "peg", device=device, scene=scene, seed=5)
+    d, _ = plan_and_check(asm, "peg", device=device, scene=scene, seed=5)
+    np.testing.assert_array_equal(c.frames[-1]["peg"], d.frames[-1]["peg"])
+
+
+def test_progressive_depth_limits_the_search(device):
+    """max_depth=1 (the sequence planner's first pass) cannot free the L-channel slider."""
+    asm = fixtures.l_channel()
+    scene = Scene.build(asm, device=device)
+    r1 = plan_part_removal(asm, "slider", rng=np.random.default_rng(0), device=device, scene=scene, max_depth=1)
+    assert r1.status == PlanStatus.EXHAUSTED
+    assert r1.depth_reached == 1 and r1.nodes_expanded == 1
+    r2 = plan_part_removal(asm, "slider", rng=np.random.default_rng(0), device=device, scene=scene, max_depth=2)
+    assert r2.status == PlanStatus.SUCCESS
+
+
+def test_part_already_free(device):
+    import trimesh
+
+    from asmwarp.assembly import assembly_from_meshes
+
+    a = trimesh.creation.box((1.0, 1.0, 1.0))
+    b = trimesh.creation.box((1.0, 1.0, 1.0))
+    b.apply_translation((3.0, 0.0, 0.0))
+    asm = assembly_from_meshes("apart", {"a": a, "b": b})
+    result = plan_part_removal(asm, "a", rng=np.random.default_rng(0), device=device)
+    assert result.status == PlanStatus.ALREADY_FREE
+    assert result.success and result.depth == 0
