@@ -16,6 +16,7 @@ import numpy as np
 from asmwarp.assembly import Assembly
 from asmwarp.config import PlanConfig
 from asmwarp.io import PLAN_SCHEMA
+from asmwarp.prepare import refuse_overlaps
 from asmwarp.search import PLANNERS, Budget, PathResult, PlanStatus, RemovalProblem
 from asmwarp.simulation import Scene, pose_matrix
 
@@ -126,6 +127,7 @@ def plan_part_removal(assembly: Assembly, part_ids, *, rotation: bool = False, p
     t0 = time.perf_counter()
     ids = [part_ids] if isinstance(part_ids, str) else list(part_ids)
     scene = scene or Scene.build(assembly, sim=config.sim, sdf=config.sdf, device=device)
+    refuse_overlaps(scene)
     moving = tuple(assembly.index(p) for p in ids)
     absent = tuple(assembly.index(p) for p in removed)
     search = config.search

@@ -526,3 +526,31 @@ FILTERS: dict[str, Callable[[dict[str, trimesh.Trimesh], PrepareConfig], dict[st
     "connected": _drop_unconnected,
 }
 """Steps 2-6: each maps the parts still in to {dropped part id: reason}."""
+
+
+OVERLAP_SCREEN_MARGINS = 2.0
+"""``refuse_overlaps`` samples a pair's volumes only when its SDF penetration at rest exceeds this
+many collision margins [-]; touching CAD faces read up to about one margin (trilinear error)."""
+
+
+def refuse_overlaps(scene, config: PrepareConfig = PrepareConfig()) -> None:
+    """Raise InputError when two parts of a simulation scene overlap by more than
+    ``config.overlap_fraction`` of either's volume (paper App. B.1 step 4: such an input gives no
+    plausible plan). Pairs that barely touch are screened out by their SDF penetration first.
+
+    Args:
+        scene: an ``asmwarp.simulation.Scene``.
+        config: gives the overlap limit and the volume sample count.
+    """
+    screen = OVERLAP_SCREEN_MARGINS * scene.sim.collision_margin
+    pen = scene.initial_penetration
+    asm = scene.assembly
+    for i, j in zip(*np.nonzero(np.triu(pen > screen, k=1))):
+        pair = [asm.parts[i].mesh, asm.parts[j].mesh]
+        frac = overlap_fractions(pair, config.overlap_samples, np.random.default_rng(OVERLAP_SEED))
+        worst = float(max(frac[0, 1], frac[1, 0]))
+        if worst > config.overlap_fraction:
+            where = asm.source if asm.source is not None else asm.name
+            raise InputError(where, f"parts {asm.parts[i].id!r} and {asm.parts[j].id!r} overlap by "
+                                    f"{_percent(worst)} of a part's volume (more than "
+                                    f"{_percent(config.overlap_fraction)})")

@@ -64,6 +64,7 @@ def test_check_rejects_a_tampered_plan(tmp_path, capsys):
         (["plan-path", "{nan}", "--part", "a"], "NaN or inf"),
         (["plan-path", "{open}", "--part", "a"], "not watertight"),
         (["check", "{garbage}"], "not a readable JSON plan"),
+        (["plan-path", "{overlap}", "--part", "a"], "overlap by"),
     ],
 )
 def test_bad_input_exits_2_naming_the_file_and_writes_nothing(tmp_path, capsys, argv_tail, reason):
@@ -79,8 +80,12 @@ def test_bad_input_exits_2_naming_the_file_and_writes_nothing(tmp_path, capsys, 
     box = trimesh.creation.box()
     trimesh.Trimesh(box.vertices, box.faces[:-2]).export(opened / "a.obj")
     (tmp_path / "garbage.json").write_text("{not json")
+    overlap = tmp_path / "overlap"
+    overlap.mkdir()
+    trimesh.creation.box((2, 2, 2)).export(overlap / "a.obj")
+    trimesh.creation.box((2, 2, 2)).apply_translation((1.0, 0, 0)).export(overlap / "b.obj")  # 50%
     paths = {"missing": tmp_path / "missing", "empty": tmp_path / "empty", "peg": peg, "nan": nan,
-             "open": opened, "garbage": tmp_path / "garbage.json"}
+             "open": opened, "garbage": tmp_path / "garbage.json", "overlap": overlap}
     out = tmp_path / "out.json"
     argv = [a.format(**paths) for a in argv_tail]
     if argv[0] == "plan-path":
