@@ -168,7 +168,7 @@ def cmd_demo(args) -> int:
     from asmwarp.disassembly import plan_part_removal, removal_plan
     from asmwarp.io import atomic_write_json
     from asmwarp.search import RemovalProblem
-    from asmwarp.simulation import Scene
+    from asmwarp.simulation import BatchSim, Scene
 
     t0 = time.perf_counter()
     asm = _load(BUILTIN_PREFIX + args.example, allow_open=False)
@@ -177,10 +177,11 @@ def cmd_demo(args) -> int:
     config = PlanConfig()
     scene = Scene.build(asm, sim=config.sim, sdf=config.sdf, device=device)
     _print_scene(scene)
-    problem = RemovalProblem(scene, (asm.index(part),), (), config.search, rotation=False, capacity=6)
+    problem = RemovalProblem(scene, (asm.index(part),), (), config.search, rotation=False)
     actions = action_set(config.search, rotation=False)
-    problem.sim.load([problem.spec(np.zeros(3), np.array([0, 0, 0, 1.0]), a) for a in actions])
-    step = problem.sim.step()
+    sim = BatchSim(scene, len(actions), rotation=False)
+    sim.load([problem.spec(np.zeros(3), np.array([0, 0, 0, 1.0]), a) for a in actions])
+    step = sim.step()
     print(f"one planning step ({config.sim.planning_dt:g} s) of '{part}' under each force, in one batch:")
     for k, a in enumerate(actions):
         print(f"  {a.label:>3}: moved {np.linalg.norm(step.pos[k]) / scene.scale:.4f} (input units), "

@@ -113,7 +113,7 @@ class RemovalProblem:
     """One moving set against the parts still present, with its simulator and tests."""
 
     def __init__(self, scene: Scene, moving: tuple[int, ...], absent: tuple[int, ...], config: SearchConfig,
-                 *, rotation: bool, capacity: int | None = None):
+                 *, rotation: bool):
         self.scene = scene
         self.moving = tuple(moving)
         self.absent = tuple(absent)
@@ -122,10 +122,7 @@ class RemovalProblem:
         self.fixed = tuple(i for i in range(scene.nparts) if i not in self.moving and i not in self.absent)
         if not self.fixed:
             raise ValueError("nothing is left to remove the part from")
-        nactions = len(action_set(config, rotation=rotation))
-        self.sim = BatchSim(scene, capacity or config.max_worlds or default_worlds(scene.device, nactions),
-                            rotation=rotation)
-        self.mass, self.com, self.inertia = self.sim.body(self.moving)
+        self.mass, self.com, self.inertia = scene.body(self.moving)
         verts_m = np.concatenate([scene.bodies[i].vertices for i in self.moving])
         verts_r = np.concatenate([scene.bodies[i].vertices for i in self.fixed])
         self.separated = SeparationTest(verts_m, verts_r, mode=config.disassembled, clearance=config.strict_clearance)
@@ -199,6 +196,22 @@ def _path_to(nodes: list[_Node], idx: int, tail: Segment | None = None) -> list[
     return segs[::-1]
 
 
+@dataclass
+class _Search:
+    """One problem's BFS state inside a shared batch."""
+
+    problem: RemovalProblem
+    actions: list[Action]
+    index: StateIndex
+    nodes: list[_Node]
+    queue: deque
+    result: PathResult
+    pen_of_node: dict
+    best: tuple = (0.0, 0)
+    """(distance from the start, node index) of the best partial path."""
+    done: bool = False
+
+
 class PlannerBfs:
     """Algorithm 1 with batched pushes (see the module docstring)."""
 
@@ -206,89 +219,125 @@ class PlannerBfs:
 
     def run(self, problem: RemovalProblem, rng: np.random.Generator, budget: Budget,
             max_depth: int | None = None) -> PathResult:
+        return self.run_many([problem], budget, max_depth=max_depth)[0]
+
+    def run_many(self, problems: list[RemovalProblem], budget: Budget, *, max_depth: int | None = None,
+                 capacity: int | None = None) -> list[PathResult]:
+        """Independent searches (for example, every remaining part of an assembly) sharing one
+        batch of worlds; each ends on its own success. Frontier nodes fill free world slots in
+        problem order, then FIFO, so the outcome is deterministic.
+
+        Args:
+            problems: removal problems of one scene.
+            budget: shared wall-clock and expansion budget.
+            max_depth: pushes allowed along a path (1 = the assembled state's pushes only).
+            capacity: worlds per batch; default ``SearchConfig.max_worlds``, else one world per
+                problem and action on the CPU and ``GPU_WORLDS`` on a GPU.
+        """
+        searches = [self._start(p) for p in problems]
+        scene = problems[0].scene
+        cfg = problems[0].config
+        nact = max(len(s.actions) for s in searches)
+        cap = capacity or cfg.max_worlds or default_worlds(scene.device, nact * len(problems))
+        sim = BatchSim(scene, cap, rotation=any(p.rotation for p in problems))
+        active: list[tuple[_Search, _Push]] = []
+        next_pid = 0
+        while True:
+            if budget.out_of_time():
+                for s in searches:
+                    if not s.done:
+                        s.result.status = PlanStatus.TIMEOUT
+                break
+            for s in searches:  # fill free world slots with whole frontier nodes
+                while not s.done and s.queue and len(active) + len(s.actions) <= cap:
+                    if budget.out_of_expansions(s.result.nodes_expanded):
+                        break
+                    n = s.queue.popleft()
+                    if max_depth is not None and s.nodes[n].depth >= max_depth:
+                        continue
+                    s.result.nodes_expanded += 1
+                    node = s.nodes[n]
+                    for a in s.actions:
+                        active.append((s, _Push(next_pid, n, a, node.pos, node.rot, Segment(a, [], []))))
+                        next_pid += 1
+            if not active:
+                break
+            sim.load([s.problem.spec(p.pos, p.rot, p.action) for s, p in active])
+            step = sim.step()
+            still = []
+            for k, (s, push) in enumerate(active):
+                if s.done:
+                    continue
+                s.result.sim_steps += 1
+                if self._advance(s, push, step, k):
+                    still.append((s, push))
+            active = [(s, p) for s, p in still if not s.done]
+        out = []
+        for s in searches:
+            if not s.done:
+                s.result.segments = _path_to(s.nodes, s.best[1])
+                s.result.max_penetration = s.pen_of_node[s.best[1]]
+            s.result.time_s = budget.elapsed()
+            out.append(s.result)
+        return out
+
+    @staticmethod
+    def _start(problem: RemovalProblem) -> _Search:
         cfg = problem.config
-        if problem.separated(np.eye(4)):
-            return PathResult(PlanStatus.ALREADY_FREE, [], time_s=budget.elapsed())
         actions = action_set(cfg, rotation=problem.rotation)
         index = StateIndex(cfg.translation_threshold, cfg.rotation_threshold, rotation=problem.rotation)
         index.add(np.zeros(3), IDENTITY_QUAT, owner=ROOT_OWNER)
-        nodes = [_Node(None, np.zeros(3), IDENTITY_QUAT.copy(), 0, None)]
-        queue = deque([0])
-        active: list[_Push] = []
-        result = PathResult(PlanStatus.EXHAUSTED, [], directions_tried=[a.label for a in actions])
-        pen_of_node = {0: 0.0}
-        next_pid = 0
-        best = (0.0, 0)  # (distance from start, node index) of the best partial path
-        while True:
-            if budget.out_of_time():
-                result.status = PlanStatus.TIMEOUT
-                break
-            # fill free world slots with the pushes of whole frontier nodes, in FIFO order
-            while queue and len(active) + len(actions) <= problem.sim.capacity:
-                if budget.out_of_expansions(result.nodes_expanded):
-                    break
-                n = queue.popleft()
-                if max_depth is not None and nodes[n].depth >= max_depth:
-                    continue
-                result.nodes_expanded += 1
-                for a in actions:
-                    active.append(_Push(next_pid, n, a, nodes[n].pos, nodes[n].rot, Segment(a, [], [])))
-                    next_pid += 1
-            if not active:
-                break
-            problem.sim.load([problem.spec(p.pos, p.rot, p.action) for p in active])
-            step = problem.sim.step()
-            result.sim_steps += len(active)
-            still: list[_Push] = []
-            for k, push in enumerate(active):
-                pos, rot = step.pos[k], step.rot[k] / np.linalg.norm(step.rot[k])
-                moved = problem.progress(push.action, push.pos, push.rot, pos, rot)
-                push.pos, push.rot = pos, rot
-                push.segment.pos.append(pos)
-                push.segment.rot.append(rot)
-                push.max_pen = max(push.max_pen, float(step.part_pen[k].max()))
-                push.touched |= problem.touched(step.part_excess[k])
-                node = nodes[push.node]
-                if node.depth == 0:
-                    result.blocking.setdefault(push.action.label, [])
-                    result.blocking[push.action.label] = sorted(set(result.blocking[push.action.label]) | push.touched)
-                if problem.separated(problem.pose(pos, rot)):
-                    result.status = PlanStatus.SUCCESS
-                    result.segments = _path_to(nodes, push.node, push.segment)
-                    result.max_penetration = max(pen_of_node[push.node], push.max_pen)
-                    result.depth_reached = max(result.depth_reached, node.depth + 1)
-                    result.time_s = budget.elapsed()
-                    return result
-                push.travel += moved * problem.free_motion(push.action, push.rot)
-                lag = 2.0 * (cfg.translation_threshold if push.action.kind == "force" else 2.0 * cfg.rotation_threshold)
-                cycled = index.similar(pos, rot, keep=lambda i: i in push.travel_at
-                                       and push.travel - push.travel_at[i] > lag)
-                push.slow = push.slow + 1 if moved < cfg.stall_ratio else 0
-                first = len(push.segment.pos) == 1
-                stalled = push.slow >= (1 if first else cfg.stall_patience)
-                capped = len(push.segment.pos) >= cfg.max_push_steps
-                entry = index.add(pos, rot, owner=push.pid)
-                push.travel_at[entry] = push.travel
-                if not (cycled or stalled or capped):
-                    still.append(push)
-                    continue
-                novel = not cycled and not index.similar(pos, rot, keep=lambda i: index.owner(i) != push.pid)
-                if novel:
-                    nodes.append(_Node(push.node, pos, rot, node.depth + 1, push.segment))
-                    idx = len(nodes) - 1
-                    pen_of_node[idx] = max(pen_of_node[push.node], push.max_pen)
-                    queue.append(idx)
-                    result.depth_reached = max(result.depth_reached, node.depth + 1)
-                    dist = float(np.linalg.norm(pos)) + problem.size * float(quat_distance(rot, IDENTITY_QUAT))
-                    if dist > best[0]:
-                        best = (dist, idx)
-            active = still
-            if not active and not queue:
-                break
-        result.segments = _path_to(nodes, best[1])
-        result.max_penetration = pen_of_node[best[1]]
-        result.time_s = budget.elapsed()
-        return result
+        search = _Search(problem, actions, index, [_Node(None, np.zeros(3), IDENTITY_QUAT.copy(), 0, None)],
+                         deque([0]), PathResult(PlanStatus.EXHAUSTED, [], directions_tried=[a.label for a in actions]),
+                         {0: 0.0})
+        if problem.separated(np.eye(4)):
+            search.result.status = PlanStatus.ALREADY_FREE
+            search.done = True
+        return search
+
+    @staticmethod
+    def _advance(s: _Search, push: _Push, step, k: int) -> bool:
+        """Process world ``k``'s planning step for ``push``; whether the push goes on."""
+        problem, cfg, index, result = s.problem, s.problem.config, s.index, s.result
+        pos, rot = step.pos[k], step.rot[k] / np.linalg.norm(step.rot[k])
+        moved = problem.progress(push.action, push.pos, push.rot, pos, rot)
+        push.pos, push.rot = pos, rot
+        push.segment.pos.append(pos)
+        push.segment.rot.append(rot)
+        push.max_pen = max(push.max_pen, float(step.part_pen[k].max()))
+        push.touched |= problem.touched(step.part_excess[k])
+        node = s.nodes[push.node]
+        if node.depth == 0:
+            result.blocking[push.action.label] = sorted(set(result.blocking.get(push.action.label, ())) | push.touched)
+        if problem.separated(problem.pose(pos, rot)):
+            result.status = PlanStatus.SUCCESS
+            result.segments = _path_to(s.nodes, push.node, push.segment)
+            result.max_penetration = max(s.pen_of_node[push.node], push.max_pen)
+            result.depth_reached = max(result.depth_reached, node.depth + 1)
+            s.done = True
+            return False
+        push.travel += moved * problem.free_motion(push.action, push.rot)
+        lag = 2.0 * (cfg.translation_threshold if push.action.kind == "force" else 2.0 * cfg.rotation_threshold)
+        cycled = index.similar(pos, rot, keep=lambda i: i in push.travel_at and push.travel - push.travel_at[i] > lag)
+        push.slow = push.slow + 1 if moved < cfg.stall_ratio else 0
+        first = len(push.segment.pos) == 1
+        stalled = push.slow >= (1 if first else cfg.stall_patience)
+        capped = len(push.segment.pos) >= cfg.max_push_steps
+        entry = index.add(pos, rot, owner=push.pid)
+        push.travel_at[entry] = push.travel
+        if not (cycled or stalled or capped):
+            return True
+        novel = not cycled and not index.similar(pos, rot, keep=lambda i: index.owner(i) != push.pid)
+        if novel:
+            s.nodes.append(_Node(push.node, pos, rot, node.depth + 1, push.segment))
+            idx = len(s.nodes) - 1
+            s.pen_of_node[idx] = max(s.pen_of_node[push.node], push.max_pen)
+            s.queue.append(idx)
+            result.depth_reached = max(result.depth_reached, node.depth + 1)
+            dist = float(np.linalg.norm(pos)) + problem.size * float(quat_distance(rot, IDENTITY_QUAT))
+            if dist > s.best[0]:
+                s.best = (dist, idx)
+        return False
 
 
 class PlannerBkRrt:
@@ -316,7 +365,8 @@ class PlannerBkRrt:
         segs: list[Segment | None] = [None]
         pens = [0.0]
         result = PathResult(PlanStatus.TIMEOUT, [], directions_tried=["random"])
-        batch = problem.sim.capacity
+        batch = cfg.max_worlds or default_worlds(problem.scene.device, len(action_set(cfg, rotation=problem.rotation)))
+        sim = BatchSim(problem.scene, batch, rotation=problem.rotation)
         while not budget.out_of_time() and not budget.out_of_expansions(result.nodes_expanded):
             P, Q = np.array(pos), np.array(rot)
             specs, picks = [], []
@@ -330,8 +380,8 @@ class PlannerBkRrt:
                 a = random_action(cfg, rng, rotation=problem.rotation)
                 specs.append(problem.spec(P[i], Q[i], a))
                 picks.append((i, a))
-            problem.sim.load(specs)
-            step = problem.sim.step()
+            sim.load(specs)
+            step = sim.step()
             result.sim_steps += len(specs)
             result.nodes_expanded += len(specs)
             for k, (i, a) in enumerate(picks):

@@ -107,6 +107,14 @@ class Scene:
     def part_ids(self) -> list[str]:
         return [b.id for b in self.bodies]
 
+    def body(self, moving) -> tuple[float, np.ndarray, np.ndarray]:
+        """Mass, centre of mass and inertia of a moving set, with ``SimConfig.body_mass`` applied."""
+        mass, com, inertia = combine_bodies([self.bodies[i] for i in sorted(moving)])
+        if self.sim.body_mass is not None:
+            inertia = inertia * (self.sim.body_mass / mass)
+            mass = self.sim.body_mass
+        return mass, com, inertia
+
     def threshold(self, moving: int, fixed: int) -> float:
         """Adaptive collision threshold of a pair [unit]: max(initial penetration, 0) + margin."""
         return float(max(self.initial_penetration[moving, fixed], 0.0) + self.sim.collision_margin)
@@ -247,12 +255,7 @@ class BatchSim:
         """Mass, centre of mass and inertia of a moving set (cached)."""
         key = tuple(sorted(moving))
         if key not in self._body_cache:
-            mass, com, inertia = combine_bodies([self.scene.bodies[i] for i in key])
-            target = self.scene.sim.body_mass
-            if target is not None:
-                inertia = inertia * (target / mass)
-                mass = target
-            self._body_cache[key] = (mass, com, inertia)
+            self._body_cache[key] = self.scene.body(key)
         return self._body_cache[key]
 
     def load(self, worlds: list[WorldSpec]) -> None:
