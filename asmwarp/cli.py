@@ -101,6 +101,30 @@ def cmd_plan_path(args) -> int:
     return EXIT_OK if result.success else EXIT_FAILED
 
 
+def cmd_plan(args) -> int:
+    from asmwarp.config import SequenceConfig
+    from asmwarp.io import atomic_write_json
+    from asmwarp.sequence import plan_sequence, sequence_plan
+    from asmwarp.simulation import Scene
+
+    asm = _load(args.assembly, allow_open=args.allow_open)
+    device = _device(args.device)
+    config = _plan_config(args)
+    seq = SequenceConfig(path_time=args.path_time, sequence_time=args.sequence_time,
+                         batched_probe=not args.no_batched_probe, keep_base=not args.all_move)
+    scene = Scene.build(asm, sim=config.sim, sdf=config.sdf, device=device)
+    result = plan_sequence(asm, seq_planner=args.seq_planner, rotation=args.rotation, config=config, seq=seq,
+                           rng=np.random.default_rng(args.seed), device=device, scene=scene)
+    plan = sequence_plan(asm, result, config=config, seed=args.seed, device=device, scene=scene)
+    atomic_write_json(args.out, plan)
+    print(f"{result.status}: removed {len(result.steps)} of {len(asm.parts)} parts in {result.time_s:.2f} s "
+          f"({result.attempts} path searches, {result.probes} batched probes) -> {args.out}")
+    print(f"  order: {' -> '.join(result.order)}; left: {', '.join(result.remaining)}")
+    for pid, why in result.reasons.items():
+        print(f"  {pid}: {why}")
+    return EXIT_OK if result.status == "success" else EXIT_FAILED
+
+
 def cmd_check(args) -> int:
     from asmwarp.check import check_plan, load_plan_assembly
     from asmwarp.io import read_plan
@@ -232,6 +256,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="plan file (JSON, schema asmwarp.plan/1)")
     common(p)
     p.set_defaults(func=cmd_plan_path)
+
+    p = sub.add_parser("plan", help="plan the disassembly sequence of a whole assembly (paper Alg. 2)",
+                       epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("assembly", help="assembly folder, or builtin:NAME")
+    p.add_argument("--seq-planner", default="prog-queue", choices=["prog-queue", "queue", "random"])
+    p.add_argument("--rotation", action="store_true", help="try torques (12 actions) after forces (6) fail")
+    p.add_argument("--path-time", type=float, default=120.0, help="budget of one path search [s] (default 120)")
+    p.add_argument("--sequence-time", type=float, default=7200.0, help="budget of the sequence [s] (default 7200)")
+    p.add_argument("--max-worlds", type=int, default=None, help="worlds per batch")
+    p.add_argument("--no-batched-probe", action="store_true", help="probe parts one at a time at depth 1")
+    p.add_argument("--all-move", action="store_true", help="let the largest part move too (no fixed base)")
+    p.add_argument("--strict", action="store_true", help="stricter 'disassembled' test (bounding boxes apart)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, help="plan file (JSON, schema asmwarp.plan/1)")
+    common(p)
+    p.set_defaults(func=cmd_plan)
 
     p = sub.add_parser("check", help="re-check a plan with exact mesh distances (independent of the simulator)")
     p.add_argument("plan")

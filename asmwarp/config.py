@@ -195,3 +195,31 @@ class PlanConfig:
     def to_dict(self) -> dict[str, Any]:
         return {"sim": config_to_dict(self.sim), "sdf": config_to_dict(self.sdf),
                 "search": config_to_dict(self.search)}
+
+
+class SequencePlanner:
+    """Names of the sequence planners (paper §4.3 and §6.3)."""
+
+    RANDOM = "random"
+    """Baseline: try a random remaining part with an unlimited-depth search."""
+    QUEUE = "queue"
+    """Baseline: try parts in turn with an unlimited-depth search; a failure goes to the back."""
+    PROG_QUEUE = "prog-queue"
+    """The paper's: every part starts at BFS depth 1 and a failure returns at depth + 1."""
+    ALL = (RANDOM, QUEUE, PROG_QUEUE)
+
+
+@dataclass(frozen=True, kw_only=True)
+class SequenceConfig:
+    """Disassembly sequence planning (paper §4.3, Algorithm 2)."""
+
+    path_time: float = 120.0
+    """Budget of one path search [s]; paper §6.3."""
+    sequence_time: float = 7200.0
+    """Budget of the whole sequence [s]; paper §6.3."""
+    keep_base: bool = True
+    """The largest part (by volume) stays in place as the base, the frame the others come off;
+    False lets every part move, so that any one part may be the one left."""
+    batched_probe: bool = True
+    """Probe every remaining part's depth-1 pushes in one batch of worlds (prog-queue), instead
+    of one part after another; both find the same removable set."""

@@ -68,7 +68,7 @@ class RemovalResult:
         return d
 
 
-def _to_result(scene: Scene, problem: RemovalProblem, path: PathResult) -> RemovalResult:
+def removal_result(scene: Scene, problem: RemovalProblem, path: PathResult) -> RemovalResult:
     pos, rot = path.states()
     ids = [scene.part_ids[i] for i in problem.moving]
     frames = []
@@ -136,7 +136,7 @@ def plan_part_removal(assembly: Assembly, part_ids, *, rotation: bool = False, p
                     expansions=search.max_expansions)
     depth = search.max_depth if max_depth is None else max_depth
     path = PLANNERS[planner]().run(problem, rng, budget, max_depth=depth)
-    result = _to_result(scene, problem, path)
+    result = removal_result(scene, problem, path)
     result.time_s = time.perf_counter() - t0
     return result
 

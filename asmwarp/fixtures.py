@@ -476,7 +476,234 @@ def rotated(assembly: Assembly, rng: np.random.Generator) -> Assembly:
 
 
 # ----------------------------------------------------------------------------------------------
-# 6. registry
+# 6. multi-part assemblies (a ground-truth disassembly sequence)
+# ----------------------------------------------------------------------------------------------
+#
+# ``meta["sequence"]`` of these holds the known ground truth::
+#
+#     {"order": part ids in a valid disassembly order (the base last),
+#      "precedence": {part: [parts that must be removed before it]} (every non-base part),
+#      "base": id of the part that stays,
+#      "directions": {part: unit vector [3] of the straight translation that removes it},
+#      "travel": {part: distance along its direction after which its convex hull is clear of
+#                 the hulls of the parts still present when it comes out (applying ``order``)}}
+#
+# Every precedence pair (b before a) is geometric: translating ``a`` along its direction with
+# ``b`` present collides with ``b``; for pairs not listed (the base aside) the motion is free.
+# ``meta["removal"]`` describes the first removal of ``order`` (the two-part convention).
+
+
+def _cylinder_x(radius: float, x0: float, x1: float, segments: int = CIRCLE_SEGMENTS) -> mf.Manifold:
+    """An x-aligned cylinder (polygon with ``segments`` sides, a vertex at -z) from x0 to x1."""
+    return _cylinder(radius, x0, x1, segments).rotate((0.0, 90.0, 0.0))
+
+
+def _sequence_meta(order: list[str], precedence: dict[str, list[str]], base: str,
+                   directions: dict[str, list[float]], travel: dict[str, float]) -> dict:
+    """``meta["sequence"]`` plus ``meta["removal"]`` (the first part of ``order``)."""
+    first = order[0]
+    d = np.asarray(directions[first], dtype=float)
+    sequence = {
+        "order": list(order) + [base],
+        "precedence": {p: list(precedence.get(p, [])) for p in order},
+        "base": base,
+        "directions": {p: _unit(directions[p]) for p in order},
+        "travel": {p: round(float(travel[p]), 12) for p in order},
+    }
+    removal = {
+        "part": first,
+        "direction": _unit(d),
+        "needs_rotation": False,
+        "min_actions": 1,
+        "travel": round(float(travel[first]), 12),
+        "path": [{"translate": (np.asarray(_unit(d)) * travel[first]).tolist()}],
+    }
+    return {"sequence": sequence, "removal": removal}
+
+
+def box_with_lid(*, pegs: int = 2, clearance: float = 0.05) -> Assembly:
+    """An open-top box with a lid and ``pegs`` pegs standing in blind holes of its floor.
+
+    Args:
+        pegs: number of pegs (1..6), laid out on a centred grid of up to 3 x 2 [-].
+        clearance: gap between every pair of mating surfaces [unit] (0 < clearance <= 0.15).
+
+    The box ("base") is 7 x 5 x 3.5 (walls 0.5, floor 1.0) with its floor's underside at z = 0.
+    The lid is a 7 x 5 x 0.5 plate resting ``clearance`` above the walls, with a 0.4-thick,
+    0.5-deep rim that reaches into the opening (``clearance`` from the walls), so it comes off
+    only upward. Each peg (radius 0.4) stands in a 0.6-deep blind hole (radial and bottom gaps
+    ``clearance``) and reaches up to ``clearance`` below the lid's underside, so the lid keeps
+    it in. Part ids "base", "lid", "peg0", ... Truth: the lid (+z), then the pegs (+z, any
+    order); the base stays.
+    """
+    if not 1 <= int(pegs) <= 6 or int(pegs) != pegs:
+        raise ValueError("pegs must be an integer in 1..6")
+    if not 0 < clearance <= 0.15:
+        raise ValueError("need 0 < clearance <= 0.15")
+    pegs = int(pegs)
+    c = clearance
+    w, d, h = 7.0, 5.0, 3.5  # box outer size (x, y, z); floor underside at z = 0
+    wall, floor = 0.5, 1.0
+    hole_depth, r_peg = 0.6, 0.4
+    lid_t, rim_t, rim_d = 0.5, 0.4, 0.5  # lid plate thickness; rim thickness and depth
+    pitch = 2 * (r_peg + c) + 0.6  # peg spacing
+    inner_x, inner_y = w / 2 - wall, d / 2 - wall  # half sizes of the opening
+    rim_in_x, rim_in_y = inner_x - c - rim_t, inner_y - c - rim_t  # half sizes inside the rim
+    # peg centres keep 0.3 from the rim's inner face
+    ax, ay = rim_in_x - 0.3 - r_peg, rim_in_y - 0.3 - r_peg
+    per_row, per_col = int(2 * ax // pitch) + 1, int(2 * ay // pitch) + 1
+    cols = min(pegs, per_row)
+    rows = -(-pegs // cols)
+    if rows > per_col:  # pragma: no cover - guarded by the 1..6 range
+        raise ValueError(f"{pegs} pegs do not fit the box floor")
+    centres = []
+    for i in range(pegs):
+        r, k = divmod(i, cols)
+        n_in_row = min(cols, pegs - r * cols)
+        centres.append(((k - (n_in_row - 1) / 2) * pitch, (r - (rows - 1) / 2) * pitch))
+
+    box = _box((-w / 2, -d / 2, 0.0), (w / 2, d / 2, h))
+    cavity = _box((-inner_x, -inner_y, floor), (inner_x, inner_y, h + 1.0))
+    holes = [_cylinder(r_peg + c, floor - hole_depth, floor + 0.5).translate((x, y, 0.0)) for x, y in centres]
+    base = box - mf.Manifold.batch_boolean([cavity] + holes, mf.OpType.Add)
+    lid_z = h + c  # the lid plate's underside
+    plate = _box((-w / 2, -d / 2, lid_z), (w / 2, d / 2, lid_z + lid_t))
+    rim = (_box((-inner_x + c, -inner_y + c, lid_z - rim_d), (inner_x - c, inner_y - c, lid_z + lid_t / 2))
+           - _box((-rim_in_x, -rim_in_y, lid_z - rim_d - 1.0), (rim_in_x, rim_in_y, lid_z)))
+    lid = plate + rim
+    peg_lo, peg_hi = floor - hole_depth + c, lid_z - c
+    solids: dict[str, mf.Manifold] = {"base": base, "lid": lid}
+    for i, (x, y) in enumerate(centres):
+        solids[f"peg{i}"] = _cylinder(r_peg, peg_lo, peg_hi).translate((x, y, 0.0))
+    peg_ids = [f"peg{i}" for i in range(pegs)]
+    up = [0.0, 0.0, 1.0]
+    order = ["lid"] + peg_ids
+    travel = {"lid": rim_d}  # the rim's bottom ends `c` above the walls
+    travel.update({p: h + c - peg_lo for p in peg_ids})  # the peg's bottom ends `c` above the walls
+    meta = {
+        "generator": "box_with_lid",
+        "params": {"pegs": pegs, "clearance": clearance},
+        **_sequence_meta(order, {p: ["lid"] for p in peg_ids}, "base", {p: up for p in order}, travel),
+    }
+    return _finish("box_with_lid", solids, meta)
+
+
+def pinned_plate(*, posts: int = 2, pins: int = 2, clearance: float = 0.05) -> Assembly:
+    """A plate and a cap slid over the posts of a base, held down by cross pins through the posts.
+
+    Args:
+        posts: vertical posts (radius 0.6) in a row along y, 2.4 apart (1..3) [-].
+        pins: horizontal pins (radius 0.25, length 3, along x), one through each of the first
+            ``pins`` posts (0..posts) [-].
+        clearance: gap between every pair of mating surfaces [unit] (0 < clearance <= 0.15).
+
+    The base is a 5-wide (x), 1-thick block with its top at z = 0 and the posts on it. The plate
+    (4.4 wide, 0.6 thick) rests ``clearance`` above the base, the cap (3.4 wide, 0.6 thick)
+    ``clearance`` above the plate; both have holes of radius 0.6 + ``clearance`` for the posts.
+    Each pin lies in a cross hole (radius 0.25 + ``clearance``) of its post with its underside
+    ``clearance`` above the cap's top; it sticks 0.9 out of the post on both sides, over the
+    cap. Part ids "base", "plate", "cap", "pin0", ... Truth: the pins along x (pin i towards -x
+    for even i, +x for odd i), then the cap (+z), then the plate (+z); the base stays. The cap
+    is blocked by the pins, the plate by the cap and by every pin.
+    """
+    if int(posts) != posts or not 1 <= posts <= 3:
+        raise ValueError("posts must be an integer in 1..3")
+    if int(pins) != pins or not 0 <= pins <= posts:
+        raise ValueError("pins must be an integer in 0..posts")
+    if not 0 < clearance <= 0.15:
+        raise ValueError("need 0 < clearance <= 0.15")
+    posts, pins = int(posts), int(pins)
+    c = clearance
+    r_post, r_pin, spacing = 0.6, 0.25, 2.4
+    ys = [(i - (posts - 1) / 2) * spacing for i in range(posts)]
+    y_hi = max(ys)
+    base_t, plate_t, cap_t = 1.0, 0.6, 0.6
+    plate_lo = c
+    cap_lo = plate_lo + plate_t + c
+    cap_hi = cap_lo + cap_t
+    z_pin = cap_hi + c + r_pin  # pin axis height
+    pin_half = r_post + 0.9
+    post_top = z_pin + r_pin + c + 0.6  # 0.6 of post above the cross hole
+    base = _box((-2.5, -y_hi - 1.5, -base_t), (2.5, y_hi + 1.5, 0.0))
+    post_solids = [_cylinder(r_post, -base_t / 2, post_top).translate((0.0, y, 0.0)) for y in ys]
+    base = mf.Manifold.batch_boolean([base] + post_solids, mf.OpType.Add)
+    cross = [_cylinder_x(r_pin + c, -r_post - 1.0, r_post + 1.0).translate((0.0, ys[i], z_pin)) for i in range(pins)]
+    if cross:
+        base = base - mf.Manifold.batch_boolean(cross, mf.OpType.Add)
+
+    def holed(half_x: float, margin: float, z0: float, z1: float) -> mf.Manifold:
+        slab = _box((-half_x, -y_hi - margin, z0), (half_x, y_hi + margin, z1))
+        bores = [_cylinder(r_post + c, z0 - 0.5, z1 + 0.5).translate((0.0, y, 0.0)) for y in ys]
+        return slab - mf.Manifold.batch_boolean(bores, mf.OpType.Add)
+
+    solids: dict[str, mf.Manifold] = {
+        "base": base,
+        "plate": holed(2.2, 1.2, plate_lo, plate_lo + plate_t),
+        "cap": holed(1.7, 0.9, cap_lo, cap_hi),
+    }
+    pin_ids = [f"pin{i}" for i in range(pins)]
+    directions: dict[str, list[float]] = {"cap": [0.0, 0.0, 1.0], "plate": [0.0, 0.0, 1.0]}
+    travel: dict[str, float] = {}
+    for i, pid in enumerate(pin_ids):
+        solids[pid] = _cylinder_x(r_pin, -pin_half, pin_half).translate((0.0, ys[i], z_pin))
+        directions[pid] = [-1.0 if i % 2 == 0 else 1.0, 0.0, 0.0]
+        travel[pid] = 2.5 + c + pin_half  # its inner end ends `c` past the base's side
+    travel["cap"] = post_top + c - cap_lo  # its underside ends `c` above the posts
+    travel["plate"] = post_top + c - plate_lo
+    order = pin_ids + ["cap", "plate"]
+    precedence = {p: [] for p in pin_ids}
+    precedence["cap"] = list(pin_ids)
+    precedence["plate"] = ["cap"] + pin_ids
+    meta = {
+        "generator": "pinned_plate",
+        "params": {"posts": posts, "pins": pins, "clearance": clearance},
+        **_sequence_meta(order, precedence, "base", directions, travel),
+    }
+    return _finish("pinned_plate", solids, meta)
+
+
+def stack(*, layers: int = 6, clearance: float = 0.05) -> Assembly:
+    """Washers stacked on the post of a base; only the top one can come off (straight up).
+
+    Args:
+        layers: total parts, the base included (2..10; the fixture targets 6..10) [-].
+        clearance: radial gap between the washers' bores and the post, and the gap between a
+            washer and the part below it [unit] (0 < clearance <= 0.15).
+
+    The base is a 4 x 4 x 0.8 block with its top at z = 0 and a post of radius 0.6; the
+    ``layers - 1`` washers (outer radius 1.4, bore 0.6 + ``clearance``, 0.5 thick) each rest
+    ``clearance`` above the one below; the post ends 0.5 above the top washer. Part ids "base",
+    "layer1" (lowest), ..., "layer{layers-1}" (top). Truth: top to bottom, each +z; a washer is
+    blocked by every washer above it.
+    """
+    if int(layers) != layers or not 2 <= layers <= 10:
+        raise ValueError("layers must be an integer in 2..10")
+    if not 0 < clearance <= 0.15:
+        raise ValueError("need 0 < clearance <= 0.15")
+    layers = int(layers)
+    c = clearance
+    r_post, r_out, thick = 0.6, 1.4, 0.5
+    n = layers - 1
+    bottoms = [c + k * (thick + c) for k in range(n)]
+    post_top = bottoms[-1] + thick + 0.5
+    base = _box((-2.0, -2.0, -0.8), (2.0, 2.0, 0.0)) + _cylinder(r_post, -0.4, post_top)
+    solids: dict[str, mf.Manifold] = {"base": base}
+    ids = [f"layer{k + 1}" for k in range(n)]
+    for pid, z in zip(ids, bottoms):
+        solids[pid] = _cylinder(r_out, z, z + thick) - _cylinder(r_post + c, z - 0.5, z + thick + 0.5)
+    order = ids[::-1]
+    precedence = {pid: ids[k + 1:] for k, pid in enumerate(ids)}
+    travel = {pid: post_top + c - z for pid, z in zip(ids, bottoms)}
+    meta = {
+        "generator": "stack",
+        "params": {"layers": layers, "clearance": clearance},
+        **_sequence_meta(order, precedence, "base", {p: [0.0, 0.0, 1.0] for p in ids}, travel),
+    }
+    return _finish("stack", solids, meta)
+
+
+# ----------------------------------------------------------------------------------------------
+# 7. registry
 # ----------------------------------------------------------------------------------------------
 
 
@@ -485,6 +712,9 @@ BUILTIN: dict[str, Callable[[], Assembly]] = {
     "l_channel": l_channel,
     "washer_on_shaft": washer_on_shaft,
     "bolt_and_nut": bolt_and_nut,
+    "box_with_lid": box_with_lid,
+    "pinned_plate": pinned_plate,
+    "stack": stack,
 }
 """Built-in fixtures by name, each called with its defaults."""
 

@@ -1,0 +1,233 @@
+"""Disassembly sequence planning (paper §4.3, Algorithm 2), with the random and queue baselines.
+
+``plan_sequence`` removes parts one at a time until one part (the base: by default the largest,
+which never moves) is left. Each removal is a path search (``asmwarp.search``) with the parts
+already removed absent.
+
+prog-queue (the paper's): every part starts at BFS depth 1; a part that fails comes back at the
+end of the queue with depth + 1. Translation is tried first, then rotation when enabled. With
+``batched_probe`` every queued part at depth 1 is probed in one batch of worlds (their first
+pushes are independent), and deeper search is spent only on parts that moved: a part whose
+every first push stalled at once is blocked until another part is removed. A part whose search
+tree was exhausted below its depth limit, or that timed out, is likewise set aside until the
+assembly changes. Parts are queued smallest first (by volume).
+
+Blocking: every failed push records the parts that pushed back; the plan's precedence graph
+lists, for each removed part, the blockers that were removed before it.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from asmwarp.assembly import Assembly
+from asmwarp.config import PlanConfig, SequenceConfig, SequencePlanner
+from asmwarp.disassembly import RemovalResult, removal_result, removal_plan
+from asmwarp.prepare import refuse_overlaps
+from asmwarp.search import Budget, PathResult, PlannerBfs, PlanStatus, RemovalProblem
+from asmwarp.simulation import Scene
+
+
+@dataclass
+class SequenceResult:
+    """A disassembly sequence, possibly partial."""
+
+    status: str
+    """'success' (one part left), 'failure' (no remaining part could be removed) or 'timeout'."""
+    steps: list[RemovalResult]
+    """Removals in order (input units)."""
+    remaining: list[str]
+    """Parts still in place; the last one is the base."""
+    reasons: dict[str, str]
+    """Why each remaining part (but a lone base) was not removed."""
+    blocked_by: dict[str, list[str]]
+    """Part -> every part that pushed back in one of its failed pushes."""
+    precedence: dict[str, list[str]]
+    """Removed part -> the blockers that had to go first (removed before it)."""
+    attempts: int = 0
+    """Path searches run (a batched probe counts once per part)."""
+    probes: int = 0
+    """Batched depth-1 probes run."""
+    sim_steps: int = 0
+    time_s: float = 0.0
+    planner: str = SequencePlanner.PROG_QUEUE
+
+    @property
+    def order(self) -> list[str]:
+        return [pid for s in self.steps for pid in s.parts]
+
+    def to_dict(self) -> dict:
+        return {"planner": self.planner, "status": self.status, "order": self.order, "remaining": self.remaining,
+                "reasons": self.reasons, "blocked_by": self.blocked_by, "precedence": self.precedence,
+                "attempts": self.attempts, "probes": self.probes, "sim_steps": self.sim_steps,
+                "time_s": self.time_s}
+
+
+@dataclass
+class _Part:
+    index: int
+    depth: int = 1
+    set_aside: bool = False
+    blockers: set = field(default_factory=set)
+    reason: str = ""
+
+
+class _Planner:
+    def __init__(self, scene: Scene, config: PlanConfig, seq: SequenceConfig, *, rotation: bool,
+                 planner: str, rng: np.random.Generator):
+        self.scene, self.config, self.seq = scene, config, seq
+        self.rotation, self.planner, self.rng = rotation, planner, rng
+        self.removed: list[int] = []
+        self.steps: list[RemovalResult] = []
+        self.attempts = 0
+        self.probes = 0
+        self.sim_steps = 0
+        volume = [abs(float(b.mass)) for b in scene.bodies]  # density x volume
+        order = sorted(range(scene.nparts), key=lambda i: (volume[i], scene.part_ids[i]))
+        self.base = order.pop() if seq.keep_base else None
+        self.parts = {i: _Part(i) for i in order}
+        self.queue: deque[int] = deque(order)
+
+    @property
+    def remaining(self) -> list[int]:
+        return list(self.queue) + ([self.base] if self.base is not None else [])
+
+    def _problem(self, i: int, rotation: bool) -> RemovalProblem:
+        return RemovalProblem(self.scene, (i,), tuple(self.removed), self.config.search, rotation=rotation)
+
+    def _modes(self) -> list[bool]:
+        return [False, True] if self.rotation else [False]
+
+    def _search(self, parts: list[int], max_depth: int | None) -> dict[int, tuple[RemovalProblem, PathResult]]:
+        """Search the parts' removals (one batch), translation first, then rotation for failures."""
+        out: dict[int, tuple[RemovalProblem, PathResult]] = {}
+        todo = list(parts)
+        for rotation in self._modes():
+            if not todo:
+                break
+            problems = [self._problem(i, rotation) for i in todo]
+            budget = Budget(seconds=self.seq.path_time)
+            results = PlannerBfs().run_many(problems, budget, max_depth=max_depth)
+            for i, prob, res in zip(todo, problems, results):
+                self.sim_steps += res.sim_steps
+                prev = out.get(i)
+                out[i] = (prob, res)
+                if prev is not None:  # keep the translation result's blockers too
+                    res.blocking = {**prev[1].blocking, **res.blocking}
+            todo = [i for i in todo if out[i][1].status not in (PlanStatus.SUCCESS, PlanStatus.ALREADY_FREE)]
+        return out
+
+    def _remove(self, i: int, problem: RemovalProblem, path: PathResult) -> None:
+        self.steps.append(removal_result(self.scene, problem, path))
+        self.removed.append(i)
+        self.queue.remove(i)
+        for p in self.parts.values():
+            p.set_aside = False  # the assembly changed: every part is worth another try
+
+    def _fail(self, i: int, path: PathResult, max_depth: int | None) -> None:
+        part = self.parts[i]
+        part.blockers |= {b for parts in path.blocking.values() for b in parts}
+        names = ", ".join(self.scene.part_ids[b] for b in sorted(part.blockers)) or "nothing"
+        if path.status == PlanStatus.TIMEOUT:
+            part.set_aside, part.reason = True, f"path search timed out at depth {part.depth} (blocked by {names})"
+        elif path.depth_reached == 0:
+            part.set_aside, part.reason = True, f"blocked by {names} in every direction"
+        elif max_depth is None or path.depth_reached < max_depth:
+            part.set_aside, part.reason = True, f"search exhausted at depth {path.depth_reached} (blocked by {names})"
+        else:
+            part.reason = f"not out within depth {part.depth} (blocked by {names})"
+        part.depth += 1
+        self.queue.remove(i)
+        self.queue.append(i)
+
+    def _done(self) -> bool:
+        return len(self.queue) <= (0 if self.base is not None else 1)
+
+    def run(self, budget: Budget) -> str:
+        while not self._done():
+            if budget.out_of_time():
+                return "timeout"
+            live = [i for i in self.queue if not self.parts[i].set_aside]
+            if not live:
+                return "failure"
+            if self.planner == SequencePlanner.PROG_QUEUE:
+                fresh = [i for i in live if self.parts[i].depth == 1]
+                if fresh and self.seq.batched_probe:
+                    self._probe(fresh)
+                    continue
+                pick, max_depth = live[0], self.parts[live[0]].depth
+            elif self.planner == SequencePlanner.QUEUE:
+                pick, max_depth = live[0], self.config.search.max_depth
+            else:
+                pick, max_depth = live[int(self.rng.integers(len(live)))], self.config.search.max_depth
+            self.attempts += 1
+            problem, path = self._search([pick], max_depth)[pick]
+            if path.status in (PlanStatus.SUCCESS, PlanStatus.ALREADY_FREE):
+                self._remove(pick, problem, path)
+            else:
+                self._fail(pick, path, max_depth)
+        return "success"
+
+    def _probe(self, parts: list[int]) -> None:
+        """Depth-1 pushes of several parts in one batch; removes every part that came out."""
+        self.probes += 1
+        self.attempts += len(parts)
+        found = self._search(parts, 1)
+        for i in parts:
+            if self._done():
+                break
+            problem, path = found[i]
+            if path.status in (PlanStatus.SUCCESS, PlanStatus.ALREADY_FREE):
+                # its path was free with every probed part present, so it stays free without them
+                self._remove(i, problem, path)
+            else:
+                self._fail(i, path, 1)
+
+
+def plan_sequence(assembly: Assembly, *, seq_planner: str = SequencePlanner.PROG_QUEUE, rotation: bool = False,
+                  config: PlanConfig = PlanConfig(), seq: SequenceConfig = SequenceConfig(),
+                  rng: np.random.Generator, device: str | None = None, scene: Scene | None = None) -> SequenceResult:
+    """Plan the order and paths that take an assembly apart, one part at a time.
+
+    Args:
+        assembly: the assembled state.
+        seq_planner: 'prog-queue' (the paper's), 'queue' or 'random'.
+        rotation: allow torques (12 actions) after translation (6) has failed.
+        config: simulation, SDF and search parameters.
+        seq: path and sequence budgets, and the batched probe switch.
+        rng: the random generator ('random' picks parts with it).
+        device: Warp device; default cuda when present, else cpu.
+        scene: a prebuilt Scene of this assembly (SDFs stay resident).
+    """
+    if seq_planner not in SequencePlanner.ALL:
+        raise ValueError(f"unknown sequence planner {seq_planner!r}; use one of {', '.join(SequencePlanner.ALL)}")
+    t0 = time.perf_counter()
+    scene = scene or Scene.build(assembly, sim=config.sim, sdf=config.sdf, device=device)
+    refuse_overlaps(scene)
+    planner = _Planner(scene, config, seq, rotation=rotation, planner=seq_planner, rng=rng)
+    status = planner.run(Budget(seconds=seq.sequence_time))
+    ids = scene.part_ids
+    order = [i for i in planner.removed]
+    position = {i: k for k, i in enumerate(order)}
+    precedence = {ids[i]: sorted(ids[b] for b in planner.parts[i].blockers if position.get(b, len(order)) < position[i])
+                  for i in order}
+    remaining = planner.remaining
+    reasons = {ids[i]: planner.parts[i].reason for i in remaining if i in planner.parts and planner.parts[i].reason}
+    return SequenceResult(
+        status=status, steps=planner.steps, remaining=[ids[i] for i in remaining], reasons=reasons,
+        blocked_by={ids[i]: sorted(ids[b] for b in p.blockers) for i, p in planner.parts.items() if p.blockers},
+        precedence=precedence, attempts=planner.attempts, probes=planner.probes, sim_steps=planner.sim_steps,
+        time_s=time.perf_counter() - t0, planner=seq_planner,
+    )
+
+
+def sequence_plan(assembly: Assembly, result: SequenceResult, *, config: PlanConfig, seed: int | None,
+                  device: str, scene: Scene | None = None) -> dict:
+    """The plan file (schema asmwarp.plan/1) of a sequence: its removals plus a ``sequence`` block."""
+    return removal_plan(assembly, result.steps, planner=f"bfs/{result.planner}", config=config, seed=seed,
+                        device=device, time_s=result.time_s, scene=scene, status=result.status,
+                        extra={"sequence": result.to_dict()})
