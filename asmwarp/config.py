@@ -223,3 +223,9 @@ class SequenceConfig:
     batched_probe: bool = True
     """Probe every remaining part's depth-1 pushes in one batch of worlds (prog-queue), instead
     of one part after another; both find the same removable set."""
+    max_group: int = 3
+    """Largest sub-assembly tried as one rigid body when no single part comes out (paper §6.4)
+    [-]; 1 disables group moves."""
+    max_groups: int = 24
+    """Groups of one size tried at most, connected ones in the contact graph only [-]: the
+    combinations grow as O(M^m)."""

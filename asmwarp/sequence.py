@@ -10,7 +10,10 @@ end of the queue with depth + 1. Translation is tried first, then rotation when 
 pushes are independent), and deeper search is spent only on parts that moved: a part whose
 every first push stalled at once is blocked until another part is removed. A part whose search
 tree was exhausted below its depth limit, or that timed out, is likewise set aside until the
-assembly changes. Parts are queued smallest first (by volume).
+assembly changes. Parts are queued smallest first (by volume). When every remaining part is
+set aside, connected groups of 2..``max_group`` parts are tried as rigid sub-assemblies
+(paper §6.4); interlocking moves, with a different action per member, are not implemented (the
+kernel integrates one moving body per world).
 
 Blocking: every failed push records the parts that pushed back; the plan's precedence graph
 lists, for each removed part, the blockers that were removed before it.
@@ -96,8 +99,9 @@ class _Planner:
     def remaining(self) -> list[int]:
         return list(self.queue) + ([self.base] if self.base is not None else [])
 
-    def _problem(self, i: int, rotation: bool) -> RemovalProblem:
-        return RemovalProblem(self.scene, (i,), tuple(self.removed), self.config.search, rotation=rotation)
+    def _problem(self, moving, rotation: bool) -> RemovalProblem:
+        moving = (moving,) if isinstance(moving, int) else tuple(moving)
+        return RemovalProblem(self.scene, moving, tuple(self.removed), self.config.search, rotation=rotation)
 
     def _modes(self) -> list[bool]:
         return [False, True] if self.rotation else [False]
@@ -121,10 +125,11 @@ class _Planner:
             todo = [i for i in todo if out[i][1].status not in (PlanStatus.SUCCESS, PlanStatus.ALREADY_FREE)]
         return out
 
-    def _remove(self, i: int, problem: RemovalProblem, path: PathResult) -> None:
+    def _remove(self, moving, problem: RemovalProblem, path: PathResult) -> None:
         self.steps.append(removal_result(self.scene, problem, path))
-        self.removed.append(i)
-        self.queue.remove(i)
+        for i in (moving,) if isinstance(moving, int) else moving:
+            self.removed.append(i)
+            self.queue.remove(i)
         for p in self.parts.values():
             p.set_aside = False  # the assembly changed: every part is worth another try
 
@@ -153,6 +158,8 @@ class _Planner:
                 return "timeout"
             live = [i for i in self.queue if not self.parts[i].set_aside]
             if not live:
+                if self._group_move():
+                    continue
                 return "failure"
             if self.planner == SequencePlanner.PROG_QUEUE:
                 fresh = [i for i in live if self.parts[i].depth == 1]
@@ -171,6 +178,37 @@ class _Planner:
             else:
                 self._fail(pick, path, max_depth)
         return "success"
+
+    def _groups(self, size: int) -> list[tuple[int, ...]]:
+        """Connected sets of ``size`` remaining parts in the contact graph (parts that pushed
+        back on one another), in a fixed order, at most ``max_groups``."""
+        nodes = list(self.queue)
+        linked = {i: {j for j in nodes if j != i and (j in self.parts[i].blockers or i in self.parts[j].blockers)}
+                  for i in nodes}
+        found: set[tuple[int, ...]] = set()
+        frontier = {(i,) for i in nodes}
+        for _ in range(size - 1):
+            frontier = {tuple(sorted(g + (j,))) for g in frontier for i in g for j in linked[i] if j not in g}
+        found = frontier
+        return sorted(found)[: self.seq.max_groups]
+
+    def _group_move(self) -> bool:
+        """Paper §6.4: when no single part comes out, move connected groups as one rigid body."""
+        for size in range(2, self.seq.max_group + 1):
+            groups = self._groups(size)
+            if not groups:
+                continue
+            for rotation in self._modes():
+                problems = [self._problem(g, rotation) for g in groups]
+                self.attempts += len(groups)
+                results = PlannerBfs().run_many(problems, Budget(seconds=self.seq.path_time),
+                                                max_depth=self.config.search.max_depth)
+                for g, prob, res in zip(groups, problems, results):
+                    self.sim_steps += res.sim_steps
+                    if res.status in (PlanStatus.SUCCESS, PlanStatus.ALREADY_FREE):
+                        self._remove(g, prob, res)
+                        return True
+        return False
 
     def _probe(self, parts: list[int]) -> None:
         """Depth-1 pushes of several parts in one batch; removes every part that came out."""
