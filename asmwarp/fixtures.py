@@ -1,4 +1,6 @@
-"""Example two-part assemblies built in code (tests, the README demo, benchmarks).
+"""Example assemblies built in code (tests, the README demo, benchmarks): two-part ones with a
+known removal path, and multi-part ones (``box_with_lid``, ``pinned_plate``, ``stack``) with a
+known disassembly sequence in ``meta["sequence"]`` (section 6).
 
 Every fixture is built with manifold3d CSG, so each part is a watertight, outward-wound solid;
 flat faces are refined so that no edge is longer than ``MAX_EDGE`` (paper App. B.1 step 9: the
@@ -546,11 +548,11 @@ def box_with_lid(*, pegs: int = 2, clearance: float = 0.05) -> Assembly:
     wall, floor = 0.5, 1.0
     hole_depth, r_peg = 0.6, 0.4
     lid_t, rim_t, rim_d = 0.5, 0.4, 0.5  # lid plate thickness; rim thickness and depth
-    pitch = 2 * (r_peg + c) + 0.6  # peg spacing
+    pitch = 1.5  # peg spacing (0.4 between the holes at the largest clearance)
     inner_x, inner_y = w / 2 - wall, d / 2 - wall  # half sizes of the opening
     rim_in_x, rim_in_y = inner_x - c - rim_t, inner_y - c - rim_t  # half sizes inside the rim
-    # peg centres keep 0.3 from the rim's inner face
-    ax, ay = rim_in_x - 0.3 - r_peg, rim_in_y - 0.3 - r_peg
+    # peg centres keep 0.25 from the rim's inner face
+    ax, ay = rim_in_x - 0.25 - r_peg, rim_in_y - 0.25 - r_peg
     per_row, per_col = int(2 * ax // pitch) + 1, int(2 * ay // pitch) + 1
     cols = min(pegs, per_row)
     rows = -(-pegs // cols)

@@ -6,9 +6,10 @@ already removed absent.
 
 prog-queue (the paper's): every part starts at BFS depth 1; a part that fails comes back at the
 end of the queue with depth + 1. Translation is tried first, then rotation when enabled. With
-``batched_probe`` every queued part at depth 1 is probed in one batch of worlds (their first
-pushes are independent), and deeper search is spent only on parts that moved: a part whose
-every first push stalled at once is blocked until another part is removed. A part whose search
+``batched_probe`` every queued part is probed at depth 1 in one batch of worlds (their first
+pushes are independent), again after each removal, and deeper search is spent only on parts
+that moved: a part whose every first push stalled at once is blocked until another part is
+removed. A part whose search
 tree was exhausted below its depth limit, or that timed out, is likewise set aside until the
 assembly changes. Parts are queued smallest first (by volume). When every remaining part is
 set aside, connected groups of 2..``max_group`` parts are tried as rigid sub-assemblies
@@ -75,6 +76,8 @@ class _Part:
     index: int
     depth: int = 1
     set_aside: bool = False
+    probed: bool = False
+    """Its depth-1 pushes were probed in the assembly as it is now."""
     blockers: set = field(default_factory=set)
     reason: str = ""
 
@@ -131,7 +134,7 @@ class _Planner:
             self.removed.append(i)
             self.queue.remove(i)
         for p in self.parts.values():
-            p.set_aside = False  # the assembly changed: every part is worth another try
+            p.set_aside = p.probed = False  # the assembly changed: every part is worth another try
 
     def _fail(self, i: int, path: PathResult, max_depth: int | None) -> None:
         part = self.parts[i]
@@ -145,7 +148,7 @@ class _Planner:
             part.set_aside, part.reason = True, f"search exhausted at depth {path.depth_reached} (blocked by {names})"
         else:
             part.reason = f"not out within depth {part.depth} (blocked by {names})"
-        part.depth += 1
+        part.depth = max(part.depth, (max_depth or part.depth) + 1)
         self.queue.remove(i)
         self.queue.append(i)
 
@@ -162,7 +165,7 @@ class _Planner:
                     continue
                 return "failure"
             if self.planner == SequencePlanner.PROG_QUEUE:
-                fresh = [i for i in live if self.parts[i].depth == 1]
+                fresh = [i for i in live if not self.parts[i].probed]
                 if fresh and self.seq.batched_probe:
                     self._probe(fresh)
                     continue
@@ -216,6 +219,7 @@ class _Planner:
         self.attempts += len(parts)
         found = self._search(parts, 1)
         for i in parts:
+            self.parts[i].probed = True
             if self._done():
                 break
             problem, path = found[i]

@@ -1,0 +1,171 @@
+"""Sequence planning (paper Alg. 2, §6.4) on multi-part assemblies built in code; every plan is
+re-checked by the independent checker and its order checked against the fixture's ground truth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from asmwarp import fixtures
+from asmwarp.assembly import assembly_from_meshes
+from asmwarp.check import check_plan
+from asmwarp.config import CheckConfig, PlanConfig, SequenceConfig
+from asmwarp.search import Budget, PlannerBfs, PlanStatus, RemovalProblem
+from asmwarp.sequence import plan_sequence, sequence_plan
+from asmwarp.simulation import Scene
+
+CHECK = CheckConfig(surface_samples=500)
+SEQ = SequenceConfig(path_time=60.0, sequence_time=600.0)
+
+
+@pytest.fixture(scope="module")
+def scenes(device):
+    names = ("box_with_lid", "pinned_plate", "stack")
+    return {n: (a := fixtures.builtin(n), Scene.build(a, device=device)) for n in names}
+
+
+def respects_truth(order: list[str], truth: dict) -> bool:
+    """Every part comes after the parts the fixture says must go first."""
+    pos = {p: k for k, p in enumerate(order)}
+    return all(pos[b] < pos[p] for p, before in truth["precedence"].items() if p in pos for b in before)
+
+
+def plan(asm, scene, device, **kw):
+    result = plan_sequence(asm, rng=np.random.default_rng(kw.pop("seed", 0)), device=device, scene=scene,
+                           seq=kw.pop("seq", SEQ), **kw)
+    return result, sequence_plan(asm, result, config=PlanConfig(), seed=0, device=device, scene=scene)
+
+
+@pytest.fixture(scope="module")
+def planned(scenes, device):
+    """prog-queue's plan of each fixture, made once."""
+    return {name: plan(asm, scene, device) for name, (asm, scene) in scenes.items()}
+
+
+@pytest.mark.parametrize("name", ["box_with_lid", "pinned_plate", "stack"])
+def test_prog_queue_finds_a_valid_order(scenes, planned, name):
+    asm, _ = scenes[name]
+    truth = asm.meta["sequence"]
+    result, plan_dict = planned[name]
+    assert result.status == "success", result.reasons
+    assert result.remaining == [truth["base"]]
+    assert sorted(result.order) == sorted(p for p in asm.part_ids if p != truth["base"])
+    assert respects_truth(result.order, truth), result.order
+    # the precedence graph found from contacts names true blockers only
+    for part, before in result.precedence.items():
+        assert set(before) <= set(truth["precedence"][part]), (part, before)
+    report = check_plan(plan_dict, asm, CHECK)
+    assert report.valid, report.format()
+    assert plan_dict["sequence"]["order"] == result.order
+
+
+def test_lid_first_then_pegs(planned):
+    result, _ = planned["box_with_lid"]
+    assert result.order[0] == "lid"
+    assert all(result.precedence[p] == ["lid"] for p in result.order[1:])
+
+
+def test_plate_only_after_the_cap_and_the_pins(planned):
+    result, _ = planned["pinned_plate"]
+    order = result.order
+    assert order.index("plate") > max(order.index("cap"), order.index("pin0"), order.index("pin1"))
+    assert "cap" in result.blocked_by["plate"]
+
+
+@pytest.mark.parametrize("planner", ["queue", "random"])
+def test_baselines_find_valid_orders(scenes, device, planner):
+    asm, scene = scenes["box_with_lid"]
+    result, plan_dict = plan(asm, scene, device, seq_planner=planner, seed=3)
+    assert result.status == "success"
+    assert respects_truth(result.order, asm.meta["sequence"])
+    assert check_plan(plan_dict, asm, CHECK).valid
+
+
+def test_same_seed_gives_the_same_sequence(scenes, device):
+    asm, scene = scenes["box_with_lid"]
+    a, _ = plan(asm, scene, device, seq_planner="random", seed=11)
+    b, _ = plan(asm, scene, device, seq_planner="random", seed=11)
+    assert a.order == b.order
+    if device == "cpu":
+        for sa, sb in zip(a.steps, b.steps):
+            np.testing.assert_array_equal(sa.frames[-1][sa.parts[0]], sb.frames[-1][sb.parts[0]])
+
+
+@pytest.mark.parametrize("name", ["pinned_plate", "stack", "box_with_lid"])
+def test_batched_probe_matches_the_part_by_part_loop(scenes, name):
+    """All parts' depth-1 pushes in one batch of worlds find the same removable set as one
+    search per part."""
+    asm, scene = scenes[name]
+    cfg = PlanConfig().search
+    base = asm.meta["sequence"]["base"]
+    parts = [i for i, p in enumerate(asm.part_ids) if p != base]
+    problems = [RemovalProblem(scene, (i,), (), cfg, rotation=False) for i in parts]
+    batched = PlannerBfs().run_many(problems, Budget(seconds=60), max_depth=1)
+    single = [PlannerBfs().run(p, np.random.default_rng(0), Budget(seconds=60), max_depth=1) for p in problems]
+    out_batched = {asm.part_ids[i] for i, r in zip(parts, batched) if r.status == PlanStatus.SUCCESS}
+    out_single = {asm.part_ids[i] for i, r in zip(parts, single) if r.status == PlanStatus.SUCCESS}
+    assert out_batched == out_single
+    truth = asm.meta["sequence"]["precedence"]
+    assert out_batched == {p for p in asm.part_ids if p != base and not truth[p]}
+    for a, b in zip(batched, single):
+        assert a.blocking == b.blocking
+
+
+def test_unbatched_prog_queue_gives_the_same_order(scenes, planned, device):
+    asm, scene = scenes["stack"]
+    a, _ = planned["stack"]
+    b, _ = plan(asm, scene, device, seq=SequenceConfig(path_time=60.0, batched_probe=False))
+    assert a.order == b.order
+
+
+def keyed_pair_in_a_tube(clearance: float = 0.05):
+    """A 4-part assembly whose keyed pair (a, b) can only leave its tube together: the key stops
+    either half moving alone, the tube stops them coming apart. A cap closes one end."""
+
+    def box(ext, centre):
+        b = trimesh.creation.box(ext)
+        b.apply_translation(centre)
+        return b
+
+    def fine(m):
+        v, f = trimesh.remesh.subdivide_to_size(m.vertices, m.faces, 0.5)
+        return trimesh.Trimesh(v, f)
+
+    c = clearance
+    union = lambda parts: trimesh.boolean.union(parts, engine="manifold")  # noqa: E731
+    minus = lambda a, b: trimesh.boolean.difference([a, b], engine="manifold")  # noqa: E731
+    tube = minus(box((6.0, 3.0 + 2 * c, 3.0 + 2 * c), (0, 0, 0)), box((7.0, 2.0 + 2 * c, 2.0 + 2 * c), (0, 0, 0)))
+    a = union([box((4.0, 2.0, 1.0 - c / 2), (0, 0, -0.5 - c / 4)), box((0.8, 0.8, 0.5), (0, 0, 0.25 - c / 2))])
+    b = minus(box((4.0, 2.0, 1.0 - c / 2), (0, 0, 0.5 + c / 4)), box((0.8 + 2 * c, 0.8 + 2 * c, 0.5 + c), (0, 0, 0.25)))
+    cap = box((0.5, 3.0, 3.0), (-3.0 - 0.25 - c, 0, 0))
+    return assembly_from_meshes("keyed_tube", {"tube": fine(tube), "a": fine(a), "b": fine(b), "cap": fine(cap)})
+
+
+@pytest.fixture(scope="module")
+def keyed(device):
+    asm = keyed_pair_in_a_tube()
+    return asm, Scene.build(asm, device=device)
+
+
+def test_sub_assembly_is_removed_as_one_group_move(keyed, device):
+    asm, scene = keyed
+    result, plan_dict = plan(asm, scene, device, seq=SequenceConfig(path_time=30.0))
+    assert result.status == "success", result.reasons
+    groups = [sorted(s.parts) for s in result.steps]
+    assert ["a", "b"] in groups
+    assert result.remaining == ["tube"]
+    report = check_plan(plan_dict, asm, CHECK)
+    assert report.valid, report.format()
+
+
+def test_a_stopped_plan_keeps_its_removals_and_says_why(keyed, device):
+    asm, scene = keyed
+    result, plan_dict = plan(asm, scene, device, seq=SequenceConfig(path_time=30.0, max_group=1))
+    assert result.status == "failure"
+    assert result.order == ["cap"]
+    assert sorted(result.remaining) == ["a", "b", "tube"]
+    assert set(result.reasons) == {"a", "b"}
+    assert "b" in result.blocked_by["a"] and "a" in result.blocked_by["b"]
+    assert plan_dict["status"] == "failure" and plan_dict["sequence"]["remaining"] == result.remaining
+    assert check_plan(plan_dict, asm, CHECK).steps[0].valid
