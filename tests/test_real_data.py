@@ -1,0 +1,43 @@
+"""Real assemblies from ../shared/data (the paper's own two-part data in metres, and a furniture
+kit): prepared, planned and re-checked. Skipped when the data is not beside the checkout."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from asmwarp import check_plan, load_assembly, plan_part_removal, prepare, removal_plan
+from asmwarp.config import CheckConfig, PlanConfig
+from asmwarp.simulation import Scene
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+pytestmark = pytest.mark.skipif(not DATA.is_dir(), reason=f"no shared data at {DATA}")
+
+
+@pytest.mark.parametrize("case", ["automate/00004", "automate/00081"])
+def test_plug_comes_out_of_its_socket(case, device):
+    folder = DATA / case
+    truth = json.loads((folder / "truth.json").read_text())
+    asm = load_assembly(folder, allow_open=True)
+    part = truth["removable_first"][0]
+    scene = Scene.build(asm, device=device)
+    result = plan_part_removal(asm, part, rng=np.random.default_rng(0), device=device, scene=scene,
+                               max_time=120.0)
+    assert result.success, result.blocking
+    # the plan is in the input's own units (metres): the published lift frees the plug
+    lift = result.frames[-1][part][2, 3]
+    assert lift >= 0.5 * truth["lift_z_m"]
+    plan = removal_plan(asm, [result], planner="bfs", config=PlanConfig(), seed=0, device=device,
+                        time_s=result.time_s, scene=scene)
+    report = check_plan(plan, asm, CheckConfig(surface_samples=1000))
+    assert report.valid, report.format()
+
+
+def test_prepare_a_furniture_kit(tmp_path):
+    report = prepare(DATA / "furniture" / "toy_table", tmp_path / "out")
+    kept = load_assembly(tmp_path / "out")
+    assert sorted(kept.part_ids) == sorted(report.kept_ids)
+    assert np.max(kept.bounds()[1] - kept.bounds()[0]) == pytest.approx(10.0, abs=1e-6)
