@@ -8,6 +8,9 @@ small holes; next to the surface the pseudo-normal is exact for watertight meshe
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 import warp as wp
 
@@ -86,11 +89,12 @@ def sdf_dense_kernel(
     h: wp.vec3,
     dims: wp.vec3i,
     max_dist: float,
+    first: int,
     # Data out:
     sdf_out: wp.array(dtype=float),
 ):
-    """Exact signed distance at every node. Launch with dim = nodes."""
-    tid = wp.tid()
+    """Exact signed distance at nodes first .. first + dim - 1. Launch with dim = nodes."""
+    tid = wp.tid() + first
     k = tid % dims[2]
     j = (tid // dims[2]) % dims[1]
     i = tid // (dims[1] * dims[2])
@@ -118,12 +122,13 @@ def sdf_refine_kernel(
     coarse_diag: float,
     sign_trust: float,
     winding_sign: int,
+    first: int,
     # Data out:
     sdf_out: wp.array(dtype=float),
 ):
     """Fine grid: interpolate the coarse grid, and query exactly within ``band`` of the surface.
-    Launch with dim = fine nodes."""
-    tid = wp.tid()
+    Launch with dim = fine nodes (from node ``first``)."""
+    tid = wp.tid() + first
     k = tid % dims[2]
     j = (tid // dims[2]) % dims[1]
     i = tid // (dims[1] * dims[2])
@@ -164,6 +169,19 @@ def sdf_sample_kernel(
     """Value and gradient at arbitrary points. Launch with dim = points."""
     tid = wp.tid()
     out[tid] = sdf_sample(data, offset, dims, origin, inv_h, points[tid])
+
+
+def _launch_split(kernel, n: int, inputs: list, out: wp.array, device: str) -> None:
+    """Launch over nodes 0..n-1. A CPU launch runs on one thread but releases the GIL, so on the
+    CPU the nodes are split into one contiguous slab per core, launched from a thread pool."""
+    parts = os.cpu_count() or 1 if wp.get_device(device).is_cpu else 1
+    bounds = np.linspace(0, n, min(parts, max(n, 1)) + 1).astype(int)
+    launch = lambda a, b: wp.launch(kernel, dim=int(b - a), inputs=[*inputs, int(a)], outputs=[out],  # noqa: E731
+                                    device=device)
+    launch(bounds[0], bounds[1])  # the first slab also loads the module, once, on this thread
+    if len(bounds) > 2:
+        with ThreadPoolExecutor(max_workers=len(bounds) - 2) as pool:
+            list(pool.map(launch, bounds[1:-1], bounds[2:]))
 
 
 def _grid_dims(lo: np.ndarray, hi: np.ndarray, h: np.ndarray) -> np.ndarray:
@@ -215,25 +233,14 @@ def build_sdf(
     coarse_diag = float(np.linalg.norm(hc))
     max_dist = float(np.linalg.norm(hi - origin)) + coarse_diag
     coarse = wp.empty(int(np.prod(cdims)), dtype=float, device=device)
-    wp.launch(
-        sdf_dense_kernel,
-        dim=coarse.shape[0],
-        inputs=[mesh.id, wp.vec3(*origin), wp.vec3(*hc), wp.vec3i(*cdims), max_dist],
-        outputs=[coarse],
-        device=device,
-    )
+    _launch_split(sdf_dense_kernel, coarse.shape[0], [mesh.id, wp.vec3(*origin), wp.vec3(*hc), wp.vec3i(*cdims),
+                                                      max_dist], coarse, device)
     fine = wp.empty(int(np.prod(dims)), dtype=float, device=device)
-    wp.launch(
-        sdf_refine_kernel,
-        dim=fine.shape[0],
-        inputs=[
-            mesh.id, coarse, wp.vec3i(*cdims), wp.vec3(*origin), wp.vec3(*(1.0 / hc)),
-            wp.vec3(*origin), wp.vec3(*h), wp.vec3i(*dims), band_cells * coarse_diag, coarse_diag,
-            sign_trust_cells * coarse_diag, int(winding_sign),
-        ],
-        outputs=[fine],
-        device=device,
-    )
+    _launch_split(sdf_refine_kernel, fine.shape[0], [
+        mesh.id, coarse, wp.vec3i(*cdims), wp.vec3(*origin), wp.vec3(*(1.0 / hc)),
+        wp.vec3(*origin), wp.vec3(*h), wp.vec3i(*dims), band_cells * coarse_diag, coarse_diag,
+        sign_trust_cells * coarse_diag, int(winding_sign),
+    ], fine, device)
     return fine.numpy().reshape(tuple(int(d) for d in dims))
 
 
@@ -247,13 +254,8 @@ def build_sdf_exact(vertices, faces, origin, h, dims, *, device: str) -> np.ndar
     dims = np.asarray(dims, np.int32)
     out = wp.empty(int(np.prod(dims)), dtype=float, device=device)
     extent = float(np.linalg.norm((dims - 1) * np.asarray(h)))
-    wp.launch(
-        sdf_dense_kernel,
-        dim=out.shape[0],
-        inputs=[mesh.id, wp.vec3(*origin), wp.vec3(*h), wp.vec3i(*dims), 2.0 * extent],
-        outputs=[out],
-        device=device,
-    )
+    _launch_split(sdf_dense_kernel, out.shape[0], [mesh.id, wp.vec3(*origin), wp.vec3(*h), wp.vec3i(*dims),
+                                                   2.0 * extent], out, device)
     return out.numpy().reshape(tuple(int(d) for d in dims))
 
 
