@@ -13,12 +13,13 @@ planning step (0.1 s, velocities zeroed first) at a time, and ends when
   - it *stalls*: a step moved it along its action by less than ``stall_ratio`` of free flight
     (its first step, or ``stall_patience`` steps in a row later);
   - or it reaches ``max_push_steps``.
-A push that stalled or was cut at a state unlike any searched before, by any branch (the
-paper's similarity test), is enqueued as a node one level deeper. The similarity test is not
-applied to a push while it moves: with the paper's delta_r = 0.5 rad, a screw turning 0.1 rad
-per step would look like the force pushes beside it and be cut before it can unscrew. Every step's state enters the similarity index, so later pushes stop where
-earlier ones have been. Frontier nodes are expanded concurrently, up to ``max_worlds`` pushes
-in flight, so a GPU stays full; the processing order is fixed, so a seed gives one plan.
+Every step's state enters a similarity index. A push that stalled or was cut at a state unlike
+any searched before, by any branch (the paper's similarity test), is enqueued as a node one
+level deeper. The similarity test does not cut a push while it moves: with the paper's
+delta_r = 0.5 rad, a screw turning 0.1 rad per step would look like the force pushes beside it
+and be cut before it can unscrew. Frontier nodes are expanded concurrently, up to
+``max_worlds`` pushes in flight, so a GPU stays full; the processing order is fixed, so a seed
+gives one plan.
 """
 
 from __future__ import annotations

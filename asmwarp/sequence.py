@@ -188,12 +188,10 @@ class _Planner:
         nodes = list(self.queue)
         linked = {i: {j for j in nodes if j != i and (j in self.parts[i].blockers or i in self.parts[j].blockers)}
                   for i in nodes}
-        found: set[tuple[int, ...]] = set()
-        frontier = {(i,) for i in nodes}
+        groups = {(i,) for i in nodes}
         for _ in range(size - 1):
-            frontier = {tuple(sorted(g + (j,))) for g in frontier for i in g for j in linked[i] if j not in g}
-        found = frontier
-        return sorted(found)[: self.seq.max_groups]
+            groups = {tuple(sorted(g + (j,))) for g in groups for i in g for j in linked[i] if j not in g}
+        return sorted(groups)[: self.seq.max_groups]
 
     def _group_move(self) -> bool:
         """Paper §6.4: when no single part comes out, move connected groups as one rigid body."""
