@@ -30,9 +30,6 @@ class SdfConfig:
     get an exact query [-]; the others keep the interpolated coarse value. The coarse value errs
     by at most half a diagonal, so every node within (band_cells - 0.5) diagonals of the surface
     is exact: about 0.1 unit with the default cells, far beyond the deepest contact."""
-    sign_trust_cells: float = 1.0
-    """Where the coarse value is further than this many coarse cell diagonals from zero its
-    sign is kept, and the costly winding-number sign is skipped [-]."""
 
 
 @dataclass(frozen=True, kw_only=True)

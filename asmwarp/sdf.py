@@ -18,7 +18,7 @@ import numpy as np
 from asmwarp.config import SdfConfig
 from asmwarp.io import atomic_write_bytes
 
-CACHE_FORMAT = 1
+CACHE_FORMAT = 2
 """Bumped whenever the grid layout or the build changes, to invalidate old cache entries."""
 CACHE_ENV = "ASMWARP_CACHE_DIR"
 """Environment variable that overrides the cache folder."""
@@ -73,21 +73,20 @@ def mesh_key(vertices: np.ndarray, faces: np.ndarray, config: SdfConfig) -> str:
 
 
 def part_sdf(vertices: np.ndarray, faces: np.ndarray, config: SdfConfig, *, device: str,
-             use_cache: bool = True, watertight: bool = True) -> tuple[SdfGrid, bool]:
+             use_cache: bool = True) -> tuple[SdfGrid, bool]:
     """The SDF grid of one mesh, from the cache when present.
 
     Args:
         vertices: (V, 3) [unit]. faces: (F, 3) int.
         config: grid parameters. device: Warp device for the build.
         use_cache: read and write the cache.
-        watertight: the mesh is closed; when False the winding number signs every node.
     Returns:
         (grid, cache_hit).
     """
     from asmwarp.kernels.sdf import build_sdf
 
     vertices = np.asarray(vertices, np.float64)
-    key = mesh_key(vertices, faces, config) + ("" if watertight else "-open")
+    key = mesh_key(vertices, faces, config)
     path = cache_dir() / f"{key}.npz"
     if use_cache and path.exists():
         try:
@@ -100,8 +99,7 @@ def part_sdf(vertices: np.ndarray, faces: np.ndarray, config: SdfConfig, *, devi
     lo, hi = vertices.min(axis=0), vertices.max(axis=0)
     origin, h, dims = grid_layout(lo, hi, config)
     values = build_sdf(vertices, faces, origin, h, dims, coarse_factor=config.coarse_factor,
-                       band_cells=config.band_cells, sign_trust_cells=config.sign_trust_cells,
-                       winding_sign=not watertight, device=device)
+                       band_cells=config.band_cells, device=device)
     grid = SdfGrid(values=values.astype(np.float32), origin=origin, h=h)
     if use_cache:
         import io

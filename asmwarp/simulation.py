@@ -147,8 +147,7 @@ class Scene:
             sv, _ = trimesh.remesh.subdivide_to_size(v, f, max_edge=sim.max_edge)
             mass, com, inertia = mass_properties(trimesh.Trimesh(v, f, process=False), sim.density)
             ts = time.perf_counter()
-            grid, hit = part_sdf(v, f, sdf, device=device, use_cache=use_cache,
-                                 watertight=bool(part.mesh.is_watertight))
+            grid, hit = part_sdf(v, f, sdf, device=device, use_cache=use_cache)
             t_sdf += time.perf_counter() - ts
             hits += int(hit)
             points = np.unique(np.round(sv, 9), axis=0)

@@ -1,9 +1,9 @@
 """Signed-distance grids: construction from a triangle mesh, and trilinear sampling.
 
 A grid is dense, x-major (node (i, j, k) at ``offset + (i * ny + j) * nz + k``), negative inside.
-The far-field sign comes from the mesh's generalised winding number, which has no sign errors on
-a nut's symmetry axis where the normal and ray-vote methods fail (warp-notes) and tolerates
-small holes; next to the surface the pseudo-normal is exact for watertight meshes.
+Signs come from the mesh's generalised winding number, which has no sign errors on a nut's
+symmetry axis where the normal and ray-vote methods fail (warp-notes) and tolerates small holes;
+it is evaluated on the coarse grid and next to the surface only (see ``build_sdf``).
 """
 
 from __future__ import annotations
@@ -20,8 +20,6 @@ WINDING_ACCURACY = wp.constant(2.0)
 """Dipole accuracy of the fast winding number (Warp's default)."""
 WINDING_THRESHOLD = wp.constant(0.5)
 """Winding number above which a point is inside (Warp's default)."""
-NORMAL_EPS = wp.constant(1.0e-3)
-"""Pseudo-normal tie tolerance, a fraction of the mean edge (Warp's default)."""
 INDEX_EPS = wp.constant(1.0e-4)
 """Points on a grid's upper face would round past the last cell; clamp by this [cells]."""
 
@@ -120,37 +118,36 @@ def sdf_refine_kernel(
     dims: wp.vec3i,
     band: float,
     coarse_diag: float,
-    sign_trust: float,
-    winding_sign: int,
+    shell: float,
     first: int,
     # Data out:
     sdf_out: wp.array(dtype=float),
+    sign_out: wp.array(dtype=wp.int8),
 ):
     """Fine grid: interpolate the coarse grid, and query exactly within ``band`` of the surface.
-    Launch with dim = fine nodes (from node ``first``)."""
+    The winding-number sign is paid only within ``shell`` of the surface; other band nodes get
+    their distance with sign 0 (unknown), resolved on the host. Launch with dim = fine nodes
+    (from node ``first``)."""
     tid = wp.tid() + first
     k = tid % dims[2]
     j = (tid // dims[2]) % dims[1]
     i = tid // (dims[1] * dims[2])
     p = origin + wp.cw_mul(wp.vec3(float(i), float(j), float(k)), h)
     c = sdf_sample(coarse, 0, coarse_dims, coarse_origin, coarse_inv_h, p)[0]
+    sign_out[tid] = wp.int8(wp.sign(c))
+    sdf_out[tid] = c
     if wp.abs(c) > band:
-        sdf_out[tid] = c
         return
-    # the unsigned query is cheap; the winding number is paid only where the coarse sign is in doubt
     q = wp.mesh_query_point_no_sign(mesh, p, wp.abs(c) + coarse_diag)
     if not q.result:
-        sdf_out[tid] = c
         return
     dist = wp.length(p - wp.mesh_eval_position(mesh, q.face, q.u, q.v))
-    sign = wp.sign(c)
-    if wp.abs(c) < sign_trust:
-        if winding_sign != 0:
-            sign = wp.mesh_query_point_sign_winding_number(mesh, p, dist + coarse_diag, WINDING_ACCURACY,
-                                                           WINDING_THRESHOLD).sign
-        else:
-            sign = wp.mesh_query_point_sign_normal(mesh, p, dist + coarse_diag, NORMAL_EPS).sign
-    sdf_out[tid] = sign * dist
+    sdf_out[tid] = dist
+    sign_out[tid] = wp.int8(0)
+    if dist < shell:
+        w = wp.mesh_query_point_sign_winding_number(mesh, p, dist + coarse_diag, WINDING_ACCURACY, WINDING_THRESHOLD)
+        sdf_out[tid] = w.sign * dist
+        sign_out[tid] = wp.int8(w.sign)
 
 
 @wp.kernel
@@ -171,12 +168,13 @@ def sdf_sample_kernel(
     out[tid] = sdf_sample(data, offset, dims, origin, inv_h, points[tid])
 
 
-def _launch_split(kernel, n: int, inputs: list, out: wp.array, device: str) -> None:
+def _launch_split(kernel, n: int, inputs: list, out, device: str) -> None:
     """Launch over nodes 0..n-1. A CPU launch runs on one thread but releases the GIL, so on the
     CPU the nodes are split into one contiguous slab per core, launched from a thread pool."""
     parts = os.cpu_count() or 1 if wp.get_device(device).is_cpu else 1
     bounds = np.linspace(0, n, min(parts, max(n, 1)) + 1).astype(int)
-    launch = lambda a, b: wp.launch(kernel, dim=int(b - a), inputs=[*inputs, int(a)], outputs=[out],  # noqa: E731
+    outputs = list(out) if isinstance(out, (list, tuple)) else [out]
+    launch = lambda a, b: wp.launch(kernel, dim=int(b - a), inputs=[*inputs, int(a)], outputs=outputs,  # noqa: E731
                                     device=device)
     launch(bounds[0], bounds[1])  # the first slab also loads the module, once, on this thread
     if len(bounds) > 2:
@@ -197,20 +195,18 @@ def build_sdf(
     *,
     coarse_factor: int,
     band_cells: float,
-    sign_trust_cells: float,
-    winding_sign: bool,
     device: str,
 ) -> np.ndarray:
     """Dense signed-distance grid of a triangle mesh, negative inside.
 
-    A coarse grid (cells ``coarse_factor`` times larger) is computed exactly; each fine node then
-    takes the interpolated coarse value, or an exact query where that value lies within
-    ``band_cells`` coarse cell diagonals of the surface. The exact query's sign is the coarse
-    value's where that is further than ``sign_trust_cells`` diagonals from zero (the coarse
-    interpolant errs by less than that), else the angle-weighted pseudo-normal's, which is exact
-    next to a watertight surface and cheap; ``winding_sign`` uses the winding number there
-    instead (for open meshes). The coarse grid's sign is always the winding number's, so the
-    far field is right even on a nut's symmetry axis, where pseudo-normals fail.
+    A coarse grid (cells ``coarse_factor`` times larger) is computed exactly, with the winding-
+    number sign. Each fine node takes the interpolated coarse value, or, where that lies within
+    ``band_cells`` coarse diagonals of the surface, its exact unsigned distance. Its sign is the
+    winding number's within one fine cell diagonal of the surface. Farther band nodes take the
+    sign of their neighbours: a node farther than a cell from the surface has the sign of each
+    grid neighbour (the edge between them cannot cross the surface), so every connected region
+    of such nodes is signed from a neighbour whose sign is known. Pseudo-normal signs are not
+    used: Warp's are wrong next to some CAD faces (points 0.25 unit outside read as inside).
 
     Args:
         vertices: (V, 3) float [unit]. faces: (F, 3) int.
@@ -235,13 +231,39 @@ def build_sdf(
     coarse = wp.empty(int(np.prod(cdims)), dtype=float, device=device)
     _launch_split(sdf_dense_kernel, coarse.shape[0], [mesh.id, wp.vec3(*origin), wp.vec3(*hc), wp.vec3i(*cdims),
                                                       max_dist], coarse, device)
-    fine = wp.empty(int(np.prod(dims)), dtype=float, device=device)
-    _launch_split(sdf_refine_kernel, fine.shape[0], [
+    n = int(np.prod(dims))
+    fine = wp.empty(n, dtype=float, device=device)
+    sign = wp.empty(n, dtype=wp.int8, device=device)
+    _launch_split(sdf_refine_kernel, n, [
         mesh.id, coarse, wp.vec3i(*cdims), wp.vec3(*origin), wp.vec3(*(1.0 / hc)),
         wp.vec3(*origin), wp.vec3(*h), wp.vec3i(*dims), band_cells * coarse_diag, coarse_diag,
-        sign_trust_cells * coarse_diag, int(winding_sign),
-    ], fine, device)
-    return fine.numpy().reshape(tuple(int(d) for d in dims))
+        float(np.linalg.norm(h)),
+    ], (fine, sign), device)
+    shape = tuple(int(d) for d in dims)
+    return _resolve_signs(fine.numpy().reshape(shape), sign.numpy().reshape(shape))
+
+
+def _resolve_signs(values: np.ndarray, sign: np.ndarray) -> np.ndarray:
+    """Give every node of unknown sign (0) the sign of a 6-neighbour of its connected region."""
+    from scipy import ndimage
+
+    unknown = sign == 0
+    if not unknown.any():
+        return values
+    labels, count = ndimage.label(unknown)
+    region_sign = np.zeros(count + 1, np.int8)
+    for axis in range(3):
+        for shift in (1, -1):
+            neighbour = np.roll(sign, shift, axis=axis)
+            valid = np.ones_like(unknown)
+            edge = [slice(None)] * 3
+            edge[axis] = 0 if shift == 1 else -1
+            valid[tuple(edge)] = False  # np.roll wraps around: drop the wrapped layer
+            hit = unknown & valid & (neighbour != 0)
+            region_sign[labels[hit]] = neighbour[hit]
+    out = values.copy()
+    out[unknown] *= np.where(region_sign[labels[unknown]] < 0, -1.0, 1.0)
+    return out
 
 
 def build_sdf_exact(vertices, faces, origin, h, dims, *, device: str) -> np.ndarray:

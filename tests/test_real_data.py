@@ -17,7 +17,9 @@ DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 pytestmark = pytest.mark.skipif(not DATA.is_dir(), reason=f"no shared data at {DATA}")
 
 
-@pytest.mark.parametrize("case", ["automate/00004", "automate/00081"])
+# 01129: Warp's pseudo-normal signs once read the plug's points 0.25 unit outside the socket
+# as inside it, and the plan went through the wall; the winding-number sign keeps it out
+@pytest.mark.parametrize("case", ["automate/00004", "automate/00081", "automate/01129"])
 def test_plug_comes_out_of_its_socket(case, device):
     folder = DATA / case
     truth = json.loads((folder / "truth.json").read_text())

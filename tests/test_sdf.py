@@ -74,8 +74,7 @@ class Grid:
 
 
 def build(v, f, origin, h, dims, config: SdfConfig, device: str, **override) -> np.ndarray:
-    """build_sdf with every keyword it takes from ``config`` (as part_sdf does), and
-    winding_sign=False (part_sdf's choice for watertight meshes) unless overridden."""
+    """build_sdf with every keyword it takes from ``config`` (as part_sdf does), unless overridden."""
     kwargs = {}
     for name, par in inspect.signature(build_sdf).parameters.items():
         if par.kind is not par.KEYWORD_ONLY or name == "device":
@@ -84,8 +83,6 @@ def build(v, f, origin, h, dims, config: SdfConfig, device: str, **override) -> 
             kwargs[name] = override[name]
         elif hasattr(config, name):
             kwargs[name] = getattr(config, name)
-        elif name == "winding_sign":
-            kwargs[name] = False
     return build_sdf(v, f, origin, h, dims, device=device, **kwargs)
 
 
@@ -267,10 +264,11 @@ def test_banded_matches_exact_within_band(torus: Grid):
     )
 
 
-def test_sign_trust_branch(torus: Grid):
-    """band_cells > sign_trust_cells: nodes between the two radii take the coarse sign without a
-    winding-number query; still exact in the band and the same sign everywhere."""
-    cfg = SdfConfig(margin=0.2, band_cells=1.5, sign_trust_cells=0.6)
+def test_signs_resolved_from_neighbours(torus: Grid):
+    """A wide band: most band nodes are farther than a cell from the surface and take their sign
+    from a neighbouring region instead of a winding-number query; still exact in the band, and
+    the same sign everywhere."""
+    cfg = SdfConfig(margin=0.2, band_cells=1.5)
     v, f = np.asarray(torus.mesh.vertices), np.asarray(torus.mesh.faces)
     vals = build(v, f, torus.origin, torus.h, torus.dims, cfg, torus.device)
     band = np.abs(torus.coarse) <= cfg.band_cells * torus.coarse_diag - F32
@@ -346,16 +344,15 @@ def test_nut_signs(nut: Grid):
     assert (_trimesh_sdf(nut.mesh, ring) < 0).all()
 
 
-@pytest.mark.parametrize("winding_sign", [False, True], ids=["pseudo_normal", "winding"])
-def test_small_hole_nut_signs_in_band(device, winding_sign):
+def test_small_hole_nut_signs_in_band(device):
     """A hole narrower than the band, so the nodes on and around the symmetry axis get the
-    fine pass's sign (pseudo-normal by default: warp-notes saw it fail on a nut's axis). Every
-    node's sign must equal the exact (winding-number) build's, the axis must read positive."""
+    fine pass's sign (warp-notes saw pseudo-normal signs fail on a nut's axis). Every node's
+    sign must equal the exact (winding-number) build's, and the axis must read positive."""
     mesh = make_nut(hole_r=0.1)
     cfg = SdfConfig(margin=0.2)
     origin, h, dims = grid_layout(mesh.vertices.min(0), mesh.vertices.max(0), cfg)
     v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
-    vals = build(v, f, origin, h, dims, cfg, device, winding_sign=winding_sign)
+    vals = build(v, f, origin, h, dims, cfg, device)
     exact = build_sdf_exact(v, f, origin, h, dims, device=device)
     bad = (np.sign(vals) != np.sign(exact)) & (np.abs(exact) > F32)  # nodes on a face have no sign
     assert not bad.any(), f"{bad.sum()} sign errors, e.g. at {node_positions(origin, h, dims)[bad][:5]}"
