@@ -17,7 +17,10 @@ import warp as wp
 wp.set_module_options({"enable_backward": False})
 
 WINDING_ACCURACY = wp.constant(2.0)
-"""Dipole accuracy of the fast winding number (Warp's default)."""
+"""Dipole accuracy (beta) of the fast winding number away from the surface (Warp's default)."""
+SHELL_WINDING_ACCURACY = wp.constant(1.0)
+"""Beta next to the surface, where the nearby triangles dominate and are summed exactly either
+way: 2.3x faster, and the same signs as beta = 2 on the tests' shapes and real CAD parts."""
 WINDING_THRESHOLD = wp.constant(0.5)
 """Winding number above which a point is inside (Warp's default)."""
 INDEX_EPS = wp.constant(1.0e-4)
@@ -145,7 +148,8 @@ def sdf_refine_kernel(
     sdf_out[tid] = dist
     sign_out[tid] = wp.int8(0)
     if dist < shell:
-        w = wp.mesh_query_point_sign_winding_number(mesh, p, dist + coarse_diag, WINDING_ACCURACY, WINDING_THRESHOLD)
+        w = wp.mesh_query_point_sign_winding_number(mesh, p, dist + coarse_diag, SHELL_WINDING_ACCURACY,
+                                                    WINDING_THRESHOLD)
         sdf_out[tid] = w.sign * dist
         sign_out[tid] = wp.int8(w.sign)
 
