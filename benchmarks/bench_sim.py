@@ -25,12 +25,14 @@ import json
 import os
 import platform
 import statistics
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+
+import report
+from report import cpu_model, git_commit
 
 OFFICIAL_EVALS_PER_S = 1.0e7
 """Contact evaluations per second of the paper's official C++ simulator (one branch at a time)."""
@@ -100,42 +102,11 @@ RESULTS: dict[str, object] = {}
 
 
 def emit(name: str, value) -> None:
-    """Print one flat ``name value`` line and keep it for the JSON file."""
-    RESULTS[name] = value
-    if isinstance(value, float):
-        text = f"{value:.6g}"
-    else:
-        text = str(value)
-    print(f"{name} {text}", flush=True)
+    report.emit(RESULTS, name, value)
 
 
-def git_commit() -> dict:
-    root = Path(__file__).resolve().parent.parent
-    out = {"commit": None, "dirty": None, "diff_sha256": None}
-    try:
-        out["commit"] = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
-                                       text=True, check=True).stdout.strip()
-        status = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
-                                capture_output=True, text=True, check=True).stdout
-        out["dirty"] = bool(status.strip())
-        if out["dirty"]:  # fingerprint of the uncommitted changes the numbers were measured on
-            import hashlib
-
-            diff = subprocess.run(["git", "diff", "HEAD"], cwd=root, capture_output=True, check=True).stdout
-            out["diff_sha256"] = hashlib.sha256(diff).hexdigest()
-    except (OSError, subprocess.CalledProcessError):
-        pass
-    return out
 
 
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 # ------------------------------------------------------------------------------------------------
