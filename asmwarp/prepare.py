@@ -279,16 +279,24 @@ def subdivide(mesh: trimesh.Trimesh, max_edge: float) -> trimesh.Trimesh:
     return trimesh.Trimesh(vertices=vertices, faces=faces, process=True)
 
 
+def contains(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
+    """(N,) bool: points inside ``mesh``, by Warp's winding number on the CPU (trimesh's
+    ray-based ``contains`` took 15 of the 16 s that prepare spent on a plug and socket)."""
+    from asmwarp.kernels.sdf import points_inside
+
+    return points_inside(mesh.vertices, mesh.faces, points, device="cpu")
+
+
 def sample_volume(mesh: trimesh.Trimesh, count: int, rng: np.random.Generator) -> np.ndarray:
     """Points uniformly distributed in the volume of ``mesh``, by rejection in its oriented box.
 
     Args:
-        mesh: a closed mesh (an open one gives whatever ``mesh.contains`` decides).
+        mesh: a closed mesh (an open one gives whatever its winding number decides).
         count: number of points wanted [-].
         rng: random generator (fixed seed for reproducible results).
 
     Returns:
-        (k, 3) points [mesh unit] with ``k == count``, or fewer when ``mesh.contains`` accepts
+        (k, 3) points [mesh unit] with ``k == count``, or fewer when ``contains`` accepts
         almost nothing (a round of at least ``count`` candidates found no point inside).
     """
     box = mesh.bounding_box_oriented
@@ -302,7 +310,7 @@ def sample_volume(mesh: trimesh.Trimesh, count: int, rng: np.random.Generator) -
         candidates = max(math.ceil((count - have) / hit_rate), count)
         local = rng.uniform(-half, half, size=(candidates, 3))
         points = trimesh.transform_points(local, to_world)
-        inside = points[mesh.contains(points)]
+        inside = points[contains(mesh, points)]
         if len(inside) == 0:
             break
         found.append(inside)
@@ -337,7 +345,7 @@ def containment(
                 continue
             near = np.all((points >= bounds[j][0]) & (points <= bounds[j][1]), axis=1)
             if near.any():
-                inside[j, near] = other.contains(points[near])
+                inside[j, near] = contains(other, points[near])
         out.append(inside)
     return out
 

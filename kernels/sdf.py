@@ -186,6 +186,42 @@ def _launch_split(kernel, n: int, inputs: list, out, device: str) -> None:
             list(pool.map(launch, bounds[1:-1], bounds[2:]))
 
 
+@wp.kernel
+def inside_kernel(
+    # Model:
+    mesh: wp.uint64,
+    max_dist: float,
+    # Data in:
+    points: wp.array(dtype=wp.vec3),
+    # Data out:
+    inside_out: wp.array(dtype=wp.int8),
+):
+    """Winding-number inside test of each point. Launch with dim = points."""
+    tid = wp.tid()
+    q = wp.mesh_query_point_sign_winding_number(mesh, points[tid], max_dist, WINDING_ACCURACY, WINDING_THRESHOLD)
+    inside_out[tid] = wp.int8(wp.where(q.sign < 0.0, 1, 0))
+
+
+def points_inside(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, *, device: str) -> np.ndarray:
+    """(N,) bool: which points lie inside the mesh, by its generalised winding number (robust to
+    small holes; ray-parity tests without embree are 10-100x slower)."""
+    pts = np.asarray(points, np.float32)
+    if len(pts) == 0:
+        return np.zeros(0, dtype=bool)
+    mesh = wp.Mesh(
+        points=wp.array(np.asarray(vertices, np.float32), dtype=wp.vec3, device=device),
+        indices=wp.array(np.asarray(faces, np.int32).ravel(), dtype=wp.int32, device=device),
+        support_winding_number=True,
+    )
+    lo = np.minimum(pts.min(axis=0), np.min(vertices, axis=0))
+    hi = np.maximum(pts.max(axis=0), np.max(vertices, axis=0))
+    out = wp.empty(len(pts), dtype=wp.int8, device=device)
+    wp.launch(inside_kernel, dim=len(pts), inputs=[mesh.id, float(2.0 * np.linalg.norm(hi - lo)) + 1.0,
+                                                   wp.array(pts, dtype=wp.vec3, device=device)],
+              outputs=[out], device=device)
+    return out.numpy().astype(bool)
+
+
 def _grid_dims(lo: np.ndarray, hi: np.ndarray, h: np.ndarray) -> np.ndarray:
     return (np.ceil((hi - lo) / h - 1e-9).astype(np.int64) + 1).astype(np.int32)
 
