@@ -290,11 +290,7 @@ def warm_up(device: str) -> float:
     sim = BatchSim(scene, 1, rotation=True)
     sim.load([WorldSpec(moving=(asm.index("peg"),), force=(0.0, 0.0, 100.0))])
     sim.step()
-    from asmwarp.sdf import part_sdf
 
-    m = asm.parts[0].mesh
-    part_sdf(np.asarray(m.vertices), np.asarray(m.faces), scene.sdf_config, device=device, use_cache=False,
-             watertight=False)  # the winding-number sign path used by open meshes
     return time.perf_counter() - t0
 
 

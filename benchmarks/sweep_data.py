@@ -188,7 +188,6 @@ def stage_sim(src: Path, device: str) -> dict:
 def warm_up(device: str) -> float:
     """Load the Warp modules on a tiny scene, outside every timing."""
     from asmwarp.fixtures import peg_in_hole
-    from asmwarp.sdf import part_sdf
     from asmwarp.simulation import BatchSim, Scene, WorldSpec
 
     t0 = time.perf_counter()
@@ -197,9 +196,6 @@ def warm_up(device: str) -> float:
     sim = BatchSim(scene, 1, rotation=ROTATION)
     sim.load([WorldSpec(moving=(asm.index("peg"),), force=(0.0, 0.0, FORCE))])
     sim.step()
-    m = asm.parts[0].mesh
-    part_sdf(np.asarray(m.vertices), np.asarray(m.faces), scene.sdf_config, device=device, use_cache=False,
-             watertight=False)
     return time.perf_counter() - t0
 
 
