@@ -134,3 +134,22 @@ def test_wheel_installs_kernels_under_asmwarp_only(tmp_path):
 
     assert Path(rollout.__file__).name == "rollout.py"
     assert np.isfinite(rollout.ACC_LEN)
+
+
+def test_readme_demo_plans_and_checks_the_peg(tmp_path, capsys):
+    """The README's first command: the built-in peg comes out along +z and the plan checks."""
+    out = tmp_path / "demo_plan.json"
+    assert main(["demo", "--device", "cpu", "--out", str(out)]) == EXIT_OK
+    plan = json.loads(out.read_text())
+    assert plan["status"] == "success"
+    assert [a["label"] for a in plan["disassembly"][0]["actions"]] == ["+z"]
+    printed = capsys.readouterr().out
+    assert "plan check: VALID" in printed and "+z: moved" in printed
+
+
+def test_plan_cli_on_a_multi_part_builtin(tmp_path, capsys):
+    out = tmp_path / "plan.json"
+    assert main(["plan", "builtin:box_with_lid", "--device", "cpu", "--out", str(out)]) == EXIT_OK
+    plan = json.loads(out.read_text())
+    assert plan["sequence"]["order"][0] == "lid" and plan["sequence"]["remaining"] == ["base"]
+    assert "order: lid ->" in capsys.readouterr().out
