@@ -43,3 +43,20 @@ def cpu_model() -> str:
     except OSError:
         pass
     return platform.processor() or platform.machine()
+
+
+def warm_up(device: str) -> float:
+    """Load the Warp modules (SDF build, penetration, rollout) on a tiny scene, outside every timing;
+    returns the seconds it took."""
+    import time
+
+    from asmwarp.fixtures import peg_in_hole
+    from asmwarp.simulation import BatchSim, Scene, WorldSpec
+
+    t0 = time.perf_counter()
+    asm = peg_in_hole(peg_radius=0.3, depth=0.5)
+    scene = Scene.build(asm, device=device, use_cache=False)
+    sim = BatchSim(scene, 1, rotation=True)
+    sim.load([WorldSpec(moving=(asm.index("peg"),), force=(0.0, 0.0, 100.0))])
+    sim.step()
+    return time.perf_counter() - t0

@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 import report
-from report import cpu_model
+from report import cpu_model, warm_up
 
 T_START = time.perf_counter()
 
@@ -184,19 +184,6 @@ def stage_sim(src: Path, device: str) -> dict:
 
 # ------------------------------------------------------------------------------------------------
 
-
-def warm_up(device: str) -> float:
-    """Load the Warp modules on a tiny scene, outside every timing."""
-    from asmwarp.fixtures import peg_in_hole
-    from asmwarp.simulation import BatchSim, Scene, WorldSpec
-
-    t0 = time.perf_counter()
-    asm = peg_in_hole(peg_radius=0.3, depth=0.5)
-    scene = Scene.build(asm, device=device, use_cache=False)
-    sim = BatchSim(scene, 1, rotation=ROTATION)
-    sim.load([WorldSpec(moving=(asm.index("peg"),), force=(0.0, 0.0, FORCE))])
-    sim.step()
-    return time.perf_counter() - t0
 
 
 def fmt(x, digits=3) -> str:
