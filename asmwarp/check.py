@@ -444,9 +444,11 @@ def check_plan(plan: dict, assembly: Assembly, config: CheckConfig = CheckConfig
                 if p in present:
                     present.remove(p)
 
-    # assembly: parts placed by earlier steps are the fixed set
+    # assembly: the parts no assembly step moves (the base) are in place from the start, and
+    # each step adds its parts to the fixed set of the steps after it
     placed_at: dict[str, int] = {}
-    placed: list[str] = []
+    stepped = {p for step in assembly_steps if isinstance(step, dict) for p in step.get("parts", []) or []}
+    placed: list[str] = [p for p in universe if p not in stepped] if assembly_steps else []
     for i, step in enumerate(assembly_steps):
         sc = _check_step(checker, step, i, "assembly", placed, placed_at, allowance, known)
         steps_out.append(sc)

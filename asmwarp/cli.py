@@ -115,14 +115,23 @@ def cmd_plan(args) -> int:
     scene = Scene.build(asm, sim=config.sim, sdf=config.sdf, device=device)
     result = plan_sequence(asm, seq_planner=args.seq_planner, rotation=args.rotation, config=config, seq=seq,
                            rng=np.random.default_rng(args.seed), device=device, scene=scene)
-    plan = sequence_plan(asm, result, config=config, seed=args.seed, device=device, scene=scene)
+    start = None
+    if args.start_poses:
+        from asmwarp.reverse import read_start_poses
+
+        start = read_start_poses(args.start_poses)
+    plan = sequence_plan(asm, result, config=config, seed=args.seed, device=device, scene=scene,
+                         assemble=not args.no_assembly, start_poses=start)
     atomic_write_json(args.out, plan)
     print(f"{result.status}: removed {len(result.steps)} of {len(asm.parts)} parts in {result.time_s:.2f} s "
           f"({result.attempts} path searches, {result.probes} batched probes) -> {args.out}")
     print(f"  order: {' -> '.join(result.order)}; left: {', '.join(result.remaining)}")
+    for step in plan.get("assembly_steps", []):
+        if step["status"] != "success":
+            print(f"  no collision-free path from the start pose of {'+'.join(step['parts'])}")
     for pid, why in result.reasons.items():
         print(f"  {pid}: {why}")
-    return EXIT_OK if result.status == "success" else EXIT_FAILED
+    return EXIT_OK if plan["status"] == "success" else EXIT_FAILED
 
 
 def cmd_check(args) -> int:
@@ -267,6 +276,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-worlds", type=int, default=None, help="worlds per batch")
     p.add_argument("--no-batched-probe", action="store_true", help="probe parts one at a time at depth 1")
     p.add_argument("--all-move", action="store_true", help="let the largest part move too (no fixed base)")
+    p.add_argument("--start-poses", default=None, help="JSON of part id -> 4x4 start pose (input units); "
+                   "default: a grid beside the assembly, on its floor level")
+    p.add_argument("--no-assembly", action="store_true", help="disassembly only: no assembly paths (Alg. 3)")
     p.add_argument("--strict", action="store_true", help="stricter 'disassembled' test (bounding boxes apart)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="plan file (JSON, schema asmwarp.plan/1)")

@@ -266,8 +266,19 @@ def plan_sequence(assembly: Assembly, *, seq_planner: str = SequencePlanner.PROG
 
 
 def sequence_plan(assembly: Assembly, result: SequenceResult, *, config: PlanConfig, seed: int | None,
-                  device: str, scene: Scene | None = None) -> dict:
-    """The plan file (schema asmwarp.plan/1) of a sequence: its removals plus a ``sequence`` block."""
-    return removal_plan(assembly, result.steps, planner=f"bfs/{result.planner}", config=config, seed=seed,
+                  device: str, scene: Scene | None = None, assemble: bool = False,
+                  start_poses: dict | None = None) -> dict:
+    """The plan file (schema asmwarp.plan/1) of a sequence: its removals plus a ``sequence`` block,
+    and, with ``assemble``, the ``assembly_steps`` of Algorithm 3 (``asmwarp.reverse``)."""
+    plan = removal_plan(assembly, result.steps, planner=f"bfs/{result.planner}", config=config, seed=seed,
                         device=device, time_s=result.time_s, scene=scene, status=result.status,
                         extra={"sequence": result.to_dict()})
+    if assemble and result.steps:
+        from asmwarp.reverse import assembly_steps
+
+        t0 = time.perf_counter()
+        plan["assembly_steps"] = assembly_steps(assembly, plan["disassembly"], start_poses=start_poses, seed=seed)
+        plan["time_s"] += time.perf_counter() - t0
+        if plan["status"] == "success" and any(s["status"] != "success" for s in plan["assembly_steps"]):
+            plan["status"] = "failure"
+    return plan

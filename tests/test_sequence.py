@@ -169,3 +169,35 @@ def test_a_stopped_plan_keeps_its_removals_and_says_why(keyed, device):
     assert "b" in result.blocked_by["a"] and "a" in result.blocked_by["b"]
     assert plan_dict["status"] == "failure" and plan_dict["sequence"]["remaining"] == result.remaining
     assert check_plan(plan_dict, asm, CHECK).steps[0].valid
+
+
+def test_assembly_by_disassembly_connects_start_poses(scenes, planned, device):
+    """Alg. 3: each part travels from its start pose (a grid beside the box) along an RRT-Connect
+    path, then its reversed removal, into the assembled pose; the checker validates every frame
+    against the parts already placed."""
+    from asmwarp.reverse import default_start_poses
+
+    asm, scene = scenes["box_with_lid"]
+    result, _ = planned["box_with_lid"]
+    plan_dict = sequence_plan(asm, result, config=PlanConfig(), seed=0, device=device, scene=scene, assemble=True)
+    steps = plan_dict["assembly_steps"]
+    assert [s["parts"] for s in steps] == [[p] for p in reversed(result.order)]  # pegs, then the lid
+    starts = default_start_poses(asm, result.order)
+    lo, hi = asm.bounds()
+    for s in steps:
+        (pid,) = s["parts"]
+        assert s["status"] == "success"
+        np.testing.assert_allclose(s["frames"][0][pid], starts[pid], atol=1e-9)
+        np.testing.assert_allclose(s["frames"][-1][pid], np.eye(4), atol=1e-9)
+        start_box = trimesh.transform_points(asm.parts[asm.index(pid)].mesh.bounds, starts[pid])
+        assert start_box[0][0] > hi[0]  # laid out beside the assembly
+        assert start_box[0][2] == pytest.approx(lo[2])  # on its floor level
+    report = check_plan(plan_dict, asm, CHECK)
+    assert report.valid, report.format()
+    assert sum(1 for st in report.steps if st.kind == "assembly") == len(steps)
+    jsonschema = pytest.importorskip("jsonschema")
+    import json
+
+    from asmwarp.io import SCHEMA_FILE
+
+    jsonschema.validate(json.loads(json.dumps(plan_dict)), json.loads(SCHEMA_FILE.read_text()))

@@ -1,0 +1,220 @@
+"""Assembly by disassembly (paper §4.4, Algorithm 3).
+
+Each removal path is reversed, and each part (or group) is first carried from its start pose to
+the disassembled state where its reversed path begins, along a collision-free path planned by
+OMPL's RRT-Connect against the parts already placed. Parts are placed in the reverse of the
+removal order, on top of the base.
+
+All poses are 4x4 transforms in the input's units and frame, mapping a part's assembled-state
+coordinates to where it is (the plan file's convention).
+
+Determinism: OMPL seeds one random generator per process, once; a fresh process (the CLI)
+given the same seed gives the same connection paths, later plans in the same process may not.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+from scipy.spatial.transform import Rotation, Slerp
+
+from asmwarp.assembly import Assembly, InputError
+
+
+@dataclass(frozen=True, kw_only=True)
+class ConnectConfig:
+    """RRT-Connect between a start pose and a disassembled state (paper Alg. 3)."""
+
+    time: float = 10.0
+    """Planning budget per part [s]."""
+    layout_gap: float = 0.25
+    """Gap between parts laid out on the default start grid, as a fraction of the largest part's
+    size [-]."""
+    resolution: float = 0.01
+    """OMPL's state validity checking resolution, a fraction of the space's extent [-] (OMPL's default)."""
+    frame_step: float = 0.05
+    """Spacing of the saved frames along a connection path, a fraction of the assembly's size [-]."""
+    margin: float = 0.5
+    """The sampling box is the assembly's and the start poses' box grown by this fraction of the
+    largest part's size on each side [-]."""
+
+
+def default_start_poses(assembly: Assembly, parts: list[str], config: ConnectConfig = ConnectConfig()) -> dict:
+    """Start poses on a grid beside the assembly (+x side), each part resting at the floor level
+    of the assembly's bounding box, in its assembled orientation."""
+    lo, hi = assembly.bounds()
+    sizes = {p: assembly.parts[assembly.index(p)].mesh.extents for p in parts}
+    cell = max(float(np.max(s)) for s in sizes.values()) * (1.0 + config.layout_gap)
+    cols = int(np.ceil(np.sqrt(len(parts))))
+    poses = {}
+    for k, pid in enumerate(parts):
+        mesh = assembly.parts[assembly.index(pid)].mesh
+        row, col = divmod(k, cols)
+        target_min = np.array([hi[0] + cell * (0.5 + col) - sizes[pid][0] / 2 + cell * config.layout_gap,
+                               lo[1] + cell * row, lo[2]])
+        pose = np.eye(4)
+        pose[:3, 3] = target_min - mesh.bounds[0]
+        poses[pid] = pose
+    return poses
+
+
+def read_start_poses(path) -> dict:
+    """A JSON file of part id -> 4x4 (row-major) start pose. Raises InputError."""
+    import json
+    from pathlib import Path
+
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise InputError(path, f"is not a readable JSON file of start poses ({exc})") from exc
+    poses = {}
+    for pid, m in data.items():
+        arr = np.asarray(m, dtype=float)
+        if arr.shape != (4, 4) or not np.all(np.isfinite(arr)):
+            raise InputError(path, f"start pose of {pid!r} must be a finite 4x4 matrix")
+        poses[str(pid)] = arr
+    return poses
+
+
+class _Obstacles:
+    """The placed parts, for exact triangle collision tests (python-fcl through trimesh)."""
+
+    def __init__(self, meshes: list[trimesh.Trimesh]):
+        self.manager = trimesh.collision.CollisionManager()
+        for k, m in enumerate(meshes):
+            self.manager.add_object(f"p{k}", m)
+
+    def free(self, mesh: trimesh.Trimesh, pose: np.ndarray) -> bool:
+        return not self.manager.in_collision_single(mesh, transform=pose)
+
+
+def _pose_of(state) -> np.ndarray:
+    r = state.rotation()
+    m = np.eye(4)
+    m[:3, :3] = Rotation.from_quat([r.x, r.y, r.z, r.w]).as_matrix()
+    m[:3, 3] = [state.getX(), state.getY(), state.getZ()]
+    return m
+
+
+def _set_state(state, pose: np.ndarray) -> None:
+    q = Rotation.from_matrix(pose[:3, :3]).as_quat()
+    state.setXYZ(*[float(v) for v in pose[:3, 3]])
+    r = state.rotation()
+    r.x, r.y, r.z, r.w = (float(v) for v in q)
+
+
+def connect(mesh: trimesh.Trimesh, start: np.ndarray, goal: np.ndarray, obstacles: list[trimesh.Trimesh],
+            bounds: np.ndarray, *, config: ConnectConfig, seed: int | None, frame_step: float) -> list[np.ndarray] | None:
+    """A collision-free path of poses from ``start`` to ``goal`` (4x4 each) for ``mesh`` among
+    ``obstacles``, by OMPL's RRT-Connect in SE(3); None when none was found in time."""
+    from ompl import base as ob
+    from ompl import geometric as og
+    from ompl import util as ou
+
+    ou.setLogLevel(ou.LOG_ERROR)
+    if seed is not None and not getattr(connect, "_seeded", False):
+        ou.RNG.setSeed(int(seed) + 1)  # OMPL rejects seed 0
+        connect._seeded = True
+    world = _Obstacles(obstacles)
+    if not (world.free(mesh, start) and world.free(mesh, goal)):
+        return None
+    space = ob.SE3StateSpace()
+    b = ob.RealVectorBounds(3)
+    for i in range(3):
+        b.setLow(i, float(bounds[0][i]))
+        b.setHigh(i, float(bounds[1][i]))
+    space.setBounds(b)
+    ss = og.SimpleSetup(space)
+    ss.setStateValidityChecker(lambda s: world.free(mesh, _pose_of(s)))
+    ss.getSpaceInformation().setStateValidityCheckingResolution(config.resolution)
+    s0, s1 = space.allocState(), space.allocState()
+    _set_state(s0, start)
+    _set_state(s1, goal)
+    ss.setStartAndGoalStates(s0, s1)
+    ss.setPlanner(og.RRTConnect(ss.getSpaceInformation()))
+    if not ss.solve(config.time) or not ss.haveExactSolutionPath():
+        return None
+    ss.simplifySolution()
+    path = ss.getSolutionPath()
+    waypoints = [_pose_of(path.getState(i)) for i in range(path.getStateCount())]
+    return _densify(waypoints, frame_step)
+
+
+def _densify(waypoints: list[np.ndarray], step: float) -> list[np.ndarray]:
+    """Frames along a polyline of poses, no more than ``step`` apart in translation."""
+    out = [waypoints[0]]
+    for a, b in zip(waypoints[:-1], waypoints[1:]):
+        n = max(1, int(np.ceil(np.linalg.norm(b[:3, 3] - a[:3, 3]) / step)))
+        slerp = Slerp([0.0, 1.0], Rotation.from_matrix([a[:3, :3], b[:3, :3]]))
+        for t in np.linspace(0.0, 1.0, n + 1)[1:]:
+            m = np.eye(4)
+            m[:3, :3] = slerp([t]).as_matrix()[0]
+            m[:3, 3] = (1 - t) * a[:3, 3] + t * b[:3, 3]
+            out.append(m)
+    return out
+
+
+def assembly_steps(assembly: Assembly, disassembly: list[dict], *, start_poses: dict | None = None,
+                   config: ConnectConfig = ConnectConfig(), seed: int | None = None) -> list[dict]:
+    """Plan-file assembly steps (parts in assembly order) from plan-file disassembly steps.
+
+    Args:
+        assembly: the assembly.
+        disassembly: the plan's ``disassembly`` list (successful removals, in removal order).
+        start_poses: part id -> 4x4 start pose; default ``default_start_poses``.
+        config: RRT-Connect parameters.
+        seed: seeds OMPL once per process.
+
+    Returns:
+        One step per removal, reversed: its ``frames`` run from the start pose through the
+        connection path and the reversed removal to the identity (the assembled pose).
+    """
+    removed = [pid for step in disassembly for pid in step["parts"]]
+    start_poses = dict(start_poses or default_start_poses(assembly, removed, config))
+    missing = [p for p in removed if p not in start_poses]
+    if missing:
+        raise InputError("start poses", f"no start pose for part(s) {', '.join(missing)}")
+    lo, hi = assembly.bounds()
+    size = float(np.max(hi - lo))
+    corners = [lo, hi]
+    for pid in removed:
+        m = assembly.parts[assembly.index(pid)].mesh
+        corners += list(trimesh.transform_points(trimesh.bounds.corners(m.bounds), start_poses[pid]))
+    pad = config.margin * max(float(np.max(assembly.parts[assembly.index(p)].mesh.extents)) for p in removed)
+    bounds = np.array([np.min(corners, axis=0) - pad, np.max(corners, axis=0) + pad])
+    placed = [p for p in assembly.part_ids if p not in removed]
+    steps = []
+    for k in range(len(disassembly) - 1, -1, -1):
+        step = disassembly[k]
+        parts = step["parts"]
+        meshes = [assembly.parts[assembly.index(p)].mesh for p in parts]
+        body = trimesh.util.concatenate(meshes) if len(meshes) > 1 else meshes[0]
+        removal = [np.asarray(f[parts[0]]) for f in step["frames"]]
+        # a group keeps its members' relative poses: it starts where its first member's start puts it
+        path = connect(body, start_poses[parts[0]], removal[-1],
+                       [assembly.parts[assembly.index(p)].mesh for p in placed], bounds,
+                       config=config, seed=seed, frame_step=config.frame_step * size)
+        status = "success" if path is not None else "failure"
+        frames = (path or [start_poses[parts[0]]]) + removal[::-1][1:]
+        if path is None:
+            frames = removal[::-1]
+        actions = [{"kind": "path", "axis": [0.0, 0.0, 0.0], "magnitude": 0.0, "label": "rrt-connect",
+                    "start_frame": 0, "end_frame": len(path or []) - 1}] if path else []
+        start = len(path) - 1 if path else 0
+        for a in reversed(step["actions"]):
+            length = a["end_frame"] - a["start_frame"]
+            actions.append({**a, "label": f"reverse {a.get('label', '')}".strip(), "start_frame": start,
+                            "end_frame": start + length, "reversed": True})
+            start += length
+        steps.append({
+            "parts": parts, "status": status,
+            "frames": [{p: f.tolist() for p in parts} for f in frames],
+            "actions": actions, "depth": step["depth"], "nodes_expanded": 0, "sim_steps": 0,
+            "max_penetration": step["max_penetration"],
+            "penetration_threshold": step.get("penetration_threshold", {}),
+        })
+        placed += parts
+    return steps
