@@ -1,0 +1,168 @@
+"""Sequence planning benchmark (paper §6.3, Table 4 layout): time per removed part and success for
+random, queue and prog-queue (batched probe, and part by part) on synthetic assemblies of 5, 10,
+20 and 50 parts and on the multi-part assemblies under ../shared/data.
+
+Every successful sequence is re-checked by the independent checker (``CheckConfig`` with 500
+surface samples per part) before it counts; a sequence that fails the check counts as a failure.
+
+    python benchmarks/bench_sequence.py [--device cpu] [--sizes 5,10,20,50] [--planners ...]
+        [--no-data] [--sequence-time 600] [--out bench_out/bench_sequence.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+import report
+from report import cpu_model, git_commit, warm_up
+
+RESULTS: dict = {}
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+PLANNERS = ("prog-queue", "prog-queue/part-by-part", "queue", "random")
+CHECK_SAMPLES = 500
+PEG_RADIUS = 0.35
+PEG_PITCH = 1.2
+CLEARANCE = 0.05
+"""Synthetic peg board geometry [unit]: peg radius, grid pitch, radial clearance."""
+
+
+def emit(name: str, value) -> None:
+    report.emit(RESULTS, name, value)
+
+
+def peg_board(parts: int):
+    """A base plate with parts - 2 pegs in blind holes under a lid: the lid first, then any peg."""
+    from asmwarp.assembly import assembly_from_meshes
+    from asmwarp.fixtures import MAX_EDGE
+
+    pegs = parts - 2
+    cols = int(np.ceil(np.sqrt(pegs)))
+    rows = int(np.ceil(pegs / cols))
+    w, d = cols * PEG_PITCH + PEG_PITCH, rows * PEG_PITCH + PEG_PITCH
+    base = trimesh.creation.box((w, d, 1.0))
+    base.apply_translation((0, 0, -0.5))
+    holes, meshes = [], {}
+    for k in range(pegs):
+        r, c = divmod(k, cols)
+        x, y = (c - (cols - 1) / 2) * PEG_PITCH, (r - (rows - 1) / 2) * PEG_PITCH
+        hole = trimesh.creation.cylinder(radius=PEG_RADIUS + CLEARANCE, height=0.6, sections=24)
+        hole.apply_translation((x, y, -0.3 + 0.01))
+        holes.append(hole)
+        peg = trimesh.creation.cylinder(radius=PEG_RADIUS, height=1.5, sections=24)
+        peg.apply_translation((x, y, -0.6 + CLEARANCE + 0.75))
+        meshes[f"peg{k:02d}"] = peg
+    base = trimesh.boolean.difference([base] + holes, engine="manifold")
+    top = -0.6 + CLEARANCE + 1.5
+    lid = trimesh.creation.box((w, d, 0.4))
+    lid.apply_translation((0, 0, top + CLEARANCE + 0.2))
+    meshes.update(base=base, lid=lid)
+    fine = {}
+    for pid, m in meshes.items():
+        v, f = trimesh.remesh.subdivide_to_size(m.vertices, m.faces, MAX_EDGE)
+        fine[pid] = trimesh.Trimesh(v, f)
+    return assembly_from_meshes(f"peg_board_{parts}", fine, generator="bench_sequence.peg_board")
+
+
+def synthetic(sizes: list[int]):
+    from asmwarp import fixtures
+
+    out = []
+    for n in sizes:
+        if n <= 10:
+            out.append(("stack", n, fixtures.stack(layers=n)))
+        out.append(("peg_board", n, peg_board(n)))
+    return out
+
+
+def data_cases():
+    from asmwarp.assembly import InputError, load_assembly
+
+    out = []
+    for folder in sorted([*DATA.glob("multi/*"), *DATA.glob("furniture/*")]):
+        try:
+            out.append((folder.parent.name, folder.name, load_assembly(folder, allow_open=True)))
+        except InputError as exc:
+            print(f"# skip {folder}: {exc}")
+    return out
+
+
+def run(asm, planner: str, args) -> dict:
+    from asmwarp.check import check_plan
+    from asmwarp.config import CheckConfig, PlanConfig, SequenceConfig
+    from asmwarp.sequence import plan_sequence, sequence_plan
+    from asmwarp.simulation import Scene
+
+    name, batched = planner.split("/")[0], not planner.endswith("part-by-part")
+    t0 = time.perf_counter()
+    scene = Scene.build(asm, device=args.device)
+    t_build = time.perf_counter() - t0
+    seq = SequenceConfig(path_time=args.path_time, sequence_time=args.sequence_time, batched_probe=batched)
+    result = plan_sequence(asm, seq_planner=name, seq=seq, rng=np.random.default_rng(args.seed), device=args.device,
+                           scene=scene)
+    plan = sequence_plan(asm, result, config=PlanConfig(), seed=args.seed, device=args.device, scene=scene)
+    t_plan = time.perf_counter() - t0
+    valid = None
+    if result.steps:
+        valid = check_plan(plan, asm, CheckConfig(surface_samples=CHECK_SAMPLES)).valid
+    removed = len(result.steps)
+    return {
+        "planner": planner, "status": result.status, "valid": valid,
+        "success": result.status == "success" and bool(valid), "parts": len(asm.parts), "removed": removed,
+        "total_s": t_plan, "setup_s": t_build, "sequence_s": result.time_s,
+        "per_part_s": t_plan / max(removed, 1), "attempts": result.attempts, "probes": result.probes,
+        "sim_steps": result.sim_steps, "order": result.order, "remaining": result.remaining,
+    }
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--sizes", default="5,10,20,50", help="synthetic assembly sizes [parts]")
+    ap.add_argument("--planners", default=",".join(PLANNERS))
+    ap.add_argument("--no-data", action="store_true", help="skip ../shared/data multi-part assemblies")
+    ap.add_argument("--path-time", type=float, default=120.0, help="[s] per path (paper: 120)")
+    ap.add_argument("--sequence-time", type=float, default=600.0, help="[s] per sequence (paper: 7200)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default="bench_out/bench_sequence.json")
+    args = ap.parse_args(argv)
+    import warp as wp
+
+    wp.config.log_level = wp.LOG_ERROR
+    emit("sequence.warmup_s", warm_up(args.device))
+    cases = synthetic([int(s) for s in args.sizes.split(",") if s])
+    if not args.no_data and DATA.is_dir():
+        cases += data_cases()
+    rows = []
+    for kind, size, asm in cases:
+        for planner in args.planners.split(","):
+            rec = {"case": asm.name, "kind": kind, **run(asm, planner, args)}
+            rows.append(rec)
+            key = f"sequence.{asm.name}.{planner.replace('/', '_')}"
+            for m in ("total_s", "per_part_s", "removed", "attempts", "probes", "sim_steps"):
+                emit(f"{key}.{m}", rec[m])
+            emit(f"{key}.success", int(rec["success"]))
+    print("\n| assembly | parts | planner | success | removed | total [s] | per removed part [s] | attempts | probes |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['case']} | {r['parts']} | {r['planner']} | {'yes' if r['success'] else 'NO'} | {r['removed']} | "
+              f"{r['total_s']:.1f} | {r['per_part_s']:.2f} | {r['attempts']} | {r['probes']} |")
+    from asmwarp.io import atomic_write_json
+
+    out = Path(args.out)
+    meta = {"date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"), "device": args.device,
+            "cpu": cpu_model(), "cpu_count": os.cpu_count(), "python": sys.version.split()[0], **git_commit()}
+    atomic_write_json(out, {"meta": meta, "metrics": RESULTS, "records": rows})
+    print(f"# wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
