@@ -186,9 +186,6 @@ class PlanConfig:
     sdf: SdfConfig = SdfConfig()
     search: SearchConfig = SearchConfig()
 
-    def replace(self, **changes: Any) -> "PlanConfig":
-        return dataclasses.replace(self, **changes)
-
     def to_dict(self) -> dict[str, Any]:
         return {"sim": config_to_dict(self.sim), "sdf": config_to_dict(self.sdf),
                 "search": config_to_dict(self.search)}

@@ -23,6 +23,10 @@ from scipy.spatial.transform import Rotation, Slerp
 from asmwarp.assembly import Assembly, InputError
 
 
+_ompl_seeded = False
+"""OMPL takes a seed once per process, before its first random number."""
+
+
 @dataclass(frozen=True, kw_only=True)
 class ConnectConfig:
     """RRT-Connect between a start pose and a disassembled state (paper Alg. 3)."""
@@ -115,9 +119,10 @@ def connect(mesh: trimesh.Trimesh, start: np.ndarray, goal: np.ndarray, obstacle
     from ompl import util as ou
 
     ou.setLogLevel(ou.LOG_ERROR)
-    if seed is not None and not getattr(connect, "_seeded", False):
+    global _ompl_seeded
+    if seed is not None and not _ompl_seeded:
         ou.RNG.setSeed(int(seed) + 1)  # OMPL rejects seed 0
-        connect._seeded = True
+        _ompl_seeded = True
     world = _Obstacles(obstacles)
     if not (world.free(mesh, start) and world.free(mesh, goal)):
         return None
@@ -197,20 +202,19 @@ def assembly_steps(assembly: Assembly, disassembly: list[dict], *, start_poses: 
         path = connect(body, start_poses[parts[0]], removal[-1],
                        [assembly.parts[assembly.index(p)].mesh for p in placed], bounds,
                        config=config, seed=seed, frame_step=config.frame_step * size)
-        status = "success" if path is not None else "failure"
-        frames = (path or [start_poses[parts[0]]]) + removal[::-1][1:]
-        if path is None:
-            frames = removal[::-1]
+        # without a connection the step still holds the reversed removal, and is marked failed
+        connection = path or [removal[-1]]
+        frames = connection + removal[::-1][1:]
         actions = [{"kind": "path", "axis": [0.0, 0.0, 0.0], "magnitude": 0.0, "label": "rrt-connect",
-                    "start_frame": 0, "end_frame": len(path or []) - 1}] if path else []
-        start = len(path) - 1 if path else 0
+                    "start_frame": 0, "end_frame": len(path) - 1}] if path else []
+        start = len(connection) - 1
         for a in reversed(step["actions"]):
             length = a["end_frame"] - a["start_frame"]
             actions.append({**a, "label": f"reverse {a.get('label', '')}".strip(), "start_frame": start,
                             "end_frame": start + length, "reversed": True})
             start += length
         steps.append({
-            "parts": parts, "status": status,
+            "parts": parts, "status": "success" if path else "failure",
             "frames": [{p: f.tolist() for p in parts} for f in frames],
             "actions": actions, "depth": step["depth"], "nodes_expanded": 0, "sim_steps": 0,
             "max_penetration": step["max_penetration"],

@@ -175,7 +175,7 @@ def sdf_sample_kernel(
 def _launch_split(kernel, n: int, inputs: list, out, device: str) -> None:
     """Launch over nodes 0..n-1. A CPU launch runs on one thread but releases the GIL, so on the
     CPU the nodes are split into one contiguous slab per core, launched from a thread pool."""
-    parts = os.cpu_count() or 1 if wp.get_device(device).is_cpu else 1
+    parts = (os.cpu_count() or 1) if wp.get_device(device).is_cpu else 1
     bounds = np.linspace(0, n, min(parts, max(n, 1)) + 1).astype(int)
     outputs = list(out) if isinstance(out, (list, tuple)) else [out]
     launch = lambda a, b: wp.launch(kernel, dim=int(b - a), inputs=[*inputs, int(a)], outputs=outputs,  # noqa: E731
