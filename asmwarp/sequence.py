@@ -30,9 +30,9 @@ import numpy as np
 
 from asmwarp.assembly import Assembly
 from asmwarp.config import PlanConfig, SequenceConfig, SequencePlanner
-from asmwarp.disassembly import RemovalResult, removal_result, removal_plan
+from asmwarp.disassembly import RemovalResult, removal_plan, removal_result
 from asmwarp.prepare import refuse_overlaps
-from asmwarp.search import Budget, PathResult, PlannerBfs, PlanStatus, RemovalProblem
+from asmwarp.search import PLANNERS, Budget, PathResult, PlannerBfs, PlanStatus, RemovalProblem
 from asmwarp.simulation import Scene
 
 
@@ -59,13 +59,15 @@ class SequenceResult:
     sim_steps: int = 0
     time_s: float = 0.0
     planner: str = SequencePlanner.PROG_QUEUE
+    path_planner: str = PlannerBfs.name
 
     @property
     def order(self) -> list[str]:
         return [pid for s in self.steps for pid in s.parts]
 
     def to_dict(self) -> dict:
-        return {"planner": self.planner, "status": self.status, "order": self.order, "remaining": self.remaining,
+        return {"planner": self.planner, "path_planner": self.path_planner, "status": self.status,
+                "order": self.order, "remaining": self.remaining,
                 "reasons": self.reasons, "blocked_by": self.blocked_by, "precedence": self.precedence,
                 "attempts": self.attempts, "probes": self.probes, "sim_steps": self.sim_steps,
                 "time_s": self.time_s}
@@ -84,9 +86,10 @@ class _Part:
 
 class _Planner:
     def __init__(self, scene: Scene, config: PlanConfig, seq: SequenceConfig, *, rotation: bool,
-                 planner: str, rng: np.random.Generator):
+                 planner: str, path_planner: str, rng: np.random.Generator):
         self.scene, self.config, self.seq = scene, config, seq
         self.rotation, self.planner, self.rng = rotation, planner, rng
+        self.path_planner = path_planner
         self.removed: list[int] = []
         self.steps: list[RemovalResult] = []
         self.attempts = 0
@@ -117,8 +120,7 @@ class _Planner:
             if not todo:
                 break
             problems = [self._problem(i, rotation) for i in todo]
-            budget = Budget(seconds=self.seq.path_time)
-            results = PlannerBfs().run_many(problems, budget, max_depth=max_depth)
+            results = self._run(problems, max_depth)
             for i, prob, res in zip(todo, problems, results):
                 self.sim_steps += res.sim_steps
                 prev = out.get(i)
@@ -127,6 +129,14 @@ class _Planner:
                     res.blocking = {**prev[1].blocking, **res.blocking}
             todo = [i for i in todo if out[i][1].status not in (PlanStatus.SUCCESS, PlanStatus.ALREADY_FREE)]
         return out
+
+    def _run(self, problems: list[RemovalProblem], max_depth: int | None) -> list[PathResult]:
+        """BFS searches share one batch of worlds and one budget; another path planner (the
+        baselines of paper §6.3) searches one problem after another, each with its own budget."""
+        if self.path_planner == PlannerBfs.name:
+            return PlannerBfs().run_many(problems, Budget(seconds=self.seq.path_time), max_depth=max_depth)
+        planner = PLANNERS[self.path_planner]()
+        return [planner.run(p, self.rng, Budget(seconds=self.seq.path_time), max_depth=max_depth) for p in problems]
 
     def _remove(self, moving, problem: RemovalProblem, path: PathResult) -> None:
         self.steps.append(removal_result(self.scene, problem, path))
@@ -166,7 +176,7 @@ class _Planner:
                 return "failure"
             if self.planner == SequencePlanner.PROG_QUEUE:
                 fresh = [i for i in live if not self.parts[i].probed]
-                if fresh and self.seq.batched_probe:
+                if fresh and self.seq.batched_probe and self.path_planner == PlannerBfs.name:
                     self._probe(fresh)
                     continue
                 pick, max_depth = live[0], self.parts[live[0]].depth
@@ -202,8 +212,7 @@ class _Planner:
             for rotation in self._modes():
                 problems = [self._problem(g, rotation) for g in groups]
                 self.attempts += len(groups)
-                results = PlannerBfs().run_many(problems, Budget(seconds=self.seq.path_time),
-                                                max_depth=self.config.search.max_depth)
+                results = self._run(problems, self.config.search.max_depth)
                 for g, prob, res in zip(groups, problems, results):
                     self.sim_steps += res.sim_steps
                     if res.status in (PlanStatus.SUCCESS, PlanStatus.ALREADY_FREE):
@@ -230,12 +239,16 @@ class _Planner:
 
 def plan_sequence(assembly: Assembly, *, seq_planner: str = SequencePlanner.PROG_QUEUE, rotation: bool = False,
                   config: PlanConfig = PlanConfig(), seq: SequenceConfig = SequenceConfig(),
-                  rng: np.random.Generator, device: str | None = None, scene: Scene | None = None) -> SequenceResult:
+                  rng: np.random.Generator, device: str | None = None, scene: Scene | None = None,
+                  planner: str = PlannerBfs.name) -> SequenceResult:
     """Plan the order and paths that take an assembly apart, one part at a time.
 
     Args:
         assembly: the assembled state.
         seq_planner: 'prog-queue' (the paper's), 'queue' or 'random'.
+        planner: the path planner of each removal (``asmwarp.search.PLANNERS``); only 'bfs' has
+            a depth to progress, so with another planner prog-queue behaves as queue (paper
+            §6.3: the baselines use Algorithm 2 without progressive BFS).
         rotation: allow torques (12 actions) after translation (6) has failed.
         config: simulation, SDF and search parameters.
         seq: path and sequence budgets, and the batched probe switch.
@@ -245,23 +258,25 @@ def plan_sequence(assembly: Assembly, *, seq_planner: str = SequencePlanner.PROG
     """
     if seq_planner not in SequencePlanner.ALL:
         raise ValueError(f"unknown sequence planner {seq_planner!r}; use one of {', '.join(SequencePlanner.ALL)}")
+    if planner not in PLANNERS:
+        raise ValueError(f"unknown planner {planner!r}; use one of {', '.join(PLANNERS)}")
     t0 = time.perf_counter()
     scene = scene or Scene.build(assembly, sim=config.sim, sdf=config.sdf, device=device)
     refuse_overlaps(scene)
-    planner = _Planner(scene, config, seq, rotation=rotation, planner=seq_planner, rng=rng)
-    status = planner.run(Budget(seconds=seq.sequence_time))
+    run = _Planner(scene, config, seq, rotation=rotation, planner=seq_planner, path_planner=planner, rng=rng)
+    status = run.run(Budget(seconds=seq.sequence_time))
     ids = scene.part_ids
-    order = [i for i in planner.removed]
+    order = [i for i in run.removed]
     position = {i: k for k, i in enumerate(order)}
-    precedence = {ids[i]: sorted(ids[b] for b in planner.parts[i].blockers if position.get(b, len(order)) < position[i])
+    precedence = {ids[i]: sorted(ids[b] for b in run.parts[i].blockers if position.get(b, len(order)) < position[i])
                   for i in order}
-    remaining = planner.remaining
-    reasons = {ids[i]: planner.parts[i].reason for i in remaining if i in planner.parts and planner.parts[i].reason}
+    remaining = run.remaining
+    reasons = {ids[i]: run.parts[i].reason for i in remaining if i in run.parts and run.parts[i].reason}
     return SequenceResult(
-        status=status, steps=planner.steps, remaining=[ids[i] for i in remaining], reasons=reasons,
-        blocked_by={ids[i]: sorted(ids[b] for b in p.blockers) for i, p in planner.parts.items() if p.blockers},
-        precedence=precedence, attempts=planner.attempts, probes=planner.probes, sim_steps=planner.sim_steps,
-        time_s=time.perf_counter() - t0, planner=seq_planner,
+        status=status, steps=run.steps, remaining=[ids[i] for i in remaining], reasons=reasons,
+        blocked_by={ids[i]: sorted(ids[b] for b in p.blockers) for i, p in run.parts.items() if p.blockers},
+        precedence=precedence, attempts=run.attempts, probes=run.probes, sim_steps=run.sim_steps,
+        time_s=time.perf_counter() - t0, planner=seq_planner, path_planner=planner,
     )
 
 
@@ -270,15 +285,67 @@ def sequence_plan(assembly: Assembly, result: SequenceResult, *, config: PlanCon
                   start_poses: dict | None = None) -> dict:
     """The plan file (schema asmwarp.plan/1) of a sequence: its removals plus a ``sequence`` block,
     and, with ``assemble``, the ``assembly_steps`` of Algorithm 3 (``asmwarp.reverse``)."""
-    plan = removal_plan(assembly, result.steps, planner=f"bfs/{result.planner}", config=config, seed=seed,
-                        device=device, time_s=result.time_s, scene=scene, status=result.status,
+    plan = removal_plan(assembly, result.steps, planner=f"{result.path_planner}/{result.planner}", config=config,
+                        seed=seed, device=device, time_s=result.time_s, scene=scene, status=result.status,
                         extra={"sequence": result.to_dict()})
     if assemble and result.steps:
-        from asmwarp.reverse import assembly_steps
+        _add_assembly_steps(plan, assembly, start_poses=start_poses, seed=seed)
+    return plan
+
+
+def _add_assembly_steps(plan: dict, assembly: Assembly, *, start_poses: dict | None, seed: int | None) -> None:
+    """Algorithm 3 on a plan's removals; a successful plan whose part has no connection path
+    from its start pose becomes a failure."""
+    from asmwarp.reverse import assembly_steps
+
+    t0 = time.perf_counter()
+    plan["assembly_steps"] = assembly_steps(assembly, plan["disassembly"], start_poses=start_poses, seed=seed)
+    plan["time_s"] += time.perf_counter() - t0
+    if plan["status"] == "success" and any(s["status"] != "success" for s in plan["assembly_steps"]):
+        plan["status"] = "failure"
+
+
+def plan_assembly(assembly: Assembly, *, planner: str = PlannerBfs.name,
+                  seq_planner: str = SequencePlanner.PROG_QUEUE, rotation: bool = False,
+                  config: PlanConfig = PlanConfig(), seq: SequenceConfig = SequenceConfig(),
+                  rng: np.random.Generator, seed: int | None = None, device: str | None = None,
+                  scene: Scene | None = None, assemble: bool = True, start_poses: dict | None = None) -> dict:
+    """Plan a whole assembly into a plan file's dict (schema asmwarp.plan/1).
+
+    Two parts: one path search (paper §6.2) for the smaller part (by volume) out of the larger,
+    with the path budget ``config.search.max_time``. More parts: sequence planning (Algorithm 2)
+    within ``seq``'s budgets. With ``assemble``, the plan also holds the assembly steps from start
+    poses (Algorithm 3).
+
+    Args:
+        assembly: the assembled state.
+        planner: the path planner (``asmwarp.search.PLANNERS``).
+        seq_planner: 'prog-queue', 'queue' or 'random' (three or more parts).
+        rotation: allow torques after forces have failed.
+        config: simulation, SDF and search parameters.
+        seq: sequence budgets and switches.
+        rng: the random generator.
+        seed: recorded in the plan (and seeds the connection planner of the assembly steps).
+        device: Warp device; default cuda when present, else cpu.
+        scene: a prebuilt Scene of this assembly.
+        assemble: add ``assembly_steps``.
+        start_poses: part id -> (4, 4) start pose for the assembly steps (default: a grid).
+    """
+    scene = scene or Scene.build(assembly, sim=config.sim, sdf=config.sdf, device=device)
+    if len(assembly.parts) == 2:
+        from asmwarp.disassembly import plan_part_removal
 
         t0 = time.perf_counter()
-        plan["assembly_steps"] = assembly_steps(assembly, plan["disassembly"], start_poses=start_poses, seed=seed)
-        plan["time_s"] += time.perf_counter() - t0
-        if plan["status"] == "success" and any(s["status"] != "success" for s in plan["assembly_steps"]):
-            plan["status"] = "failure"
-    return plan
+        volume = [abs(float(b.mass)) for b in scene.bodies]
+        moving = assembly.part_ids[int(np.argmin(volume))]
+        result = plan_part_removal(assembly, moving, rotation=rotation, planner=planner, config=config, rng=rng,
+                                   device=scene.device, scene=scene)
+        plan = removal_plan(assembly, [result], planner=planner, config=config, seed=seed, device=scene.device,
+                            time_s=time.perf_counter() - t0, scene=scene)
+        if assemble and result.success:
+            _add_assembly_steps(plan, assembly, start_poses=start_poses, seed=seed)
+        return plan
+    result = plan_sequence(assembly, seq_planner=seq_planner, rotation=rotation, config=config, seq=seq, rng=rng,
+                           device=scene.device, scene=scene, planner=planner)
+    return sequence_plan(assembly, result, config=config, seed=seed, device=scene.device, scene=scene,
+                         assemble=assemble, start_poses=start_poses)
