@@ -6,6 +6,7 @@ from asmwarp.config import CheckConfig, PlanConfig, PrepareConfig, SdfConfig, Se
 from asmwarp.disassembly import plan_part_removal, removal_plan
 from asmwarp.prepare import prepare
 from asmwarp.search import PlanStatus
+from asmwarp.usd_export import UsdExportConfig, export_usd
 
 __all__ = [
     "Assembly",
@@ -18,7 +19,9 @@ __all__ = [
     "SdfConfig",
     "SearchConfig",
     "SimConfig",
+    "UsdExportConfig",
     "check_plan",
+    "export_usd",
     "load_assembly",
     "plan_part_removal",
     "prepare",

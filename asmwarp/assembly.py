@@ -18,8 +18,11 @@ import trimesh
 TRANSLATION_FILE = "translation.json"
 """Optional per-part offsets, in the mesh files' units."""
 
-IGNORED_SUFFIXES = (".json", ".md", ".txt", ".usda", ".usdc", ".png", ".gif", ".npz")
+IGNORED_SUFFIXES = (".json", ".md", ".txt", ".usd", ".usda", ".usdc", ".usdz", ".png", ".gif", ".npz", ".html")
 """Files in an assembly folder that are metadata or outputs, not parts."""
+
+USD_SUFFIXES = (".usd", ".usda", ".usdc", ".usdz")
+"""An assembly path with one of these extensions is a USD file (``asmwarp.usd_import``)."""
 
 
 FLAT_RATIO = 1e-9
@@ -173,10 +176,11 @@ def _read_translations(folder: Path) -> dict[str, np.ndarray]:
 
 
 def load_assembly(path: str | os.PathLike, *, allow_open: bool = False, min_parts: int = 2) -> Assembly:
-    """Read an assembly folder (one mesh per part, file stem = part id).
+    """Read an assembly folder (one mesh per part, file stem = part id), or a USD file.
 
     Args:
-        path: the folder.
+        path: the folder, or a USD file whose meshes are the parts
+            (``asmwarp.usd_import.load_usd_assembly``).
         allow_open: accept meshes that are not watertight (their SDF sign comes from the winding
             number, which tolerates small holes).
         min_parts: fewer parts than this is an error (an assembly needs something to take apart).
@@ -190,6 +194,10 @@ def load_assembly(path: str | os.PathLike, *, allow_open: bool = False, min_part
     folder = Path(path)
     if not folder.exists():
         raise InputError(folder, "does not exist")
+    if folder.is_file() and folder.suffix.lower() in USD_SUFFIXES:
+        from asmwarp.usd_import import load_usd_assembly
+
+        return load_usd_assembly(folder, allow_open=allow_open, min_parts=min_parts)
     if not folder.is_dir():
         raise InputError(folder, "is not a folder (an assembly is a folder with one mesh per part)")
     files = _mesh_files(folder)

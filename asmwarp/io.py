@@ -16,6 +16,8 @@ from typing import Any
 import numpy as np
 
 PLAN_SCHEMA = "asmwarp.plan/1"
+FILE_MODE = 0o644
+"""Mode of every file written (mkstemp's own 0600 would hide plans from other users)."""
 SCHEMA_FILE = Path(__file__).with_name("schemas") / "plan.schema.json"
 
 
@@ -29,6 +31,7 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
+            os.fchmod(fh.fileno(), FILE_MODE)
         os.replace(tmp, path)
     except BaseException:
         try:

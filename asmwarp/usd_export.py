@@ -1,0 +1,480 @@
+"""USD output: a plan as one animated USD stage (issue 5).
+
+The stage holds every part of the assembly, each posed over time by the plan's frames, the
+motion path of each moving part's centre, a camera that frames all of it, and each step's time
+range in the layer's custom data, so that a reviewer can scrub through the plan or jump to step k
+in any USD viewer (``usdview``, Omniverse, Blender).
+
+Conventions:
+
+* **Stage**: Z up; ``metersPerUnit`` is the caller's ``meters_per_unit`` (the plan does not record
+  the input's units); lengths are the input assembly's own units and frame, like the plan's.
+  The default prim is ``/Assembly``: ``/Assembly/Parts/<name>`` (an Xform per part, with the part's
+  real id in its custom string attribute ``asmwarp:partId``) holding ``Mesh``,
+  ``/Assembly/Paths/<phase>_<index:03d>`` (a ``BasisCurves`` per step) and ``/Assembly/Camera``.
+  Prim names are part ids made valid with ``Tf.MakeValidIdentifier`` and unique with a ``_N``
+  suffix.
+* **Meshes** are the parts' vertices in their assembled-state coordinates, so a plan's 4x4 frame
+  is exactly the part's local-to-world transform.
+* **Time codes**: one time code per saved frame. A phase's steps follow each other, step k + 1's
+  frame 0 ``UsdExportConfig.step_gap`` time codes after step k's last frame; the assembly range
+  starts ``UsdExportConfig.phase_gap`` time codes after the disassembly range ends. The first
+  time code is 0, and ``timeCodesPerSecond`` is ``UsdExportConfig.time_codes_per_second``.
+* **Poses** are time samples of ``xformOp:translate`` (double3) and ``xformOp:orient`` (quatd),
+  in that ``xformOpOrder``: world = T * R * local (column vectors). ``Gf.Quatd`` is real-first
+  (w, x, y, z); Warp's and scipy's quaternions are (x, y, z, w). Consecutive samples of a part
+  are sign-aligned, so USD's linear interpolation (lerp of translations, slerp of orientations)
+  takes the short way between saved frames.
+* **Holds**: in each phase a part sits at the first frame of its first step in that phase until
+  that step starts (the identity for a removal, its start pose for an assembly step) and keeps
+  its last pose after its last step; a part that does not move in a phase stays at the identity.
+  In the gap between the two ranges the removed parts glide from where the disassembly left them
+  to their start poses.
+* **Paths**: each step of two or more frames gets a linear ``BasisCurves`` with one curve per
+  moving part, through its mesh's centroid (``trimesh.Trimesh.centroid``) carried by each frame,
+  in world coordinates and the part's colour.
+* **Camera**: ``/Assembly/Camera`` looks along ``UsdExportConfig.view_direction`` (by default
+  from the front right, above) at the centre of the box around every part at every pose the
+  plan gives it, from just far enough for that box, grown by ``frame_margin``, to fit the view.
+* **Metadata**: ``customLayerData["asmwarp"]`` holds ``format``, ``plan_schema``, ``assembly``,
+  ``plan_status``, ``order``, ``phases`` (``{phase: {start, end}}``), ``step_keys`` (the step
+  keys in playback order) and ``steps`` (``{key: {phase, index, parts, status, actions, start,
+  end, path}}``, keyed ``<phase>_<index:03d>``; ``actions`` are the action labels, ``path`` the
+  step's BasisCurves prim or ``""``). Sdf has no list-of-dictionaries type, hence the keys.
+"""
+
+from __future__ import annotations
+
+import colorsys
+import math
+import os
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from asmwarp.assembly import Assembly, InputError
+from asmwarp.check import RIGID_TOLERANCE
+from asmwarp.config import SimConfig
+from asmwarp.io import PLAN_SCHEMA, read_plan
+
+USD_FORMAT = "asmwarp.usd/1"
+"""Tag of the layer's ``customLayerData["asmwarp"]`` layout described in the module docstring."""
+
+USD_OUTPUT_SUFFIXES = (".usda", ".usdc", ".usd")
+"""Extensions ``export_usd`` writes: text, binary (crate), and ``.usd`` (crate, USD's default)."""
+
+PART_ID_ATTR = "asmwarp:partId"
+"""Custom string attribute on each part's Xform holding the real part id."""
+
+ROOT_NAME = "Assembly"
+"""Name of the default prim."""
+
+GOLDEN_CONJUGATE = (math.sqrt(5.0) - 1.0) / 2.0
+"""Hue step between consecutive parts' colours [turns]: successive multiples stay far apart."""
+
+
+class UsdExportOrder:
+    """Which time ranges ``export_usd`` writes."""
+
+    DISASSEMBLY = "disassembly"
+    """The removal steps (``plan["disassembly"]``)."""
+    ASSEMBLY = "assembly"
+    """The assembly steps (``plan["assembly_steps"]``, from ``asmwarp plan``)."""
+    BOTH = "both"
+    """The removals, then the assembly steps when the plan has them."""
+    ALL = (BOTH, DISASSEMBLY, ASSEMBLY)
+
+
+PHASE_KEYS = {UsdExportOrder.DISASSEMBLY: "disassembly", UsdExportOrder.ASSEMBLY: "assembly_steps"}
+"""Phase name -> the plan's key of its step list."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class UsdExportConfig:
+    """Presentation of a plan as a USD stage: timing, colours, path curves and camera."""
+
+    time_codes_per_second: float = 1.0 / SimConfig().planning_dt
+    """Playback rate [time codes / s]; one saved frame per time code, so the default plays each
+    push at its simulated speed (a frame is one planning step, 0.1 s)."""
+    step_gap: int = 5
+    """Time codes from a step's last frame to the next step's first [time codes]; everything
+    holds in between, so consecutive steps read apart (half a second at the default rate)."""
+    phase_gap: int = 10
+    """Time codes from the last frame of the disassembly range to the first of the assembly
+    range [time codes]; removed parts glide to their start poses in between."""
+    color_saturation: float = 0.55
+    """HSV saturation of the parts' display colours [-]."""
+    color_value: float = 0.9
+    """HSV value of the parts' display colours [-]."""
+    path_width: float = 0.004
+    """Width of the motion-path curves, as a fraction of the framed box's diagonal [-]."""
+    view_direction: tuple[float, float, float] = (-1.0, 1.0, -0.7)
+    """Direction the camera looks along, in the input frame (any length) [-]: from the front
+    right (+x, -y), above, down onto the centre of everything the plan moves through."""
+    focal_length: float = 50.0
+    """Camera focal length [tenths of a stage unit]; USD's fallback."""
+    horizontal_aperture: float = 20.955
+    """Camera horizontal aperture [tenths of a stage unit]; USD's fallback (35 mm Academy)."""
+    vertical_aperture: float = 15.2908
+    """Camera vertical aperture [tenths of a stage unit]; USD's fallback (35 mm Academy)."""
+    frame_margin: float = 0.1
+    """Room left around the framed box: it is grown about its centre by this fraction before the
+    camera fits it into the view [-]."""
+    clip_slack: float = 2.0
+    """The clipping range reaches this factor nearer and farther than the framed box's bounding
+    sphere [-]."""
+
+    def __post_init__(self):
+        view = np.asarray(self.view_direction, dtype=np.float64)
+        if view.shape != (3,) or not np.all(np.isfinite(view)) or not np.any(view[:2]):
+            raise ValueError(f"view_direction must be a finite 3-vector off the Z (up) axis, got {self.view_direction}")
+        if self.step_gap < 1 or self.phase_gap < 1:
+            raise ValueError("step_gap and phase_gap must be at least 1 time code")
+
+
+@dataclass
+class _Span:
+    """One step placed on the time line."""
+
+    phase: str
+    index: int
+    parts: list[str]
+    status: str
+    labels: list[str]
+    start: int
+    """Time code of the step's frame 0."""
+    frames: list[dict[str, np.ndarray]]
+    """Per saved frame, moving part id -> (4, 4) frame [input units]."""
+
+    @property
+    def end(self) -> int:
+        """Time code of the step's last frame (its start when it has none)."""
+        return self.start + max(len(self.frames), 1) - 1
+
+    @property
+    def key(self) -> str:
+        return f"{self.phase}_{self.index:03d}"
+
+
+def check_usd_path(path: str | os.PathLike) -> Path:
+    """``path`` as a Path when its extension is one ``export_usd`` writes; raises InputError."""
+    path = Path(path)
+    if path.suffix.lower() not in USD_OUTPUT_SUFFIXES:
+        raise InputError(path, f"is not a USD file name (use one of {', '.join(USD_OUTPUT_SUFFIXES)})")
+    return path
+
+
+def _matrix(value, source: str, where: str) -> np.ndarray:
+    """(4, 4) rigid frame from a plan's nested list; raises InputError naming ``source``."""
+    try:
+        m = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        m = np.full(1, np.nan)
+    if m.shape != (4, 4) or not np.all(np.isfinite(m)):
+        raise InputError(source, f"{where} is not a finite 4x4 matrix")
+    rot = m[:3, :3]
+    if (np.abs(rot.T @ rot - np.eye(3)).max() > RIGID_TOLERANCE or abs(np.linalg.det(rot) - 1.0) > RIGID_TOLERANCE
+            or np.abs(m[3] - [0.0, 0.0, 0.0, 1.0]).max() > RIGID_TOLERANCE):
+        raise InputError(source, f"{where} is not a rigid transform")
+    return m
+
+
+def _spans(plan: dict, source: str, assembly: Assembly, order: str,
+           config: UsdExportConfig) -> tuple[list[_Span], dict[str, tuple[int, int]]]:
+    """The steps on the time line, and ``{phase: (first, last)}`` time codes of each phase."""
+    if order not in UsdExportOrder.ALL:
+        raise ValueError(f"unknown order {order!r}; use one of {', '.join(UsdExportOrder.ALL)}")
+    phases = [order]
+    if order == UsdExportOrder.BOTH:
+        phases = [p for p in (UsdExportOrder.DISASSEMBLY, UsdExportOrder.ASSEMBLY)
+                  if p == UsdExportOrder.DISASSEMBLY or PHASE_KEYS[p] in plan]
+    known = set(assembly.part_ids)
+    spans, ranges, t = [], {}, 0
+    for phase in phases:
+        steps = plan.get(PHASE_KEYS[phase])
+        if not isinstance(steps, list):
+            raise InputError(source, f"has no list {PHASE_KEYS[phase]!r} of steps")
+        first = t
+        for k, step in enumerate(steps):
+            where = f"{phase} step {k}"
+            if not (isinstance(step, dict) and isinstance(step.get("parts"), list)
+                    and isinstance(step.get("frames"), list)):
+                raise InputError(source, f"{where} is not a step with parts and frames")
+            unknown = [p for p in step["parts"] if p not in known]
+            if unknown:
+                raise InputError(source, f"{where} moves part(s) {', '.join(map(str, unknown))} that the assembly "
+                                 f"{assembly.name!r} lacks")
+            frames = []
+            for i, frame in enumerate(step["frames"]):
+                if not isinstance(frame, dict) or any(p not in frame for p in step["parts"]):
+                    raise InputError(source, f"{where} frame {i} lacks a pose of each of its parts")
+                frames.append({p: _matrix(frame[p], source, f"{where} frame {i} of {p}") for p in step["parts"]})
+            span = _Span(phase=phase, index=k, parts=list(step["parts"]), status=str(step.get("status", "")),
+                         labels=[str(a.get("label", a.get("kind", ""))) for a in step.get("actions") or []
+                                 if isinstance(a, dict)],
+                         start=t, frames=frames)
+            spans.append(span)
+            t = span.end + config.step_gap
+        last = spans[-1].end if spans and spans[-1].phase == phase else first
+        ranges[phase] = (first, last)
+        t = last + config.phase_gap
+    return spans, ranges
+
+
+def _keyframes(part_ids: list[str], spans: list[_Span], ranges: dict) -> dict[str, dict[int, np.ndarray]]:
+    """Part id -> {time code: (4, 4) pose}, with the holds described in the module docstring."""
+    keys: dict[str, dict[int, np.ndarray]] = {p: {} for p in part_ids}
+    for phase, (first, last) in ranges.items():
+        in_phase = [s for s in spans if s.phase == phase and s.frames]
+        for pid in part_ids:
+            moves = [s for s in in_phase if pid in s.parts]
+            track = keys[pid]
+            track[first] = moves[0].frames[0][pid] if moves else np.eye(4)
+            for s in moves:
+                for i, frame in enumerate(s.frames):
+                    track[s.start + i] = frame[pid]
+            track[last] = track[max(track)]
+    return {p: dict(sorted(track.items())) for p, track in keys.items()}
+
+
+def _orient(rotation: np.ndarray, previous: np.ndarray | None = None) -> np.ndarray:
+    """(4,) quaternion (w, x, y, z) of a (3, 3) rotation, sign-aligned with ``previous``
+    (w, x, y, z) so that slerp between the two takes the short way."""
+    wxyz = np.roll(Rotation.from_matrix(rotation).as_quat(), 1)  # scipy is (x, y, z, w)
+    if previous is not None and float(np.dot(wxyz, previous)) < 0.0:
+        wxyz = -wxyz
+    return wxyz
+
+
+def _colors(count: int, config: UsdExportConfig) -> list[tuple[float, float, float]]:
+    """(count,) distinct RGB display colours in [0, 1], by golden-ratio hue steps."""
+    return [colorsys.hsv_to_rgb((k * GOLDEN_CONJUGATE) % 1.0, config.color_saturation, config.color_value)
+            for k in range(count)]
+
+
+def unique_names(names: list[str]) -> list[str]:
+    """``names`` with repeats renamed ``<name>_2``, ``<name>_3`` ... (first come keeps its name)."""
+    out, used = [], set()
+    for base in names:
+        name, n = base, 1
+        while name in used:
+            n += 1
+            name = f"{base}_{n}"
+        used.add(name)
+        out.append(name)
+    return out
+
+
+def _prim_names(part_ids: list[str]) -> dict[str, str]:
+    """Part id -> a valid prim name, unique among them."""
+    from pxr import Tf
+
+    return dict(zip(part_ids, unique_names([Tf.MakeValidIdentifier(pid) for pid in part_ids])))
+
+
+def _framed_box(assembly: Assembly, keys: dict[str, dict[int, np.ndarray]]) -> np.ndarray:
+    """(2, 3) bounds of every part at every one of its key poses [input units]."""
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    for part in assembly.parts:
+        # the convex hull's vertices carry the same extremes as the whole mesh, at a fraction of the cost
+        hull = part.mesh.convex_hull.vertices
+        for pose in keys[part.id].values():
+            world = hull @ pose[:3, :3].T + pose[:3, 3]
+            lo, hi = np.minimum(lo, world.min(axis=0)), np.maximum(hi, world.max(axis=0))
+    return np.array([lo, hi])
+
+
+def _define_camera(stage, path, box: np.ndarray, config: UsdExportConfig) -> None:
+    """A static camera looking along ``config.view_direction`` at the centre of ``box``, from
+    just far enough for every corner of the box grown by ``config.frame_margin`` to be in view,
+    and never from inside the box's bounding sphere (so that the near clipping plane is ahead)."""
+    from pxr import Gf, UsdGeom
+
+    centre = box.mean(axis=0)
+    forward = np.asarray(config.view_direction, dtype=np.float64)
+    forward /= np.linalg.norm(forward)
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    # corner q at distance d along -forward from the centre: depth (q - c).f + d, and it is in
+    # view when |(q - c).right| <= depth * tan(half horizontal fov), alike vertically
+    corners = centre + (1.0 + config.frame_margin) * (_corners(box) - centre)
+    offset = corners - centre
+    tan_h = config.horizontal_aperture / (2.0 * config.focal_length)
+    tan_v = config.vertical_aperture / (2.0 * config.focal_length)
+    fit = np.maximum(np.abs(offset @ right) / tan_h, np.abs(offset @ up) / tan_v) - offset @ forward
+    radius = float(np.linalg.norm(offset, axis=1).max())
+    distance = max(float(fit.max()), (1.0 + config.frame_margin) * radius)
+    # a USD camera looks down its local -Z with +Y up: its columns are right, up and -forward
+    wxyz = _orient(np.column_stack([right, up, -forward]))
+    camera = UsdGeom.Camera.Define(stage, path)
+    camera.AddTranslateOp(UsdGeom.XformOp.PrecisionDouble).Set(Gf.Vec3d(*(centre - distance * forward)))
+    camera.AddOrientOp(UsdGeom.XformOp.PrecisionDouble).Set(Gf.Quatd(float(wxyz[0]), Gf.Vec3d(*wxyz[1:])))
+    camera.CreateProjectionAttr(UsdGeom.Tokens.perspective)
+    camera.CreateFocalLengthAttr(config.focal_length)
+    camera.CreateHorizontalApertureAttr(config.horizontal_aperture)
+    camera.CreateVerticalApertureAttr(config.vertical_aperture)
+    camera.CreateClippingRangeAttr(Gf.Vec2f((distance - radius) / config.clip_slack,
+                                            (distance + radius) * config.clip_slack))
+
+
+def _corners(box: np.ndarray) -> np.ndarray:
+    """(8, 3) corners of a (2, 3) axis-aligned box."""
+    return np.array([[box[i, 0], box[j, 1], box[k, 2]] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+
+
+def _define_part(stage, path, part, color, keys: dict[int, np.ndarray]) -> None:
+    """The part's Xform with its time-sampled translate and orient, and its Mesh child."""
+    from pxr import Gf, Sdf, Usd, UsdGeom, Vt
+
+    xform = UsdGeom.Xform.Define(stage, path)
+    xform.GetPrim().CreateAttribute(PART_ID_ATTR, Sdf.ValueTypeNames.String, custom=True,
+                                    variability=Sdf.VariabilityUniform).Set(part.id)
+    translate = xform.AddTranslateOp(UsdGeom.XformOp.PrecisionDouble)
+    orient = xform.AddOrientOp(UsdGeom.XformOp.PrecisionDouble)
+    previous = None
+    for time, pose in keys.items():
+        previous = _orient(pose[:3, :3], previous)
+        translate.Set(Gf.Vec3d(*pose[:3, 3]), Usd.TimeCode(time))
+        orient.Set(Gf.Quatd(float(previous[0]), Gf.Vec3d(*previous[1:])), Usd.TimeCode(time))
+
+    mesh = UsdGeom.Mesh.Define(stage, path.AppendChild("Mesh"))
+    points = Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(part.mesh.vertices, dtype=np.float32))
+    faces = np.asarray(part.mesh.faces, dtype=np.int32)
+    mesh.CreatePointsAttr(points)
+    mesh.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(len(faces), 3, dtype=np.int32)))
+    mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(faces.ravel()))
+    # CAD parts have sharp edges: one face normal per face corner shades them flat and true
+    normals = np.repeat(np.asarray(part.mesh.face_normals, dtype=np.float32), 3, axis=0)
+    mesh.CreateNormalsAttr(Vt.Vec3fArray.FromNumpy(normals))
+    mesh.SetNormalsInterpolation(UsdGeom.Tokens.faceVarying)
+    mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
+    mesh.CreateExtentAttr(UsdGeom.PointBased.ComputeExtent(points))
+    mesh.CreateDisplayColorPrimvar(UsdGeom.Tokens.constant).Set(Vt.Vec3fArray([Gf.Vec3f(*color)]))
+
+
+def _define_path(stage, path, span: _Span, centroids: dict[str, np.ndarray], colors: dict, width: float) -> None:
+    """One linear curve per moving part of ``span``: its centroid carried by each frame."""
+    from pxr import Gf, UsdGeom, Vt
+
+    centres = [np.array([f[p][:3, :3] @ centroids[p] + f[p][:3, 3] for f in span.frames]) for p in span.parts]
+    points = Vt.Vec3fArray.FromNumpy(np.concatenate(centres).astype(np.float32))
+    widths = Vt.FloatArray([width])
+    curves = UsdGeom.BasisCurves.Define(stage, path)
+    curves.CreateTypeAttr(UsdGeom.Tokens.linear)
+    curves.CreatePointsAttr(points)
+    curves.CreateCurveVertexCountsAttr(Vt.IntArray([len(span.frames)] * len(span.parts)))
+    curves.CreateWidthsAttr(widths)
+    curves.SetWidthsInterpolation(UsdGeom.Tokens.constant)
+    curves.CreateExtentAttr(UsdGeom.Curves.ComputeExtent(points, widths))
+    curves.CreateDisplayColorPrimvar(UsdGeom.Tokens.uniform).Set(
+        Vt.Vec3fArray([Gf.Vec3f(*colors[p]) for p in span.parts]))
+    prim = curves.GetPrim()
+    for key, value in (("phase", span.phase), ("index", span.index), ("start", float(span.start)),
+                       ("end", float(span.end)), ("parts", Vt.StringArray(span.parts))):
+        prim.SetCustomDataByKey(f"asmwarp:{key}", value)
+
+
+def export_usd(plan: dict | str | os.PathLike, assembly: Assembly | None, path: str | os.PathLike, *,
+               order: str = UsdExportOrder.BOTH, meters_per_unit: float = 1.0,
+               config: UsdExportConfig = UsdExportConfig()) -> Path:
+    """Write a plan as an animated USD stage (conventions in the module docstring).
+
+    Args:
+        plan: a plan dict (schema ``asmwarp.plan/1``) or the path of a plan file.
+        assembly: the assembly the plan moves, in its input frame and units; None loads the one
+            the plan names (``asmwarp.check.load_plan_assembly``).
+        path: the USD file to write: ``.usda`` (text), ``.usdc`` or ``.usd`` (binary crate).
+        order: ``"both"`` (the removals, then the assembly steps when the plan has them),
+            ``"disassembly"`` or ``"assembly"``.
+        meters_per_unit: metres per input length unit [m], the stage's ``metersPerUnit``; the
+            plan does not record units, so the default 1.0 says metres.
+        config: timing, colours, path widths and camera.
+
+    Returns:
+        ``path``, written atomically (a temporary file in the same folder, then a rename).
+
+    Raises:
+        InputError: the plan is not a plan, names parts the assembly lacks (or lacks some of
+            the assembly's), has malformed frames, has no assembly steps for ``order="assembly"``,
+            ``path`` has another extension, or ``meters_per_unit`` is not positive.
+    """
+    from pxr import Sdf, Usd, UsdGeom, Vt
+
+    path = check_usd_path(path)
+    if not (math.isfinite(meters_per_unit) and meters_per_unit > 0.0):
+        raise InputError(f"meters_per_unit {meters_per_unit}", "must be a positive length [m]")
+    source = "<plan>"
+    if not isinstance(plan, dict):
+        source = str(plan)
+        plan = read_plan(plan)
+    if plan.get("schema") != PLAN_SCHEMA:
+        raise InputError(source, f"is not an asmwarp plan (expected schema {PLAN_SCHEMA!r})")
+    if assembly is None:
+        from asmwarp.check import load_plan_assembly
+
+        assembly = load_plan_assembly(plan)
+    plan_parts = plan.get("parts")
+    if not isinstance(plan_parts, list) or set(plan_parts) != set(assembly.part_ids):
+        plan_parts = plan_parts if isinstance(plan_parts, list) else []
+        missing = sorted(set(assembly.part_ids) - set(plan_parts))
+        extra = sorted(set(map(str, plan_parts)) - set(assembly.part_ids))
+        raise InputError(source, f"its parts do not match assembly {assembly.name!r} (missing from the plan: "
+                         f"{', '.join(missing) or '-'}; not in the assembly: {', '.join(extra) or '-'})")
+    spans, ranges = _spans(plan, source, assembly, order, config)
+    keys = _keyframes(assembly.part_ids, spans, ranges)
+    box = _framed_box(assembly, keys)
+
+    stage = Usd.Stage.CreateInMemory()
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
+    UsdGeom.SetStageMetersPerUnit(stage, meters_per_unit)
+    stage.SetTimeCodesPerSecond(config.time_codes_per_second)
+    stage.SetFramesPerSecond(config.time_codes_per_second)
+    stage.SetStartTimeCode(min(first for first, _ in ranges.values()))
+    stage.SetEndTimeCode(max(last for _, last in ranges.values()))
+    root = UsdGeom.Xform.Define(stage, Sdf.Path.absoluteRootPath.AppendChild(ROOT_NAME))
+    stage.SetDefaultPrim(root.GetPrim())
+    parts_scope = UsdGeom.Scope.Define(stage, root.GetPath().AppendChild("Parts")).GetPath()
+    paths_scope = UsdGeom.Scope.Define(stage, root.GetPath().AppendChild("Paths")).GetPath()
+
+    names = _prim_names(assembly.part_ids)
+    colors = dict(zip(assembly.part_ids, _colors(len(assembly.parts), config)))
+    for part in assembly.parts:
+        _define_part(stage, parts_scope.AppendChild(names[part.id]), part, colors[part.id], keys[part.id])
+    centroids = {p.id: np.asarray(p.mesh.centroid, dtype=np.float64) for p in assembly.parts}
+    width = config.path_width * float(np.linalg.norm(box[1] - box[0]))
+    steps, curve_paths = {}, {}
+    for span in spans:
+        # a linear curve needs two points: a step of one frame has no path
+        if len(span.frames) >= 2:
+            curve_paths[span.key] = paths_scope.AppendChild(span.key)
+            _define_path(stage, curve_paths[span.key], span, centroids, colors, width)
+        steps[span.key] = {"phase": span.phase, "index": span.index, "parts": Vt.StringArray(span.parts),
+                           "status": span.status, "actions": Vt.StringArray(span.labels),
+                           "start": float(span.start), "end": float(span.end),
+                           "path": str(curve_paths.get(span.key, ""))}
+    _define_camera(stage, root.GetPath().AppendChild("Camera"), box, config)
+
+    layer = stage.GetRootLayer()
+    layer.documentation = f"asmwarp plan of {assembly.name!r} ({plan.get('status', '?')}), order {order}"
+    layer.customLayerData = {"asmwarp": {
+        "format": USD_FORMAT, "plan_schema": PLAN_SCHEMA, "assembly": assembly.name,
+        "plan_status": str(plan.get("status", "")), "order": order,
+        "phases": {phase: {"start": float(first), "end": float(last)} for phase, (first, last) in ranges.items()},
+        "step_keys": Vt.StringArray([s.key for s in spans]), "steps": steps,
+    }}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    # the temporary file keeps the extension, since USD picks the file format from it; USD
+    # creates it itself, with the permissions of any file it writes (mkstemp's would be 0600)
+    tmp = path.with_name(f".{path.stem}.{uuid.uuid4().hex}{path.suffix}")
+    try:
+        if not layer.Export(str(tmp)):
+            raise OSError(f"USD could not write {tmp}")
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
