@@ -20,6 +20,7 @@ EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
 BUILTIN_PREFIX = "builtin:"
+ASSEMBLY_HELP = "assembly folder (one mesh per part), a USD file (every Mesh is a part), or builtin:NAME"
 
 EPILOG = """units: lengths are the input assembly's own units unless a flag says 'simulation units'
 (the assembly normalised into a 10-unit cube); times are seconds; forces in simulation units.
@@ -80,6 +81,7 @@ def cmd_plan_path(args) -> int:
     from asmwarp.simulation import Scene
 
     t0 = time.perf_counter()
+    _check_usd_out(args.usd)
     asm = _load(args.assembly, allow_open=args.allow_open)
     for pid in args.part:
         if pid not in asm.part_ids:
@@ -92,6 +94,7 @@ def cmd_plan_path(args) -> int:
     plan = removal_plan(asm, [result], planner=args.planner, config=config, seed=args.seed, device=device,
                         time_s=time.perf_counter() - t0, scene=scene)
     atomic_write_json(args.out, plan)
+    _export_usd(plan, asm, args.usd)
     print(f"{plan['status']}: {'+'.join(result.parts)} in {result.depth} action(s) "
           f"[{', '.join(a.get('label', '?') for a in result.actions)}], {result.nodes_expanded} nodes, "
           f"{result.sim_steps} planning steps, max penetration {result.max_penetration:.3g}, "
@@ -104,34 +107,145 @@ def cmd_plan_path(args) -> int:
 def cmd_plan(args) -> int:
     from asmwarp.config import SequenceConfig
     from asmwarp.io import atomic_write_json
-    from asmwarp.sequence import plan_sequence, sequence_plan
+    from asmwarp.sequence import plan_assembly
     from asmwarp.simulation import Scene
 
+    _check_usd_out(args.usd)
     asm = _load(args.assembly, allow_open=args.allow_open)
     device = _device(args.device)
+    args.max_time = args.path_time  # a two-part assembly is one path search
     config = _plan_config(args)
     seq = SequenceConfig(path_time=args.path_time, sequence_time=args.sequence_time,
                          batched_probe=not args.no_batched_probe, keep_base=not args.all_move)
-    scene = Scene.build(asm, sim=config.sim, sdf=config.sdf, device=device)
-    result = plan_sequence(asm, seq_planner=args.seq_planner, rotation=args.rotation, config=config, seq=seq,
-                           rng=np.random.default_rng(args.seed), device=device, scene=scene)
     start = None
     if args.start_poses:
         from asmwarp.reverse import read_start_poses
 
         start = read_start_poses(args.start_poses)
-    plan = sequence_plan(asm, result, config=config, seed=args.seed, device=device, scene=scene,
-                         assemble=not args.no_assembly, start_poses=start)
+    scene = Scene.build(asm, sim=config.sim, sdf=config.sdf, device=device)
+    plan = plan_assembly(asm, planner=args.planner, seq_planner=args.seq_planner, rotation=args.rotation,
+                         config=config, seq=seq, rng=np.random.default_rng(args.seed), seed=args.seed,
+                         device=device, scene=scene, assemble=not args.no_assembly, start_poses=start)
     atomic_write_json(args.out, plan)
-    print(f"{result.status}: removed {len(result.steps)} of {len(asm.parts)} parts in {result.time_s:.2f} s "
-          f"({result.attempts} path searches, {result.probes} batched probes) -> {args.out}")
-    print(f"  order: {' -> '.join(result.order)}; left: {', '.join(result.remaining)}")
+    _export_usd(plan, asm, args.usd)
+    removed = [pid for s in plan["disassembly"] if s["status"] in ("success", "already_free") for pid in s["parts"]]
+    print(f"{plan['status']}: removed {len(removed)} of {len(asm.parts)} parts in {plan['time_s']:.2f} s "
+          f"({plan['planner']}) -> {args.out}")
+    seq_info = plan.get("sequence")
+    if seq_info is not None:
+        print(f"  order: {' -> '.join(seq_info['order'])}; left: {', '.join(seq_info['remaining'])} "
+              f"({seq_info['attempts']} path searches, {seq_info['probes']} batched probes)")
+        for pid, why in seq_info["reasons"].items():
+            print(f"  {pid}: {why}")
+    else:
+        step = plan["disassembly"][0]
+        print(f"  {'+'.join(step['parts'])}: {step['status']} in {step['depth']} action(s) "
+              f"[{', '.join(a.get('label', '?') for a in step['actions'])}]")
+        if step.get("blocking"):
+            print(f"  blocking parts per action: {json.dumps(step['blocking'])}")
     for step in plan.get("assembly_steps", []):
         if step["status"] != "success":
             print(f"  no collision-free path from the start pose of {'+'.join(step['parts'])}")
-    for pid, why in result.reasons.items():
-        print(f"  {pid}: {why}")
     return EXIT_OK if plan["status"] == "success" else EXIT_FAILED
+
+
+def cmd_bench(args) -> int:
+    from asmwarp.bench import run_bench
+
+    seeds = _int_list(args.seeds, "--seeds")
+    # a Ray cluster's GPUs may not be on this machine: its tasks check the device where they run
+    device = (args.device or "cpu") if args.executor == "ray" else _device(args.device)
+    summary = run_bench(args.dataset, args.log_dir, planner=args.planner, seq_planner=args.seq_planner,
+                        rotation=args.rotation, seeds=seeds, max_time=args.max_time, path_time=args.path_time,
+                        device=device, workers=args.workers, executor=args.executor, ray_address=args.ray_address,
+                        progress=not args.no_progress)
+    print(f"{summary.total} task(s): {summary.ran} run now, {summary.skipped} already done; "
+          f"{summary.succeeded} succeeded (plan checked), {summary.errors} raised; {summary.time_s:.1f} s "
+          f"-> {args.log_dir}")
+    return EXIT_OK
+
+
+def cmd_report(args) -> int:
+    from asmwarp.report import write_report
+
+    written = write_report(args.log_dir, args.out)
+    print(f"{len(written)} file(s) -> {written[0].parent}: {', '.join(p.name for p in written)}")
+    return EXIT_OK
+
+
+def _int_list(text: str, flag: str) -> list[int]:
+    try:
+        values = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError as exc:
+        raise InputError(f"{flag} {text}", "must be comma-separated integers, for example 0,1,2") from exc
+    if not values:
+        raise InputError(f"{flag} {text}", "names no value")
+    return values
+
+
+def _check_usd_out(path: str | None) -> None:
+    """Refuse a --usd file name USD cannot write before any planning time is spent."""
+    if path is not None:
+        from asmwarp.usd_export import check_usd_path
+
+        check_usd_path(path)
+
+
+def _export_usd(plan: dict, asm, path: str | None) -> None:
+    """Write ``plan`` as USD to ``path`` (both time ranges) when --usd asked for it."""
+    if path is not None:
+        from asmwarp.usd_export import export_usd
+
+        print(f"USD -> {export_usd(plan, asm, path)}")
+
+
+def cmd_export_usd(args) -> int:
+    from asmwarp.check import load_plan_assembly
+    from asmwarp.io import read_plan
+    from asmwarp.usd_export import check_usd_path, export_usd
+
+    check_usd_path(args.out)
+    plan = read_plan(args.plan)
+    asm = load_plan_assembly(plan, args.assembly)
+    out = export_usd(plan, asm, args.out, order=args.order, meters_per_unit=args.meters_per_unit)
+    steps = len(plan.get("disassembly", [])) + len(plan.get("assembly_steps", []))
+    print(f"{plan['status']} plan of {asm.name!r}: {len(asm.parts)} parts, {steps} step(s), order {args.order} "
+          f"-> {out}")
+    return EXIT_OK
+
+
+def cmd_render(args) -> int:
+    from asmwarp.render import RenderConfig, render_exploded, render_plan_gif, render_plan_sheet
+
+    changes = {}
+    if args.size is not None:
+        changes.update(panel_width=args.size[0], panel_height=args.size[1])
+    if args.columns is not None:
+        changes["sheet_columns"] = args.columns
+    if args.explode is not None:
+        changes["explode_factor"] = args.explode
+    try:
+        config = RenderConfig(**changes)
+    except ValueError as exc:
+        raise InputError("render options", str(exc)) from exc
+    device = _device(args.device)
+    source = Path(args.source)
+    if source.suffix.lower() == ".json" and source.is_file():
+        from asmwarp.check import load_plan_assembly
+        from asmwarp.io import read_plan
+
+        asm = load_plan_assembly(read_plan(source), args.assembly)
+        out = render_plan_sheet(source, asm, args.out, phase=args.phase, config=config, device=device)
+        print(f"{args.phase} steps -> {out}")
+        if args.gif:
+            print(f"animation -> {render_plan_gif(source, asm, args.gif, phase=args.phase, config=config, device=device)}")
+        return EXIT_OK
+    if args.gif:
+        raise InputError(args.source, "--gif animates a plan; an assembly gets an exploded view only")
+    asm = _load(args.source, allow_open=args.allow_open)
+    print(f"exploded view of {asm.name!r} ({len(asm.parts)} parts) -> "
+          f"{render_exploded(asm, args.out, config=config, device=device)}")
+    return EXIT_OK
 
 
 def cmd_check(args) -> int:
@@ -238,6 +352,9 @@ def build_parser() -> argparse.ArgumentParser:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--verbose", action="store_true", help="show Warp's messages")
     sub = parser.add_subparsers(dest="command", required=True)
+    from asmwarp.search import PLANNERS
+
+    planners = sorted(PLANNERS)
 
     def common(p, *, device=True):
         p.add_argument("--allow-open", action="store_true", help="accept meshes that are not watertight")
@@ -253,22 +370,28 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("plan-path", help="plan the removal of one part (paper Alg. 1)", epilog=EPILOG,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("assembly", help="assembly folder, or builtin:NAME")
+    p.add_argument("assembly", help=ASSEMBLY_HELP)
     p.add_argument("--part", required=True, action="append", help="moving part id (repeat for a group)")
     p.add_argument("--rotation", action="store_true", help="12 actions (forces and torques) instead of 6 forces")
-    p.add_argument("--planner", default="bfs", choices=["bfs", "bk-rrt"])
+    p.add_argument("--planner", default="bfs", choices=planners,
+                   help="path planner (default bfs, the paper's Alg. 1; the rest are baselines)")
     p.add_argument("--max-time", type=float, default=None, help="search budget [s] (default 120)")
     p.add_argument("--max-depth", type=int, default=None, help="maximum pushes along a path (default unlimited)")
     p.add_argument("--max-worlds", type=int, default=None, help="worlds per batch (default 96)")
     p.add_argument("--strict", action="store_true", help="stricter 'disassembled' test (bounding boxes apart)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="plan file (JSON, schema asmwarp.plan/1)")
+    p.add_argument("--usd", default=None, help="also write the plan as an animated USD stage (.usda text, "
+                   ".usdc binary), both time ranges")
     common(p)
     p.set_defaults(func=cmd_plan_path)
 
-    p = sub.add_parser("plan", help="plan the disassembly sequence of a whole assembly (paper Alg. 2)",
+    p = sub.add_parser("plan", help="plan a whole assembly: one path search for two parts, the disassembly "
+                       "sequence (paper Alg. 2) for more, then the assembly paths (Alg. 3)",
                        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("assembly", help="assembly folder, or builtin:NAME")
+    p.add_argument("assembly", help=ASSEMBLY_HELP)
+    p.add_argument("--planner", default="bfs", choices=planners,
+                   help="path planner of each removal (default bfs, the paper's; the rest are baselines)")
     p.add_argument("--seq-planner", default="prog-queue", choices=["prog-queue", "queue", "random"])
     p.add_argument("--rotation", action="store_true", help="try torques (12 actions) after forces (6) fail")
     p.add_argument("--path-time", type=float, default=120.0, help="budget of one path search [s] (default 120)")
@@ -282,6 +405,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--strict", action="store_true", help="stricter 'disassembled' test (bounding boxes apart)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="plan file (JSON, schema asmwarp.plan/1)")
+    p.add_argument("--usd", default=None, help="also write the plan as an animated USD stage (.usda text, "
+                   ".usdc binary), both time ranges")
     common(p)
     p.set_defaults(func=cmd_plan)
 
@@ -289,6 +414,65 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("plan")
     p.add_argument("--assembly", default=None, help="assembly folder (default: the one the plan names)")
     p.set_defaults(func=cmd_check)
+
+    p = sub.add_parser("export-usd", help="write a plan as an animated USD stage: parts, motion paths, camera",
+                       epilog="example:\n  asmwarp export-usd plan.json --out plan.usda --order disassembly",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("plan")
+    p.add_argument("--out", required=True, help="USD file: .usda (text), .usdc or .usd (binary)")
+    p.add_argument("--order", default="both", choices=["both", "disassembly", "assembly"],
+                   help="time ranges to write: the removals, the assembly steps, or both one after the other "
+                   "(default both; both is the removals alone for a plan without assembly steps)")
+    p.add_argument("--assembly", default=None, help="assembly folder or USD file (default: the one the plan names)")
+    p.add_argument("--meters-per-unit", type=float, default=1.0,
+                   help="metres per input length unit [m], the stage's metersPerUnit (default 1: metres)")
+    p.set_defaults(func=cmd_export_usd)
+
+    p = sub.add_parser("bench", help="plan every assembly of a dataset with one planner and several seeds; "
+                       "resumable, on local processes or Ray",
+                       epilog="example:\n  asmwarp bench data/ --planner bfs --seeds 0,1,2 --log-dir logs/ --workers 2"
+                       "\n  asmwarp report logs/", formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("dataset", help="folder of assembly folders (any depth; truth.json gives the category)")
+    p.add_argument("--planner", default="bfs", choices=planners)
+    p.add_argument("--seq-planner", default="prog-queue", choices=["prog-queue", "queue", "random"],
+                   help="sequence planner for three parts or more (default prog-queue)")
+    p.add_argument("--rotation", action="store_true", help="try torques after forces fail")
+    p.add_argument("--max-time", type=float, default=None, help="budget of every task [s] (default the paper's: "
+                   "300 two-part, 600 rotational, 7200 per sequence)")
+    p.add_argument("--path-time", type=float, default=None, help="budget of one path search in a sequence [s] "
+                   "(default 120)")
+    p.add_argument("--seeds", default="0", help="comma-separated seeds, one task each (default 0)")
+    p.add_argument("--log-dir", required=True, help="plans and result records; re-running resumes")
+    p.add_argument("--workers", type=int, default=1, help="local processes at once (default 1)")
+    p.add_argument("--executor", default="local", choices=["local", "ray"])
+    p.add_argument("--ray-address", default=None, help="Ray cluster address (default: start a local Ray)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--device", default=None, help="cpu, cuda or cuda:N for every task (default: local, cuda "
+                   "when present, else cpu; ray, cpu)")
+    p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("report", help="tables (paper Tables 2-4, Markdown and CSV) and plots of 'asmwarp bench' logs")
+    p.add_argument("log_dir")
+    p.add_argument("--out", default=None, help="output folder (default: the log folder)")
+    p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("render", help="pictures with no display: a contact sheet of a plan's steps (and a GIF), "
+                       "or an exploded view of an assembly",
+                       epilog="examples:\n  asmwarp render plan.json --out steps.png --gif steps.gif\n"
+                       "  asmwarp render builtin:stack --out exploded.png",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("source", help="a plan file (.json), or an " + ASSEMBLY_HELP)
+    p.add_argument("--out", required=True, help="PNG file")
+    p.add_argument("--gif", default=None, help="also an animated GIF of every frame (plans only)")
+    p.add_argument("--phase", default="disassembly", choices=["disassembly", "assembly"],
+                   help="which steps of a plan to draw (default disassembly)")
+    p.add_argument("--assembly", default=None, help="assembly folder of a plan (default: the one the plan names)")
+    p.add_argument("--size", type=int, nargs=2, default=None, metavar=("W", "H"), help="panel size [px]")
+    p.add_argument("--columns", type=int, default=None, help="panels per row of a sheet")
+    p.add_argument("--explode", type=float, default=None,
+                   help="exploded view: parts pushed out by this multiple of their offset from the centre [-]")
+    common(p)
+    p.set_defaults(func=cmd_render)
 
     p = sub.add_parser("prepare", help="the paper's dataset pre-processing (App. B.1) into the dataset layout")
     p.add_argument("src")

@@ -123,6 +123,25 @@ class SearchConfig:
     bounds_margin: float = 0.5
     """BK-RRT samples translations within the rest's box grown by this fraction of the moving
     part's size on each side [-] (official code: 0.5)."""
+    goal_bias: float = 0.2
+    """Probability that an RRT or T-RRT iteration extends towards its goal instead of a random
+    sample [-]; paper Table 7 (goal probability of T-RRT; the official RRT uses the same)."""
+    extend_range: float = 0.25
+    """Longest tree edge towards a random sample [unit] (OMPL's range) of RRT, RRT-Connect and
+    T-RRT. A short edge fits a narrow passage (a peg's 0.08-unit gap) at more angles; T-RRT's
+    goal extensions and the mating-vector lines run their whole length."""
+    collision_resolution: float = 0.01
+    """Largest motion of any point of the moving body between two states checked along an edge
+    [unit]; paper Table 7 (step size of tree extension). An SDF is 1-Lipschitz, so between two
+    valid states nothing penetrates more than half of this beyond the threshold, within the
+    checker's allowance (``CheckConfig.tolerance``)."""
+    path_frame_step: float = 0.1
+    """Largest motion of any point of the moving body between two frames of a geometric path
+    in the plan file [unit]; the checker re-checks every frame (a push's frames are up to 0.5
+    unit apart)."""
+    mating_merge_dot: float = 0.95
+    """Face normals whose dot product exceeds this are one mating vector [-]; the official
+    MV+T-RRT (paper App. C, after Ebinger et al. 2018)."""
 
     def replace(self, **changes: Any) -> "SearchConfig":
         """A copy with some fields changed."""
@@ -223,3 +242,34 @@ class SequenceConfig:
     max_groups: int = 24
     """Groups of one size tried at most, connected ones in the contact graph only [-]: the
     combinations grow as O(M^m)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class BenchConfig:
+    """Batched benchmark runs over a dataset (``asmwarp bench``, ``asmwarp report``)."""
+
+    two_part_time: float = 300.0
+    """Budget of a two-part assembly's path search [s]; paper §6.2."""
+    rotational_time: float = 600.0
+    """Budget of a rotational assembly's path search [s]; paper §6.2."""
+    sequence_time: float = 7200.0
+    """Budget of a multi-part assembly's whole sequence [s]; paper §6.3."""
+    path_time: float = 120.0
+    """Budget of one path search inside a sequence [s]; paper §6.3."""
+    medium_parts: int = 10
+    """Smallest part count of a 'medium' multi-part assembly [-]; paper §6.3 (small is 3-9)."""
+    large_parts: int = 50
+    """Smallest part count of a 'large' multi-part assembly [-]; paper §6.3."""
+    worker_retries: int = 1
+    """Ray: times a task whose worker died is retried before it is recorded as an error [-]
+    (the task's max_retries). Local runs re-run such a task once, alone in a fresh process, so
+    that only the task that kills its worker is blamed."""
+    ray_gpus_per_task: float = 1.0
+    """GPUs a Ray task asks for when the device is CUDA [-]; a fraction packs several plans
+    onto one card."""
+    ray_local_cpus: int | None = None
+    """CPUs of a local Ray instance [-]; None lets Ray use every core."""
+    budget_points: int = 50
+    """Time budgets at which the success-against-budget plot is sampled [-]."""
+    histogram_bins: int = 30
+    """Bins of the time-per-part histogram [-]."""

@@ -1,0 +1,208 @@
+"""Batched benchmark runs (asmwarp.bench) and their tables (asmwarp.report).
+
+Each plan a run writes is re-read and re-checked here with the independent checker, so a record
+that says 'success' is tested against the plan it points to.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from asmwarp.assembly import InputError, load_assembly
+from asmwarp.bench import (
+    RESULT_SCHEMA,
+    discover,
+    read_result,
+    read_results,
+    run_bench,
+    run_name,
+    size_class,
+)
+from asmwarp.check import check_plan
+from asmwarp.fixtures import peg_in_hole
+from asmwarp.io import read_plan
+from asmwarp.report import method_name, tables, write_report
+
+BUDGET_S = 60.0
+"""Budget of each benchmark task here [s]: the peg comes out in well under a second."""
+
+
+def _dataset(root: Path, pegs: int, *, corrupt: bool = False) -> Path:
+    """``pegs`` copies of the peg-in-hole assembly with different clearances, and optionally an
+    assembly whose part file is corrupt."""
+    for k in range(pegs):
+        peg_in_hole(clearance=0.05 + 0.01 * k).save(root / "two" / f"peg{k}")
+    if corrupt:
+        bad = root / "two" / "broken"
+        peg_in_hole().save(bad)
+        (bad / "peg.obj").write_text("v 0 0 0\nthis is not an OBJ face line\nf 1 2 9\n")
+    return root
+
+
+@pytest.fixture(scope="module")
+def bench_run(tmp_path_factory):
+    """One local run over two pegs and a corrupt assembly (records, log folder, dataset)."""
+    root = _dataset(tmp_path_factory.mktemp("dataset"), 2, corrupt=True)
+    logs = tmp_path_factory.mktemp("logs")
+    summary = run_bench(root, logs, seeds=[0], max_time=BUDGET_S, workers=2, progress=False)
+    return summary, logs, root
+
+
+def test_discover_reads_layout_and_truth(tmp_path):
+    root = _dataset(tmp_path, 1)
+    peg_in_hole().save(root / "rot" / "screwish")
+    (root / "rot" / "screwish" / "truth.json").write_text(json.dumps({"kind": "rotational", "category": "screw"}))
+    peg_in_hole().save(root / ".half-written")  # a generator's temporary folder is no assembly
+    items = {i.id: i for i in discover(root)}
+    assert sorted(items) == ["rot/screwish", "two/peg0"]
+    assert (items["rot/screwish"].kind, items["rot/screwish"].category) == ("rotational", "screw")
+    assert (items["two/peg0"].kind, items["two/peg0"].parts) == ("two-part", 2)
+    with pytest.raises(InputError, match="is not a folder"):
+        discover(tmp_path / "missing")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(InputError, match="no assembly"):
+        discover(tmp_path / "empty")
+
+
+def test_size_classes_follow_the_paper():
+    assert [size_class(n) for n in (3, 9, 10, 49, 50, 120)] == ["small"] * 2 + ["medium"] * 2 + ["large"] * 2
+
+
+def test_local_run_records_every_task_and_checks_plans(bench_run):
+    summary, logs, _ = bench_run
+    assert (summary.total, summary.ran, summary.skipped, summary.errors, summary.succeeded) == (3, 3, 0, 1, 2)
+    records = {r["assembly"]: r for r in read_results(logs)}
+    assert sorted(records) == ["two/broken", "two/peg0", "two/peg1"]
+    broken = records["two/broken"]
+    assert broken["status"] == "error" and not broken["success"]
+    assert "peg.obj" in broken["error"]  # the message names the file
+    run = logs / run_name("bfs", "prog-queue", False)
+    assert not (run / "two" / "broken" / "seed0.plan.json").exists()  # nothing half-written
+    for aid in ("two/peg0", "two/peg1"):
+        rec = records[aid]
+        assert rec["schema"] == RESULT_SCHEMA and rec["success"] and rec["valid"] and rec["removed"] == 1
+        plan = read_plan(run / aid / rec["plan"])
+        assert plan["status"] == "success" and plan["seed"] == 0
+        assert check_plan(plan, load_assembly(rec["path"])).valid  # re-checked here, independently
+    assert not list(logs.rglob("*.tmp"))
+
+
+def test_rerun_on_the_same_logs_redoes_nothing(bench_run):
+    _, logs, root = bench_run
+    before = {p: p.stat().st_mtime_ns for p in logs.rglob("*.json")}
+    again = run_bench(root, logs, seeds=[0], max_time=BUDGET_S, workers=2, progress=False)
+    assert (again.total, again.ran, again.skipped, again.succeeded, again.errors) == (3, 0, 3, 2, 1)
+    assert {p: p.stat().st_mtime_ns for p in logs.rglob("*.json")} == before
+
+
+def test_killed_run_resumes_without_redoing_or_losing_results(tmp_path):
+    root = _dataset(tmp_path / "data", 3)
+    logs = tmp_path / "logs"
+    cmd = [sys.executable, "-m", "asmwarp.cli", "bench", str(root), "--log-dir", str(logs), "--seeds", "0",
+           "--max-time", str(BUDGET_S), "--workers", "1", "--device", "cpu"]
+    proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 300.0
+    try:
+        while not list(logs.rglob("*.result.json")) and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.2)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)  # the run and its worker processes, mid-way
+        proc.wait()
+    first = list(logs.rglob("*.result.json"))
+    assert 1 <= len(first) < 3, "the run should be killed after its first task"
+    stamps = {p: p.stat().st_mtime_ns for p in first}
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert {p: p.stat().st_mtime_ns for p in first} == stamps  # the finished task was not redone
+    records = read_results(logs)
+    assert sorted(r["assembly"] for r in records) == ["two/peg0", "two/peg1", "two/peg2"]
+    assert all(r["success"] for r in records)
+    assert not list(logs.rglob("*.tmp"))
+
+
+def test_ray_executor_runs_the_same_tasks(tmp_path):
+    pytest.importorskip("ray")
+    root = _dataset(tmp_path / "data", 1)
+    logs = tmp_path / "logs"
+    summary = run_bench(root, logs, seeds=[0, 1], max_time=BUDGET_S, executor="ray", progress=False)
+    import ray
+
+    ray.shutdown()
+    assert (summary.ran, summary.succeeded, summary.errors) == (2, 2, 0)
+    records = read_results(logs)
+    assert [r["seed"] for r in records] == [0, 1]
+    for r in records:
+        plan = read_plan(logs / run_name("bfs", "prog-queue", False) / r["assembly"] / r["plan"])
+        assert check_plan(plan, load_assembly(r["path"])).valid
+
+
+def _record(**kw) -> dict:
+    base = {"schema": RESULT_SCHEMA, "assembly": "a", "path": "/x", "kind": "two-part", "category": "two-part",
+            "parts": 2, "planner": "bfs", "seq_planner": "prog-queue", "rotation": False, "seed": 0,
+            "max_time": 1.0, "device": "cpu", "plan": "seed0.plan.json", "status": "success", "valid": True,
+            "success": True, "removed": 1, "time_s": 1.0, "check_s": 0.1, "wall_s": 1.2, "check_problems": [],
+            "error": None}
+    return {**base, **kw}
+
+
+def test_tables_in_the_paper_layout():
+    records = [
+        _record(assembly="p0"), _record(assembly="p1", success=False, status="timeout"),
+        # a plan that claimed success but failed the check counts as a failure
+        _record(assembly="p2", valid=False, success=False),
+        _record(assembly="s0", kind="rotational", category="screw"),
+        _record(assembly="z0", kind="rotational", category="puzzle", success=False, status="failure"),
+        _record(assembly="m0", kind="multi-part", category="multi-part", parts=5, removed=4, time_s=8.0),
+        _record(assembly="m1", kind="multi-part", category="multi-part", parts=12, removed=11, time_s=33.0),
+        _record(assembly="m2", kind="multi-part", category="multi-part", parts=60, removed=20, time_s=99.0,
+                success=False, status="timeout"),
+        _record(assembly="p0", planner="rrt", seq_planner="queue", time_s=3.0, success=False, status="timeout"),
+    ]
+    t2, t3, t4 = tables(records)
+    rows2 = dict(t2.rows)
+    assert t2.columns == ["Two-Part", "Screw", "Puzzle", "Others", "Rotational"]
+    np.testing.assert_allclose(rows2["Ours"][:3], [100 / 3, 100.0, 0.0])
+    assert rows2["Ours"][3] is None and rows2["Ours"][4] == pytest.approx(50.0)
+    assert rows2["RRT"][0] == 0.0
+    rows3, rows4 = dict(t3.rows), dict(t4.rows)
+    assert rows3["Ours (Prog. BFS)"] == [100.0, 100.0, 0.0, pytest.approx(200 / 3)]
+    assert rows4["Ours (Prog. BFS)"] == [pytest.approx(2.0), pytest.approx(3.0), None, pytest.approx(2.5)]
+    assert dict(t3.counts)["Ours (Prog. BFS)"] == [1, 1, 1, 3]
+    assert "| Ours | 33.3 | 100.0 | 0.0 | - | 50.0 |" in t2.markdown()
+    assert method_name(_record(parts=5, seq_planner="queue")) == "Ours (Full BFS, queue)"
+
+
+def test_report_files(bench_run, tmp_path):
+    _, logs, _ = bench_run
+    written = {p.name: p for p in write_report(logs, tmp_path)}
+    assert sorted(written) == ["report.md", "results.csv", "success_vs_budget.png", "table2.csv", "table3.csv",
+                               "table4.csv", "time_per_part.png"]
+    md = written["report.md"].read_text()
+    assert "| Ours | 66.7 |" in md  # two pegs of three assemblies succeeded; the broken one raised
+    assert "1 raised" in md
+    rows = written["results.csv"].read_text().splitlines()
+    assert len(rows) == 4 and rows[0].startswith("run,method,assembly")
+    from PIL import Image
+
+    for name in ("success_vs_budget.png", "time_per_part.png"):
+        with Image.open(written[name]) as im:
+            assert im.format == "PNG" and im.size[0] > 100
+    with pytest.raises(InputError, match="no benchmark result"):
+        write_report(tmp_path / "nothing-here")
+
+
+def test_unreadable_record_means_not_done(tmp_path):
+    path = tmp_path / "seed0.result.json"
+    path.write_text("{ half")
+    assert read_result(path) is None
+    path.write_text(json.dumps({"schema": "something-else"}))
+    assert read_result(path) is None
