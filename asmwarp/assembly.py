@@ -18,11 +18,16 @@ import trimesh
 TRANSLATION_FILE = "translation.json"
 """Optional per-part offsets, in the mesh files' units."""
 
-IGNORED_SUFFIXES = (".json", ".md", ".txt", ".usd", ".usda", ".usdc", ".usdz", ".png", ".gif", ".npz", ".html")
-"""Files in an assembly folder that are metadata or outputs, not parts."""
+IGNORED_SUFFIXES = (".json", ".md", ".txt", ".usd", ".usda", ".usdc", ".usdz", ".png", ".gif", ".npz", ".html",
+                    ".step", ".stp")
+"""Files in an assembly folder that are metadata, outputs or whole assemblies (a STEP file kept
+beside the parts exported from it), not parts."""
 
 USD_SUFFIXES = (".usd", ".usda", ".usdc", ".usdz")
 """An assembly path with one of these extensions is a USD file (``asmwarp.usd_import``)."""
+
+STEP_SUFFIXES = (".step", ".stp")
+"""An assembly path with one of these extensions is a STEP file (``asmwarp.step_import``)."""
 
 
 FLAT_RATIO = 1e-9
@@ -176,11 +181,12 @@ def _read_translations(folder: Path) -> dict[str, np.ndarray]:
 
 
 def load_assembly(path: str | os.PathLike, *, allow_open: bool = False, min_parts: int = 2) -> Assembly:
-    """Read an assembly folder (one mesh per part, file stem = part id), or a USD file.
+    """Read an assembly folder (one mesh per part, file stem = part id), a USD or a STEP file.
 
     Args:
-        path: the folder, or a USD file whose meshes are the parts
-            (``asmwarp.usd_import.load_usd_assembly``).
+        path: the folder, a USD file whose meshes are the parts
+            (``asmwarp.usd_import.load_usd_assembly``), or a STEP file whose solids are the parts
+            (``asmwarp.step_import.load_step_assembly``).
         allow_open: accept meshes that are not watertight (their SDF sign comes from the winding
             number, which tolerates small holes).
         min_parts: fewer parts than this is an error (an assembly needs something to take apart).
@@ -198,6 +204,10 @@ def load_assembly(path: str | os.PathLike, *, allow_open: bool = False, min_part
         from asmwarp.usd_import import load_usd_assembly
 
         return load_usd_assembly(folder, allow_open=allow_open, min_parts=min_parts)
+    if folder.is_file() and folder.suffix.lower() in STEP_SUFFIXES:
+        from asmwarp.step_import import load_step_assembly
+
+        return load_step_assembly(folder, allow_open=allow_open, min_parts=min_parts)
     if not folder.is_dir():
         raise InputError(folder, "is not a folder (an assembly is a folder with one mesh per part)")
     files = _mesh_files(folder)

@@ -20,7 +20,8 @@ EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
 BUILTIN_PREFIX = "builtin:"
-ASSEMBLY_HELP = "assembly folder (one mesh per part), a USD file (every Mesh is a part), or builtin:NAME"
+ASSEMBLY_HELP = ("assembly folder (one mesh per part), a USD or STEP file (every Mesh or solid is a part), "
+                 "or builtin:NAME")
 
 EPILOG = """units: lengths are the input assembly's own units unless a flag says 'simulation units'
 (the assembly normalised into a 10-unit cube); times are seconds; forces in simulation units.
@@ -248,6 +249,12 @@ def cmd_render(args) -> int:
     return EXIT_OK
 
 
+def cmd_instructions(args) -> int:
+    from asmwarp.instructions import run_cli
+
+    return run_cli(args)
+
+
 def cmd_check(args) -> int:
     from asmwarp.check import check_plan, load_plan_assembly
     from asmwarp.io import read_plan
@@ -427,6 +434,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--meters-per-unit", type=float, default=1.0,
                    help="metres per input length unit [m], the stage's metersPerUnit (default 1: metres)")
     p.set_defaults(func=cmd_export_usd)
+
+    from asmwarp.instructions import EXAMPLE as INSTRUCTIONS_EXAMPLE
+    from asmwarp.instructions import add_arguments as instructions_arguments
+
+    p = sub.add_parser("instructions", help="an assembly instruction sheet of a plan: a bill of materials, then a "
+                       "picture, directions and contacts per step (HTML and Markdown that work offline)",
+                       epilog=INSTRUCTIONS_EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter)
+    instructions_arguments(p)
+    p.set_defaults(func=cmd_instructions)
 
     p = sub.add_parser("bench", help="plan every assembly of a dataset with one planner and several seeds; "
                        "resumable, on local processes or Ray",

@@ -55,6 +55,9 @@ MIN_PARTS = 2
 OVERLAP_SEED = 0
 """Seed of the volume sampler of the overlap step, so that a run is reproducible."""
 
+READER_KEYS = ("product_tree", "dropped")
+"""Keys of ``Assembly.meta`` that a reader fills (``asmwarp.step_import``) and the report repeats."""
+
 STEPS = ("watertight", "duplicates", "overlap", "thin", "connected", "normalize", "subdivide")
 """Names of the switchable steps, in the order they run."""
 
@@ -92,6 +95,9 @@ class PrepareReport:
     """Step name -> whether it ran (``STEPS`` order)."""
     config: PrepareConfig = field(default_factory=PrepareConfig)
     allow_open: bool = False
+    reader: dict = field(default_factory=dict)
+    """What the input's reader recorded, when it did (a STEP file): ``product_tree`` (the nested
+    nodes read) and ``dropped`` (the leaves left out on reading, each with its reason)."""
 
     @property
     def kept_ids(self) -> list[str]:
@@ -123,6 +129,7 @@ class PrepareReport:
                 }
                 for row in self.parts
             ],
+            **self.reader,
         }
 
     def format(self) -> str:
@@ -139,6 +146,13 @@ class PrepareReport:
                 f"{row.id:<{id_width}}  {'yes' if row.kept else 'no':<4}  {row.faces_before:>8}  "
                 f"{after:>9}  {row.reason or ''}".rstrip()
             )
+        if "product_tree" in self.reader:
+            from asmwarp.step_import import product_tree_lines
+
+            lines += ["product tree:"] + ["  " + line for line in product_tree_lines(self.reader["product_tree"])]
+        for entry in self.reader.get("dropped", []):
+            product = f" [{entry['product']}]" if entry.get("product") else ""
+            lines.append(f"dropped on reading: {entry['instance']}{product}: {entry['reason']}")
         t = ", ".join(f"{v:.6g}" for v in self.translation)
         lines.append(
             f"kept {len(self.kept_ids)} of {len(self.parts)} parts; "
@@ -229,6 +243,7 @@ def prepare(
         steps=steps,
         config=config,
         allow_open=allow_open,
+        reader={key: assembly.meta[key] for key in READER_KEYS if key in assembly.meta},
     )
     _write_output(dst, meshes, report)
     return report

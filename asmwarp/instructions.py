@@ -1,0 +1,749 @@
+"""Assembly instruction sheets (issue 8): a plan's assembly steps as pictures and words.
+
+``write_instructions(plan, assembly, out_dir)`` writes a folder that works offline, with no script
+and no network (images by relative path, the style sheet inside the page):
+
+* ``index.html`` and ``instructions.md``: the bill of materials first, then one section per
+  assembly step, in assembly order: its picture, the part's name, the approach in words and the
+  placed parts it touches;
+* ``bom.csv``: the bill of materials;
+* ``step_NN.png``: one picture per step, by the project's renderer (``asmwarp.render``): the parts
+  already placed in grey, the new part in its colour where its final approach begins, and an
+  arrow along that approach (the path of the part's bounding-box centre, projected).
+
+The words come from the step's actions. An assembly step replays a removal backwards
+(``asmwarp.reverse``): a removal push along +z is an insertion along -z, and a removal torque is a
+turn the other way. Turns are measured from the frames (the rotation accumulated about the
+action's axis) and named as seen from the positive end of the axis looking back at the part
+(about Z: seen from above). Consecutive actions of one kind along one axis read as one motion.
+
+The bill of materials counts identical parts: parts whose volume, surface area and sorted
+principal moments of inertia agree within ``bom_rtol`` (identical up to a rigid motion; a
+mirrored copy counts as the same part). A group is named by its members' common id prefix.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import html
+import io
+import math
+import os
+import shutil
+import tempfile
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import trimesh
+from PIL import Image, ImageDraw
+from scipy.spatial.transform import Rotation
+
+from asmwarp.assembly import Assembly, InputError
+from asmwarp.check import OK_STATUSES
+from asmwarp.io import atomic_write_bytes
+from asmwarp.kernels.render import Camera
+from asmwarp.render import (
+    RenderConfig,
+    _box_centres,
+    _box_corners,
+    _load,
+    _part_meshes,
+    _plan_steps,
+    _render_views,
+    _rgb255,
+    _step_colors,
+    frame_camera,
+    part_colors,
+)
+
+GENERATOR = "asmwarp instructions"
+"""The page's ``<meta name="generator">``: marks a folder this module may replace."""
+HTML_FILE = "index.html"
+MARKDOWN_FILE = "instructions.md"
+BOM_FILE = "bom.csv"
+AXIS_LETTERS = "XYZ"
+MINUS = "\u2212"
+"""The minus sign of axis names in words (−Z), as typeset."""
+IMAGE_DIGITS = 2
+"""Least digits of the step number in a picture's name (step_01.png), so that names sort."""
+FOLDER_MODE = 0o755
+"""Mode of the folder written (mkdtemp's own 0700 would hide it from other users)."""
+
+PAGE_CSS = """
+body { font-family: sans-serif; max-width: 60em; margin: 2em auto; color: #222; }
+table { border-collapse: collapse; margin: 1em 0; }
+th, td { border: 1px solid #bbb; padding: 0.3em 0.6em; text-align: left; }
+.step { border-top: 1px solid #ccc; padding: 1em 0; overflow: hidden; }
+.step img { float: left; margin-right: 1.5em; border: 1px solid #ddd; }
+.note { color: #555; font-size: 0.9em; }
+.warning { color: #a00; }
+"""
+"""Style of ``index.html``, inside the page so that it needs no other file."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class InstructionsConfig:
+    """What an instruction sheet shows and how it is drawn. Lengths in input units unless marked."""
+
+    render: RenderConfig = RenderConfig(panel_width=480, panel_height=360, label_height=0, path_width=0)
+    """Picture size, view and colours (``asmwarp.render``); no label strip, the page has the text."""
+    touch_tolerance: float = 0.02
+    """Two parts touch when their meshes come closer than this fraction of the assembly's
+    bounding-box diagonal [-]: above the clearances CAD models and the fixtures leave (0.05 of
+    a 10-unit box), far below a part's size."""
+    bom_rtol: float = 1e-3
+    """Relative tolerance of the identical-part test on volume, area and principal moments [-]:
+    above a float32 tessellation's rounding, below any real difference between parts."""
+    axis_tolerance_deg: float = 1.0
+    """A direction within this angle of a coordinate axis is named by the axis (−Z) [deg]; one
+    within it of ``render.up`` is also upward or downward."""
+    turn_quantum: float = 0.25
+    """Turns of one turn or more are rounded to this [turn]."""
+    angle_quantum_deg: float = 5.0
+    """Turns below one are given in degrees rounded to this [deg]."""
+    vector_decimals: int = 2
+    """Decimals of an axis that is no coordinate axis, written as a vector [-]."""
+    size_digits: int = 3
+    """Significant digits of the sizes in the bill of materials [-]."""
+    arrow_color: tuple[float, float, float] = (0.85, 0.1, 0.1)
+    """RGB in [0, 1] of the approach arrow."""
+    arrow_width: int = 3
+    """Width of the arrow's shaft [px]."""
+    arrow_head_length: float = 14.0
+    """Length of the arrowhead [px]."""
+    arrow_head_angle_deg: float = 25.0
+    """Half opening angle of the arrowhead [deg]."""
+    min_arrow_length: float = 6.0
+    """An approach shorter than this on the picture gets no arrow (a pure turn) [px]."""
+    min_travel: float = 0.05
+    """A turn whose part's centre travels farther than this fraction of the part's bounding-box
+    diagonal says where it travels (a nut screwed down a thread) [-]."""
+
+    def __post_init__(self):
+        if self.touch_tolerance < 0.0 or self.bom_rtol < 0.0:
+            raise ValueError("touch_tolerance and bom_rtol must be >= 0")
+        if min(self.turn_quantum, self.angle_quantum_deg, self.arrow_head_length) <= 0.0:
+            raise ValueError("turn_quantum, angle_quantum_deg and arrow_head_length must be > 0")
+        if not 0.0 < self.axis_tolerance_deg < 45.0:
+            raise ValueError(f"axis_tolerance_deg must lie in (0, 45), got {self.axis_tolerance_deg}")
+
+
+# --------------------------------------------------------------------------------------------
+# bill of materials
+
+
+@dataclass
+class BomRow:
+    """One line of the bill of materials: a group of identical parts."""
+
+    item: int
+    """Item number, from 1, in order of first use in the assembly."""
+    name: str
+    """The members' common id prefix (the id itself for a single part)."""
+    parts: list[str]
+    """Member part ids, in order of use."""
+    size: tuple[float, float, float]
+    """Edges of the first member's oriented bounding box, longest first [input units]."""
+
+    @property
+    def count(self) -> int:
+        return len(self.parts)
+
+
+def _signature(mesh: trimesh.Trimesh) -> np.ndarray:
+    """(5,) volume, area and sorted principal moments of inertia (density 1): equal for meshes
+    equal up to a rigid motion [unit^3, unit^2, unit^5]."""
+    moments = np.sort(np.abs(mesh.principal_inertia_components))
+    return np.concatenate([[abs(mesh.volume), mesh.area], moments])
+
+
+def _same(a: np.ndarray, b: np.ndarray, rtol: float) -> bool:
+    # moments are compared on the scale of the largest, so that a near-zero one (a flat part)
+    # does not demand agreement to machine precision
+    scale = np.concatenate([np.maximum(np.abs(a[:2]), np.abs(b[:2])), np.full(3, max(a[2:].max(), b[2:].max()))])
+    return bool(np.all(np.abs(a - b) <= rtol * scale))
+
+
+def _group_name(ids: list[str]) -> str:
+    """The common prefix of ``ids`` without trailing digits and separators, else the first id."""
+    if len(ids) == 1:
+        return ids[0]
+    return os.path.commonprefix(ids).rstrip("0123456789_-. :") or ids[0]
+
+
+def bill_of_materials(assembly: Assembly, *, order: list[str] | None = None,
+                      config: InstructionsConfig = InstructionsConfig()) -> list[BomRow]:
+    """The parts of ``assembly`` grouped into identical ones.
+
+    Args:
+        assembly: the parts.
+        order: part ids in order of use (default: the assembly's order); rows and members follow it.
+        config: ``bom_rtol`` and ``size_digits``.
+    Returns:
+        One row per group of identical parts (see the module docstring), every part in one row.
+    """
+    order = list(dict.fromkeys([p for p in order or [] if p in assembly.part_ids] + assembly.part_ids))
+    signatures = {pid: _signature(assembly.parts[assembly.index(pid)].mesh) for pid in order}
+    groups: list[list[str]] = []
+    for pid in order:
+        for group in groups:
+            if _same(signatures[group[0]], signatures[pid], config.bom_rtol):
+                group.append(pid)
+                break
+        else:
+            groups.append([pid])
+    rows = []
+    for item, group in enumerate(groups, start=1):
+        extents = assembly.parts[assembly.index(group[0])].mesh.bounding_box_oriented.primitive.extents
+        size = tuple(float(f"{e:.{config.size_digits}g}") for e in sorted(extents, reverse=True))
+        rows.append(BomRow(item=item, name=_group_name(group), parts=group, size=size))
+    return rows
+
+
+# --------------------------------------------------------------------------------------------
+# directions in words
+
+
+@dataclass
+class Motion:
+    """One motion of an assembly step, from its actions (consecutive alike ones merged)."""
+
+    kind: str
+    """``"move"`` (a translation) or ``"turn"`` (a rotation)."""
+    axis: np.ndarray
+    """(3,) unit vector, input frame: the direction of travel of a move; the rotation axis of a
+    turn, signed so that its largest component is positive."""
+    angle: float
+    """Rotation about ``axis`` (right-handed) measured from the frames [rad]; 0 for a move."""
+    start_frame: int
+    end_frame: int
+    words: str
+    """The motion in words, e.g. "insert downward along −Z"."""
+
+
+def _axis_index(v: np.ndarray, tolerance_deg: float) -> int | None:
+    """The coordinate axis (0, 1, 2) that the unit vector ``v`` lies within the tolerance of, up to sign."""
+    k = int(np.argmax(np.abs(v)))
+    return k if abs(v[k]) >= math.cos(math.radians(tolerance_deg)) else None
+
+
+def _number(x: float, decimals: int) -> str:
+    text = f"{x:.{decimals}f}".rstrip("0").rstrip(".")
+    text = "0" if text in ("-0", "") else text
+    return text.replace("-", MINUS)
+
+
+def axis_name(v, config: InstructionsConfig = InstructionsConfig(), *, signed: bool = True) -> str:
+    """The name of a direction: ``+X`` .. ``−Z`` near a coordinate axis (``X`` .. ``Z`` unsigned),
+    else the rounded vector, e.g. ``(0.71, 0, −0.71)``."""
+    v = np.asarray(v, np.float64) / np.linalg.norm(v)
+    k = _axis_index(v, config.axis_tolerance_deg)
+    if k is None:
+        return "(" + ", ".join(_number(c, config.vector_decimals) for c in v) + ")"
+    sign = "+" if v[k] > 0 else MINUS
+    return (sign if signed else "") + AXIS_LETTERS[k]
+
+
+def _canonical(axis: np.ndarray) -> np.ndarray:
+    """``axis`` signed so that its largest component is positive."""
+    return axis if axis[int(np.argmax(np.abs(axis)))] > 0 else -axis
+
+
+def _rotation_about(frames: list[np.ndarray], axis: np.ndarray) -> float:
+    """Rotation accumulated about ``axis`` over consecutive 4x4 frames [rad], right-handed.
+
+    Each increment R_{k+1} R_k^T is small (a planning step turns a part far less than half a
+    turn), so its rotation vector's component along the axis adds up without wrapping."""
+    rotations = Rotation.from_matrix(np.array([f[:3, :3] for f in frames]))
+    steps = (rotations[1:] * rotations[:-1].inv()).as_rotvec()
+    return float(np.sum(steps @ axis))
+
+
+def _point(frame: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """Where the 4x4 ``frame`` takes ``point`` (assembled coordinates)."""
+    return frame[:3, :3] @ point + frame[:3, 3]
+
+
+def _turn_words(angle: float, axis: np.ndarray, config: InstructionsConfig) -> str:
+    turns = abs(angle) / (2.0 * math.pi)
+    if turns >= 1.0 - 0.5 * config.turn_quantum:
+        n = round(turns / config.turn_quantum) * config.turn_quantum
+        amount = "once" if n == 1 else f"{n:g} times"
+    else:
+        degrees = round(math.degrees(abs(angle)) / config.angle_quantum_deg) * config.angle_quantum_deg
+        amount = f"by {degrees:g}\u00b0" if degrees > 0 else "slightly"
+    # seen from the positive end of the axis, a right-handed (positive) rotation is counter-clockwise
+    sense = "counter-clockwise" if angle > 0 else "clockwise"
+    name = axis_name(axis, config, signed=False)
+    seen = f"+{name}" if _axis_index(axis, config.axis_tolerance_deg) is not None else f"the tip of {name}"
+    return f"turn {amount} {sense} about {name} (seen from {seen})"
+
+
+def _move_words(direction: np.ndarray, verb: str, config: InstructionsConfig) -> str:
+    up = np.asarray(config.render.up, np.float64)
+    up /= np.linalg.norm(up)
+    along = float(direction @ up)
+    cos_tol = math.cos(math.radians(config.axis_tolerance_deg))
+    adverb = " downward" if along <= -cos_tol else " upward" if along >= cos_tol else ""
+    return f"{verb}{adverb} along {axis_name(direction, config)}"
+
+
+def step_motions(step: dict, *, centre, size: float, config: InstructionsConfig = InstructionsConfig()) -> list[Motion]:
+    """The motions of one plan-file assembly step, in order, from its force and torque actions.
+
+    A force action marked ``reversed`` (a removal push played backwards) moves the part against
+    its ``axis``; a torque action's turn is measured from the step's frames of its first part,
+    and so is the travel of ``centre`` during it. The connection path (kind ``path``) is left
+    out: it only carries the part to where its approach begins.
+
+    Args:
+        step: an element of a plan's ``assembly_steps``.
+        centre: (3,) a point of the moving body, assembled coordinates [input units].
+        size: the moving body's size (bounding-box diagonal) [input units]; a turn's travel
+            shorter than ``config.min_travel`` times it goes unsaid.
+        config: naming tolerances and rounding.
+    """
+    frames = [np.asarray(f[step["parts"][0]], np.float64) for f in step.get("frames", [])]
+    centre = np.asarray(centre, np.float64)
+    raw = []
+    for action in step.get("actions") or []:
+        if action.get("kind") not in ("force", "torque"):
+            continue
+        axis = np.asarray(action["axis"], np.float64)
+        axis /= np.linalg.norm(axis)
+        if action["kind"] == "force" and action.get("reversed"):
+            axis = -axis
+        kind = "move" if action["kind"] == "force" else "turn"
+        span = [int(action["start_frame"]), int(action["end_frame"])]
+        cos_tol = math.cos(math.radians(config.axis_tolerance_deg))
+        # alike: the same kind along the same signed axis (a torque and its opposite are two turns)
+        if raw and raw[-1][0] == kind and float(raw[-1][1] @ axis) >= cos_tol:
+            raw[-1][2][1] = span[1]
+        else:
+            raw.append((kind, axis, span))
+    last_move = max((i for i, (kind, _, _) in enumerate(raw) if kind == "move"), default=None)
+    motions = []
+    for i, (kind, axis, (start, end)) in enumerate(raw):
+        if kind == "turn":
+            axis = _canonical(axis)
+            span = frames[start:end + 1] if end > start and len(frames) > end else []
+            angle = _rotation_about(span, axis) if span else 0.0
+            words = _turn_words(angle, axis, config)
+            travel = _point(span[-1], centre) - _point(span[0], centre) if span else np.zeros(3)
+            if np.linalg.norm(travel) > config.min_travel * size:
+                words += ", " + _move_words(travel / np.linalg.norm(travel), "travelling", config)
+        else:
+            angle = 0.0
+            words = _move_words(axis, "insert" if i == last_move else "move", config)
+        motions.append(Motion(kind=kind, axis=axis, angle=angle, start_frame=start, end_frame=end, words=words))
+    return motions
+
+
+def sentence(motions: list[Motion]) -> str:
+    """The motions as one sentence: "Insert downward along −Z, then turn 3 times ..."."""
+    if not motions:
+        return "Put it in place: nothing is in its way."
+    text = ", then ".join(m.words for m in motions)
+    return text[0].upper() + text[1:] + "."
+
+
+# --------------------------------------------------------------------------------------------
+# contacts
+
+
+class PartDistances:
+    """Exact closest distances between the parts of an assembly in their assembled poses
+    (python-fcl through trimesh), one collision manager per part, built when first asked for."""
+
+    def __init__(self, assembly: Assembly):
+        self.assembly = assembly
+        self.managers: dict[str, trimesh.collision.CollisionManager] = {}
+
+    def between(self, a: str, b: str) -> float:
+        """Closest distance between parts ``a`` and ``b`` [input units]; 0 where they overlap."""
+        if b not in self.managers:
+            manager = trimesh.collision.CollisionManager()
+            manager.add_object(b, self.assembly.parts[self.assembly.index(b)].mesh)
+            self.managers[b] = manager
+        return float(self.managers[b].min_distance_single(self.assembly.parts[self.assembly.index(a)].mesh))
+
+
+def touching(assembly: Assembly, parts: list[str], placed: list[str], tolerance: float,
+             distances: PartDistances | None = None) -> list[str]:
+    """The ``placed`` parts that any of ``parts`` comes closer to than ``tolerance`` [input
+    units], all in their assembled poses, in the order of ``placed``. ``distances`` may carry
+    the collision managers of earlier calls on the same assembly."""
+    distances = distances or PartDistances(assembly)
+    return [q for q in placed if any(distances.between(p, q) <= tolerance for p in parts)]
+
+
+# --------------------------------------------------------------------------------------------
+# the sheet
+
+
+@dataclass
+class InstructionStep:
+    """One assembly step as the sheet shows it."""
+
+    number: int
+    """Position in assembly order, from 1."""
+    parts: list[str]
+    """The part ids placed (one part, or a group placed as one body)."""
+    items: list[int]
+    """The bill-of-materials item of each part."""
+    status: str
+    """The plan step's status."""
+    motions: list[Motion]
+    touches: list[str]
+    """Parts already placed that the new part touches in the assembled state."""
+    image: str
+    """File name of the picture, in the sheet's folder."""
+    approach_frame: int
+    """The frame pictured: where the final approach begins (the first force or torque action)."""
+
+    @property
+    def directions(self) -> str:
+        return sentence(self.motions)
+
+
+@dataclass
+class InstructionSheet:
+    """Everything an instruction sheet says (``instruction_sheet``), before it is written."""
+
+    title: str
+    source: str
+    """Where the assembly came from (the plan's ``assembly.source``)."""
+    units: str
+    """Name of the input's length unit ("input units" when the input names none)."""
+    base: list[str]
+    """The parts no step moves: in place from the start."""
+    bom: list[BomRow]
+    steps: list[InstructionStep] = field(default_factory=list)
+
+
+def _is_axis(value) -> bool:
+    """Whether ``value`` is three finite numbers, not all zero."""
+    try:
+        axis = np.asarray(value, np.float64)
+    except (TypeError, ValueError):
+        return False
+    return axis.shape == (3,) and bool(np.all(np.isfinite(axis))) and bool(np.any(axis))
+
+
+def _approach_frame(step: dict, nframes: int) -> int:
+    """The first frame of the step's first force or torque action (its last frame if none)."""
+    starts = [int(a["start_frame"]) for a in step.get("actions") or [] if a.get("kind") in ("force", "torque")]
+    return min(min(starts, default=nframes - 1), nframes - 1)
+
+
+def instruction_sheet(plan: dict, assembly: Assembly, *, source: str = "<plan>",
+                      config: InstructionsConfig = InstructionsConfig()) -> InstructionSheet:
+    """The content of the instruction sheet of a plan's ``assembly_steps`` (no pictures yet).
+
+    Args:
+        plan: a plan dict with ``assembly_steps``.
+        assembly: its assembly, in the input frame and units.
+        source: how errors name the plan (its file).
+        config: tolerances and wording.
+    Raises:
+        InputError: the plan has no assembly steps, or they are malformed, naming ``source``.
+    """
+    raw = plan.get("assembly_steps")
+    if not isinstance(raw, list) or not raw:
+        raise InputError(source, "has no assembly_steps (plan it with 'asmwarp plan', without --no-assembly)")
+    # parts, frames and action spans are checked as the pictures read them; axes here
+    _plan_steps(plan, assembly, "assembly", source)
+    for number, step in enumerate(raw, start=1):
+        for k, action in enumerate(step.get("actions") or []):
+            if action.get("kind") in ("force", "torque") and not _is_axis(action.get("axis")):
+                raise InputError(source, f"assembly_steps step {number} action {k} has no finite non-zero axis")
+    stepped = [p for step in raw for p in step.get("parts") or []]
+    universe = [p for p in assembly.part_ids if p in set(plan.get("parts") or assembly.part_ids)]
+    base = [p for p in universe if p not in stepped]
+    bom = bill_of_materials(assembly, order=base + stepped, config=config)
+    item = {pid: row.item for row in bom for pid in row.parts}
+    lo, hi = assembly.bounds()
+    tolerance = config.touch_tolerance * float(np.linalg.norm(hi - lo))
+    distances = PartDistances(assembly)
+    digits = max(IMAGE_DIGITS, len(str(len(raw))))
+    placed = list(base)
+    info = plan.get("assembly") if isinstance(plan.get("assembly"), dict) else {}
+    sheet = InstructionSheet(title=f"Assembly instructions: {assembly.name}", source=str(info.get("source", assembly.name)),
+                             units=str(assembly.meta.get("units", "input units")), base=base, bom=bom)
+    for number, step in enumerate(raw, start=1):
+        parts = list(step["parts"])
+        box = np.concatenate([assembly.parts[assembly.index(p)].mesh.bounds for p in parts])
+        body_lo, body_hi = box.min(axis=0), box.max(axis=0)
+        motions = step_motions(step, centre=0.5 * (body_lo + body_hi), size=float(np.linalg.norm(body_hi - body_lo)),
+                               config=config)
+        sheet.steps.append(InstructionStep(
+            number=number, parts=parts, items=[item[p] for p in parts], status=str(step.get("status", "?")),
+            motions=motions, touches=touching(assembly, parts, placed, tolerance, distances),
+            image=f"step_{number:0{digits}d}.png", approach_frame=_approach_frame(step, len(step.get("frames") or [1]))))
+        if step.get("status") in OK_STATUSES:
+            placed += parts
+    return sheet
+
+
+def _arrow(draw: ImageDraw.ImageDraw, pixels: np.ndarray, config: InstructionsConfig) -> None:
+    """A polyline through ``pixels`` (N, 2) with an arrowhead at its end, unless it is too short."""
+    pixels = pixels[np.isfinite(pixels).all(axis=1)]
+    if len(pixels) < 2 or np.linalg.norm(np.diff(pixels, axis=0), axis=1).sum() < config.min_arrow_length:
+        return
+    color = _rgb255(config.arrow_color)
+    tip = pixels[-1]
+    # the head points along the last stretch at least a head's length long (the last frames
+    # of an insertion may move by a pixel or less)
+    far = np.flatnonzero(np.linalg.norm(pixels - tip, axis=1) >= config.arrow_head_length)
+    tail = pixels[far[-1]] if len(far) else pixels[0]
+    back = (tail - tip) / np.linalg.norm(tail - tip)
+    half = math.radians(config.arrow_head_angle_deg)
+    wings = [tip + config.arrow_head_length * (Rotation.from_rotvec([0, 0, s * half]).as_matrix()[:2, :2] @ back)
+             for s in (1.0, -1.0)]
+    # the shaft stops at the head's base, so that its width does not blunt the point
+    shaft_end = tip + back * config.arrow_head_length * math.cos(half)
+    keep = np.linalg.norm(pixels - tip, axis=1) > config.arrow_head_length * math.cos(half)
+    shaft = [tuple(p) for p in pixels[keep]] + [tuple(shaft_end)]
+    if len(shaft) > 1:
+        draw.line(shaft, fill=color, width=config.arrow_width, joint="curve")
+    draw.polygon([tuple(tip), tuple(wings[0]), tuple(wings[1])], fill=color)
+
+
+def render_steps(plan: dict, assembly: Assembly, sheet: InstructionSheet, *, source: str = "<plan>",
+                 config: InstructionsConfig = InstructionsConfig(), device: str = "cpu") -> list[Image.Image]:
+    """One picture per step of ``sheet``, all rendered in one batch from one camera.
+
+    Each shows the parts placed before the step in ``render.fixed_color``, the new part in its
+    palette colour at the step's approach frame, and an arrow along the path of its
+    bounding-box centre from there to its assembled pose. The camera frames every part in its
+    assembled pose and every new part at its approach frame.
+
+    Returns:
+        ``panel_width`` x ``panel_height`` RGB images (the render fills the panel when
+        ``render.label_height`` is 0).
+    """
+    rc = config.render
+    steps = _plan_steps(plan, assembly, "assembly", source)
+    corners = _box_corners(assembly)
+    points = [corners[..., :3].reshape(-1, 3)]
+    for info, step in zip(sheet.steps, steps):
+        pose = step.poses[info.approach_frame]
+        points.append(np.einsum("pij,pkj->pki", pose[step.moving], corners[step.moving])[..., :3].reshape(-1, 3))
+    camera: Camera = frame_camera(np.concatenate(points), rc, rc.panel_width, rc.view_height)
+    colors = part_colors(assembly, rc)
+    views = _render_views(
+        _part_meshes(assembly, device),
+        np.stack([s.poses[info.approach_frame] for info, s in zip(sheet.steps, steps)]),
+        np.stack([_step_colors(s, colors, rc) for s in steps]),
+        np.stack([s.visible for s in steps]),
+        camera, rc, device=device,
+    )
+    centres = _box_centres(assembly)
+    images = []
+    for info, step, view in zip(sheet.steps, steps, views):
+        image = Image.new("RGB", (rc.panel_width, rc.panel_height), _rgb255(rc.background))
+        image.paste(Image.fromarray(view), (0, rc.label_height))
+        moving = np.flatnonzero(step.moving)
+        # a group moves as one body: the mean of its members' centres moves with its first member
+        centre = centres[moving].mean(axis=0)
+        path = step.poses[info.approach_frame:, moving[0]]
+        world = path[:, :3, :3] @ centre + path[:, :3, 3]
+        pixels, _ = camera.project(world, rc.panel_width, rc.view_height)
+        # Pillow's integer coordinate c is the centre of pixel c; project's pixel c spans [c, c + 1)
+        _arrow(ImageDraw.Draw(image), pixels - 0.5 + [0.0, rc.label_height], config)
+        images.append(image)
+    return images
+
+
+def _size_text(size: tuple[float, ...]) -> str:
+    return " \u00d7 ".join(f"{s:g}" for s in size)
+
+
+def _part_label(pid: str, item: int, bom: list[BomRow]) -> str:
+    """``bolt_2 (bolt, item 3)``, or ``base (item 1)`` for a part named as its row."""
+    row = bom[item - 1]
+    return f"{pid} (item {item})" if row.name == pid else f"{pid} ({row.name}, item {item})"
+
+
+def markdown(sheet: InstructionSheet) -> str:
+    """The sheet as Markdown, pictures by relative path."""
+    lines = [f"# {sheet.title}", "", f"Source: `{sheet.source}`. Lengths in {sheet.units}. "
+             "Turns are seen from the positive end of their axis, looking back at the part.", "",
+             "## Bill of materials", "", f"| item | part | quantity | part ids | size [{sheet.units}] |",
+             "|---|---|---|---|---|"]
+    lines += [f"| {r.item} | {r.name} | {r.count} | {', '.join(r.parts)} | {_size_text(r.size)} |" for r in sheet.bom]
+    lines += ["", f"Start with: {', '.join(sheet.base) or 'nothing'}.", ""]
+    for step in sheet.steps:
+        names = ", ".join(_part_label(p, i, sheet.bom) for p, i in zip(step.parts, step.items))
+        lines += [f"## Step {step.number}: {names}", "", f"![Step {step.number}]({step.image})", "", step.directions, ""]
+        if step.status not in OK_STATUSES:
+            lines += [f"Warning: the plan did not find this step ({step.status}).", ""]
+        lines += [f"Touches: {', '.join(step.touches) or 'nothing placed'}.", ""]
+    return "\n".join(lines)
+
+
+def page(sheet: InstructionSheet, config: InstructionsConfig = InstructionsConfig()) -> str:
+    """The sheet as one HTML page: no script, no link out, the style sheet inside."""
+    e = html.escape
+    rc = config.render
+    rows = "\n".join(f"<tr><td>{r.item}</td><td>{e(r.name)}</td><td>{r.count}</td><td>{e(', '.join(r.parts))}</td>"
+                     f"<td>{e(_size_text(r.size))}</td></tr>" for r in sheet.bom)
+    body = [f"<h1>{e(sheet.title)}</h1>",
+            f"<p class=\"note\">Source: <code>{e(sheet.source)}</code>. Lengths in {e(sheet.units)}. Turns are "
+            "seen from the positive end of their axis, looking back at the part.</p>",
+            "<h2>Bill of materials</h2>",
+            f"<table><tr><th>item</th><th>part</th><th>quantity</th><th>part ids</th><th>size [{e(sheet.units)}]</th>"
+            f"</tr>\n{rows}\n</table>",
+            f"<p>Start with: {e(', '.join(sheet.base) or 'nothing')}.</p>"]
+    for step in sheet.steps:
+        names = ", ".join(_part_label(p, i, sheet.bom) for p, i in zip(step.parts, step.items))
+        warning = (f"<p class=\"warning\">Warning: the plan did not find this step ({e(step.status)}).</p>"
+                   if step.status not in OK_STATUSES else "")
+        body.append(f"<div class=\"step\" id=\"step-{step.number}\"><img src=\"{e(step.image)}\" width=\"{rc.panel_width}\" "
+                    f"height=\"{rc.panel_height}\" alt=\"Step {step.number}: {e(names)}\">"
+                    f"<h2>Step {step.number}: {e(names)}</h2><p class=\"directions\">{e(step.directions)}</p>{warning}"
+                    f"<p>Touches: {e(', '.join(step.touches) or 'nothing placed')}.</p></div>")
+    return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
+            f"<meta name=\"generator\" content=\"{GENERATOR}\"><title>{e(sheet.title)}</title>"
+            f"<style>{PAGE_CSS}</style></head>\n<body>\n" + "\n".join(body) + "\n</body></html>\n")
+
+
+def bom_csv(sheet: InstructionSheet) -> str:
+    """The bill of materials as CSV: item, part, quantity, part ids (space-separated), size."""
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(["item", "part", "quantity", "part_ids", f"size_{sheet.units}"])
+    for r in sheet.bom:
+        writer.writerow([r.item, r.name, r.count, " ".join(r.parts), " x ".join(f"{s:g}" for s in r.size)])
+    return out.getvalue()
+
+
+def _check_destination(out_dir: Path) -> None:
+    """Refuse to replace anything but an earlier instruction sheet (or an empty folder)."""
+    if not out_dir.exists():
+        return
+    if not out_dir.is_dir():
+        raise InputError(out_dir, "exists and is not a folder")
+    index = out_dir / HTML_FILE
+    ours = index.is_file() and f'name="generator" content="{GENERATOR}"' in index.read_text(errors="replace")
+    if not ours and any(out_dir.iterdir()):
+        raise InputError(out_dir, "exists and is not an instruction sheet folder (choose another --out)")
+
+
+def _publish(staging: Path, out_dir: Path) -> None:
+    """Move the finished ``staging`` folder to ``out_dir``, replacing an earlier one."""
+    os.chmod(staging, FOLDER_MODE)
+    if not out_dir.exists():
+        os.rename(staging, out_dir)
+        return
+    old = out_dir.with_name(f".{out_dir.name}.old-{uuid.uuid4().hex[:8]}")
+    os.rename(out_dir, old)
+    try:
+        os.rename(staging, out_dir)
+    except BaseException:
+        os.rename(old, out_dir)
+        raise
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def write_instructions(plan: dict | str | os.PathLike, assembly: Assembly | None, out_dir: str | os.PathLike, *,
+                       config: InstructionsConfig = InstructionsConfig(), device: str = "cpu") -> list[Path]:
+    """Write the instruction sheet of a plan's assembly steps into the folder ``out_dir``.
+
+    The folder is built beside ``out_dir`` under a hidden name and renamed into place when
+    complete; an existing ``out_dir`` is replaced then, if it is empty or an earlier sheet.
+
+    Args:
+        plan: a plan dict, or the path of a plan file with ``assembly_steps``.
+        assembly: the plan's assembly, in its input frame and units; None loads it from the
+            plan's ``assembly.source``.
+        out_dir: the folder to write.
+        config: pictures, tolerances and wording.
+        device: Warp device that renders.
+    Returns:
+        The files written, in ``out_dir``: ``index.html``, ``instructions.md``, ``bom.csv``, then
+        the step pictures in order.
+    Raises:
+        InputError: the plan has no assembly steps or is malformed, or ``out_dir`` is something
+            else than an earlier sheet, naming the file and the reason.
+    """
+    plan, assembly, source = _load(plan, assembly)
+    out_dir = Path(out_dir)
+    _check_destination(out_dir)
+    sheet = instruction_sheet(plan, assembly, source=source, config=config)
+    images = render_steps(plan, assembly, sheet, source=source, config=config, device=device)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".tmp", dir=out_dir.parent))
+    try:
+        files = {HTML_FILE: page(sheet, config).encode(), MARKDOWN_FILE: markdown(sheet).encode(),
+                 BOM_FILE: bom_csv(sheet).encode()}
+        for step, image in zip(sheet.steps, images):
+            buf = io.BytesIO()
+            image.save(buf, format="PNG")
+            files[step.image] = buf.getvalue()
+        for name, data in files.items():
+            atomic_write_bytes(staging / name, data)
+        _publish(staging, out_dir)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    return [out_dir / name for name in files]
+
+
+# --------------------------------------------------------------------------------------------
+# command line
+
+
+EXAMPLE = """example:
+  asmwarp plan bolts.step --out plan.json && asmwarp instructions plan.json --out sheet/
+  (open sheet/index.html: it needs no network)"""
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The arguments of ``asmwarp instructions``."""
+    parser.add_argument("plan", help="a plan file with assembly_steps (from 'asmwarp plan')")
+    parser.add_argument("--out", required=True, help="folder to write: index.html, instructions.md, bom.csv and "
+                        "one PNG per step (an earlier sheet there is replaced)")
+    parser.add_argument("--assembly", default=None, help="the plan's assembly: a folder, a USD or a STEP file "
+                        "(default: the one the plan names)")
+    parser.add_argument("--device", default=None, help="Warp device that renders: cpu, cuda or cuda:N (default: "
+                        "cuda when present, else cpu)")
+
+
+def run_cli(args: argparse.Namespace) -> int:
+    """``asmwarp instructions``: returns the exit code 0; bad input raises InputError (exit 2)."""
+    from asmwarp.check import load_plan_assembly
+    from asmwarp.cli import _device
+    from asmwarp.io import read_plan
+
+    device = _device(args.device)
+    plan = read_plan(args.plan)
+    assembly = load_plan_assembly(plan, args.assembly)
+    files = write_instructions(plan, assembly, args.out, config=InstructionsConfig(), device=device)
+    pictures = [f for f in files if f.suffix == ".png"]
+    print(f"instructions for {assembly.name!r}: {len(pictures)} step(s) -> {files[0]}")
+    return 0
+
+
+__all__ = [
+    "BomRow",
+    "InstructionSheet",
+    "InstructionStep",
+    "InstructionsConfig",
+    "Motion",
+    "PartDistances",
+    "add_arguments",
+    "axis_name",
+    "bill_of_materials",
+    "instruction_sheet",
+    "markdown",
+    "page",
+    "render_steps",
+    "run_cli",
+    "step_motions",
+    "touching",
+    "write_instructions",
+]

@@ -1,0 +1,349 @@
+"""Assembly instruction sheets (issue 8), checked against the plan they come from.
+
+The plan of a 5-part stack (a base and four identical washers on its post) is made once per
+module. References: the fixture's construction (the washers are translated copies of each
+other), the plan's own actions (each assembly step replays a removal backwards), an independent
+distance check on dense surface samples, and screw motions built in closed form.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import re
+from html.parser import HTMLParser
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+from PIL import Image
+from scipy.spatial import cKDTree
+
+from asmwarp import fixtures
+from asmwarp.assembly import InputError, assembly_from_meshes
+from asmwarp.config import SequenceConfig
+from asmwarp.instructions import (
+    BOM_FILE,
+    HTML_FILE,
+    MARKDOWN_FILE,
+    InstructionsConfig,
+    add_arguments,
+    bill_of_materials,
+    run_cli,
+    step_motions,
+    write_instructions,
+)
+from asmwarp.sequence import plan_assembly
+
+CONFIG = InstructionsConfig()
+SAMPLES = 20_000
+"""Surface samples per part of the independent distance check [-]."""
+SAMPLE_SEED = 0
+LIFT = 1.0
+"""Start poses sit this far beyond where each washer's removal frees it [unit]: the connection
+path is then a short straight line (OMPL's validity checks dominate the module's time)."""
+
+AXES = {"X": (1.0, 0.0, 0.0), "Y": (0.0, 1.0, 0.0), "Z": (0.0, 0.0, 1.0)}
+VECTOR = r"[+\u2212][XYZ]|\([^)]*\)"
+# a motion may open the sentence, capitalised
+MOVE = re.compile(rf"(?:insert|move)(?: downward| upward)? along ({VECTOR})", re.IGNORECASE)
+TURN = re.compile(r"turn (once|[\d.]+ times|by [\d.]+\u00b0) (clockwise|counter-clockwise) about ([XYZ]|\([^)]*\))", re.IGNORECASE)
+
+
+def parse_vector(text: str) -> np.ndarray:
+    """The direction a sheet names: "+X" .. "−Z", "Z" or "(0.6, 0, −0.8)"."""
+    text = text.replace("\u2212", "-")
+    if text.startswith("("):
+        return np.array([float(v) for v in text.strip("()").split(",")])
+    return (-1.0 if text[0] == "-" else 1.0) * np.array(AXES[text[-1]])
+
+
+def reversed_pushes(step: dict) -> list[np.ndarray]:
+    """The travel directions of an assembly step's force actions, consecutive equal ones once."""
+    out = []
+    for a in step["actions"]:
+        if a["kind"] == "force":
+            d = -np.asarray(a["axis"]) if a.get("reversed") else np.asarray(a["axis"])
+            if not out or not np.allclose(out[-1], d):
+                out.append(d)
+    return out
+
+
+def step_sections(markdown: str) -> list[str]:
+    return re.split(r"^## Step \d+", markdown, flags=re.M)[1:]
+
+
+@pytest.fixture(scope="module")
+def stack():
+    """stack(layers=5) and its plan with assembly steps, start poses straight above."""
+    asm = fixtures.stack(layers=5)
+    truth = asm.meta["sequence"]
+    starts = {p: trimesh.transformations.translation_matrix(np.asarray(d) * (truth["travel"][p] + LIFT))
+              for p, d in truth["directions"].items()}
+    plan = plan_assembly(asm, rng=np.random.default_rng(0), seed=0, device="cpu", assemble=True, start_poses=starts,
+                         seq=SequenceConfig(path_time=60.0, sequence_time=600.0))
+    assert plan["status"] == "success" and len(plan["assembly_steps"]) == 4, plan["sequence"]["reasons"]
+    return asm, json.loads(json.dumps(plan))
+
+
+@pytest.fixture(scope="module")
+def sheet(stack, device, tmp_path_factory):
+    asm, plan = stack
+    out = tmp_path_factory.mktemp("sheet") / "stack"
+    files = write_instructions(plan, asm, out, config=CONFIG, device=device)
+    return out, files
+
+
+def test_files_written(sheet, stack):
+    out, files = sheet
+    _, plan = stack
+    names = [f.name for f in files]
+    assert names[:3] == [HTML_FILE, MARKDOWN_FILE, BOM_FILE]
+    assert names[3:] == [f"step_{k:02d}.png" for k in range(1, len(plan["assembly_steps"]) + 1)]
+    assert sorted(p.name for p in out.iterdir()) == sorted(names)
+    # nothing left over beside the folder from its staging
+    assert [p.name for p in out.parent.iterdir()] == [out.name]
+
+
+def test_bom_counts_the_identical_washers(sheet, stack):
+    asm, _ = stack
+    washers = [p for p in asm.part_ids if p.startswith("layer")]
+    # reference: the washers are translated copies of each other
+    first = asm.parts[asm.index(washers[0])].mesh
+    for pid in washers[1:]:
+        mesh = asm.parts[asm.index(pid)].mesh
+        shift = mesh.bounds[0] - first.bounds[0]
+        np.testing.assert_allclose(np.sort(mesh.vertices - shift, axis=0), np.sort(first.vertices, axis=0), atol=1e-9)
+    out, _ = sheet
+    with open(out / BOM_FILE, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [(r["part"], int(r["quantity"])) for r in rows] == [("base", 1), ("layer", 4)]
+    assert sum(int(r["quantity"]) for r in rows) == 5
+    assert sorted(rows[1]["part_ids"].split()) == washers
+    md = (out / MARKDOWN_FILE).read_text()
+    assert md.index("## Bill of materials") < md.index("## Step 1")
+
+
+def test_one_step_per_assembly_step_with_the_plan_directions(sheet, stack):
+    out, _ = sheet
+    _, plan = stack
+    sections = step_sections((out / MARKDOWN_FILE).read_text())
+    assert len(sections) == len(plan["assembly_steps"])
+    for section, step in zip(sections, plan["assembly_steps"]):
+        assert section.split("\n", 1)[0].startswith(f": {step['parts'][0]} ")
+        moves = [parse_vector(m) for m in MOVE.findall(section)]
+        expected = reversed_pushes(step)
+        assert len(moves) == len(expected) >= 1, section
+        for got, want in zip(moves, expected):
+            np.testing.assert_allclose(got, want, atol=1e-6)
+        # the stack's washers go straight down
+        assert "downward along \u2212Z" in section
+
+
+def _cloud(mesh: trimesh.Trimesh) -> np.ndarray:
+    points, _ = trimesh.sample.sample_surface(mesh, SAMPLES, seed=SAMPLE_SEED)
+    return np.concatenate([points, mesh.vertices])
+
+
+def test_touches_agree_with_an_independent_distance_check(sheet, stack):
+    asm, plan = stack
+    out, _ = sheet
+    lo, hi = asm.bounds()
+    tolerance = CONFIG.touch_tolerance * float(np.linalg.norm(hi - lo))
+    clouds = {p.id: _cloud(p.mesh) for p in asm.parts}
+    trees = {pid: cKDTree(c) for pid, c in clouds.items()}
+    placed = [p for p in asm.part_ids if p not in {q for s in plan["assembly_steps"] for q in s["parts"]}]
+    sections = step_sections((out / MARKDOWN_FILE).read_text())
+    for section, step in zip(sections, plan["assembly_steps"]):
+        (new,) = step["parts"]
+        near = []
+        for other in placed:
+            # sampled distances exceed the true one by at most the sample spacing
+            distance = float(trees[other].query(clouds[new])[0].min())
+            assert abs(distance - tolerance) > 0.2 * tolerance, (new, other, distance)
+            if distance <= tolerance:
+                near.append(other)
+        listed = re.search(r"Touches: (.*)\.", section).group(1).split(", ")
+        assert listed == near, (new, listed, near)
+        placed.append(new)
+
+
+class _Tags(HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.tags: list[tuple[str, dict]] = []
+
+    def handle_starttag(self, tag, attrs):
+        self.tags.append((tag, dict(attrs)))
+
+
+def test_page_works_offline(sheet, stack):
+    out, _ = sheet
+    _, plan = stack
+    text = (out / HTML_FILE).read_text()
+    parser = _Tags()
+    parser.feed(text)
+    tags = [t for t, _ in parser.tags]
+    assert "script" not in tags and "link" not in tags and "<script" not in text.lower()
+    assert "http://" not in text and "https://" not in text
+    images = [a for t, a in parser.tags if t == "img"]
+    assert len(images) == len(plan["assembly_steps"])
+    rc = CONFIG.render
+    arrow = np.array([round(255 * c) for c in CONFIG.arrow_color])
+    for attrs in images:
+        path = out / attrs["src"]
+        assert "/" not in attrs["src"] and path.is_file()
+        with Image.open(path) as image:
+            assert image.size == (rc.panel_width, rc.panel_height) == (int(attrs["width"]), int(attrs["height"]))
+            pixels = np.asarray(image.convert("RGB")).reshape(-1, 3).astype(int)
+        # every washer comes down a visible arrow
+        assert np.sum(np.all(np.abs(pixels - arrow) <= 2, axis=1)) > CONFIG.arrow_head_length
+
+
+def test_rewrite_replaces_an_earlier_sheet_and_refuses_other_folders(sheet, stack, tmp_path):
+    asm, plan = stack
+    out = tmp_path / "sheet"
+    write_instructions(plan, asm, out, config=CONFIG)
+    (out / "stale.txt").write_text("from before")
+    write_instructions(plan, asm, out, config=CONFIG)
+    assert not (out / "stale.txt").exists() and (out / HTML_FILE).is_file()
+    other = tmp_path / "mine"
+    other.mkdir()
+    (other / "notes.txt").write_text("keep")
+    with pytest.raises(InputError, match="not an instruction sheet"):
+        write_instructions(plan, asm, other, config=CONFIG)
+    assert [p.name for p in other.iterdir()] == ["notes.txt"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mine", "sheet"]
+
+
+def test_plan_without_assembly_steps_is_an_input_error(stack, tmp_path):
+    asm, plan = stack
+    bare = {k: v for k, v in plan.items() if k != "assembly_steps"}
+    with pytest.raises(InputError, match="has no assembly_steps"):
+        write_instructions(bare, asm, tmp_path / "x")
+    assert not (tmp_path / "x").exists()
+
+
+def test_cli_function(stack, tmp_path, capsys):
+    _, plan = stack
+    plan_file = tmp_path / "plan.json"
+    plan_file.write_text(json.dumps(plan))
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    out = tmp_path / "cli_sheet"
+    assert run_cli(parser.parse_args([str(plan_file), "--out", str(out), "--device", "cpu"])) == 0
+    assert (out / HTML_FILE).is_file() and "4 step(s)" in capsys.readouterr().out
+    with pytest.raises(InputError, match="does not exist"):
+        run_cli(parser.parse_args([str(tmp_path / "missing.json"), "--out", str(out)]))
+
+
+# ---------------------------------------------------------------------------------------------
+# words of motions built in closed form
+
+
+def _screw(turns: float, drop: float, steps: int, z0: float) -> list[np.ndarray]:
+    """Frames of a right-handed rotation by ``turns`` about +z while moving by ``drop`` along z."""
+    out = []
+    for k in range(steps + 1):
+        m = trimesh.transformations.rotation_matrix(2.0 * math.pi * turns * k / steps, (0, 0, 1))
+        m[2, 3] = z0 + drop * k / steps
+        out.append(m)
+    return out
+
+
+def _step(actions, frames) -> dict:
+    return {"parts": ["nut"], "frames": [{"nut": f.tolist()} for f in frames], "actions": actions}
+
+
+def _action(kind, axis, start, end):
+    return {"kind": kind, "axis": list(axis), "magnitude": 1.0, "start_frame": start, "end_frame": end, "reversed": True}
+
+
+@pytest.mark.parametrize(("turns", "sense"), [(-2.0, "clockwise"), (3.0, "counter-clockwise")])
+def test_words_of_a_screw(turns, sense):
+    # down 2 units in two pushes of 10 frames, then screwed by `turns` while dropping 2 more
+    frames = [trimesh.transformations.translation_matrix((0, 0, 4.0 - 0.1 * k)) for k in range(20)]
+    frames += _screw(turns, -2.0, 40, 2.0)
+    actions = [_action("path", (0, 0, 0), 0, 0), _action("force", (0, 0, 1), 0, 10),
+               _action("force", (0, 0, 1), 10, 20), _action("torque", (0, 0, 1), 20, 60)]
+    motions = step_motions(_step(actions, frames), centre=np.zeros(3), size=1.0, config=CONFIG)
+    assert [m.kind for m in motions] == ["move", "turn"]
+    np.testing.assert_allclose(motions[1].angle, 2.0 * math.pi * turns, rtol=1e-9)
+    amount = f"{abs(turns):g} times"
+    assert [m.words for m in motions] == [
+        "insert downward along \u2212Z",
+        f"turn {amount} {sense} about Z (seen from +Z), travelling downward along \u2212Z"]
+    words = TURN.search(motions[1].words)
+    assert words.groups() == (amount, sense, "Z")
+
+
+def test_words_of_an_oblique_push_and_a_quarter_turn():
+    axis = np.array([0.6, 0.0, 0.8])
+    frames = [trimesh.transformations.translation_matrix(axis * (1.0 - 0.1 * k)) for k in range(11)]
+    frames += [trimesh.transformations.rotation_matrix(-0.5 * math.pi * k / 9, (1, 0, 0)) for k in range(10)]
+    actions = [_action("force", axis, 0, 10), _action("torque", (-1, 0, 0), 10, 20)]
+    motions = step_motions(_step(actions, frames), centre=np.zeros(3), size=1.0, config=CONFIG)
+    assert motions[0].words == "insert along (\u22120.6, 0, \u22120.8)"
+    np.testing.assert_allclose(parse_vector(MOVE.search(motions[0].words).group(1)), -axis)
+    assert motions[1].words == "turn by 90\u00b0 clockwise about X (seen from +X)"
+
+
+def test_opposite_turns_stay_two_motions():
+    frames = [trimesh.transformations.rotation_matrix(0.05 * math.pi * min(k, 20 - k), (0, 0, 1)) for k in range(21)]
+    actions = [_action("torque", (0, 0, -1), 0, 10), _action("torque", (0, 0, 1), 10, 20)]
+    motions = step_motions(_step(actions, frames), centre=np.zeros(3), size=1.0, config=CONFIG)
+    assert [m.words for m in motions] == ["turn by 90\u00b0 counter-clockwise about Z (seen from +Z)",
+                                          "turn by 90\u00b0 clockwise about Z (seen from +Z)"]
+
+
+def test_an_action_without_axis_is_an_input_error(stack, tmp_path):
+    asm, plan = stack
+    broken = json.loads(json.dumps(plan))
+    next(a for a in broken["assembly_steps"][1]["actions"] if a["kind"] == "force")["axis"] = [0.0, 0.0, 0.0]
+    with pytest.raises(InputError, match="step 2 action 1 has no finite non-zero axis"):
+        write_instructions(broken, asm, tmp_path / "x")
+
+
+def test_bom_groups_by_shape_not_by_name():
+    box = trimesh.creation.box((1.0, 2.0, 3.0))
+    turned = box.copy()
+    turned.apply_transform(trimesh.transformations.rotation_matrix(0.7, (1, 1, 0)))
+    turned.apply_translation((5.0, 0.0, 0.0))
+    other = trimesh.creation.box((1.0, 2.0, 3.1))
+    other.apply_translation((0.0, 5.0, 0.0))
+    asm = assembly_from_meshes("boxes", {"spacer_a": box, "spacer_b": turned, "block": other})
+    rows = bill_of_materials(asm, order=["block", "spacer_b", "spacer_a"])
+    assert [(r.item, r.name, r.parts) for r in rows] == [(1, "block", ["block"]), (2, "spacer", ["spacer_b", "spacer_a"])]
+    np.testing.assert_allclose(rows[1].size, (3.0, 2.0, 1.0), rtol=1e-3)
+
+
+def test_sheet_of_a_step_assembly(tmp_path):
+    """A STEP file's plan: the sheet loads the file the plan names, in its millimetres, and
+    counts the three instances of its bolt as one item."""
+    pytest.importorskip("cascadio")
+    from asmwarp.assembly import load_assembly
+    from asmwarp.io import PLAN_SCHEMA
+
+    source = Path(__file__).resolve().parent / "data" / "bolts.step"
+    asm = load_assembly(source)
+    lift = 30.0
+    frames = [trimesh.transformations.translation_matrix((0.0, 0.0, lift * (1.0 - k / 10))).tolist() for k in range(11)]
+    order = ["cover", "bolt", "bolt_2", "bolt_3"]
+    plan = {"schema": PLAN_SCHEMA, "assembly": {"name": asm.name, "source": str(source)}, "parts": asm.part_ids,
+            "assembly_steps": [{"parts": [p], "status": "success", "frames": [{p: f} for f in frames],
+                                "actions": [_action("force", (0, 0, 1), 0, 10)]} for p in order]}
+    write_instructions(plan, None, tmp_path / "sheet", config=CONFIG)
+    with open(tmp_path / "sheet" / BOM_FILE, newline="") as fh:
+        rows = [(r["part"], int(r["quantity"]), r["part_ids"]) for r in csv.DictReader(fh)]
+    assert rows == [("base", 1, "base"), ("cover", 1, "cover"), ("bolt", 3, "bolt bolt_2 bolt_3")]
+    md = (tmp_path / "sheet" / MARKDOWN_FILE).read_text()
+    assert "size [mm]" in md and "| 3 | bolt | 3 | bolt, bolt_2, bolt_3 | 20 \u00d7 11 \u00d7 9.53 |" in md
+    sections = step_sections(md)
+    assert [s.split("\n", 1)[0] for s in sections] == [
+        ": cover (item 2)", ": bolt (item 3)", ": bolt_2 (bolt, item 3)", ": bolt_3 (bolt, item 3)"]
+    assert all("Insert downward along \u2212Z." in s for s in sections)
+    # each bolt stands in both plates' holes, 0.5 mm clear of them
+    assert [re.search(r"Touches: (.*)\.", s).group(1) for s in sections] == ["base"] + ["base, cover"] * 3
