@@ -234,11 +234,17 @@ class _PartGeometry:
             inside the mesh.
         """
         lo, hi = self.bounds[0] - pad, self.bounds[1] + pad
-        keep = np.all((points >= lo) & (points <= hi), axis=1)
-        if not keep.any():
+        candidates = points[np.all((points >= lo) & (points <= hi), axis=1)]
+        if not len(candidates):
             return 0.0
-        sd = self.query.signed_distance(points[keep])
-        return max(0.0, float(np.max(sd)))
+        # a point outside has signed distance <= 0 and cannot raise the maximum, so only the points
+        # inside need the (costly) closest-point query; trimesh's signed_distance takes the same
+        # sign from the same ray test
+        inside = candidates[self.mesh.contains(candidates)]
+        if not len(inside):
+            return 0.0
+        _, distance, _ = self.query.on_surface(inside)
+        return float(np.max(distance))
 
 
 def _apply(T: np.ndarray, points: np.ndarray) -> np.ndarray:
