@@ -84,15 +84,31 @@ def read_start_poses(path) -> dict:
 
 
 class _Obstacles:
-    """The placed parts, for exact triangle collision tests (python-fcl through trimesh)."""
+    """The placed parts, for exact triangle collision tests (python-fcl).
+
+    The moving part's bounding-volume hierarchy is built once and only its transform changes per
+    query: trimesh's ``in_collision_single`` rebuilds it on every call, which cost most of an
+    assembly step's planning time."""
 
     def __init__(self, meshes: list[trimesh.Trimesh]):
-        self.manager = trimesh.collision.CollisionManager()
-        for k, m in enumerate(meshes):
-            self.manager.add_object(f"p{k}", m)
+        import fcl
+
+        self._fcl = fcl
+        self.manager = fcl.DynamicAABBTreeCollisionManager()
+        self.manager.registerObjects([fcl.CollisionObject(trimesh.collision.mesh_to_BVH(m), fcl.Transform())
+                                      for m in meshes])
+        self.manager.setup()
+        self._moving: dict[int, object] = {}
 
     def free(self, mesh: trimesh.Trimesh, pose: np.ndarray) -> bool:
-        return not self.manager.in_collision_single(mesh, transform=pose)
+        fcl = self._fcl
+        obj = self._moving.get(id(mesh))
+        if obj is None:
+            obj = self._moving[id(mesh)] = fcl.CollisionObject(trimesh.collision.mesh_to_BVH(mesh), fcl.Transform())
+        obj.setTransform(fcl.Transform(pose[:3, :3], pose[:3, 3]))
+        data = fcl.CollisionData()
+        self.manager.collide(obj, data, fcl.defaultCollisionCallback)
+        return not data.result.is_collision
 
 
 def _pose_of(state) -> np.ndarray:
