@@ -45,7 +45,7 @@ def warp_devices() -> list[str]:
     """"cpu", plus "cuda:0" when a CUDA device is usable."""
     import warp as wp
 
-    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_ERROR
     devices = ["cpu"]
     if wp.is_cuda_available():
         devices.append("cuda:0")
