@@ -1,6 +1,9 @@
-"""Example assemblies built in code (tests, the README demo, benchmarks): two-part ones with a
-known removal path, and multi-part ones (``box_with_lid``, ``pinned_plate``, ``stack``) with a
-known disassembly sequence in ``meta["sequence"]`` (section 6).
+"""Example assemblies built in code (tests, the README demo, benchmarks, ``asmwarp.dataset``):
+two-part ones with a known removal path (sections 1-5, 7 and 8: pegs, an L channel, a washer on
+a tilted shaft, threaded and lobed screws, a keyed peg, nested shells, a dovetail, a twist lock,
+a ring on a curved tube), and multi-part ones (``box_with_lid``, ``pinned_plate``, ``stack``,
+``peg_board``, ``bolted_flange``) with a known disassembly sequence in ``meta["sequence"]``
+(sections 6 and 9). ``BUILTIN`` names the original seven, with their defaults.
 
 Every fixture is built with manifold3d CSG, so each part is a watertight, outward-wound solid;
 flat faces are refined so that no edge is longer than ``MAX_EDGE`` (paper App. B.1 step 9: the
@@ -259,14 +262,23 @@ def washer_on_shaft(*, tilt_deg: float = 30.0, clearance: float = 0.05) -> Assem
 # ----------------------------------------------------------------------------------------------
 
 
-def _lobed_contour(radius: float, amplitude: float, lobes: int, points: int) -> np.ndarray:
-    """(points, 2) CCW polygon r(phi) = radius + amplitude cos(lobes phi)."""
+THREAD_PROFILES = ("cosine", "triangle")
+"""Cross-section shapes of ``bolt_and_nut``'s shaft: w(theta) = cos(theta), or the triangle wave
+with the same peaks, (2 / pi) asin(cos(theta)), whose twisted extrusion is a V thread."""
+
+
+def _lobed_contour(radius: float, amplitude: float, lobes: int, points: int, profile: str = "cosine") -> np.ndarray:
+    """(points, 2) CCW polygon r(phi) = radius + amplitude w(lobes phi), w from ``THREAD_PROFILES``."""
     phi = np.linspace(0.0, 2 * np.pi, points, endpoint=False)
-    r = radius + amplitude * np.cos(lobes * phi)
+    wave = np.cos(lobes * phi)
+    if profile == "triangle":
+        wave = (2.0 / np.pi) * np.arcsin(wave)
+    r = radius + amplitude * wave
     return np.column_stack((r * np.cos(phi), r * np.sin(phi)))
 
 
-def _helical_offset(poly: np.ndarray, clearance: float, rate: float, *, iterations: int = 6) -> np.ndarray:
+def _helical_offset(poly: np.ndarray, clearance: float, rate: float, *, iterations: int = 6,
+                    edge_checks: int = 1) -> np.ndarray:
     """Vertices of the cross-section of the 3D offset of a twisted prism.
 
     The twisted prism ``{(R(rate * z) p, z) : p in poly}`` is invariant under the screw motion
@@ -275,7 +287,9 @@ def _helical_offset(poly: np.ndarray, clearance: float, rate: float, *, iteratio
     of a point q in the plane z = 0 to the twisted surface is min_t sqrt(t^2 + d(R(-rate t) q)^2)
     where d is the planar distance to the polygon. Each vertex is pushed along its in-plane
     normal until that distance is ``clearance`` (the in-plane push is larger on the flanks,
-    where the surface leans, up to clearance * sqrt(1 + (rate * dr/dphi)^2)).
+    where the surface leans, up to clearance * sqrt(1 + (rate * dr/dphi)^2)). The hole's edges
+    are chords, so the distance is also enforced at ``edge_checks`` evenly spaced points inside
+    each edge (1: its midpoint); each vertex is scaled by the worst point on its two edges.
     """
     # dense samples of the polygon boundary for planar distances
     nxt = np.roll(poly, -1, axis=0)
@@ -301,11 +315,14 @@ def _helical_offset(poly: np.ndarray, clearance: float, rate: float, *, iteratio
         d, _ = tree.query(np.stack((qx, qy), axis=-1).reshape(-1, 2))
         return np.sqrt(d.reshape(len(q), -1) ** 2 + ts[None, :] ** 2).min(axis=1)
 
+    inner = np.arange(1, edge_checks + 1) / (edge_checks + 1)  # fractions along an edge
     for _ in range(iterations):
         q = poly + delta[:, None] * normal
-        # the hole's edges are chords: their midpoints count too, so the gap is >= clearance
+        q_next = np.roll(q, -1, axis=0)
         dv = distance(q)
-        dm = distance(0.5 * (q + np.roll(q, -1, axis=0)))
+        # (len(q), edge_checks) distances inside edge i, from vertex i to vertex i + 1
+        de = distance(((1.0 - inner)[None, :, None] * q[:, None, :] + inner[None, :, None] * q_next[:, None, :]).reshape(-1, 2))
+        dm = de.reshape(len(q), -1).min(axis=1)
         worst = np.minimum(dv, np.minimum(dm, np.roll(dm, 1)))
         delta = delta * clearance / worst
     return poly + delta[:, None] * normal
@@ -323,14 +340,19 @@ def bolt_and_nut(
     contour_points: int = 30,
     divisions_per_turn: int = 30,
     right_handed: bool = True,
+    profile: str = "cosine",
+    nut_sides: int = 6,
+    gap_checks: int = 1,
 ) -> Assembly:
     """A nut on a twisted, lobed bolt: it comes off only by screwing (rotate while lifting).
 
     The bolt is a head (disk of radius radius + 0.9, 0.8 thick, top at z = 0) with a shaft whose
-    cross-section r(phi) = radius + lobe_depth cos(lobes phi) turns by 360 degrees per ``pitch``
-    of height (a ``lobes``-start thread). The nut is a hexagonal prism with the matching twisted
-    hole, the hole being the set of points within 3D distance ``clearance`` of the shaft (so the
-    gap is ``clearance`` normal to the surface everywhere, not only in the cross-section plane).
+    cross-section r(phi) = radius + lobe_depth w(lobes phi) (w the cosine or, with ``profile``
+    "triangle", a triangle wave) turns by 360 degrees per ``pitch`` of height (a ``lobes``-start
+    thread). The nut is a prism (hexagonal by default) with the matching twisted hole, the hole
+    being the set of points within 3D distance ``clearance`` of the shaft (so the gap is
+    ``clearance`` normal to the surface everywhere, not only in the cross-section plane; see
+    ``gap_checks`` for how closely the polygon achieves it).
 
     Args:
         turns: full turns the nut must make to come off [-]; the shaft ends ``turns * pitch``
@@ -345,6 +367,13 @@ def bolt_and_nut(
         divisions_per_turn: layers of the twisted extrusion per full turn [-].
         right_handed: the nut unscrews by turning counter-clockwise seen from +z (positive
             rotation about +z) while rising; False mirrors the thread.
+        profile: shape of the lobes, one of ``THREAD_PROFILES``: "cosine" (rounded lobes), or
+            "triangle" (a V thread with ``lobes`` starts and lead ``pitch``).
+        nut_sides: sides of the nut's prism [-] (>= 3; 6 is a hexagon nut, 4 a square block).
+        gap_checks: points inside each edge of the hole's cross-section where the 3D gap is
+            enforced [-] (``_helical_offset``'s ``edge_checks``); 1, the midpoint, can leave
+            the gap 10-20 % short of ``clearance`` between them on steep or deep lobes, 4 keeps
+            it within a few percent.
 
     ``meta["removal"]``: part "nut", direction +z, ``needs_rotation`` True, ``min_actions`` 1
     (a torque about the axis; the thread turns it into the lift), ``axis`` [0, 0, 1],
@@ -359,11 +388,13 @@ def bolt_and_nut(
         raise ValueError("need 0 < lobe_depth < radius / 2")
     if not 0 < nut_height <= turns * pitch:
         raise ValueError("need 0 < nut_height <= turns * pitch (the nut must fit on the shaft)")
+    if profile not in THREAD_PROFILES or nut_sides < 3 or gap_checks < 1:
+        raise ValueError(f"need profile in {THREAD_PROFILES}, nut_sides >= 3 and gap_checks >= 1")
     hand = 1.0 if right_handed else -1.0
     rate = hand * 2.0 * math.pi / pitch  # twist [rad / unit height]
     dz = pitch / divisions_per_turn  # layer spacing [unit]
-    poly = _lobed_contour(radius, lobe_depth, lobes, contour_points)
-    hole_poly = _helical_offset(poly, clearance, rate)
+    poly = _lobed_contour(radius, lobe_depth, lobes, contour_points, profile)
+    hole_poly = _helical_offset(poly, clearance, rate, edge_checks=gap_checks)
     head_r = radius + 0.9
     head_h = 0.8
     travel = turns * pitch
@@ -381,14 +412,14 @@ def bolt_and_nut(
     nut_lo, nut_hi = clearance, clearance + nut_height
     tool_layers = int(math.ceil((nut_hi + 2 * dz) / dz)) + 1
     tool = twisted(hole_poly, tool_layers)
-    nut = _cylinder(head_r, nut_lo, nut_hi, 6) - tool
+    nut = _cylinder(head_r, nut_lo, nut_hi, nut_sides) - tool
     meta = {
         "generator": "bolt_and_nut",
         "params": {
             "turns": turns, "pitch": pitch, "lobes": lobes, "clearance": clearance,
             "radius": radius, "lobe_depth": lobe_depth, "nut_height": nut_height,
             "contour_points": contour_points, "divisions_per_turn": divisions_per_turn,
-            "right_handed": right_handed,
+            "right_handed": right_handed, "profile": profile, "nut_sides": nut_sides, "gap_checks": gap_checks,
         },
         "removal": {
             "part": "nut",
@@ -705,7 +736,512 @@ def stack(*, layers: int = 6, clearance: float = 0.05) -> Assembly:
 
 
 # ----------------------------------------------------------------------------------------------
-# 7. registry
+# 7. more two-part shapes: keyed peg, nested shells, dovetail
+# ----------------------------------------------------------------------------------------------
+
+
+def _prism_offset(distance: float, sides: int) -> float:
+    """Circumradius increase that moves every face of a regular ``sides``-gon prism out by
+    ``distance`` (its apothem is the circumradius times cos(pi / sides))."""
+    return distance / math.cos(math.pi / sides)
+
+
+def _straight_removal(part: str, direction, travel: float) -> dict:
+    """``meta["removal"]`` of a part that comes out with one straight push."""
+    d = _unit(direction)
+    return {
+        "part": part,
+        "direction": d,
+        "needs_rotation": False,
+        "min_actions": 1,
+        "travel": travel,
+        "path": [{"translate": (np.asarray(d) * travel).tolist()}],
+    }
+
+
+def keyed_peg(*, clearance: float = 0.05, peg_radius: float = 1.0, depth: float = 3.0,
+              key_width: float = 0.5, key_depth: float = 0.3) -> Assembly:
+    """A peg with a key along its side in a blind hole with a keyway: it comes out only along +z,
+    and cannot turn.
+
+    Args:
+        clearance: gap between the peg (and key) and every wall of the hole, and between the
+            peg's bottom and the hole floor [unit].
+        peg_radius: radius of the peg [unit].
+        depth: depth of the hole below the block's top face [unit].
+        key_width: width of the key (along y) [unit]; below ``peg_radius``.
+        key_depth: how far the key stands out of the peg (along +x) [unit].
+
+    As ``peg_in_hole``: the block has a 1-unit floor and 1.5 units of wall beyond the keyway,
+    and the peg sticks 2 units out above it. ``meta["removal"]``: part "peg", direction +z,
+    ``travel`` = the lift after which the peg's bottom is ``clearance`` above the block.
+    """
+    if clearance <= 0 or peg_radius <= 0 or depth <= clearance:
+        raise ValueError("need clearance > 0, peg_radius > 0 and depth > clearance")
+    if not 0 < key_width < peg_radius or key_depth <= 0:
+        raise ValueError("need 0 < key_width < peg_radius and key_depth > 0")
+    c = clearance
+    half = peg_radius + key_depth + 1.5  # 1.5 of wall beyond the keyway
+    floor, stick_out = 1.0, 2.0
+    block = _box((-half, -half, -depth - floor), (half, half, 0.0))
+    hole = _cylinder(peg_radius + c, -depth, 1.0)
+    keyway = _box((0.0, -key_width / 2 - c, -depth), (peg_radius + key_depth + c, key_width / 2 + c, 1.0))
+    block = block - (hole + keyway)
+    bottom = -depth + c
+    peg = _cylinder(peg_radius, bottom, stick_out) + _box((0.0, -key_width / 2, bottom),
+                                                          (peg_radius + key_depth, key_width / 2, stick_out))
+    meta = {
+        "generator": "keyed_peg",
+        "params": {"clearance": clearance, "peg_radius": peg_radius, "depth": depth,
+                   "key_width": key_width, "key_depth": key_depth},
+        "removal": _straight_removal("peg", [0.0, 0.0, 1.0], depth),
+    }
+    return _finish("keyed_peg", {"block": block, "peg": peg}, meta)
+
+
+def nested_shells(*, clearance: float = 0.05, radius: float = 2.0, height: float = 3.0,
+                  wall: float = 0.4, sides: int = CIRCLE_SEGMENTS) -> Assembly:
+    """An open cup ("inner") nested in a larger open cup ("outer"); it comes out only along +z.
+
+    Args:
+        clearance: gap between the cups' facing walls and floors [unit].
+        radius: circumradius of the inner cup's outer wall [unit].
+        height: height of the inner cup [unit]; it stands ``height / 3`` out of the outer one.
+        wall: wall and floor thickness of both cups [unit].
+        sides: sides of the cups' regular-polygon cross-section [-] (>= 3; 4 is a square box,
+            ``CIRCLE_SEGMENTS`` a round cup; below that the inner cup cannot turn).
+
+    Offsets are taken normal to the faces (``_prism_offset``), so the gap is ``clearance``
+    on every face whatever ``sides``. ``meta["removal"]``: part "inner", direction +z,
+    ``travel`` = the lift after which its bottom is ``clearance`` above the outer rim.
+    """
+    if int(sides) != sides or sides < 3:
+        raise ValueError("sides must be an integer >= 3")
+    if clearance <= 0 or wall <= 0 or height <= 2 * wall:
+        raise ValueError("need clearance > 0, wall > 0 and height > 2 * wall")
+    if radius <= _prism_offset(2 * wall, sides):
+        raise ValueError("radius leaves no cavity inside the inner cup")
+    c, n = clearance, int(sides)
+    bottom = wall + c  # the inner cup's underside
+    top = bottom + height
+    rim = top - height / 3.0  # the outer cup's top
+    inner = (_cylinder(radius, bottom, top, n)
+             - _cylinder(radius - _prism_offset(wall, n), bottom + wall, top + 1.0, n))
+    outer = (_cylinder(radius + _prism_offset(c + wall, n), 0.0, rim, n)
+             - _cylinder(radius + _prism_offset(c, n), wall, rim + 1.0, n))
+    meta = {
+        "generator": "nested_shells",
+        "params": {"clearance": clearance, "radius": radius, "height": height, "wall": wall, "sides": n},
+        "removal": _straight_removal("inner", [0.0, 0.0, 1.0], rim - bottom + c),
+    }
+    return _finish("nested_shells", {"outer": outer, "inner": inner}, meta)
+
+
+YZX = [[0.0, 0.0, 1.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]]
+"""3x4 affine taking a cross-section in (x, y) extruded along z to (y, z) extruded along x."""
+
+
+def dovetail(*, clearance: float = 0.05, width: float = 2.0, depth: float = 1.0, angle_deg: float = 15.0,
+             length: float = 5.0, cap: float = 1.0) -> Assembly:
+    """A dovetail slider in a groove of a base, closed at -x: it comes out only along +x.
+
+    Args:
+        clearance: gap between the slider and the groove, normal to every face, and between its
+            -x end and the groove's closed end [unit].
+        width: width of the tail where it meets the base's top face (z = 0) [unit].
+        depth: depth of the tail below the top face [unit].
+        angle_deg: flank angle of the tail from vertical [degree] (0 < angle_deg < 45); the tail
+            widens downwards by ``2 depth tan(angle)``.
+        length: length of the slider and of the base along x [unit].
+        cap: height of the slider's neck above the base's top face [unit].
+
+    The groove is the slider's cross-section offset by ``clearance`` with mitred corners.
+    ``meta["removal"]``: part "slider", direction +x, ``travel`` = ``length + clearance``.
+    """
+    if not 0 < angle_deg < 45 or min(width, depth, length, cap) <= 0:
+        raise ValueError("need 0 < angle_deg < 45 and positive width, depth, length and cap")
+    if not 0 < clearance < depth / 2:
+        raise ValueError("need 0 < clearance < depth / 2")
+    c = clearance
+    bottom = width + 2 * depth * math.tan(math.radians(angle_deg))
+    wall, floor, stop = 1.0, 1.0, 1.0  # base material beside, below and behind the groove
+    # cross-section in (y, z), counter-clockwise
+    profile = [(-bottom / 2, -depth), (bottom / 2, -depth), (width / 2, 0.0),
+               (width / 2, cap), (-width / 2, cap), (-width / 2, 0.0)]
+    section = mf.CrossSection([profile])
+    groove = mf.Manifold.extrude(section.offset(c, mf.JoinType.Miter), length + c + 1.0).translate((0.0, 0.0, -c))
+    half = bottom / 2 + c + wall
+    block = _box((-half, -depth - c - floor, -c - stop), (half, 0.0, length))
+    base = (block - groove).transform(YZX)
+    slider = mf.Manifold.extrude(section, length).transform(YZX)
+    meta = {
+        "generator": "dovetail",
+        "params": {"clearance": clearance, "width": width, "depth": depth, "angle_deg": angle_deg,
+                   "length": length, "cap": cap},
+        "removal": _straight_removal("slider", [1.0, 0.0, 0.0], length + c),
+    }
+    return _finish("dovetail", {"base": base, "slider": slider}, meta)
+
+
+# ----------------------------------------------------------------------------------------------
+# 8. rotational puzzles: a twist lock, a ring on a curved tube
+# ----------------------------------------------------------------------------------------------
+
+
+def twist_lock(*, clearance: float = 0.05, angle_deg: float = 90.0, bit_length: float = 2.4,
+               bit_width: float = 0.8, bit_height: float = 0.5, plate: float = 0.6) -> Assembly:
+    """A key whose bit sits turned in a round cavity under a slotted plate: it must turn back
+    into line with the slot, then come out along +z.
+
+    Args:
+        clearance: gap between the key and the lock everywhere (bit and cavity, shaft and slot,
+            handle and plate) [unit].
+        angle_deg: how far the bit is turned from the slot about +z [degree]; large enough that
+            a straight lift is blocked (checked).
+        bit_length: length of the bit, and of the slot less ``2 clearance`` [unit].
+        bit_width: width of the bit, and diameter of the round shaft [unit]; below
+            ``bit_length / 1.5``.
+        bit_height: thickness of the bit along z [unit].
+        plate: thickness of the slotted plate over the cavity [unit].
+
+    The lock ("lock") is a block with a round cavity (its floor at z = 0) under the plate, the
+    slot along x through the plate. The key ("key") is the bit, a round shaft through the slot
+    and a handle shaped like the bit ``clearance`` above the plate. ``meta["removal"]``: part
+    "key", direction +z, ``needs_rotation`` True, ``min_actions`` 2 (a torque, then a force; a
+    push up meets the flat underside of the plate, which cannot turn the bit), ``angle`` =
+    -angle [rad] about +z, then ``travel`` up, after which the bit is ``clearance`` above the
+    plate.
+    """
+    if bit_width <= 0 or bit_length < 1.5 * bit_width or bit_height <= 0 or plate <= 0 or clearance <= 0:
+        raise ValueError("need positive sizes, clearance > 0 and bit_length >= 1.5 * bit_width")
+    c = clearance
+    theta = math.radians(angle_deg)
+    # the turned bit's reach across the slot (half width), which must exceed the slot's
+    reach = (bit_length / 2) * abs(math.sin(theta)) + (bit_width / 2) * abs(math.cos(theta))
+    if reach <= bit_width / 2 + 2 * c or abs(angle_deg) > 90.0:
+        raise ValueError("angle_deg must turn the bit out of line with the slot (and lie in [-90, 90])")
+    wall, floor, handle = 0.8, 0.8, 0.6  # lock material round and under the cavity; handle height
+    cavity_h = bit_height + 2 * c
+    cavity_r = _prism_offset(math.hypot(bit_length / 2, bit_width / 2) + c, CIRCLE_SEGMENTS)
+    plate_top = cavity_h + plate
+    half = cavity_r + wall
+    lock = (_box((-half, -half, -floor), (half, half, plate_top))
+            - _cylinder(cavity_r, 0.0, cavity_h)
+            - _box((-bit_length / 2 - c, -bit_width / 2 - c, cavity_h / 2), (bit_length / 2 + c, bit_width / 2 + c, plate_top + 1.0)))
+    bit = _box((-bit_length / 2, -bit_width / 2, c), (bit_length / 2, bit_width / 2, c + bit_height))
+    grip = _box((-bit_length / 2, -bit_width / 2, plate_top + c), (bit_length / 2, bit_width / 2, plate_top + c + handle))
+    shaft = _cylinder(bit_width / 2, c + bit_height / 2, plate_top + c + handle / 2)
+    key = (bit + shaft + grip).rotate((0.0, 0.0, angle_deg))
+    travel = plate_top
+    meta = {
+        "generator": "twist_lock",
+        "params": {"clearance": clearance, "angle_deg": angle_deg, "bit_length": bit_length,
+                   "bit_width": bit_width, "bit_height": bit_height, "plate": plate},
+        "removal": {
+            "part": "key",
+            "direction": [0.0, 0.0, 1.0],
+            "needs_rotation": True,
+            "min_actions": 2,
+            "axis": [0.0, 0.0, 1.0],
+            "axis_point": [0.0, 0.0, 0.0],
+            "angle": -theta,
+            "travel": travel,
+            "path": [{"screw": {"axis": [0.0, 0.0, 1.0], "point": [0.0, 0.0, 0.0], "angle": -theta, "translation": 0.0}},
+                     {"translate": [0.0, 0.0, travel]}],
+        },
+    }
+    return _finish("twist_lock", {"lock": lock, "key": key}, meta)
+
+
+TUBE_SEGMENTS = 96
+"""Segments of a full turn of ``ring_on_curved_tube``'s bend [-]."""
+TUBE_SECTION_SEGMENTS = 24
+"""Polygon segments of the tube's round cross-section [-]."""
+SAG_SAMPLES = 241
+"""Samples per direction of the tube surface when sizing the ring's bore [-]."""
+
+
+def _tube_reach(bend_radius: float, tube_radius: float, phi: float, half_width: float) -> float:
+    """Farthest distance from the axis of a ring that is tangent to the bend at angle ``phi`` [rad]
+    of any point of the (ideal, round) tube's surface within ``half_width`` of the ring's mid-plane
+    along that axis [unit]: the bore must clear it."""
+    centre = bend_radius * np.array([math.cos(phi), math.sin(phi), 0.0])
+    tangent = np.array([-math.sin(phi), math.cos(phi), 0.0])
+    span = math.atan((half_width + tube_radius) / max(bend_radius - tube_radius, 1e-9))
+    a, b = np.meshgrid(np.linspace(phi - span, phi + span, SAG_SAMPLES),
+                       np.linspace(0.0, 2 * np.pi, SAG_SAMPLES), indexing="ij")
+    radial = np.stack((np.cos(a), np.sin(a), np.zeros_like(a)), axis=-1)
+    points = (bend_radius + tube_radius * np.cos(b))[..., None] * radial
+    points[..., 2] = tube_radius * np.sin(b)
+    rel = points - centre
+    along = rel @ tangent
+    across = np.linalg.norm(rel - along[..., None] * tangent, axis=-1)
+    return float(across[np.abs(along) <= half_width].max())
+
+
+def ring_on_curved_tube(*, clearance: float = 0.05, bend_radius: float = 3.0, tube_radius: float = 0.4,
+                        arc_deg: float = 150.0, ring_width: float = 0.6, ring_thickness: float = 0.4,
+                        ring_at: float = 0.5) -> Assembly:
+    """A ring on a tube bent round a circular arc: it comes off only by following the bend,
+    a rotation about the bend's axis, past the tube's free end (the paper's "others").
+
+    Args:
+        clearance: smallest gap between the ring and the tube [unit].
+        bend_radius: radius of the tube's centre line [unit].
+        tube_radius: radius of the tube [unit].
+        arc_deg: angle the tube turns through, from +x counter-clockwise about +z [degree]
+            (at most 180).
+        ring_width: the ring's length along its axis [unit].
+        ring_thickness: the ring's wall thickness [unit].
+        ring_at: where the ring sits, as a fraction of the arc [-]; it must clear the base
+            block and the free end (checked).
+
+    The tube ("tube") is fixed at angle 0 in a block below the x-axis and free at ``arc_deg``.
+    The bore of the ring is sized from the tube's surface within ``ring_width / 2 + clearance``
+    of the ring's mid-plane (``_tube_reach``), plus the sag of the bend's facets, so the gap is
+    at least ``clearance`` anywhere along the bend. ``meta["removal"]``: part "ring",
+    ``needs_rotation`` True, ``min_actions`` 1 (a push along the tube, which turns the ring;
+    a lower bound), ``axis`` +z through ``axis_point`` (the bend's centre), ``angle`` [rad]
+    that takes the ring past the free end by ``clearance``, then a translation of ``travel``
+    along the tube's tangent there (``direction``), after which the ring is outside a sphere
+    about the bend's centre that holds the tube and its block.
+    """
+    if not 0 < arc_deg <= 180 or not 0 < ring_at < 1:
+        raise ValueError("need 0 < arc_deg <= 180 and 0 < ring_at < 1")
+    if min(bend_radius, tube_radius, ring_width, ring_thickness, clearance) <= 0:
+        raise ValueError("need positive sizes and clearance")
+    c, R = clearance, bend_radius
+    arc, phi0 = math.radians(arc_deg), math.radians(arc_deg * ring_at)
+    sag = (R + tube_radius) * (1.0 - math.cos(math.pi / TUBE_SEGMENTS))  # chords of the bend
+    reach = _tube_reach(R, tube_radius, phi0, ring_width / 2 + c) + sag
+    bore = _prism_offset(reach + c, CIRCLE_SEGMENTS)
+    outer = bore + ring_thickness
+    if R <= outer + ring_width / 2:
+        raise ValueError("bend_radius is too small for the ring")
+    # angular half extent of the ring seen from the bend's axis
+    spread = math.atan((ring_width / 2) / (R - outer))
+    # the block: half size round the tube, depth below the x-axis, how far it grips the tube
+    block_half, block_depth, overlap = tube_radius + 0.6, 1.0, tube_radius
+    low = math.asin(min(1.0, (overlap + c) / (R - outer)))  # the ring must stay above the block
+    if phi0 - spread <= low or phi0 + spread >= arc - math.asin(min(1.0, c / (R - outer))):
+        raise ValueError("ring_at puts the ring on the base block or off the tube's end")
+    section = mf.CrossSection.circle(tube_radius, TUBE_SECTION_SEGMENTS).translate((R, 0.0))
+    tube = mf.Manifold.revolve(section, TUBE_SEGMENTS, arc_deg)
+    block = _box((R - block_half, -block_depth, -block_half), (R + block_half, overlap, block_half))
+    ring = (_cylinder(outer, -ring_width / 2, ring_width / 2)
+            - _cylinder(bore, -ring_width / 2 - 1.0, ring_width / 2 + 1.0))
+    ring = ring.rotate((-90.0, 0.0, 0.0)).rotate((0.0, 0.0, math.degrees(phi0)))
+    ring = ring.translate((R * math.cos(phi0), R * math.sin(phi0), 0.0))
+    turn = arc - phi0 + spread + c / (R - outer)
+    final = phi0 + turn
+    tangent = [-math.sin(final), math.cos(final), 0.0]
+    # clear of a sphere about the bend's centre through the block's far corner
+    rest = math.hypot(math.hypot(R + block_half, block_depth), block_half)
+    travel = math.sqrt((rest + c + math.hypot(outer, ring_width / 2)) ** 2 - R ** 2)
+    meta = {
+        "generator": "ring_on_curved_tube",
+        "params": {"clearance": clearance, "bend_radius": bend_radius, "tube_radius": tube_radius,
+                   "arc_deg": arc_deg, "ring_width": ring_width, "ring_thickness": ring_thickness,
+                   "ring_at": ring_at},
+        "removal": {
+            "part": "ring",
+            "direction": tangent,
+            "needs_rotation": True,
+            "min_actions": 1,
+            "axis": [0.0, 0.0, 1.0],
+            "axis_point": [0.0, 0.0, 0.0],
+            "angle": turn,
+            "travel": travel,
+            "path": [{"screw": {"axis": [0.0, 0.0, 1.0], "point": [0.0, 0.0, 0.0], "angle": turn, "translation": 0.0}},
+                     {"translate": (np.asarray(tangent) * travel).tolist()}],
+        },
+    }
+    return _finish("ring_on_curved_tube", {"tube": tube + block, "ring": ring}, meta)
+
+
+# ----------------------------------------------------------------------------------------------
+# 9. many-part assemblies: a peg board, a bolted flange
+# ----------------------------------------------------------------------------------------------
+
+
+def _grid(count: int, cols: int, pitch: float) -> list[tuple[float, float]]:
+    """``count`` points on rows of ``cols`` (the last row may be short), each row centred."""
+    rows = -(-count // cols)
+    out = []
+    for i in range(count):
+        r, k = divmod(i, cols)
+        in_row = min(cols, count - r * cols)
+        out.append(((k - (in_row - 1) / 2) * pitch, (r - (rows - 1) / 2) * pitch))
+    return out
+
+
+def _ids(prefix: str, count: int) -> list[str]:
+    """``prefix`` + zero-padded index, so that ids sort in index order."""
+    width = len(str(count - 1))
+    return [f"{prefix}{i:0{width}d}" for i in range(count)]
+
+
+PEG_BOARD_MARGIN = 0.6
+"""``peg_board``'s base and plate reach this many pitches beyond the outer pegs [-]."""
+
+
+def peg_board_pitch_limit(pegs: int, cols: int, box: float = BOX_SIZE) -> float:
+    """Largest ``pitch`` of ``peg_board(pegs=..., cols=...)`` whose footprint fits a cube of edge
+    ``box`` [unit] (the board is much thinner than wide)."""
+    rows = -(-int(pegs) // int(cols))
+    return box / (max(int(cols), rows) - 1 + 2 * PEG_BOARD_MARGIN)
+
+
+def peg_board(*, pegs: int = 6, cols: int = 3, pitch: float = 1.2, clearance: float = 0.05,
+              segments: int = 24) -> Assembly:
+    """Headed pegs through a cover plate into blind holes of a base: the pegs come out first
+    (+z, any order), then the plate (+z).
+
+    Args:
+        pegs: number of pegs [-] (>= 1).
+        cols: pegs per row [-] (1..pegs); rows are centred, the last one may be short.
+        pitch: spacing of the pegs, and the scale of the board: the peg radius is 0.25, the head
+            radius 0.4 and the head height 0.25 of it, the holes are 0.6 of it deep, the base is
+            1.0 and the plate 0.4 of it thick, reaching ``PEG_BOARD_MARGIN`` of it beyond the outer
+            pegs [unit] (``peg_board_pitch_limit`` gives the largest that fits the box).
+        clearance: gap between every pair of mating surfaces [unit] (0 < clearance <= 0.1 pitch).
+        segments: polygon segments of the pegs and their holes [-].
+
+    Part ids "base", "plate", "peg0".."pegN" (zero-padded). Truth: the pegs (+z, any order),
+    then the plate (+z, blocked by every peg); the base stays.
+    """
+    if int(pegs) != pegs or pegs < 1 or int(cols) != cols or not 1 <= cols <= pegs:
+        raise ValueError("need integers pegs >= 1 and 1 <= cols <= pegs")
+    if pitch <= 0 or not 0 < clearance <= 0.1 * pitch:
+        raise ValueError("need pitch > 0 and 0 < clearance <= 0.1 pitch")
+    c, n = clearance, int(segments)
+    r_peg, r_head, head_h = 0.25 * pitch, 0.4 * pitch, 0.25 * pitch
+    hole_depth, base_t, plate_t, margin = 0.6 * pitch, 1.0 * pitch, 0.4 * pitch, PEG_BOARD_MARGIN * pitch
+    centres = _grid(int(pegs), int(cols), pitch)
+    xs, ys = [x for x, _ in centres], [y for _, y in centres]
+    lo = (min(xs) - margin, min(ys) - margin)
+    hi = (max(xs) + margin, max(ys) + margin)
+    plate_lo, plate_hi = c, c + plate_t
+    holes = [_cylinder(r_peg + c, -hole_depth, 0.5, n).translate((x, y, 0.0)) for x, y in centres]
+    bores = [_cylinder(r_peg + c, plate_lo - 0.5, plate_hi + 0.5, n).translate((x, y, 0.0)) for x, y in centres]
+    solids: dict[str, mf.Manifold] = {
+        "base": _box((*lo, -base_t), (*hi, 0.0)) - mf.Manifold.batch_boolean(holes, mf.OpType.Add),
+        "plate": _box((*lo, plate_lo), (*hi, plate_hi)) - mf.Manifold.batch_boolean(bores, mf.OpType.Add),
+    }
+    ids = _ids("peg", int(pegs))
+    peg_lo, head_lo = -hole_depth + c, plate_hi + c
+    for pid, (x, y) in zip(ids, centres):
+        peg = _cylinder(r_peg, peg_lo, head_lo + head_h / 2, n) + _cylinder(r_head, head_lo, head_lo + head_h, n)
+        solids[pid] = peg.translate((x, y, 0.0))
+    up = [0.0, 0.0, 1.0]
+    travel = {pid: plate_hi + c - peg_lo for pid in ids}  # the peg's bottom ends `c` above the plate
+    travel["plate"] = c  # with the pegs gone it is already clear of the base
+    precedence = {pid: [] for pid in ids}
+    precedence["plate"] = list(ids)
+    meta = {
+        "generator": "peg_board",
+        "params": {"pegs": int(pegs), "cols": int(cols), "pitch": pitch, "clearance": clearance, "segments": n},
+        **_sequence_meta(ids + ["plate"], precedence, "base", {p: up for p in ids + ["plate"]}, travel),
+    }
+    return _finish("peg_board", solids, meta)
+
+
+FLANGE_WASHER = 2.0
+"""``bolted_flange``: outer radius of a washer, and the flanges' reach beyond one, per bolt radius [-]."""
+FLANGE_CIRCLE = 6.0
+"""``bolted_flange``: smallest bolt-circle radius per bolt radius [-]."""
+
+
+def _flange_rim(bolts: int, bolt_radius: float) -> tuple[float, float]:
+    """(bolt-circle radius, flange radius) of ``bolted_flange`` [unit]: washers a bolt radius
+    apart round the circle, the flange a washer's diameter beyond it."""
+    spacing = 2 * FLANGE_WASHER * bolt_radius + bolt_radius
+    circle = max(FLANGE_CIRCLE * bolt_radius, bolts * spacing / (2 * math.pi))
+    return circle, circle + 2 * FLANGE_WASHER * bolt_radius
+
+
+def flange_bolt_radius_limit(bolts: int, box: float = BOX_SIZE) -> float:
+    """Largest ``bolt_radius`` of ``bolted_flange(bolts=...)`` whose flanges fit a cube of edge
+    ``box`` [unit] (the flange radius grows linearly with it)."""
+    return box / (2 * _flange_rim(int(bolts), 1.0)[1])
+
+
+def bolted_flange(*, bolts: int = 4, bolt_radius: float = 0.3, clearance: float = 0.05,
+                  segments: int = 24) -> Assembly:
+    """Two round flanges held by bolts on a bolt circle, each with a washer and a nut.
+
+    Args:
+        bolts: number of bolts [-] (>= 1).
+        bolt_radius: radius of the bolts' plain shafts, and the scale of the fasteners: washers
+            have outer radius 2, thickness 0.6; nuts and heads are hexagons of circumradius 1.8,
+            1.6 and 1.2 thick; the shaft ends 0.8 above the nut (all times ``bolt_radius``) [unit].
+        clearance: gap between every pair of mating surfaces [unit]
+            (0 < clearance <= 0.3 ``bolt_radius``).
+        segments: polygon segments of the shafts, bores and washers [-].
+
+    The flanges are 0.6 thick; the bolt circle's radius is the larger of ``FLANGE_CIRCLE``
+    ``bolt_radius`` and what spaces the washers one ``bolt_radius`` apart; the flanges reach a
+    washer's diameter beyond it (``flange_bolt_radius_limit`` gives the largest that fits the box).
+    The lower flange ("base") has its top at z = 0, the upper ("flange") rests ``clearance``
+    above; heads are under the base, washers and nuts on the flange. Part ids "base", "flange",
+    "bolt<i>", "washer<i>", "nut<i>" (zero-padded). Truth: the nuts (+z), the washers (+z, each
+    after its nut), the bolts (-z: plain shafts slide out of the nuts, so they are free any
+    time), then the flange (+z, blocked by every bolt, washer and nut); the base stays.
+    """
+    if int(bolts) != bolts or bolts < 1:
+        raise ValueError("bolts must be an integer >= 1")
+    if bolt_radius <= 0 or not 0 < clearance <= 0.3 * bolt_radius:
+        raise ValueError("need bolt_radius > 0 and 0 < clearance <= 0.3 bolt_radius")
+    k, c, r, n = int(bolts), clearance, bolt_radius, int(segments)
+    r_washer, r_hex = FLANGE_WASHER * r, 1.8 * r
+    washer_t, nut_h, head_h, end = 0.6 * r, 1.6 * r, 1.2 * r, 0.8 * r
+    flange_t = 0.6
+    circle, rim = _flange_rim(k, r)
+    angles = [2 * math.pi * i / k for i in range(k)]
+    centres = [(circle * math.cos(a), circle * math.sin(a)) for a in angles]
+    flange_lo = c
+    flange_hi = flange_lo + flange_t
+    washer_lo = flange_hi + c
+    nut_lo = washer_lo + washer_t + c
+    shaft_top = nut_lo + nut_h + end
+    head_hi = -flange_t - c
+
+    def at(solid: mf.Manifold, xy: tuple[float, float]) -> mf.Manifold:
+        return solid.translate((xy[0], xy[1], 0.0))
+
+    def holed(z0: float, z1: float) -> mf.Manifold:
+        bores = [at(_cylinder(r + c, z0 - 0.5, z1 + 0.5, n), xy) for xy in centres]
+        return _cylinder(rim, z0, z1, CIRCLE_SEGMENTS * 2) - mf.Manifold.batch_boolean(bores, mf.OpType.Add)
+
+    solids: dict[str, mf.Manifold] = {"base": holed(-flange_t, 0.0), "flange": holed(flange_lo, flange_hi)}
+    bolt_ids, washer_ids, nut_ids = _ids("bolt", k), _ids("washer", k), _ids("nut", k)
+    bore = _cylinder(r + c, -1.0, shaft_top + 1.0, n)
+    for xy, b, w, m in zip(centres, bolt_ids, washer_ids, nut_ids):
+        solids[b] = at(_cylinder(r_hex, head_hi - head_h, head_hi, 6) + _cylinder(r, head_hi - head_h / 2, shaft_top, n), xy)
+        solids[w] = at(_cylinder(r_washer, washer_lo, washer_lo + washer_t, n) - bore, xy)
+        solids[m] = at(_cylinder(r_hex, nut_lo, nut_lo + nut_h, 6) - bore, xy)
+    up, down = [0.0, 0.0, 1.0], [0.0, 0.0, -1.0]
+    directions = {p: up for p in nut_ids + washer_ids + ["flange"]}
+    directions.update({b: down for b in bolt_ids})
+    travel = {m: shaft_top + c - nut_lo for m in nut_ids}  # its underside ends `c` above the shaft
+    travel.update({w: shaft_top + c - washer_lo for w in washer_ids})
+    travel.update({b: shaft_top + flange_t + c for b in bolt_ids})  # the shaft ends `c` below the base
+    travel["flange"] = c  # with the fasteners gone it is already clear of the base
+    precedence: dict[str, list[str]] = {m: [] for m in nut_ids}
+    precedence.update({w: [m] for w, m in zip(washer_ids, nut_ids)})
+    precedence.update({b: [] for b in bolt_ids})
+    precedence["flange"] = nut_ids + washer_ids + bolt_ids
+    order = nut_ids + washer_ids + bolt_ids + ["flange"]
+    meta = {
+        "generator": "bolted_flange",
+        "params": {"bolts": k, "bolt_radius": bolt_radius, "clearance": clearance, "segments": n},
+        **_sequence_meta(order, precedence, "base", directions, travel),
+    }
+    return _finish("bolted_flange", solids, meta)
+
+
+# ----------------------------------------------------------------------------------------------
+# 10. registry
 # ----------------------------------------------------------------------------------------------
 
 
