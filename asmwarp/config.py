@@ -135,13 +135,16 @@ class SearchConfig:
     [unit]; paper Table 7 (step size of tree extension). An SDF is 1-Lipschitz, so between two
     valid states nothing penetrates more than half of this beyond the threshold, within the
     checker's allowance (``CheckConfig.tolerance``)."""
-    path_frame_step: float = 0.1
+    path_frame_step: float = 0.25
     """Largest motion of any point of the moving body between two frames of a geometric path
-    in the plan file [unit]; the checker re-checks every frame (a push's frames are up to 0.5
-    unit apart)."""
+    in the plan file [unit]: half of a push's planning step in free flight (0.5 unit), so the
+    checker, which re-checks every frame, sees a geometric path at least as densely."""
     mating_merge_dot: float = 0.95
     """Face normals whose dot product exceeds this are one mating vector [-]; the official
     MV+T-RRT (paper App. C, after Ebinger et al. 2018)."""
+    shortcut_steps: int = 20
+    """Shortcuts BiRRT tries on its RRT-Connect path [-]; the official code's BiRRT smoothing
+    (motion-planners' RRT_SMOOTHING)."""
 
     def replace(self, **changes: Any) -> "SearchConfig":
         """A copy with some fields changed."""

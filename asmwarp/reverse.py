@@ -22,7 +22,6 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from asmwarp.assembly import Assembly, InputError
 
-
 _ompl_seeded = False
 """OMPL takes a seed once per process, before its first random number."""
 
@@ -126,6 +125,18 @@ def _set_state(state, pose: np.ndarray) -> None:
     r.x, r.y, r.z, r.w = (float(v) for v in q)
 
 
+def seed_ompl_once(seed: int) -> None:
+    """Seed OMPL's generator, the first time only: OMPL fixes its seed at its first random number,
+    and a second ``setSeed`` in one process only logs an error. Shared by every OMPL user here."""
+    from ompl import util as ou
+
+    global _ompl_seeded
+    ou.setLogLevel(ou.LOG_ERROR)
+    if not _ompl_seeded:
+        ou.RNG.setSeed(int(seed))
+        _ompl_seeded = True
+
+
 def connect(mesh: trimesh.Trimesh, start: np.ndarray, goal: np.ndarray, obstacles: list[trimesh.Trimesh],
             bounds: np.ndarray, *, config: ConnectConfig, seed: int | None, frame_step: float) -> list[np.ndarray] | None:
     """A collision-free path of poses from ``start`` to ``goal`` (4x4 each) for ``mesh`` among
@@ -134,11 +145,9 @@ def connect(mesh: trimesh.Trimesh, start: np.ndarray, goal: np.ndarray, obstacle
     from ompl import geometric as og
     from ompl import util as ou
 
+    if seed is not None:
+        seed_ompl_once(int(seed) + 1)  # OMPL rejects seed 0
     ou.setLogLevel(ou.LOG_ERROR)
-    global _ompl_seeded
-    if seed is not None and not _ompl_seeded:
-        ou.RNG.setSeed(int(seed) + 1)  # OMPL rejects seed 0
-        _ompl_seeded = True
     world = _Obstacles(obstacles)
     if not (world.free(mesh, start) and world.free(mesh, goal)):
         return None

@@ -161,6 +161,16 @@ class RemovalProblem:
     def touched(self, excess_row: np.ndarray) -> set[int]:
         return {int(i) for i in np.nonzero(excess_row > 0.0)[0]}
 
+    def sampling_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(3,) lower and upper displacement bounds of random sampling [unit]: the rest's box
+        grown by the moving part's box, plus ``bounds_margin`` of the moving part's size (the
+        official BK-RRT's bounds, which the geometric baselines share)."""
+        verts = np.concatenate([self.scene.bodies[i].vertices for i in self.moving])
+        m_lo, m_hi = verts.min(axis=0), verts.max(axis=0)
+        r_lo, r_hi = self.separated.rest_lo, self.separated.rest_hi
+        margin = self.config.bounds_margin * (m_hi - m_lo)
+        return (r_lo - m_hi) - margin, (r_hi - m_lo) + margin
+
 
 @dataclass
 class _Node:
@@ -353,13 +363,7 @@ class PlannerBkRrt:
         cfg = problem.config
         if problem.separated(np.eye(4)):
             return PathResult(PlanStatus.ALREADY_FREE, [], time_s=budget.elapsed())
-        # translation bounds of the official code: the rest's box grown by the moving part's size
-        verts_m = np.concatenate([problem.scene.bodies[i].vertices for i in problem.moving])
-        m_lo, m_hi = verts_m.min(axis=0), verts_m.max(axis=0)
-        r_lo, r_hi = problem.separated.rest_lo, problem.separated.rest_hi
-        size_m = m_hi - m_lo
-        lower = (r_lo - m_hi) - cfg.bounds_margin * size_m
-        upper = (r_hi - m_lo) + cfg.bounds_margin * size_m
+        lower, upper = problem.sampling_bounds()
         pos = [np.zeros(3)]
         rot = [IDENTITY_QUAT.copy()]
         parent: list[int] = [-1]
@@ -416,3 +420,7 @@ class PlannerBkRrt:
 
 
 PLANNERS = {PlannerBfs.name: PlannerBfs, PlannerBkRrt.name: PlannerBkRrt}
+
+# The geometric baselines (App. C) build on this module's types and add themselves to PLANNERS;
+# importing them last works whichever of the two modules is imported first.
+import asmwarp.geometric  # noqa: E402, F401

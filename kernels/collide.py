@@ -1,0 +1,143 @@
+"""Batched collision test of candidate poses: the geometric planners' state validity (App. C).
+
+For each of N poses of one moving rigid body, the contact points of every moving part are
+tested against each fixed part's SDF, and the fixed part's points against the moving part's
+SDF, as in the rollout (``kernels/rollout.py``) but without dynamics: one pose, no substeps.
+Per pose and fixed part the kernel reports the deepest penetration, and the deepest excess over
+a per-pair limit (the adaptive threshold), so that a pose is valid when its excess row is zero,
+and the index of the first invalid pose. The poses of an edge are its states in order, and only
+its valid prefix matters: with ``prefix`` set, a pose after one already found invalid is skipped
+(its rows stay zero). A CPU launch runs its threads in order, so there the skip is exact and an
+edge costs only up to its first collision; on a GPU poses run together and few are skipped.
+
+A pose is applied about the body's centre of mass, as ``Data.pos``/``Data.rot``: a point x0 of
+the moving body is at ``com + pos + rot * (x0 - com)``.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+from .rollout import box_overlap, in_box, moved_box
+from .sdf import sdf_sample
+from .types import PART_FIXED, PART_MOVING, Model
+
+wp.set_module_options({"enable_backward": False})
+
+
+@wp.kernel
+def pose_penetration_kernel(
+    # Model:
+    nparts: int,
+    sdf_data: wp.array(dtype=float),
+    sdf_offset: wp.array(dtype=int),
+    sdf_dims: wp.array(dtype=wp.vec3i),
+    sdf_origin: wp.array(dtype=wp.vec3),
+    sdf_inv_h: wp.array(dtype=wp.vec3),
+    box_lo: wp.array(dtype=wp.vec3),
+    box_hi: wp.array(dtype=wp.vec3),
+    point_pos: wp.array(dtype=wp.vec3),
+    point_start: wp.array(dtype=int),
+    # In:
+    nlane: int,
+    prefix: int,
+    part_state_in: wp.array(dtype=int),
+    pair_limit_in: wp.array2d(dtype=float),
+    com_in: wp.vec3,
+    pos_in: wp.array(dtype=wp.vec3),
+    rot_in: wp.array(dtype=wp.quat),
+    # Out:
+    pen_out: wp.array2d(dtype=float),
+    excess_out: wp.array2d(dtype=float),
+    first_invalid_out: wp.array(dtype=int),
+):
+    """Penetrations of every pose. Launch with dim = (npose, nlane), pen and excess zeroed and
+    first_invalid set to npose."""
+    poseid, lane = wp.tid()
+    if prefix != 0 and first_invalid_out[0] < poseid:
+        return
+    c = com_in
+    x = pos_in[poseid]
+    q = rot_in[poseid]
+    cw = c + x  # centre of mass, world
+    for mp in range(nparts):
+        if part_state_in[mp] != PART_MOVING:
+            continue
+        mlo = box_lo[mp]
+        mhi = box_hi[mp]
+        mwlo, mwhi = moved_box(mlo, mhi, c, x, q)
+        for fp in range(nparts):
+            if part_state_in[fp] != PART_FIXED:
+                continue
+            flo = box_lo[fp]
+            fhi = box_hi[fp]
+            if not box_overlap(mwlo, mwhi, flo, fhi):
+                continue
+            pen = float(0.0)
+            # moving points in the fixed part's SDF (the fixed part is in the assembled frame)
+            for i in range(point_start[mp] + lane, point_start[mp + 1], nlane):
+                p = cw + wp.quat_rotate(q, point_pos[i] - c)
+                if not in_box(p, flo, fhi):
+                    continue
+                s = sdf_sample(sdf_data, sdf_offset[fp], sdf_dims[fp], sdf_origin[fp], sdf_inv_h[fp], p)
+                pen = wp.max(pen, -s[0])
+            # fixed points in the moving part's SDF (sampled in the moving part's assembled frame)
+            for i in range(point_start[fp] + lane, point_start[fp + 1], nlane):
+                y = point_pos[i]
+                if not in_box(y, mwlo, mwhi):
+                    continue
+                yl = c + wp.quat_rotate_inv(q, y - cw)
+                if not in_box(yl, mlo, mhi):
+                    continue
+                s = sdf_sample(sdf_data, sdf_offset[mp], sdf_dims[mp], sdf_origin[mp], sdf_inv_h[mp], yl)
+                pen = wp.max(pen, -s[0])
+            if pen > 0.0:
+                wp.atomic_max(pen_out, poseid, fp, pen)
+                excess = pen - pair_limit_in[mp, fp]
+                if excess > 0.0:
+                    wp.atomic_max(excess_out, poseid, fp, excess)
+                    wp.atomic_min(first_invalid_out, 0, poseid)
+
+
+def pose_penetration(model: Model, part_state: wp.array, pair_limit: wp.array, com: wp.vec3, pos: wp.array,
+                     rot: wp.array, pen_out: wp.array, excess_out: wp.array, first_invalid_out: wp.array, *,
+                     lanes: int, prefix: bool) -> None:
+    """Deepest penetration per pose and fixed part, its excess over the pair's limit, and the
+    first pose that exceeds a limit.
+
+    Args:
+        model: the scene's static data.
+        part_state: (nparts,) int, PART_ABSENT / PART_FIXED / PART_MOVING, shared by all poses.
+        pair_limit: (nparts, nparts) float, allowed penetration of (moving, fixed) [unit].
+        com: the moving body's centre of mass in the assembled pose [unit].
+        pos: (npose,) vec3, centre-of-mass displacement of each pose [unit].
+        rot: (npose,) quat, rotation about the centre of mass, xyzw.
+        pen_out: (npose, nparts) float out: deepest penetration into (or of) each fixed part
+            [unit], >= 0 (zeroed here first).
+        excess_out: (npose, nparts) float out: deepest penetration beyond the pair's limit
+            [unit], >= 0; > 0 means the pose collides (zeroed here first).
+        first_invalid_out: (1,) int out: index of the first pose with an excess, npose if none.
+        lanes: threads per pose striding over the points (1 on the CPU, where a launch runs on
+            one thread; a block's worth on a GPU).
+        prefix: skip the poses after the first invalid one (their rows are then unspecified).
+    """
+    npose = pos.shape[0]
+    pen_out.zero_()
+    excess_out.zero_()
+    first_invalid_out.fill_(npose)
+    if npose == 0:
+        return
+    wp.launch(
+        pose_penetration_kernel,
+        dim=(npose, lanes),
+        inputs=[
+            model.nparts, model.sdf_data, model.sdf_offset, model.sdf_dims, model.sdf_origin,
+            model.sdf_inv_h, model.box_lo, model.box_hi, model.point_pos, model.point_start,
+            lanes, int(prefix), part_state, pair_limit, com, pos, rot,
+        ],
+        outputs=[pen_out, excess_out, first_invalid_out],
+        device=pos.device,
+    )
+
+
+__all__ = ["pose_penetration"]
