@@ -1,9 +1,10 @@
 """Batched benchmark runs over a dataset: one task per assembly x seed, on local processes or Ray.
 
 A *dataset* is a folder whose sub-folders (at any depth) are assemblies in the paper's layout:
-one mesh per part, file stem = part id. A generated dataset (``asmwarp.dataset``) adds a
-``truth.json`` per assembly that gives its kind and category; the paper's own data has none, so
-an assembly of two parts counts as 'two-part' and a larger one as 'multi-part'.
+one mesh per part, file stem = part id. A generated dataset (``asmwarp.dataset``) and
+``../shared/data`` add a ``truth.json`` per assembly that gives its kind and category; the
+paper's own data has none, so an assembly of two parts counts as 'two-part' and a larger one as
+'multi-part'.
 
 Log folder layout (every file written atomically)::
 
@@ -37,7 +38,9 @@ from pathlib import Path
 from asmwarp.config import BenchConfig, SequencePlanner
 
 RESULT_SCHEMA = "asmwarp.bench-result/1"
-TRUTH_FILE = "truth.json"
+ROTATION_CATEGORIES = {"screw": "screw", "puzzle": "puzzle", "others": "others", "general": "others"}
+"""A truth category -> the paper's rotational category (Table 2); ../shared/data says 'general'
+for the paper's 'others'."""
 NOT_PART_FORMATS = frozenset({"zip", "bz2", "tar.gz", "tar.bz2", "xyz", "dxf"})
 """trimesh formats that are archives, point clouds or drawings, never a part's solid."""
 TWO_PART, ROTATIONAL, MULTI_PART = "two-part", "rotational", "multi-part"
@@ -109,11 +112,14 @@ def discover(dataset: str | os.PathLike) -> list[Item]:
         meshes = _mesh_files(folder, formats)
         if not meshes:
             continue
-        truth = read_truth(folder)
+        truth = _truth(folder)
         n = len(meshes)
-        kind = truth.get("kind") if truth else None
-        kind = kind or (TWO_PART if n == 2 else MULTI_PART)
-        category = (truth or {}).get("category") or kind
+        category = ROTATION_CATEGORIES.get(truth.get("category"))
+        if category is not None:  # ../shared/data files a rotational pair as two-part + category
+            kind = ROTATIONAL
+        else:
+            kind = truth.get("kind") or (TWO_PART if n == 2 else MULTI_PART)
+            category = truth.get("category") or kind
         items.append(Item(id=rel.as_posix() if rel.parts else root.name, path=str(folder), kind=kind,
                           category=category, parts=n))
     if not items:
@@ -121,16 +127,16 @@ def discover(dataset: str | os.PathLike) -> list[Item]:
     return items
 
 
-def read_truth(folder: str | os.PathLike) -> dict | None:
-    """The assembly's ``truth.json`` (see ``asmwarp.dataset``), or None when it has none."""
-    path = Path(folder) / TRUTH_FILE
-    if not path.is_file():
-        return None
+def _truth(folder: Path) -> dict:
+    """The assembly's truth (``asmwarp.dataset.read_truth``); an unreadable one is ignored here,
+    so that one bad file never stops a run (the assembly is then classed by its part count)."""
+    from asmwarp.assembly import InputError
+    from asmwarp.dataset import read_truth
+
     try:
-        truth = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
-        return None
-    return truth if isinstance(truth, dict) else None
+        return read_truth(folder) or {}
+    except InputError:
+        return {}
 
 
 def size_class(parts: int, config: BenchConfig = BenchConfig()) -> str:
@@ -164,9 +170,11 @@ def make_tasks(items: list[Item], log_dir: str | os.PathLike, *, planner: str, s
     tasks = []
     for item in items:
         budget = budget_of(item, config) if max_time is None else max_time
+        # a rotational assembly is planned with torques whatever the flag (paper Table 2, right)
+        turn = rotation or item.kind == ROTATIONAL
         for seed in seeds:
             stem = run / item.id / f"seed{seed}"
-            tasks.append(Task(item=item, planner=planner, seq_planner=seq_planner, rotation=rotation, seed=seed,
+            tasks.append(Task(item=item, planner=planner, seq_planner=seq_planner, rotation=turn, seed=seed,
                               max_time=budget, path_time=min(path_time, budget), device=device,
                               plan_path=f"{stem}.plan.json", result_path=f"{stem}.result.json"))
     return tasks
@@ -389,7 +397,7 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
         log_dir: where plans and result records go (see the module docstring).
         planner: the path planner (``asmwarp.search.PLANNERS``).
         seq_planner: the sequence planner for assemblies of three parts or more.
-        rotation: allow torques after forces have failed.
+        rotation: allow torques after forces have failed (always on for rotational assemblies).
         seeds: one task per assembly and seed.
         max_time: one budget for every task [s]; default the paper's per kind (``budget_of``).
         path_time: budget of one path search inside a sequence [s]; default ``config.path_time``.

@@ -490,6 +490,10 @@ def build_parser() -> argparse.ArgumentParser:
     common(p)
     p.set_defaults(func=cmd_render)
 
+    from asmwarp.dataset import add_dataset_cli
+
+    add_dataset_cli(sub)
+
     p = sub.add_parser("prepare", help="the paper's dataset pre-processing (App. B.1) into the dataset layout")
     p.add_argument("src")
     p.add_argument("dst")

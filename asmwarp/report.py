@@ -30,7 +30,7 @@ METHOD_NAMES = {
     "bk-rrt": "BK-RRT",
 }
 """The paper's row names of the baselines; BFS rows read 'Ours' (see ``method_name``)."""
-ROTATION_CATEGORIES = ("screw", "puzzle", "others")
+ROTATION_COLUMNS = ("screw", "puzzle", "others")
 SIZE_CLASSES = ("small", "medium", "large")
 EMPTY = "-"
 
@@ -45,7 +45,8 @@ def method_name(record: dict) -> str:
         name = METHOD_NAMES.get(record["planner"], record["planner"])
         if record["parts"] > 2 and record["seq_planner"] != "queue":
             name += f" ({record['seq_planner']})"
-    return name + (" + rotation" if record["rotation"] else "")
+    # rotational assemblies are always planned with torques, so only the others' rows say so
+    return name + (" + rotation" if record["rotation"] and record["kind"] != ROTATIONAL else "")
 
 
 @dataclass
@@ -121,7 +122,7 @@ def tables(records: list[dict], config: BenchConfig = BenchConfig()) -> list[Tab
     sizes = [c.capitalize() for c in SIZE_CLASSES] + ["Overall"]
     return [
         _table("Table 2: two-part success rate (%)", two,
-               ["Two-Part", *(c.capitalize() for c in ROTATION_CATEGORIES), "Rotational"], two_part_cell, _success),
+               ["Two-Part", *(c.capitalize() for c in ROTATION_COLUMNS), "Rotational"], two_part_cell, _success),
         _table("Table 3: multi-part success rate (%)", multi, sizes, size_cell, _success),
         _table("Table 4: mean time per removed part (s), successful multi-part runs", multi, sizes, size_cell,
                _time_per_part, digits=2),
