@@ -34,6 +34,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+
 import report
 from report import cpu_model, git_commit, warm_up
 

@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 
 import report
-from report import cpu_model, warm_up, git_commit
+from report import cpu_model, git_commit, warm_up
 
 T_START = time.perf_counter()
 

@@ -18,13 +18,14 @@ import manifold3d as mf
 import numpy as np
 import pytest
 import trimesh
-from test_fixtures import Pair
 
 from asmwarp import dataset as ds
 from asmwarp.assembly import InputError, load_assembly
 from asmwarp.config import config_to_dict
 from asmwarp.fixtures import apply_path_pose
 from asmwarp.prepare import subdivide
+
+from test_fixtures import Pair
 
 COUNTS = {"two-part": 6, "rotational": 5, "multi-part": 7}
 """Items generated per kind: one of every family (the multi-part flange of the small class,

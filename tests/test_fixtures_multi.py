@@ -15,9 +15,10 @@ import manifold3d as mf
 import numpy as np
 import pytest
 import trimesh
-from test_fixtures import PENETRATES, Pair, blocked_straight, shift
 
 from asmwarp import fixtures as fx
+
+from test_fixtures import PENETRATES, Pair, blocked_straight, shift
 
 NAMES = ["box_with_lid", "pinned_plate", "stack"]
 STEP = 0.1
