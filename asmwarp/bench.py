@@ -387,7 +387,7 @@ def _run_ray(todo: list[Task], progress: Progress, *, address: str | None, confi
 
 def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner: str = "bfs",
               seq_planner: str = SequencePlanner.PROG_QUEUE, rotation: bool = False, seeds: list[int] = (0,),
-              max_time: float | None = None, path_time: float | None = None, device: str = "cpu",
+              max_time: float | None = None, device: str = "cpu",
               workers: int = 1, executor: str = "local", ray_address: str | None = None,
               progress: bool = True, config: BenchConfig = BenchConfig()) -> BenchSummary:
     """Plan every assembly of a dataset with one planner and several seeds; resumable.
@@ -399,14 +399,13 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
         seq_planner: the sequence planner for assemblies of three parts or more.
         rotation: allow torques after forces have failed (always on for rotational assemblies).
         seeds: one task per assembly and seed.
-        max_time: one budget for every task [s]; default the paper's per kind (``budget_of``).
-        path_time: budget of one path search inside a sequence [s]; default ``config.path_time``.
+        max_time: one budget for every task [s]; default the per-kind budgets of ``config``.
         device: Warp device of every task.
         workers: local processes at once.
         executor: 'local' or 'ray'.
         ray_address: a Ray cluster's address; default a local Ray instance.
         progress: show the progress bar.
-        config: benchmark defaults.
+        config: budgets per kind (the paper's by default), size classes, Ray resources.
 
     Returns:
         A BenchSummary. Results are in the log folder; ``asmwarp.report`` tabulates them.
@@ -425,8 +424,7 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
     log = Path(log_dir)
     items = discover(dataset)
     tasks = make_tasks(items, log, planner=planner, seq_planner=seq_planner, rotation=rotation, seeds=list(seeds),
-                       max_time=max_time, path_time=config.path_time if path_time is None else path_time,
-                       device=device, config=config)
+                       max_time=max_time, path_time=config.path_time, device=device, config=config)
     log.mkdir(parents=True, exist_ok=True)
     _clean_temporaries(log)
     old = {t.result_path: read_result(t.result_path) for t in tasks}

@@ -152,14 +152,18 @@ def cmd_plan(args) -> int:
 
 def cmd_bench(args) -> int:
     from asmwarp.bench import run_bench
+    from asmwarp.config import BenchConfig
 
     seeds = _int_list(args.seeds, "--seeds")
+    budgets = {"two_part_time": args.two_part_time, "rotational_time": args.rotational_time,
+               "sequence_time": args.sequence_time, "path_time": args.path_time}
+    config = BenchConfig(**{k: v for k, v in budgets.items() if v is not None})
     # a Ray cluster's GPUs may not be on this machine: its tasks check the device where they run
     device = (args.device or "cpu") if args.executor == "ray" else _device(args.device)
     summary = run_bench(args.dataset, args.log_dir, planner=args.planner, seq_planner=args.seq_planner,
-                        rotation=args.rotation, seeds=seeds, max_time=args.max_time, path_time=args.path_time,
-                        device=device, workers=args.workers, executor=args.executor, ray_address=args.ray_address,
-                        progress=not args.no_progress)
+                        rotation=args.rotation, seeds=seeds, max_time=args.max_time, device=device,
+                        workers=args.workers, executor=args.executor, ray_address=args.ray_address,
+                        progress=not args.no_progress, config=config)
     print(f"{summary.total} task(s): {summary.ran} run now, {summary.skipped} already done; "
           f"{summary.succeeded} succeeded (plan checked), {summary.errors} raised; {summary.time_s:.1f} s "
           f"-> {args.log_dir}")
@@ -453,8 +457,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seq-planner", default="prog-queue", choices=["prog-queue", "queue", "random"],
                    help="sequence planner for three parts or more (default prog-queue)")
     p.add_argument("--rotation", action="store_true", help="try torques after forces fail")
-    p.add_argument("--max-time", type=float, default=None, help="budget of every task [s] (default the paper's: "
-                   "300 two-part, 600 rotational, 7200 per sequence)")
+    p.add_argument("--max-time", type=float, default=None, help="one budget for every task [s] (default: by kind, "
+                   "below)")
+    p.add_argument("--two-part-time", type=float, default=None, help="path budget of a two-part assembly [s] "
+                   "(default 300, the paper's)")
+    p.add_argument("--rotational-time", type=float, default=None, help="path budget of a rotational assembly [s] "
+                   "(default 600)")
+    p.add_argument("--sequence-time", type=float, default=None, help="budget of a multi-part sequence [s] "
+                   "(default 7200)")
     p.add_argument("--path-time", type=float, default=None, help="budget of one path search in a sequence [s] "
                    "(default 120)")
     p.add_argument("--seeds", default="0", help="comma-separated seeds, one task each (default 0)")

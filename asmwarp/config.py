@@ -121,8 +121,8 @@ class SearchConfig:
     strict_clearance: float = 0.05
     """SDF clearance the STRICT test requires [unit]."""
     bounds_margin: float = 0.5
-    """BK-RRT samples translations within the rest's box grown by this fraction of the moving
-    part's size on each side [-] (official code: 0.5)."""
+    """BK-RRT and the geometric baselines sample translations within the rest's box grown by the
+    moving part's box and this fraction of its size on each side [-] (official code: 0.5)."""
     goal_bias: float = 0.2
     """Probability that an RRT or T-RRT iteration extends towards its goal instead of a random
     sample [-]; paper Table 7 (goal probability of T-RRT; the official RRT uses the same)."""

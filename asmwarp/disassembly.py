@@ -110,7 +110,8 @@ def plan_part_removal(assembly: Assembly, part_ids, *, rotation: bool = False, p
         assembly: the assembly, in its assembled state.
         part_ids: a part id, or several moving together as one rigid body.
         rotation: allow rotation (12 actions: 6 forces and 6 torques) instead of 6 forces.
-        planner: 'bfs' (Algorithm 1) or 'bk-rrt'.
+        planner: a name in ``asmwarp.search.PLANNERS``: 'bfs' (Algorithm 1), 'bk-rrt', or a
+            geometric baseline ('rrt', 'rrt-connect', 'birrt', 'trrt', 'matevec-trrt').
         config: simulation, SDF and search parameters.
         rng: the random generator (BK-RRT samples; BFS uses none but takes it for one interface).
         device: Warp device; default cuda when present, else cpu.
