@@ -559,7 +559,8 @@ many collision margins [-]; touching CAD faces read up to about one margin (tril
 def refuse_overlaps(scene, config: PrepareConfig = PrepareConfig()) -> None:
     """Raise InputError when two parts of a simulation scene overlap by more than
     ``config.overlap_fraction`` of either's volume (paper App. B.1 step 4: such an input gives no
-    plausible plan). Pairs that barely touch are screened out by their SDF penetration first.
+    plausible plan). Pairs that barely touch are screened out by their SDF penetration first;
+    pairs with coinciding bounding boxes (duplicates) are always sampled.
 
     Args:
         scene: an ``asmwarp.simulation.Scene``.
@@ -568,7 +569,14 @@ def refuse_overlaps(scene, config: PrepareConfig = PrepareConfig()) -> None:
     screen = OVERLAP_SCREEN_MARGINS * scene.sim.collision_margin
     pen = scene.initial_penetration
     asm = scene.assembly
-    for i, j in zip(*np.nonzero(np.triu(pen > screen, k=1))):
+    # an exact duplicate has every point on the other's surface, so its SDF penetration reads 0;
+    # parts whose bounding boxes coincide within the screen are sampled too
+    lo = np.array([p.mesh.bounds[0] for p in asm.parts])
+    hi = np.array([p.mesh.bounds[1] for p in asm.parts])
+    tol = screen / scene.scale  # input units
+    same_box = (np.all(np.abs(lo[:, None] - lo[None]) <= tol, axis=2)
+                & np.all(np.abs(hi[:, None] - hi[None]) <= tol, axis=2))
+    for i, j in zip(*np.nonzero(np.triu((pen > screen) | same_box, k=1))):
         pair = [asm.parts[i].mesh, asm.parts[j].mesh]
         frac = overlap_fractions(pair, config.overlap_samples, np.random.default_rng(OVERLAP_SEED))
         worst = float(max(frac[0, 1], frac[1, 0]))

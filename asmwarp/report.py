@@ -43,8 +43,9 @@ def method_name(record: dict) -> str:
             name += " (Prog. BFS)" if record["seq_planner"] == "prog-queue" else f" (Full BFS, {record['seq_planner']})"
     else:
         name = METHOD_NAMES.get(record["planner"], record["planner"])
-        if record["parts"] > 2 and record["seq_planner"] != "queue":
-            name += f" ({record['seq_planner']})"
+        # without a BFS depth to progress, prog-queue is the queue (asmwarp.sequence.plan_sequence)
+        if record["parts"] > 2 and record["seq_planner"] == "random":
+            name += " (random)"
     # rotational assemblies are always planned with torques, so only the others' rows say so
     return name + (" + rotation" if record["rotation"] and record["kind"] != ROTATIONAL else "")
 

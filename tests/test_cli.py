@@ -65,6 +65,7 @@ def test_check_rejects_a_tampered_plan(tmp_path, capsys):
         (["plan-path", "{open}", "--part", "a"], "not watertight"),
         (["check", "{garbage}"], "not a readable JSON plan"),
         (["plan-path", "{overlap}", "--part", "a"], "overlap by"),
+        (["plan-path", "{duplicate}", "--part", "a"], "overlap by 100"),
     ],
 )
 def test_bad_input_exits_2_naming_the_file_and_writes_nothing(tmp_path, capsys, argv_tail, reason):
@@ -84,8 +85,13 @@ def test_bad_input_exits_2_naming_the_file_and_writes_nothing(tmp_path, capsys, 
     overlap.mkdir()
     trimesh.creation.box((2, 2, 2)).export(overlap / "a.obj")
     trimesh.creation.box((2, 2, 2)).apply_translation((1.0, 0, 0)).export(overlap / "b.obj")  # 50%
+    duplicate = tmp_path / "duplicate"  # the same part twice: every point on the other's surface
+    duplicate.mkdir()
+    for name in ("a", "b", "c"):
+        trimesh.creation.box((2, 2, 2)).apply_translation((3.0 if name == "c" else 0.0, 0, 0)).export(
+            duplicate / f"{name}.obj")
     paths = {"missing": tmp_path / "missing", "empty": tmp_path / "empty", "peg": peg, "nan": nan,
-             "open": opened, "garbage": tmp_path / "garbage.json", "overlap": overlap}
+             "open": opened, "garbage": tmp_path / "garbage.json", "overlap": overlap, "duplicate": duplicate}
     out = tmp_path / "out.json"
     argv = [a.format(**paths) for a in argv_tail]
     if argv[0] == "plan-path":
