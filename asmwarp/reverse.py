@@ -213,7 +213,13 @@ def assembly_steps(assembly: Assembly, disassembly: list[dict], *, start_poses: 
     for pid in removed:
         m = assembly.parts[assembly.index(pid)].mesh
         corners += list(trimesh.transform_points(trimesh.bounds.corners(m.bounds), start_poses[pid]))
+    for step in disassembly:  # where each removal ends, the start of its reversed path
+        for pid in step["parts"]:
+            m = assembly.parts[assembly.index(pid)].mesh
+            corners += list(trimesh.transform_points(trimesh.bounds.corners(m.bounds), np.asarray(step["frames"][-1][pid])))
     pad = config.margin * max(float(np.max(assembly.parts[assembly.index(p)].mesh.extents)) for p in removed)
+    # bounds of the moving body's centre [input units]: OMPL bounds the state's translation, so each
+    # body is planned centred on its box centre, whose world position that translation then is
     bounds = np.array([np.min(corners, axis=0) - pad, np.max(corners, axis=0) + pad])
     placed = [p for p in assembly.part_ids if p not in removed]
     steps = []
@@ -223,10 +229,17 @@ def assembly_steps(assembly: Assembly, disassembly: list[dict], *, start_poses: 
         meshes = [assembly.parts[assembly.index(p)].mesh for p in parts]
         body = trimesh.util.concatenate(meshes) if len(meshes) > 1 else meshes[0]
         removal = [np.asarray(f[parts[0]]) for f in step["frames"]]
+        centre = np.eye(4)
+        centre[:3, 3] = body.bounds.mean(axis=0)
+        centred = body.copy()
+        centred.apply_translation(-centre[:3, 3])
         # a group keeps its members' relative poses: it starts where its first member's start puts it
-        path = connect(body, start_poses[parts[0]], removal[-1],
+        path = connect(centred, start_poses[parts[0]] @ centre, removal[-1] @ centre,
                        [assembly.parts[assembly.index(p)].mesh for p in placed], bounds,
                        config=config, seed=seed, frame_step=config.frame_step * size)
+        if path:
+            uncentre = np.linalg.inv(centre)
+            path = [pose @ uncentre for pose in path]
         # without a connection the step still holds the reversed removal, and is marked failed
         connection = path or [removal[-1]]
         frames = connection + removal[::-1][1:]

@@ -12,7 +12,7 @@ from asmwarp.assembly import assembly_from_meshes
 from asmwarp.check import check_plan
 from asmwarp.config import CheckConfig, PlanConfig, SequenceConfig
 from asmwarp.search import Budget, PlannerBfs, PlanStatus, RemovalProblem
-from asmwarp.sequence import plan_sequence, sequence_plan
+from asmwarp.sequence import plan_assembly, plan_sequence, sequence_plan
 from asmwarp.simulation import Scene
 
 CHECK = CheckConfig(surface_samples=500)
@@ -201,3 +201,17 @@ def test_assembly_by_disassembly_connects_start_poses(scenes, planned, device):
     from asmwarp.io import SCHEMA_FILE
 
     jsonschema.validate(json.loads(json.dumps(plan_dict)), json.loads(SCHEMA_FILE.read_text()))
+
+
+def test_assembly_steps_far_from_the_origin():
+    """A part far from its frame's origin: the connection planner bounds the moving body's centre,
+    not its frame's translation (a real STEP product in millimetres once failed this way)."""
+    peg = fixtures.peg_in_hole()
+    offset = np.array([100.0, -60.0, 40.0])
+    far = assembly_from_meshes("far_peg", {p.id: p.mesh.copy().apply_translation(offset) for p in peg.parts})
+    plan = plan_assembly(far, rng=np.random.default_rng(0), seed=0, device="cpu")
+    assert plan["status"] == "success"
+    (step,) = plan["assembly_steps"]
+    assert step["status"] == "success" and step["actions"][0]["kind"] == "path"
+    np.testing.assert_allclose(step["frames"][-1]["peg"], np.eye(4), atol=1e-9)
+    assert check_plan(plan, far).valid
