@@ -10,6 +10,8 @@ transform; the GLB's own JSON gives the names, since trimesh renames repeated me
   the root composed). A leaf whose mesh falls apart into several closed solids (one product
   holding several bodies) gives one part per solid.
 * Part ids are the product names, made unique in tree order: ``bolt``, ``bolt_2``, ``bolt_3``.
+  A leaf whose product name is generic ('SOLID', as build123d writes inside each named product)
+  takes the name of the nearest enclosing product that has one.
 * cascadio writes metres whatever the file's unit; coordinates are scaled back to the file's
   length unit, read from its ``GLOBAL_UNIT_ASSIGNED_CONTEXT`` (mm in, mm out). A file that names
   none is taken as millimetres, as OpenCASCADE takes it.
@@ -99,6 +101,30 @@ def _unit_size(text: str, body: str, depth: int = 0) -> tuple[str, float] | None
     if base is None:
         return None
     return conversion.group(1).strip().lower() or "unnamed", float(value.group(1)) * base[1]
+
+
+GENERIC_PRODUCT_NAMES = frozenset({"", "SOLID", "SHELL", "COMPOUND", "COMPSOLID", "SOLIDS", "PART"})
+"""Product names that say only what kind of shape a leaf is (build123d and other writers name the
+solid inside each named product 'SOLID'); such a leaf takes its nearest named ancestor's name."""
+
+
+def instance_products(text: str) -> dict[str, str]:
+    """Instance name -> the product it places, from a STEP file's NEXT_ASSEMBLY_USAGE_OCCURRENCE
+    records (OpenCASCADE names an instance's node after the record's name, e.g. '=>[0:1:1:2]')."""
+    string = r"'((?:[^']|'')*)'"
+    products = {m.group(1): m.group(2).replace("''", "'")
+                for m in re.finditer(rf"#(\d+)\s*=\s*PRODUCT\s*\(\s*{string}", text)}
+    formations = {m.group(1): m.group(2)
+                  for m in re.finditer(r"#(\d+)\s*=\s*PRODUCT_DEFINITION_FORMATION\w*\s*\([^#]*#(\d+)", text)}
+    definitions = {m.group(1): m.group(2)
+                   for m in re.finditer(r"#(\d+)\s*=\s*PRODUCT_DEFINITION\s*\([^#]*#(\d+)", text)}
+    out = {}
+    for m in re.finditer(rf"NEXT_ASSEMBLY_USAGE_OCCURRENCE\s*\(\s*{string}\s*,\s*{string}\s*,\s*{string}"
+                         r"\s*,\s*#\d+\s*,\s*#(\d+)", text):
+        product = products.get(formations.get(definitions.get(m.group(4), ""), ""))
+        if product is not None:
+            out[m.group(2).replace("''", "'")] = product
+    return out
 
 
 def length_unit(text: str) -> tuple[str, float] | None:
@@ -246,20 +272,27 @@ def load_step_assembly(path: str | os.PathLike, *, allow_open: bool = False, min
         raise InputError(path, f"cannot be read ({exc.strerror})") from exc
     doc, scene = _read_step(path, data, config)
     # STEP files are ISO 8859-1 text (non-Latin names are escaped, \X2\ ... \X0\)
-    unit = length_unit(data.decode("latin-1"))
+    text = data.decode("latin-1")
+    unit = length_unit(text)
+    placed = instance_products(text)
     units, meters_per_unit = unit or ASSUMED_UNIT
     scale = GLB_METERS_PER_UNIT / meters_per_unit
     nodes, meshes = doc.get("nodes", []), doc.get("meshes", [])
     found: list[tuple[str, trimesh.Trimesh, np.ndarray, dict]] = []
     dropped: list[dict] = []
 
-    def visit(index: int, trail: tuple[str, ...]) -> dict:
+    def visit(index: int, trail: tuple[str, ...], named: str | None) -> dict:
         node = nodes[index]
         name = str(node.get("name", index))
         where = "/".join(trail + (name,))
         entry: dict = {"name": name}
+        if placed.get(name, "").strip().upper() not in GENERIC_PRODUCT_NAMES:
+            named = placed[name]
+            entry["places"] = named
         if "mesh" in node:
             product = str(meshes[node["mesh"]].get("name", name))
+            if product.strip().upper() in GENERIC_PRODUCT_NAMES and named:
+                product = named
             entry["product"] = product
             entry["parts"] = []
             world, geometry_name = scene.graph.get(f"n{index}")
@@ -278,7 +311,7 @@ def load_step_assembly(path: str | os.PathLike, *, allow_open: bool = False, min
                             raise InputError(f"{path}:{where}", f"solid of {product!r} is not watertight "
                                              "(pass --allow-open to accept open meshes)")
                         found.append((product, solid, pose, entry))
-        children = [visit(child, trail + (name,)) for child in node.get("children", [])]
+        children = [visit(child, trail + (name,), named) for child in node.get("children", [])]
         if children:
             entry["children"] = children
         elif "mesh" not in node:
@@ -286,7 +319,7 @@ def load_step_assembly(path: str | os.PathLike, *, allow_open: bool = False, min
         return entry
 
     scenes = doc.get("scenes") or [{}]
-    tree = [visit(root, ()) for root in scenes[doc.get("scene", 0)].get("nodes", [])]
+    tree = [visit(root, (), None) for root in scenes[doc.get("scene", 0)].get("nodes", [])]
     if not found:
         why = "; ".join(f"{d['instance']}: {d['reason']}" for d in dropped)
         raise InputError(path, "has no solids" + (f" ({why})" if why else ""))

@@ -228,3 +228,15 @@ def test_a_mirroring_placement_keeps_the_solid_outward():
     mesh, pose = _posed(box, mirror, 10.0)
     np.testing.assert_allclose(mesh.volume, 6000.0)
     np.testing.assert_allclose(pose, mirror)
+
+
+def test_generic_solid_names_take_the_enclosing_product_name(tmp_path):
+    # build123d writes each named product as a wrapper around a child product called 'SOLID'
+    def wrapped(name: str, z0: float) -> gen.Product:
+        return gen.Product(name, children=[(gen.Product("SOLID", solids=[gen.prism(_square(), z0, z0 + 1.0)]),
+                                            np.eye(4))])
+
+    root = gen.Product("kit", children=[(wrapped("Top Plate", 2.0), np.eye(4)), (wrapped("Base", 0.0), np.eye(4))])
+    asm = load_assembly(_write(tmp_path, root, "kit.step"))
+    assert asm.part_ids == ["Base", "Top Plate"]
+    np.testing.assert_allclose(asm.parts[asm.index("Top Plate")].mesh.bounds[:, 2], [2.0, 3.0], atol=ATOL_MM)
