@@ -77,6 +77,8 @@ class Task:
     path_time: float
     """Budget of one path search inside a sequence [s]."""
     device: str
+    allow_open: bool
+    """Accept meshes that are not watertight (real data before ``asmwarp prepare``)."""
     plan_path: str
     result_path: str
 
@@ -159,7 +161,7 @@ def budget_of(item: Item, config: BenchConfig = BenchConfig()) -> float:
 
 def make_tasks(items: list[Item], log_dir: str | os.PathLike, *, planner: str, seq_planner: str,
                rotation: bool, seeds: list[int], max_time: float | None, path_time: float, device: str,
-               config: BenchConfig = BenchConfig()) -> list[Task]:
+               allow_open: bool = False, config: BenchConfig = BenchConfig()) -> list[Task]:
     """One task per item and seed, with its output paths under ``log_dir``.
 
     Args:
@@ -175,7 +177,7 @@ def make_tasks(items: list[Item], log_dir: str | os.PathLike, *, planner: str, s
         for seed in seeds:
             stem = run / item.id / f"seed{seed}"
             tasks.append(Task(item=item, planner=planner, seq_planner=seq_planner, rotation=turn, seed=seed,
-                              max_time=budget, path_time=min(path_time, budget), device=device,
+                              max_time=budget, path_time=min(path_time, budget), device=device, allow_open=allow_open,
                               plan_path=f"{stem}.plan.json", result_path=f"{stem}.result.json"))
     return tasks
 
@@ -217,7 +219,7 @@ def run_task(task: Task) -> dict:
     wp.config.log_level = wp.LOG_ERROR  # a worker's module-load lines would drown the progress bar
     t0 = time.perf_counter()
     try:
-        assembly = load_assembly(task.item.path)
+        assembly = load_assembly(task.item.path, allow_open=task.allow_open)
         two_part = len(assembly.parts) == 2
         config = PlanConfig(search=SearchConfig(max_time=task.max_time if two_part else task.path_time))
         seq = SequenceConfig(path_time=task.path_time, sequence_time=task.max_time)
@@ -389,7 +391,7 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
               seq_planner: str = SequencePlanner.PROG_QUEUE, rotation: bool = False, seeds: list[int] = (0,),
               max_time: float | None = None, device: str = "cpu",
               workers: int = 1, executor: str = "local", ray_address: str | None = None,
-              progress: bool = True, config: BenchConfig = BenchConfig()) -> BenchSummary:
+              progress: bool = True, allow_open: bool = False, config: BenchConfig = BenchConfig()) -> BenchSummary:
     """Plan every assembly of a dataset with one planner and several seeds; resumable.
 
     Args:
@@ -405,6 +407,7 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
         executor: 'local' or 'ray'.
         ray_address: a Ray cluster's address; default a local Ray instance.
         progress: show the progress bar.
+        allow_open: accept meshes that are not watertight.
         config: budgets per kind (the paper's by default), size classes, Ray resources.
 
     Returns:
@@ -424,7 +427,8 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
     log = Path(log_dir)
     items = discover(dataset)
     tasks = make_tasks(items, log, planner=planner, seq_planner=seq_planner, rotation=rotation, seeds=list(seeds),
-                       max_time=max_time, path_time=config.path_time, device=device, config=config)
+                       max_time=max_time, path_time=config.path_time, device=device, allow_open=allow_open,
+                       config=config)
     log.mkdir(parents=True, exist_ok=True)
     _clean_temporaries(log)
     old = {t.result_path: read_result(t.result_path) for t in tasks}

@@ -163,7 +163,7 @@ def cmd_bench(args) -> int:
     summary = run_bench(args.dataset, args.log_dir, planner=args.planner, seq_planner=args.seq_planner,
                         rotation=args.rotation, seeds=seeds, max_time=args.max_time, device=device,
                         workers=args.workers, executor=args.executor, ray_address=args.ray_address,
-                        progress=not args.no_progress, config=config)
+                        progress=not args.no_progress, allow_open=args.allow_open, config=config)
     print(f"{summary.total} task(s): {summary.ran} run now, {summary.skipped} already done; "
           f"{summary.succeeded} succeeded (plan checked), {summary.errors} raised; {summary.time_s:.1f} s "
           f"-> {args.log_dir}")
@@ -473,6 +473,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--executor", default="local", choices=["local", "ray"])
     p.add_argument("--ray-address", default=None, help="Ray cluster address (default: start a local Ray)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--allow-open", action="store_true", help="accept meshes that are not watertight")
     p.add_argument("--device", default=None, help="cpu, cuda or cuda:N for every task (default: local, cuda "
                    "when present, else cpu; ray, cpu)")
     p.set_defaults(func=cmd_bench)
