@@ -141,7 +141,7 @@ def main(argv=None) -> int:
     if not args.no_data and DATA.is_dir():
         cases += data_cases()
     rows = []
-    for kind, size, asm in cases:
+    for kind, _size, asm in cases:
         for planner in args.planners.split(","):
             rec = {"case": asm.name, "kind": kind, **run(asm, planner, args)}
             rows.append(rec)
