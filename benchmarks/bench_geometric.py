@@ -25,10 +25,6 @@ Output: flat ``name.metric value`` lines on stdout, a Markdown table, and one JS
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
-import json
-import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -36,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 import report
-from report import cpu_model, git_commit, warm_up
+from report import machine_meta, warm_up, write_doc
 
 CASES = [
     # name (asmwarp.fixtures.BUILTIN key), moving part, rotation
@@ -147,31 +143,15 @@ def markdown_table(records: list[dict]) -> str:
 
 def write_json(args, records: list[dict], table: str | None, *, partial: bool) -> Path:
     """The JSON file; rewritten after every record (``partial``: true) so a killed run keeps its data."""
-    import warp as wp
-
-    device = wp.get_device(args.device)
     meta = {
-        "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        **machine_meta(args.device),
         "partial": partial,
-        "device": args.device,
-        "device_name": device.name if device.is_cuda else cpu_model(),
-        "warp_version": wp.config.version,
-        "python": sys.version.split()[0],
-        "cpu_count": os.cpu_count(),
-        "platform": platform.platform(),
-        "git": git_commit(),
         "argv": sys.argv[1:],
         "max_time": args.max_time,
         "check_surface_samples": CHECK_SAMPLES,
         "kernel_states": KERNEL_STATES,
     }
-    path = Path(args.out)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps({"meta": meta, "metrics": RESULTS, "records": records, "table": table},
-                              indent=1, default=float) + "\n")
-    os.replace(tmp, path)
-    return path
+    return write_doc(args.out, {"meta": meta, "metrics": RESULTS, "records": records, "table": table})
 
 
 def main(argv=None) -> int:

@@ -28,11 +28,9 @@ Output: flat ``name.metric value`` lines on stdout, a Markdown table, and one JS
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
 import fnmatch
 import json
 import os
-import platform
 import shutil
 import sys
 import tempfile
@@ -43,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 import report
-from report import cpu_model, git_commit, warm_up
+from report import git_commit, machine_meta, warm_up, write_doc
 
 T_START = time.perf_counter()
 
@@ -349,18 +347,9 @@ def summary(records: list[dict]) -> dict:
 
 def write_json(args, records: list[dict], *, partial: bool, summ: dict | None = None, table: str | None = None) -> Path:
     """The JSON file; rewritten after every record (``partial``: true) so a killed run keeps its data."""
-    import warp as wp
-
-    wp.get_device(args.device)  # fails early on an unknown device
     meta = {
-        "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        **machine_meta(args.device),
         "partial": partial,
-        "device": args.device,
-        "device_name": wp.get_device(args.device).name if wp.get_device(args.device).is_cuda else cpu_model(),
-        "warp_version": wp.config.version,
-        "python": sys.version.split()[0],
-        "cpu_count": os.cpu_count(),
-        "platform": platform.platform(),
         "git": GIT,
         "argv": sys.argv[1:],
         "max_time": args.max_time,
@@ -371,13 +360,8 @@ def write_json(args, records: list[dict], *, partial: bool, summ: dict | None = 
         "rotated_seed": ROTATED_SEED,
         "data_root": str(DATA_ROOT),
     }
-    path = Path(args.out)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    doc = {"meta": meta, "metrics": RESULTS, "summary": summ, "records": records, "table": table}
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(doc, indent=1, default=float) + "\n")
-    os.replace(tmp, path)
-    return path
+    return write_doc(args.out, {"meta": meta, "metrics": RESULTS, "summary": summ, "records": records,
+                                "table": table})
 
 
 def main(argv=None) -> int:

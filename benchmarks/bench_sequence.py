@@ -12,8 +12,6 @@ surface samples per part) before it counts; a sequence that fails the check coun
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
-import os
 import sys
 import time
 from pathlib import Path
@@ -22,7 +20,7 @@ import numpy as np
 import trimesh
 
 import report
-from report import cpu_model, git_commit, warm_up
+from report import machine_meta, warm_up, write_doc
 
 RESULTS: dict = {}
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
@@ -154,12 +152,9 @@ def main(argv=None) -> int:
     for r in rows:
         print(f"| {r['case']} | {r['parts']} | {r['planner']} | {'yes' if r['success'] else 'NO'} | {r['removed']} | "
               f"{r['total_s']:.1f} | {r['per_part_s']:.2f} | {r['attempts']} | {r['probes']} |")
-    from asmwarp.io import atomic_write_json
 
     out = Path(args.out)
-    meta = {"date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"), "device": args.device,
-            "cpu": cpu_model(), "cpu_count": os.cpu_count(), "python": sys.version.split()[0], **git_commit()}
-    atomic_write_json(out, {"meta": meta, "metrics": RESULTS, "records": rows})
+    write_doc(out, {"meta": machine_meta(args.device), "metrics": RESULTS, "records": rows})
     print(f"# wrote {out}")
     return 0
 

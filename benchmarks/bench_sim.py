@@ -20,19 +20,15 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import datetime as _dt
-import json
 import os
-import platform
 import statistics
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
 import report
-from report import cpu_model, git_commit
+from report import machine_meta, write_doc
 
 OFFICIAL_EVALS_PER_S = 1.0e7
 """Contact evaluations per second of the paper's official C++ simulator (one branch at a time)."""
@@ -475,15 +471,8 @@ def main(argv=None) -> int:
     emit("total_s", time.perf_counter() - t_all)
 
     meta = {
-        "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-        "device": args.device,
-        "device_name": device.name if device.is_cuda else cpu_model(),
-        "warp_version": wp.config.version,
-        "python": sys.version.split()[0],
+        **machine_meta(args.device),
         "numpy": np.__version__,
-        "cpu_count": os.cpu_count(),
-        "platform": platform.platform(),
-        "git": git_commit(),
         "quick": bool(args.quick),
         "rotation": rotation,
         "lanes_per_world": 1 if device.is_cpu else 256,
@@ -493,10 +482,7 @@ def main(argv=None) -> int:
         "sdf_config": dataclasses.asdict(scene.sdf_config),
         "action_order": replay["labels"],
     }
-    path = Path(args.out)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    doc = {"meta": meta, "metrics": RESULTS, "sim": sims, "replay": replay, "sdf": sdf}
-    path.write_text(json.dumps(doc, indent=2, default=float) + "\n")
+    path = write_doc(args.out, {"meta": meta, "metrics": RESULTS, "sim": sims, "replay": replay, "sdf": sdf})
     print(f"# wrote {path}", flush=True)
     return 0
 

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import datetime as _dt
 import hashlib
+import json
+import os
 import platform
 import subprocess
+import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -43,6 +47,32 @@ def cpu_model() -> str:
     except OSError:
         pass
     return platform.processor() or platform.machine()
+
+
+def machine_meta(device: str) -> dict:
+    """When, where and with what a benchmark ran: date, device and its name (the GPU's, else the
+    CPU model), Warp, Python, core count, platform and the commit measured."""
+    import warp as wp
+
+    dev = wp.get_device(device)
+    return {
+        "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "device": device,
+        "device_name": dev.name if dev.is_cuda else cpu_model(),
+        "warp_version": wp.config.version,
+        "python": sys.version.split()[0],
+        "cpu_count": os.cpu_count(),
+        "platform": platform.platform(),
+        "git": git_commit(),
+    }
+
+
+def write_doc(path: str | os.PathLike, doc: dict) -> Path:
+    """Write a benchmark's JSON file atomically (``asmwarp.io``); numbers that JSON lacks, such as
+    numpy scalars, become floats."""
+    from asmwarp.io import atomic_write_bytes
+
+    return atomic_write_bytes(path, (json.dumps(doc, indent=1, default=float) + "\n").encode())
 
 
 def warm_up(device: str) -> float:

@@ -23,11 +23,9 @@ Output: flat ``name.metric value`` lines on stdout, a Markdown table, and one JS
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
 import fnmatch
 import json
 import os
-import platform
 import shutil
 import sys
 import tempfile
@@ -38,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 import report
-from report import cpu_model, warm_up
+from report import machine_meta, warm_up, write_doc
 
 T_START = time.perf_counter()
 
@@ -234,7 +232,7 @@ def main(argv=None) -> int:
     if hasattr(wp, "LOG_ERROR"):
         wp.config.log_level = wp.LOG_ERROR
     wp.init()
-    device = wp.get_device(args.device)
+    wp.get_device(args.device)  # fails early on an unknown device
 
     folders = assembly_folders(root)
     names = [str(f.relative_to(root)) for f in folders]
@@ -314,23 +312,14 @@ def main(argv=None) -> int:
         print("\n".join(notes))
 
     meta = {
-        "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-        "device": args.device,
-        "device_name": device.name if device.is_cuda else cpu_model(),
-        "warp_version": wp.config.version,
-        "python": sys.version.split()[0],
-        "cpu_count": os.cpu_count(),
-        "platform": platform.platform(),
+        **machine_meta(args.device),
         "argv": sys.argv[1:] if argv is None else list(argv),
         "data_root": str(root),
         "force": FORCE,
         "max_excess": MAX_EXCESS,
         "rotation": ROTATION,
     }
-    path = Path(args.out)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    doc = {"meta": meta, "metrics": RESULTS, "records": records, "table": table}
-    path.write_text(json.dumps(doc, indent=1, default=float) + "\n")
+    path = write_doc(args.out, {"meta": meta, "metrics": RESULTS, "records": records, "table": table})
     print(f"# wrote {path}", flush=True)
     return 0
 
