@@ -237,7 +237,7 @@ def run_task(task: Task) -> dict:
     except Exception as exc:  # recorded, and the run goes on (see the module docstring)
         record = error_record(task, f"{type(exc).__name__}: {exc}", traceback.format_exc(),
                               wall_s=time.perf_counter() - t0)
-    atomic_write_json(task.result_path, record)
+    _write_record(task, record)
     return record
 
 

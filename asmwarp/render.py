@@ -344,6 +344,14 @@ def plan_camera(plan: dict | str | os.PathLike, assembly: Assembly | None = None
     return _steps_camera(_plan_steps(plan, assembly, phase, source), assembly, config)
 
 
+def _prepare(plan, assembly: Assembly | None, phase: str,
+             config: RenderConfig) -> tuple[Assembly, list[_Step], Camera, np.ndarray]:
+    """(assembly, the phase's steps, one camera framing them all, part colours) of a plan."""
+    plan, assembly, source = _load(plan, assembly)
+    steps = _plan_steps(plan, assembly, phase, source)
+    return assembly, steps, _steps_camera(steps, assembly, config), part_colors(assembly, config)
+
+
 def _steps_camera(steps: list[_Step], assembly: Assembly, config: RenderConfig) -> Camera:
     corners = _box_corners(assembly)
     points = [np.einsum("fpij,pkj->fpki", s.poses[:, s.visible], corners[s.visible])[..., :3].reshape(-1, 3)
@@ -440,10 +448,7 @@ def render_plan_sheet(plan: dict | str | os.PathLike, assembly: Assembly | None,
     Raises:
         InputError: the plan or its assembly is malformed, naming the plan file and the reason.
     """
-    plan, assembly, source = _load(plan, assembly)
-    steps = _plan_steps(plan, assembly, phase, source)
-    camera = _steps_camera(steps, assembly, config)
-    colors = part_colors(assembly, config)
+    assembly, steps, camera, colors = _prepare(plan, assembly, phase, config)
     key = -1 if phase == "disassembly" else 0
     views = _render_views(
         _part_meshes(assembly, device),
@@ -492,10 +497,7 @@ def render_plan_gif(plan: dict | str | os.PathLike, assembly: Assembly | None, p
     Raises:
         InputError: the plan or its assembly is malformed, naming the plan file and the reason.
     """
-    plan, assembly, source = _load(plan, assembly)
-    steps = _plan_steps(plan, assembly, phase, source)
-    camera = _steps_camera(steps, assembly, config)
-    colors = part_colors(assembly, config)
+    assembly, steps, camera, colors = _prepare(plan, assembly, phase, config)
     frames = [(s, f) for s in steps for f in range(len(s.poses))]
     if len(frames) > config.gif_max_frames:
         keep = np.unique(np.round(np.linspace(0, len(frames) - 1, config.gif_max_frames)).astype(int))
