@@ -245,6 +245,11 @@ class SequenceConfig:
     max_groups: int = 24
     """Groups of one size tried at most, connected ones in the contact graph only [-]: the
     combinations grow as O(M^m)."""
+    interlock: bool = False
+    """When no pair comes out as one rigid body, try each connected pair as an interlocking move:
+    a different action on each part, integrated together (paper §6.4, ``asmwarp.interlock``).
+    Pairs only: the joint actions grow as 12^m (132 per node with rotation), so it is off by
+    default: one pair's search costs about as much as 100 single-part searches."""
 
 
 @dataclass(frozen=True, kw_only=True)

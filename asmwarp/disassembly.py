@@ -18,7 +18,7 @@ from asmwarp.config import PlanConfig
 from asmwarp.io import PLAN_SCHEMA
 from asmwarp.prepare import refuse_overlaps
 from asmwarp.search import PLANNERS, Budget, PathResult, PlanStatus, RemovalProblem
-from asmwarp.simulation import Scene, pose_matrix
+from asmwarp.simulation import Scene
 
 
 @dataclass
@@ -73,13 +73,12 @@ def removal_result(scene: Scene, problem: RemovalProblem, path: PathResult) -> R
     ids = [scene.part_ids[i] for i in problem.moving]
     frames = []
     for p, q in zip(pos, rot):
-        m = scene.to_input(pose_matrix(problem.com, p, q))
-        frames.append({pid: m for pid in ids})
+        frames.append({scene.part_ids[i]: scene.to_input(m) for i, m in problem.part_poses(p, q).items()})
     frames[0] = {pid: np.eye(4) for pid in ids}  # exact identity, free of round-off
     planning_dt = scene.sim.planning_dt
     actions, start = [], 0
     for seg in path.segments:
-        entry = seg.action.to_dict()
+        entry = seg.action.to_dict()  # an interlocking move's JointAction lists one action per part
         if seg.action.kind == "wrench":  # BK-RRT: report the force and torque parts separately
             v = np.asarray(seg.action.axis)
             entry = {"kind": "force", "axis": list(v[:3]), "magnitude": problem.config.force,

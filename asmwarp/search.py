@@ -104,9 +104,11 @@ class PathResult:
         return len(self.segments)
 
     def states(self) -> tuple[np.ndarray, np.ndarray]:
-        """(F, 3) positions and (F, 4) quaternions, frame 0 = assembled state."""
-        pos = [np.zeros(3)] + [p for s in self.segments for p in s.pos]
-        rot = [IDENTITY_QUAT] + [q for s in self.segments for q in s.rot]
+        """(F, 3) positions and (F, 4) quaternions, frame 0 = assembled state; (F, B, 3) and
+        (F, B, 4) for a joint path of B bodies (``asmwarp.interlock``)."""
+        shape = np.shape(self.segments[0].pos[0]) if self.segments and self.segments[0].pos else (3,)
+        pos = [np.zeros(shape)] + [p for s in self.segments for p in s.pos]
+        rot = [np.tile(IDENTITY_QUAT, shape[:-1] + (1,))] + [q for s in self.segments for q in s.rot]
         return np.array(pos), np.array(rot)
 
 
@@ -134,6 +136,11 @@ class RemovalProblem:
 
     def pose(self, pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
         return pose_matrix(self.com, pos, rot)
+
+    def part_poses(self, pos: np.ndarray, rot: np.ndarray) -> dict[int, np.ndarray]:
+        """Part index -> (4, 4) simulation-frame pose of every moving part at a state."""
+        m = self.pose(pos, rot)
+        return {i: m for i in self.moving}
 
     def spec(self, pos: np.ndarray, rot: np.ndarray, action: Action) -> WorldSpec:
         force, torque = wrench(action, self.config)

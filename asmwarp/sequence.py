@@ -204,7 +204,12 @@ class _Planner:
         return sorted(groups)[: self.seq.max_groups]
 
     def _group_move(self) -> bool:
-        """Paper §6.4: when no single part comes out, move connected groups as one rigid body."""
+        """Paper §6.4: when no single part comes out, move connected groups as one rigid body;
+        a pair that does not come out so is then tried as an interlocking move (one action per
+        part, ``asmwarp.interlock``; BFS only, as the paper's extension is of its own planner)."""
+        from asmwarp.interlock import InterlockProblem, PlannerInterlock
+        from asmwarp.kernels.types import MAX_BODIES
+
         for size in range(2, self.seq.max_group + 1):
             groups = self._groups(size)
             if not groups:
@@ -214,6 +219,18 @@ class _Planner:
                 self.attempts += len(groups)
                 results = self._run(problems, self.config.search.max_depth)
                 for g, prob, res in zip(groups, problems, results):
+                    self.sim_steps += res.sim_steps
+                    if res.status in (PlanStatus.SUCCESS, PlanStatus.ALREADY_FREE):
+                        self._remove(g, prob, res)
+                        return True
+            if size != MAX_BODIES or not self.seq.interlock or self.path_planner != PlannerBfs.name:
+                continue
+            for rotation in self._modes():
+                for g in groups:
+                    prob = InterlockProblem(self.scene, g, tuple(self.removed), self.config.search, rotation=rotation)
+                    self.attempts += 1
+                    res = PlannerInterlock().run(prob, Budget(seconds=self.seq.path_time),
+                                                 max_depth=self.config.search.max_depth)
                     self.sim_steps += res.sim_steps
                     if res.status in (PlanStatus.SUCCESS, PlanStatus.ALREADY_FREE):
                         self._remove(g, prob, res)

@@ -38,7 +38,8 @@ class StateIndex:
         return len(self._pos)
 
     def _cell(self, pos: np.ndarray) -> np.ndarray:
-        return np.floor(np.asarray(pos) / self.dt).astype(np.int64)
+        # a joint state (B, 3) is filed under its first body: similar states share its neighbourhood
+        return np.floor(np.asarray(pos).reshape(-1, 3)[0] / self.dt).astype(np.int64)
 
     def add(self, pos: np.ndarray, rot: np.ndarray, owner: int) -> int:
         """Insert a state; returns its index."""
@@ -53,10 +54,11 @@ class StateIndex:
         return self._owner[idx]
 
     def close(self, idx: int, pos: np.ndarray, rot: np.ndarray) -> bool:
-        """Whether stored state ``idx`` is similar to (pos, rot)."""
-        if np.linalg.norm(self._pos[idx] - np.asarray(pos)) >= self.dt:
+        """Whether stored state ``idx`` is similar to (pos, rot): (3,) and (4,), or a joint state of
+        several bodies (B, 3) and (B, 4), similar when every body is."""
+        if np.any(np.linalg.norm(self._pos[idx] - np.asarray(pos), axis=-1) >= self.dt):
             return False
-        return not (self.rotation and quat_distance(self._rot[idx], rot) >= self.dr)
+        return not (self.rotation and np.any(quat_distance(self._rot[idx], rot) >= self.dr))
 
     def similar(self, pos: np.ndarray, rot: np.ndarray, keep=None) -> bool:
         """Whether a stored state accepted by ``keep(idx)`` (all when None) is similar to (pos, rot)."""

@@ -21,6 +21,9 @@ from asmwarp.sdf import SdfGrid, part_sdf
 
 TILE_LANES_CUDA = 256
 """Lanes per world on a GPU (warp-notes: one block of 256 threads per world)."""
+TILE_LANES_BODIES = 64
+"""Lanes per world of the coupled (several-body) kernel on a GPU: its per-lane accumulator is
+``BODIES_ACC_LEN`` floats, and 64 lanes of it fit a block's 48 KB of shared memory."""
 GPU_WORLDS = 1024
 """Default world cap of a search on a GPU: warp-notes' probe peaked at 1024-8192 worlds."""
 
@@ -187,15 +190,30 @@ class StepResult:
     """Per-world summaries after one planning step (numpy, first ``nworld`` rows)."""
 
     pos: np.ndarray
-    """(W, 3) centre-of-mass displacement [unit]."""
+    """(W, 3) centre-of-mass displacement [unit]; (W, B, 3) with B > 1 bodies per world."""
     rot: np.ndarray
-    """(W, 4) rotation quaternion, xyzw."""
+    """(W, 4) rotation quaternion, xyzw; (W, B, 4) with B > 1 bodies per world."""
     part_pen: np.ndarray
     """(W, nparts) deepest penetration per non-moving part during the step [unit]."""
     part_excess: np.ndarray
     """(W, nparts) deepest penetration beyond the pair's dead zone [unit]; > 0 means touching."""
     contact_count: np.ndarray
     """(W,) contacts exerting force at the last substep."""
+
+
+@dataclass(frozen=True)
+class BodySpec:
+    """A further moving body of a world (interlocking, paper §6.4): its parts, state and action."""
+
+    moving: tuple[int, ...]
+    pos: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """Centre-of-mass displacement [unit]."""
+    rot: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
+    """Quaternion xyzw."""
+    force: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """[force], world frame."""
+    torque: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """[force unit], world frame, about the centre of mass."""
 
 
 @dataclass(frozen=True)
@@ -212,6 +230,13 @@ class WorldSpec:
     """[force], world frame."""
     torque: tuple[float, float, float] = (0.0, 0.0, 0.0)
     """[force unit], world frame, about the centre of mass."""
+    others: tuple[BodySpec, ...] = ()
+    """Further moving bodies, each pushed by its own action and in contact with the first; the
+    world needs a ``BatchSim`` with ``bodies`` > ``len(others)``."""
+
+    def bodies(self) -> tuple[BodySpec, ...]:
+        """Every moving body of the world, the first one first."""
+        return (BodySpec(self.moving, self.pos, self.rot, self.force, self.torque),) + self.others
 
 
 class BatchSim:
@@ -221,30 +246,36 @@ class BatchSim:
     fused launch and reads back only per-world summaries.
     """
 
-    def __init__(self, scene: Scene, capacity: int, *, rotation: bool):
-        from asmwarp.kernels.types import PART_ABSENT, PART_FIXED, PART_MOVING, Data
+    def __init__(self, scene: Scene, capacity: int, *, rotation: bool, bodies: int = 1):
+        from asmwarp.kernels.types import MAX_BODIES, PART_ABSENT, PART_FIXED, PART_MOVING, Data
 
+        if bodies not in (1, MAX_BODIES):
+            raise ValueError(f"{bodies} moving bodies per world; the simulator takes 1 or {MAX_BODIES}")
         self.scene = scene
         self.capacity = int(capacity)
         self.rotation = bool(rotation)
-        self.lanes = lanes_for(scene.device)
+        self.bodies = int(bodies)
+        # the coupled kernel's accumulator is BODIES_ACC_LEN floats per lane, too many for 256 lanes
+        # of shared memory, so its worlds get fewer lanes on a GPU
+        self.lanes = lanes_for(scene.device) if bodies == 1 else min(lanes_for(scene.device), TILE_LANES_BODIES)
         self._codes = (int(PART_ABSENT), int(PART_FIXED), int(PART_MOVING))
-        d, n, w = scene.device, scene.nparts, self.capacity
+        d, n, w, wb = scene.device, scene.nparts, self.capacity, self.capacity * self.bodies
         self.data = Data(
             nworld=0,
             part_state=wp.zeros((w, n), dtype=int, device=d),
-            com=wp.zeros(w, dtype=wp.vec3, device=d),
-            mass=wp.ones(w, dtype=float, device=d),
-            inertia=wp.zeros(w, dtype=wp.mat33, device=d),
-            pos=wp.zeros(w, dtype=wp.vec3, device=d),
-            rot=wp.zeros(w, dtype=wp.quat, device=d),
-            lin_vel=wp.zeros(w, dtype=wp.vec3, device=d),
-            ang_vel=wp.zeros(w, dtype=wp.vec3, device=d),
-            force=wp.zeros(w, dtype=wp.vec3, device=d),
-            torque=wp.zeros(w, dtype=wp.vec3, device=d),
+            com=wp.zeros(wb, dtype=wp.vec3, device=d),
+            mass=wp.ones(wb, dtype=float, device=d),
+            inertia=wp.zeros(wb, dtype=wp.mat33, device=d),
+            pos=wp.zeros(wb, dtype=wp.vec3, device=d),
+            rot=wp.zeros(wb, dtype=wp.quat, device=d),
+            lin_vel=wp.zeros(wb, dtype=wp.vec3, device=d),
+            ang_vel=wp.zeros(wb, dtype=wp.vec3, device=d),
+            force=wp.zeros(wb, dtype=wp.vec3, device=d),
+            torque=wp.zeros(wb, dtype=wp.vec3, device=d),
             part_pen=wp.zeros((w, n), dtype=float, device=d),
             part_excess=wp.zeros((w, n), dtype=float, device=d),
             contact_count=wp.zeros(w, dtype=int, device=d),
+            bodies=self.bodies,
         )
         self._body_cache: dict[tuple[int, ...], tuple[float, np.ndarray, np.ndarray]] = {}
         self.steps_run = 0
@@ -258,24 +289,31 @@ class BatchSim:
         return self._body_cache[key]
 
     def load(self, worlds: list[WorldSpec]) -> None:
-        """Set the first ``len(worlds)`` worlds; velocities start at zero."""
+        """Set the first ``len(worlds)`` worlds; velocities start at zero. A body slot that a
+        world leaves empty gets unit mass and inertia and no parts, so it stays at rest."""
         if len(worlds) > self.capacity:
             raise ValueError(f"{len(worlds)} worlds exceed the capacity of {self.capacity}")
         absent, fixed, moving_code = self._codes
-        n, w = self.scene.nparts, len(worlds)
+        n, w, nb = self.scene.nparts, len(worlds), self.bodies
+        slots = self.capacity * nb
         state = np.full((self.capacity, n), fixed, np.int32)
-        com = np.zeros((self.capacity, 3), np.float32)
-        mass = np.ones(self.capacity, np.float32)
-        inertia = np.zeros((self.capacity, 3, 3), np.float32)
-        pos = np.zeros((self.capacity, 3), np.float32)
-        rot = np.tile(np.array([0, 0, 0, 1], np.float32), (self.capacity, 1))
-        force = np.zeros((self.capacity, 3), np.float32)
-        torque = np.zeros((self.capacity, 3), np.float32)
+        com = np.zeros((slots, 3), np.float32)
+        mass = np.ones(slots, np.float32)
+        inertia = np.tile(np.eye(3, dtype=np.float32), (slots, 1, 1))
+        pos = np.zeros((slots, 3), np.float32)
+        rot = np.tile(np.array([0, 0, 0, 1], np.float32), (slots, 1))
+        force = np.zeros((slots, 3), np.float32)
+        torque = np.zeros((slots, 3), np.float32)
         for k, spec in enumerate(worlds):
+            bodies = spec.bodies()
+            if len(bodies) > nb:
+                raise ValueError(f"world {k} has {len(bodies)} moving bodies; this simulator takes {nb}")
             state[k, list(spec.absent)] = absent
-            state[k, list(spec.moving)] = moving_code
-            mass[k], com[k], inertia[k] = self.body(spec.moving)
-            pos[k], rot[k], force[k], torque[k] = spec.pos, spec.rot, spec.force, spec.torque
+            for b, body in enumerate(bodies):
+                j = k * nb + b
+                state[k, list(body.moving)] = moving_code + b
+                mass[j], com[j], inertia[j] = self.body(body.moving)
+                pos[j], rot[j], force[j], torque[j] = body.pos, body.rot, body.force, body.torque
         d = self.data
         d.nworld = w
         d.part_state.assign(state)
@@ -301,10 +339,11 @@ class BatchSim:
         rollout(self.scene.model, d, kn=cfg.contact_stiffness, kd=cfg.contact_damping, dt=cfg.dt,
                 nsubstep=cfg.substeps, rotation=self.rotation, block_dim=self.lanes)
         self.steps_run += d.nworld
-        w = d.nworld
+        w, nb = d.nworld, self.bodies
+        shape = (w, 3) if nb == 1 else (w, nb, 3)
         return StepResult(
-            pos=d.pos.numpy()[:w].astype(np.float64),
-            rot=d.rot.numpy()[:w].astype(np.float64),
+            pos=d.pos.numpy()[: w * nb].astype(np.float64).reshape(shape),
+            rot=d.rot.numpy()[: w * nb].astype(np.float64).reshape(shape[:-1] + (4,)),
             part_pen=d.part_pen.numpy()[:w].astype(np.float64),
             part_excess=d.part_excess.numpy()[:w].astype(np.float64),
             contact_count=d.contact_count.numpy()[:w].copy(),

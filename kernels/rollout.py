@@ -22,7 +22,21 @@ from __future__ import annotations
 import warp as wp
 
 from .sdf import sdf_sample
-from .types import ACC_LEN, PART_FIXED, PART_MOVING, Data, Model, vec_acc
+from .types import (
+    ACC_LEN,
+    BODIES_ACC_LEN,
+    BODIES_DOF,
+    MAX_BODIES,
+    PART_ABSENT,
+    PART_FIXED,
+    PART_MOVING,
+    Data,
+    Model,
+    mat_bodies,
+    vec_acc,
+    vec_bodies,
+    vec_bodies_acc,
+)
 
 wp.set_module_options({"enable_backward": False})
 
@@ -30,6 +44,9 @@ MIN_GRAD = wp.constant(1.0e-8)
 """Gradients shorter than this give no usable normal (flat SDF plateau); the contact is skipped."""
 MIN_ANGLE = wp.constant(1.0e-12)
 """Rotation angles below this [rad] are treated as no rotation."""
+MIN_PIVOT = wp.constant(1.0e-30)
+"""Floor of a Cholesky pivot: the coupled system is positive definite (mass on its diagonal), so
+this only keeps round-off from taking the square root of a negative number."""
 
 
 @wp.func
@@ -102,6 +119,15 @@ def acc_contact(acc: vec_acc, nb: wp.vec3, r: wp.vec3, e: float, ddot: float, kn
     acc[26] += nb[2] * rn[2]
     acc[27] += 1.0
     return acc
+
+
+@wp.func
+def integrate_rotation(q: wp.quat, w: wp.vec3, dt: float):
+    """Rotation q advanced by angular velocity w (world frame) over dt."""
+    angle = wp.length(w) * dt
+    if angle > MIN_ANGLE:
+        return wp.normalize(wp.quat_from_axis_angle(w / wp.length(w), angle) * q)
+    return q
 
 
 @wp.func
@@ -250,15 +276,277 @@ def rollout_kernel(
             schur = a22 - wp.transpose(a12) * a11i * a12
             w = wp.inverse(schur) * (b2 - wp.transpose(a12) * (a11i * b1))
             v = a11i * (b1 - a12 * w)
-            angle = wp.length(w) * dt
-            if angle > MIN_ANGLE:
-                q = wp.normalize(wp.quat_from_axis_angle(w / wp.length(w), angle) * q)
+            q = integrate_rotation(q, w, dt)
         x = x + v * dt
     if lane == 0:
         pos[worldid] = x
         rot[worldid] = q
         lin_vel[worldid] = v
         ang_vel[worldid] = w
+        contact_count_out[worldid] = count
+
+
+@wp.func
+def spd_solve(a: mat_bodies, b: vec_bodies):
+    """x = a^-1 b for a symmetric positive definite a, by Cholesky (a = L L^T)."""
+    n = BODIES_DOF
+    lo = mat_bodies()
+    for j in range(n):
+        d = a[j, j]
+        for k in range(j):
+            d -= lo[j, k] * lo[j, k]
+        d = wp.sqrt(wp.max(d, MIN_PIVOT))
+        lo[j, j] = d
+        for i in range(j + 1, n):
+            t = a[i, j]
+            for k in range(j):
+                t -= lo[i, k] * lo[j, k]
+            lo[i, j] = t / d
+    y = vec_bodies()
+    for i in range(n):
+        t = b[i]
+        for k in range(i):
+            t -= lo[i, k] * y[k]
+        y[i] = t / lo[i, i]
+    x = vec_bodies()
+    for ii in range(n):
+        i = n - 1 - ii
+        t = y[i]
+        for k in range(i + 1, n):
+            t -= lo[k, i] * x[k]
+        x[i] = t / lo[i, i]
+    return x
+
+
+@wp.func
+def set_body_row(jac: vec_bodies, body: int, lin: wp.vec3, ang: wp.vec3):
+    """Write one body's 6 entries (linear, angular) of a contact's Jacobian row."""
+    if body >= 0:
+        for k in range(3):
+            jac[6 * body + k] = lin[k]
+            jac[6 * body + 3 + k] = ang[k]
+    return jac
+
+
+@wp.func
+def acc_bodies_contact(acc: vec_bodies_acc, jac: vec_bodies, e: float, ddot: float, kn: float, kd: float):
+    """Add one contact (Jacobian row jac, excess e) to the coupled accumulator."""
+    fmag = (kn - kd * ddot) * e
+    n = BODIES_DOF
+    idx = n
+    for r in range(n):
+        acc[r] += jac[r] * fmag
+        for c in range(r, n):
+            acc[idx] += jac[r] * jac[c]
+            idx += 1
+    acc[BODIES_ACC_LEN - 1] += 1.0
+    return acc
+
+
+@wp.func
+def body_select(b: int, a0: wp.vec3, a1: wp.vec3):
+    return wp.where(b == 0, a0, a1)
+
+
+@wp.func
+def points_in_sdf(
+    acc: vec_bodies_acc, pen: float, exc: float, lane: int, nlane: int,
+    point_pos: wp.array(dtype=wp.vec3), first: int, last: int,
+    # the points' body: slot (-1 fixed), centre of mass, displacement, rotation
+    po: int, co: wp.vec3, xo: wp.vec3, qo: wp.quat,
+    # the SDF's part: slot (-1 fixed), centre of mass, displacement, rotation, world box, grid
+    ps: int, cs: wp.vec3, xs: wp.vec3, qs: wp.quat, wlo: wp.vec3, whi: wp.vec3,
+    sdf_data: wp.array(dtype=float), offset: int, dims: wp.vec3i, origin: wp.vec3, inv_h: wp.vec3,
+    lo: wp.vec3, hi: wp.vec3,
+    vel: vec_bodies, dz: float, kn: float, kd: float, turn: float,
+):
+    """One direction of a pair: the points ``first..last-1`` (assembled frame) of one body
+    against the SDF of a part of another body (or a fixed part). The contact normal n points
+    out of the SDF's part; the points' body is pushed along +n and the SDF's body along -n."""
+    cwo = co + xo
+    cws = cs + xs
+    for i in range(first + lane, last, nlane):
+        p = cwo + wp.quat_rotate(qo, point_pos[i] - co)
+        if not in_box(p, wlo, whi):
+            continue
+        yl = cs + wp.quat_rotate_inv(qs, p - cws)
+        if not in_box(yl, lo, hi):
+            continue
+        s = sdf_sample(sdf_data, offset, dims, origin, inv_h, yl)
+        depth = -s[0]
+        if depth <= 0.0:
+            continue
+        pen = wp.max(pen, depth)
+        e = depth - dz
+        g = wp.quat_rotate(qs, wp.vec3(s[1], s[2], s[3]))
+        gl = wp.length(g)
+        if e <= 0.0 or gl < MIN_GRAD:
+            continue
+        exc = wp.max(exc, e)
+        n = g / gl
+        jac = vec_bodies()
+        jac = set_body_row(jac, po, n, wp.cross(p - cwo, n) * turn)
+        jac = set_body_row(jac, ps, -n, -wp.cross(p - cws, n) * turn)
+        acc = acc_bodies_contact(acc, jac, e, wp.dot(jac, vel), kn, kd)
+    return acc, pen, exc
+
+
+@wp.kernel
+def rollout_bodies_kernel(
+    # Model:
+    nparts: int,
+    sdf_data: wp.array(dtype=float),
+    sdf_offset: wp.array(dtype=int),
+    sdf_dims: wp.array(dtype=wp.vec3i),
+    sdf_origin: wp.array(dtype=wp.vec3),
+    sdf_inv_h: wp.array(dtype=wp.vec3),
+    box_lo: wp.array(dtype=wp.vec3),
+    box_hi: wp.array(dtype=wp.vec3),
+    point_pos: wp.array(dtype=wp.vec3),
+    point_start: wp.array(dtype=int),
+    pair_deadzone: wp.array2d(dtype=float),
+    kn: float,
+    kd: float,
+    dt: float,
+    nsubstep: int,
+    rotation: int,
+    # Data in (per body: world w's body b at w * MAX_BODIES + b):
+    part_state: wp.array2d(dtype=int),
+    com_in: wp.array(dtype=wp.vec3),
+    mass_in: wp.array(dtype=float),
+    inertia_in: wp.array(dtype=wp.mat33),
+    force_in: wp.array(dtype=wp.vec3),
+    torque_in: wp.array(dtype=wp.vec3),
+    # Data in/out:
+    pos: wp.array(dtype=wp.vec3),
+    rot: wp.array(dtype=wp.quat),
+    lin_vel: wp.array(dtype=wp.vec3),
+    ang_vel: wp.array(dtype=wp.vec3),
+    # Data out:
+    part_pen_out: wp.array2d(dtype=float),
+    part_excess_out: wp.array2d(dtype=float),
+    contact_count_out: wp.array(dtype=int),
+):
+    """``rollout_kernel`` for worlds of up to MAX_BODIES moving bodies, each with its own wrench.
+    Contacts between two moving bodies act on both, so the backward-Euler system couples them:
+    ``(M + h^2 k_n sum J^T J) V' = M V + h F`` over all bodies' velocities V, solved by Cholesky.
+    Launch tiled with dim = nworld."""
+    worldid, lane = wp.tid()
+    nlane = wp.block_dim()
+    turn = wp.where(rotation == 0, 0.0, 1.0)
+    k0 = worldid * MAX_BODIES
+    k1 = k0 + 1
+    c0 = com_in[k0]
+    c1 = com_in[k1]
+    x0 = pos[k0]
+    x1 = pos[k1]
+    q0 = rot[k0]
+    q1 = rot[k1]
+    vel = vec_bodies()
+    v0 = lin_vel[k0]
+    v1 = lin_vel[k1]
+    w0 = ang_vel[k0] * turn
+    w1 = ang_vel[k1] * turn
+    count = int(0)
+    for _step in range(nsubstep):
+        vel = set_body_row(vel, 0, v0, w0)
+        vel = set_body_row(vel, 1, v1, w1)
+        acc = vec_bodies_acc()
+        for pa in range(nparts):
+            sa = part_state[worldid, pa]
+            if sa < PART_MOVING:
+                continue
+            ba = sa - PART_MOVING
+            ca = body_select(ba, c0, c1)
+            xa = body_select(ba, x0, x1)
+            qa = wp.where(ba == 0, q0, q1)
+            alo, ahi = moved_box(box_lo[pa], box_hi[pa], ca, xa, qa)
+            for pb in range(nparts):
+                sb = part_state[worldid, pb]
+                if sb == PART_ABSENT:
+                    continue
+                bb = int(-1)
+                cb = wp.vec3(0.0)
+                xb = wp.vec3(0.0)
+                qb = wp.quat_identity()
+                if sb >= PART_MOVING:
+                    bb = sb - PART_MOVING
+                    if bb <= ba:  # same body, or a pair of bodies met from the other side
+                        continue
+                    cb = body_select(bb, c0, c1)
+                    xb = body_select(bb, x0, x1)
+                    qb = wp.where(bb == 0, q0, q1)
+                blo, bhi = moved_box(box_lo[pb], box_hi[pb], cb, xb, qb)
+                if not box_overlap(alo, ahi, blo, bhi):
+                    continue
+                dz = pair_deadzone[pa, pb]
+                pen = float(0.0)
+                exc = float(0.0)
+                acc, pen, exc = points_in_sdf(
+                    acc, pen, exc, lane, nlane, point_pos, point_start[pa], point_start[pa + 1],
+                    ba, ca, xa, qa, bb, cb, xb, qb, blo, bhi,
+                    sdf_data, sdf_offset[pb], sdf_dims[pb], sdf_origin[pb], sdf_inv_h[pb], box_lo[pb], box_hi[pb],
+                    vel, dz, kn, kd, turn)
+                acc, pen, exc = points_in_sdf(
+                    acc, pen, exc, lane, nlane, point_pos, point_start[pb], point_start[pb + 1],
+                    bb, cb, xb, qb, ba, ca, xa, qa, alo, ahi,
+                    sdf_data, sdf_offset[pa], sdf_dims[pa], sdf_origin[pa], sdf_inv_h[pa], box_lo[pa], box_hi[pa],
+                    vel, dz, kn, kd, turn)
+                if pen > 0.0:
+                    wp.atomic_max(part_pen_out, worldid, pb, pen)
+                    if bb >= 0:
+                        wp.atomic_max(part_pen_out, worldid, pa, pen)
+                if exc > 0.0:
+                    wp.atomic_max(part_excess_out, worldid, pb, exc)
+                    if bb >= 0:
+                        wp.atomic_max(part_excess_out, worldid, pa, exc)
+        tot = wp.tile_sum(wp.tile(acc, preserve_type=True))[0]
+        count = int(tot[BODIES_ACC_LEN - 1])
+        # A = M + h^2 kn S, b = M V + h F; without rotation the angular rows are identity and zero
+        kh2 = kn * dt * dt
+        a = mat_bodies()
+        rhs = vec_bodies()
+        idx = BODIES_DOF
+        for r in range(BODIES_DOF):
+            for c in range(r, BODIES_DOF):
+                a[r, c] = tot[idx] * kh2
+                a[c, r] = a[r, c]
+                idx += 1
+            rhs[r] = tot[r] * dt
+        for b in range(MAX_BODIES):
+            k = worldid * MAX_BODIES + b
+            m = mass_in[k]
+            fa = force_in[k]
+            rm = wp.quat_to_matrix(wp.where(b == 0, q0, q1))
+            iw = rm * inertia_in[k] * wp.transpose(rm) * turn + wp.identity(3, dtype=float) * (1.0 - turn)
+            vb = body_select(b, v0, v1)
+            wb = body_select(b, w0, w1)
+            lb = iw * wb
+            ta = torque_in[k] * turn
+            for i in range(3):
+                a[6 * b + i, 6 * b + i] = a[6 * b + i, 6 * b + i] + m
+                rhs[6 * b + i] += m * vb[i] + dt * fa[i]
+                rhs[6 * b + 3 + i] += lb[i] + dt * ta[i]
+                for j in range(3):
+                    a[6 * b + 3 + i, 6 * b + 3 + j] = a[6 * b + 3 + i, 6 * b + 3 + j] + iw[i, j]
+        sol = spd_solve(a, rhs)
+        v0 = wp.vec3(sol[0], sol[1], sol[2])
+        w0 = wp.vec3(sol[3], sol[4], sol[5]) * turn
+        v1 = wp.vec3(sol[6], sol[7], sol[8])
+        w1 = wp.vec3(sol[9], sol[10], sol[11]) * turn
+        x0 = x0 + v0 * dt
+        x1 = x1 + v1 * dt
+        q0 = integrate_rotation(q0, w0, dt)
+        q1 = integrate_rotation(q1, w1, dt)
+    if lane == 0:
+        pos[k0] = x0
+        pos[k1] = x1
+        rot[k0] = q0
+        rot[k1] = q1
+        lin_vel[k0] = v0
+        lin_vel[k1] = v1
+        ang_vel[k0] = w0
+        ang_vel[k1] = w1
         contact_count_out[worldid] = count
 
 
@@ -300,11 +588,14 @@ def rollout(model: Model, data: Data, *, kn: float, kd: float, dt: float, nsubst
 
     Updates ``data.pos/rot/lin_vel/ang_vel`` in place and writes ``data.part_pen``,
     ``data.part_excess`` (both zeroed here first) and ``data.contact_count``. No host sync.
+    ``data.bodies`` picks the kernel: one moving body per world, or MAX_BODIES coupled ones.
     """
+    if data.bodies not in (1, MAX_BODIES):
+        raise ValueError(f"{data.bodies} moving bodies per world; the kernels take 1 or {MAX_BODIES}")
     data.part_pen.zero_()
     data.part_excess.zero_()
     wp.launch_tiled(
-        rollout_kernel,
+        rollout_kernel if data.bodies == 1 else rollout_bodies_kernel,
         dim=[data.nworld],
         inputs=[
             model.nparts, model.sdf_data, model.sdf_offset, model.sdf_dims, model.sdf_origin,
@@ -334,4 +625,4 @@ def pair_penetration(model: Model, out: wp.array) -> None:
     )
 
 
-__all__ = ["ACC_LEN", "Data", "Model", "pair_penetration", "rollout"]
+__all__ = ["ACC_LEN", "MAX_BODIES", "Data", "Model", "pair_penetration", "rollout"]

@@ -24,6 +24,19 @@ S_ff (6) and S_tt (6) and the full block S_ft (9) of sum(a a^T) with a = [n; r x
 active contact count (1)."""
 vec_acc = wp.types.vector(length=ACC_LEN, dtype=wp.float32)
 
+MAX_BODIES = 2
+"""Moving bodies per world of the coupled kernel (interlocking moves, paper §6.4): each has its own
+action, and contacts between them couple their implicit solves. Body b's parts carry
+``Data.part_state`` value ``PART_MOVING + b``."""
+BODIES_DOF = 6 * MAX_BODIES
+"""Unknowns of the coupled solve: linear and angular velocity of every body."""
+BODIES_ACC_LEN = BODIES_DOF + BODIES_DOF * (BODIES_DOF + 1) // 2 + 1
+"""Length of the coupled accumulator: the generalised contact force (BODIES_DOF), the upper
+triangle of sum(J^T J) row by row, and the active contact count (1)."""
+vec_bodies = wp.types.vector(length=BODIES_DOF, dtype=wp.float32)
+mat_bodies = wp.types.matrix(shape=(BODIES_DOF, BODIES_DOF), dtype=wp.float32)
+vec_bodies_acc = wp.types.vector(length=BODIES_ACC_LEN, dtype=wp.float32)
+
 
 @dataclass
 class Model:
@@ -60,11 +73,14 @@ class Model:
 @dataclass
 class Data:
     """Per-world state. Poses are relative to the assembled state, about the body's centre of mass:
-    a point x0 of the moving body is at  com + pos + rot * (x0 - com)."""
+    a point x0 of the moving body is at  com + pos + rot * (x0 - com).
+
+    With ``bodies`` > 1 (the coupled kernel) every per-body array (com to torque) holds
+    ``nworld * bodies`` entries, body b of world w at ``w * bodies + b``."""
 
     nworld: int
     part_state: wp.array
-    """(nworld, nparts) int: PART_ABSENT, PART_FIXED or PART_MOVING."""
+    """(nworld, nparts) int: PART_ABSENT, PART_FIXED or PART_MOVING (+ body index)."""
     com: wp.array
     """(nworld,) vec3: moving body's centre of mass in the assembled pose [unit]."""
     mass: wp.array
@@ -91,3 +107,5 @@ class Data:
     > 0 means that part pushed the moving body (it is blocking)."""
     contact_count: wp.array
     """(nworld,) int out: contacts exerting force at the last substep."""
+    bodies: int = 1
+    """Moving bodies per world: 1 (``rollout``) or ``MAX_BODIES`` (``rollout_bodies``)."""
