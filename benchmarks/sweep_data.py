@@ -217,7 +217,8 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-prepare", action="store_true")
     ap.add_argument("--prepare-timeout", type=float, default=120.0, help="cut prepare() after this [s] (default 120)")
     ap.add_argument("--prepare-limit", type=int, default=None,
-                    help="run prepare() on at most N assemblies of each parent folder (automate, rotational/screw, ...) (the rest: skipped)")
+                    help="run prepare() on at most N assemblies of each parent folder (automate, rotational/screw, ...);"
+                         " the rest are skipped")
     ap.add_argument("--skip-sim", action="store_true")
     ap.add_argument("--out", default="bench_out/sweep_data.json", help="JSON output file")
     args = ap.parse_args(argv)
