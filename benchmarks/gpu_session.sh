@@ -1,22 +1,50 @@
 #!/usr/bin/env bash
-# Every GPU measurement of benchmarks/RESULTS.md in one command, for one warm device machine:
-# the CUDA tests, the simulator on CUDA and on the host's CPU, and plan times on both.
-# Usage (repository root, after the device README's install): OUT=DIR bash benchmarks/gpu_session.sh
+# Every GPU measurement of benchmarks/RESULTS.md, for one warm device machine, in stages:
+#   OUT=DIR bash benchmarks/gpu_session.sh [STAGE ...]     (repository root, after the device README's install)
+# Stages (default: all, in this order):
+#   tests       the CUDA tests
+#   sim         bench_sim on CUDA and on the host's CPU
+#   plan        bench_plan plan times on both
+#   scaling     bench_scaling: step time against contact points and parts, CUDA and CPU in one run
+#   throughput  bench_throughput over 100 generated two-part assemblies: 8 plans at once on the GPU
+#               against 16 CPU processes, then one plan at a time on the GPU
+#   cpu1        the same assemblies one at a time on one CPU core (run on the same warm machine)
 # Each stage has its own time limit, so a slow one cannot starve the rest.
 set -uo pipefail
 OUT=${OUT:-bench_out}
 mkdir -p "$OUT"
 R=$PWD
+TP=/tmp/asmwarp_throughput  # the generated dataset and logs, kept while the machine is warm
 export PYTHONUNBUFFERED=1
-nvidia-smi --query-gpu=name,memory.total,clocks.max.sm --format=csv | tee "$OUT/gpu.txt"
-# from /tmp, so the source folder does not shadow the installed package
-(cd /tmp && timeout 240 python3 -m pytest -q -p no:cacheprovider "$R/tests/test_physics.py" \
-    "$R/tests/test_sdf.py" "$R/tests/test_plan.py" -k cuda) 2>&1 | tail -25 | tee "$OUT/pytest_cuda.log"
-timeout 150 python3 benchmarks/bench_sim.py --device cuda --worlds 12,96,1024,8192 --skip-sdf \
-    --out "$OUT/bench_sim_cuda.json" 2>&1 | grep -v "^Module" | tee "$OUT/bench_sim_cuda.log"
-timeout 60 python3 benchmarks/bench_sim.py --device cpu --worlds 12,96 --skip-sdf \
-    --out "$OUT/bench_sim_cpu.json" 2>&1 | grep -v "^Module" | tee "$OUT/bench_sim_cpu.log"
-timeout 90 python3 benchmarks/bench_plan.py --device cuda --no-data --caches warm \
-    --out "$OUT/bench_plan_cuda.json" 2>&1 | grep -v "^Module" | tail -30 | tee "$OUT/bench_plan_cuda.log"
-timeout 90 python3 benchmarks/bench_plan.py --device cpu --no-data --caches warm \
-    --out "$OUT/bench_plan_cpu.json" 2>&1 | grep -v "^Module" | tail -30 | tee "$OUT/bench_plan_cpu.log"
+stages=${*:-"tests sim plan scaling throughput cpu1"}
+nvidia-smi --query-gpu=name,memory.total,clocks.max.sm --format=csv | tee -a "$OUT/gpu.txt"
+for stage in $stages; do
+  case $stage in
+    tests)  # from /tmp, so the source folder does not shadow the installed package
+      (cd /tmp && timeout 300 python3 -m pytest -q -p no:cacheprovider "$R/tests/test_physics.py" \
+          "$R/tests/test_sdf.py" "$R/tests/test_plan.py" "$R/tests/test_interlock.py" -k cuda) 2>&1 | tail -25 \
+          | tee "$OUT/pytest_cuda.log" ;;
+    sim)
+      timeout 150 python3 benchmarks/bench_sim.py --device cuda --worlds 12,96,1024,8192 --skip-sdf \
+          --out "$OUT/bench_sim_cuda.json" 2>&1 | grep -v "^Module" | tee "$OUT/bench_sim_cuda.log"
+      timeout 60 python3 benchmarks/bench_sim.py --device cpu --worlds 12,96 --skip-sdf \
+          --out "$OUT/bench_sim_cpu.json" 2>&1 | grep -v "^Module" | tee "$OUT/bench_sim_cpu.log" ;;
+    plan)
+      timeout 90 python3 benchmarks/bench_plan.py --device cuda --no-data --caches warm \
+          --out "$OUT/bench_plan_cuda.json" 2>&1 | grep -v "^Module" | tail -30 | tee "$OUT/bench_plan_cuda.log"
+      timeout 90 python3 benchmarks/bench_plan.py --device cpu --no-data --caches warm \
+          --out "$OUT/bench_plan_cpu.json" 2>&1 | grep -v "^Module" | tail -30 | tee "$OUT/bench_plan_cpu.log" ;;
+    scaling)
+      timeout 400 python3 benchmarks/bench_scaling.py --device cuda --out "$OUT/bench_scaling_cuda.json" 2>&1 \
+          | grep -v "^Module" | tee "$OUT/bench_scaling_cuda.log" ;;
+    throughput)
+      (cd benchmarks && timeout 560 python3 bench_throughput.py --generate 100 --seed 0 --work "$TP" \
+          --configs cuda:8,cpu:16,cuda:1 --out "$OUT/bench_throughput.json") 2>&1 | grep -v "^Module" \
+          | tee "$OUT/bench_throughput.log" ;;
+    cpu1)
+      (cd benchmarks && timeout 560 python3 bench_throughput.py --generate 100 --seed 0 --work "$TP" --no-prime \
+          --configs cpu:1 --out "$OUT/bench_throughput_cpu1.json") 2>&1 | grep -v "^Module" \
+          | tee "$OUT/bench_throughput_cpu1.log" ;;
+    *) echo "unknown stage $stage" >&2 ;;
+  esac
+done

@@ -1,0 +1,163 @@
+"""Plan time and throughput over a dataset: ``asmwarp bench`` run end to end on several devices
+and worker counts over the same assemblies, same seeds, every plan checked.
+
+Usage:
+    python benchmarks/bench_throughput.py --dataset DIR [--configs cuda:1,cuda:4,cpu:1] [--out F]
+    python benchmarks/bench_throughput.py --generate 100 --seed 0 --work /tmp/tp   # generates first
+
+A config ``DEVICE:WORKERS`` runs every assembly with ``WORKERS`` processes at once on ``DEVICE``
+(several plans share one GPU that way). Every config gets its own log folder, so each plans
+everything from scratch. SDF grids come from the shared cache, filled by a priming pass over the
+dataset on the first config's device before any timing (``--no-prime`` to skip), and Warp's kernels are compiled by a one-item
+warm-up run per device, so no config pays for either.
+
+Validation before anything is reported: every config planned every assembly, no task raised,
+and every plan that claims success passed ``asmwarp check`` (``bench`` counts a plan that fails
+the check as a failure; here it fails the benchmark: VALIDATION FAILED, exit 2).
+
+Output lines (``name.metric value``), per config ``<device>_w<workers>``:
+    wall_s, assemblies_per_min, succeeded, plan_s_median / _mean / _p90 (the plan's own time,
+    ``time_s`` of the record: search plus scene set-up), task_s_median (plan + check + loading),
+and, against the first config, ``plan_ratio_median`` (median over assemblies of first / this
+plan time) and ``throughput_ratio``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from asmwarp.bench import discover, read_results, run_bench
+from asmwarp.config import BenchConfig
+
+from report import emit, machine_meta, write_doc
+
+P90 = 90
+"""Percentile reported beside the median and the mean [%]."""
+
+
+def parse_configs(text: str) -> list[tuple[str, int]]:
+    out = []
+    for item in text.split(","):
+        device, _, workers = item.strip().partition(":")
+        out.append((device, int(workers or 1)))
+    return out
+
+
+def prime(dataset: Path, device: str) -> float:
+    """Build every assembly's SDF grids into the cache (the cache key does not depend on the
+    device that built a grid); seconds taken."""
+    from asmwarp.assembly import load_assembly
+    from asmwarp.simulation import Scene
+
+    t0 = time.perf_counter()
+    for item in discover(dataset):
+        Scene.build(load_assembly(item.path), device=device)
+    return time.perf_counter() - t0
+
+
+def warm_up(dataset: Path, device: str, work: Path, max_time: float) -> None:
+    """Plan the first assembly once on the device, so its kernels are compiled and cached."""
+    first = Path(discover(dataset)[0].path)
+    one = work / "warmup_data"
+    shutil.rmtree(one, ignore_errors=True)
+    one.mkdir(parents=True)
+    (one / first.name).symlink_to(first.resolve())
+    run_bench(one, work / f"warmup_{device.replace(':', '_')}", device=device, max_time=max_time, progress=False)
+
+
+def run_config(dataset: Path, work: Path, device: str, workers: int, max_time: float) -> dict:
+    log = work / f"logs_{device.replace(':', '_')}_w{workers}"
+    shutil.rmtree(log, ignore_errors=True)
+    summary = run_bench(dataset, log, device=device, workers=workers, max_time=max_time, progress=False,
+                        config=BenchConfig())
+    records = read_results(log)
+    return {"device": device, "workers": workers, "wall_s": summary.time_s, "records": records}
+
+
+def validate(runs: list[dict], count: int) -> list[str]:
+    problems = []
+    for run in runs:
+        name = f"{run['device']}_w{run['workers']}"
+        recs = run["records"]
+        if len(recs) != count:
+            problems.append(f"{name}: {len(recs)} records for {count} assemblies")
+        for r in recs:
+            if r["status"] == "error":
+                problems.append(f"{name}: {r['assembly']} raised: {r['error']}")
+            elif r["status"] == "success" and not r["valid"]:
+                problems.append(f"{name}: {r['assembly']} claims success but fails the check: {r['check_problems']}")
+    return problems
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--dataset", type=Path, help="folder of assemblies (see asmwarp bench)")
+    ap.add_argument("--generate", type=int, default=0, help="generate this many two-part assemblies first")
+    ap.add_argument("--seed", type=int, default=0, help="seed of --generate")
+    ap.add_argument("--configs", default="cpu:1", help="DEVICE:WORKERS,... (default cpu:1)")
+    ap.add_argument("--max-time", type=float, default=BenchConfig().two_part_time, help="budget per assembly [s]")
+    ap.add_argument("--work", type=Path, default=None, help="folder for logs (default: a temporary one)")
+    ap.add_argument("--no-prime", action="store_true", help="do not fill the SDF cache before timing")
+    ap.add_argument("--out", type=Path, default=Path("bench_out/bench_throughput.json"))
+    args = ap.parse_args()
+    work = args.work or Path(tempfile.mkdtemp(prefix="asmwarp_tp_"))
+    work.mkdir(parents=True, exist_ok=True)
+    dataset = args.dataset
+    if args.generate:
+        from asmwarp.dataset import generate_dataset
+
+        dataset = work / "dataset"
+        if not (dataset / "two-part").is_dir():
+            generate_dataset(dataset, kind="two-part", count=args.generate, seed=args.seed)
+    if dataset is None:
+        ap.error("give --dataset or --generate")
+    count = len(discover(dataset))
+    configs = parse_configs(args.configs)
+    results: dict = {}
+    if not args.no_prime:
+        emit(results, "prime.sdf_s", prime(dataset, configs[0][0]))
+    for device in dict.fromkeys(d for d, _ in configs):
+        warm_up(dataset, device, work, args.max_time)
+    runs = [run_config(dataset, work, d, w, args.max_time) for d, w in configs]
+    problems = validate(runs, count)
+    if problems:
+        for p in problems:
+            print(f"VALIDATION FAILED: {p}")
+        return 2
+    emit(results, "dataset.assemblies", count)
+    base = None
+    for run in runs:
+        name = f"{run['device'].replace(':', '')}_w{run['workers']}"
+        plan = {r["assembly"]: r["time_s"] for r in run["records"]}
+        times = np.array(list(plan.values()))
+        emit(results, f"{name}.wall_s", run["wall_s"])
+        emit(results, f"{name}.assemblies_per_min", 60.0 * count / run["wall_s"])
+        emit(results, f"{name}.succeeded", sum(r["success"] for r in run["records"]))
+        emit(results, f"{name}.plan_s_median", float(np.median(times)))
+        emit(results, f"{name}.plan_s_mean", float(np.mean(times)))
+        emit(results, f"{name}.plan_s_p{P90}", float(np.percentile(times, P90)))
+        emit(results, f"{name}.task_s_median", float(np.median([r["wall_s"] for r in run["records"]])))
+        if base is None:
+            base = (plan, run["wall_s"])
+            continue
+        both = [a for a in plan if a in base[0]]
+        emit(results, f"{name}.plan_ratio_median", float(np.median([base[0][a] / plan[a] for a in both])))
+        emit(results, f"{name}.throughput_ratio", base[1] / run["wall_s"])
+    plans = {f"{r['device'].replace(':', '')}_w{r['workers']}": {x["assembly"]: x["time_s"] for x in r["records"]}
+             for r in runs}
+    doc = {"benchmark": "bench_throughput", "meta": machine_meta(configs[0][0]),
+           "args": {k: str(v) for k, v in vars(args).items()}, "results": results, "plan_s": plans}
+    write_doc(args.out, doc)
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
