@@ -1292,3 +1292,255 @@ def _segment_pose(seg: dict, s: float) -> np.ndarray:
     tf = trimesh.transformations.rotation_matrix(s * sc["angle"], axis, sc["point"])
     tf[:3, 3] += s * sc["translation"] * axis / np.linalg.norm(axis)
     return tf
+
+
+# ----------------------------------------------------------------------------------------------
+# 11. an interlocking assembly (paper §6.4, Fig. 9): two parts must move at once, differently
+# ----------------------------------------------------------------------------------------------
+
+INTERLOCK_MEMBERS = ("turner", "lifter")
+"""``interlock_turn_lift``'s parts that come out together (the base stays)."""
+INTERLOCK_CONTOUR_POINTS = 36
+"""Polygon vertices of the twisted shaft's lobed cross-section [-]."""
+INTERLOCK_LAYER = 0.125
+"""Target layer height of the twisted shaft and of the lifter's twisted hole [unit]."""
+INTERLOCK_GAP_CHECKS = 2
+"""Points inside each edge of the hole's cross-section where the 3D gap is enforced [-]
+(``_helical_offset``'s ``edge_checks``)."""
+INTERLOCK_FLOOR = 0.5
+"""Base material under the well [unit]."""
+INTERLOCK_WALL = 0.5
+"""Base material beside the square chamber [unit]."""
+INTERLOCK_SHAFT_RADIUS = 0.8
+"""Mean radius of the shaft's lobed cross-section [unit]."""
+INTERLOCK_FLANGE_RADIUS = 1.45
+"""Radius of the turner's round flange [unit]; it passes the lip's opening."""
+INTERLOCK_FLANGE_THICKNESS = 0.6
+"""Thickness of the flange and its lugs [unit]."""
+INTERLOCK_LUG_RADIUS = 2.3
+"""Outer radius of the flange's two lugs [unit]; they reach under the lip."""
+INTERLOCK_LUG_WIDTH_DEG = 30.0
+"""Angular width of a lug [degree]."""
+INTERLOCK_SLOT_WIDTH_DEG = 40.0
+"""Angular width of a slot of the lip [degree]; wider than a lug."""
+INTERLOCK_STOP_WIDTH_DEG = 20.0
+"""Angular width of the bayonet's stops [deg]: blocks under the lip that a lug meets just past its
+slot, so a turning push stalls with the lugs lined up (a real bayonet mount's detent)."""
+INTERLOCK_STOP_GAP = 2.0
+"""Clearance between a lined-up lug and its stop, as a multiple of the clearance at the lug's
+radius [-]: the lug stays inside its slot when the contact lets it sink into the stop."""
+INTERLOCK_LIP_GAP = 0.15
+"""Radial gap between the flange and the lip's round opening [unit] (not a blocking contact)."""
+INTERLOCK_CHAMBER_GAP = 0.1
+"""Radial gap between the lugs' tips and the round lower chamber's wall [unit] (not blocking)."""
+INTERLOCK_LIP_THICKNESS = 0.5
+"""Thickness of the lip (the bayonet ring) [unit]."""
+INTERLOCK_LIFTER_HALF = 2.45
+"""Half width of the lifter's square outside [unit]; the square chamber is ``clearance`` wider."""
+INTERLOCK_SHAFT_HEADROOM = 0.5
+"""Lifter height above the shaft's top [unit] (the hole goes through)."""
+INTERLOCK_STICK_OUT = 0.25
+"""How far the lifter's top stands above the base's top [unit]."""
+
+
+def _sector(r_in: float, r_out: float, centre_deg: float, width_deg: float, segments: int = CIRCLE_SEGMENTS) -> mf.CrossSection:
+    """A CCW annular sector from ``r_in`` (0: a pie slice) to ``r_out``, ``width_deg`` wide about
+    ``centre_deg``; the outer arc is a polygon whose vertices lie on ``r_out``."""
+    n = max(2, int(math.ceil(segments * width_deg / 360.0)))
+    a = np.radians(centre_deg + np.linspace(-width_deg / 2, width_deg / 2, n + 1))
+    outer = np.column_stack((r_out * np.cos(a), r_out * np.sin(a)))
+    if r_in > 0:
+        inner = np.column_stack((r_in * np.cos(a[::-1]), r_in * np.sin(a[::-1])))
+    else:
+        inner = np.zeros((1, 2))
+    return mf.CrossSection([np.vstack((outer, inner)).tolist()])
+
+
+def interlock_turn_lift(*, clearance: float = 0.05, lift: float = 2.0, turn_deg: float = 90.0, lobes: int = 3,
+                        lobe_depth: float = 0.35, contour_points: int = INTERLOCK_CONTOUR_POINTS) -> Assembly:
+    """A 3-part interlocking assembly (paper §6.4, Fig. 9): the turner must turn while the lifter
+    rises; no single part and no rigid pair of parts can move.
+
+    Geometry (before centring; the well's axis is z, the floor of the well at z = 0; every
+    blocking contact has the gap ``clearance`` = c):
+
+    * ``base``: a square cup (``2 (INTERLOCK_LIFTER_HALF + c + INTERLOCK_WALL)`` wide, floor
+      ``INTERLOCK_FLOOR`` thick) with a vertical well: a round lower chamber (radius
+      ``INTERLOCK_LUG_RADIUS + INTERLOCK_CHAMBER_GAP``) from z = 0 to the lip; the lip, a bayonet
+      ring ``INTERLOCK_LIP_THICKNESS`` thick with a round opening (radius
+      ``INTERLOCK_FLANGE_RADIUS + INTERLOCK_LIP_GAP``) and two slots (``INTERLOCK_SLOT_WIDTH_DEG``
+      wide, at 0 and 180 degrees, cut out to the lower chamber's radius); above the lip a square
+      chamber (half width ``INTERLOCK_LIFTER_HALF + c``) open at the top.
+    * ``turner``: a round flange (radius ``INTERLOCK_FLANGE_RADIUS``, ``INTERLOCK_FLANGE_THICKNESS``
+      thick, c above the floor) with two lugs (``INTERLOCK_LUG_WIDTH_DEG`` wide, out to
+      ``INTERLOCK_LUG_RADIUS``) c under the lip, turned ``turn_deg`` clockwise (seen from +z) from
+      the slots; a vertical shaft rises from it through the lip's opening into the lifter. The
+      shaft's cross-section is r(phi) = ``INTERLOCK_SHAFT_RADIUS`` + lobe_depth cos(lobes phi),
+      twisted at the rate k = -radians(turn_deg) / lift about z (a left-handed thread, so that a
+      counter-clockwise turn lifts); it ends ``lift - c`` above the lifter's underside.
+    * ``lifter``: a square block (half width ``INTERLOCK_LIFTER_HALF``) c above the lip, keyed in
+      the square chamber (it can only translate along z), with a through hole matching the shaft
+      (the set of points within 3D distance c of it, ``_helical_offset``); its top is
+      ``INTERLOCK_SHAFT_HEADROOM`` above the shaft's top and ``INTERLOCK_STICK_OUT`` above the
+      base's.
+
+    Turning the turner by theta about the well's axis (the lifter not turning) pushes the lifter up
+    by -theta / k = lift * theta / radians(turn_deg): the turn by ``turn_deg`` that lines the lugs
+    up with the slots lifts the lifter clear of the shaft's top by c; then both go up and out
+    (the lifter above the turner; the square chamber admits the lugs). A straight lift of the
+    turner is held by the lugs under the lip and the lifter, a turn alone by the keyed lifter; the
+    lifter alone is held by the twisted shaft; the turner and the lifter as one body are held by
+    the lugs (lift) and the square chamber (turn); the base with either of the others, by the
+    third.
+
+    Args:
+        clearance: gap of every blocking contact (the 3D gap of the twisted coupling, the
+            lifter's sides in the square chamber, its underside over the lip, the flange over
+            the floor, the lugs under the lip) [unit] (0 < clearance <= 0.1).
+        lift: how far the lifter rises while the turner turns by ``turn_deg`` [unit]
+            (1 <= lift <= 2.5); also the shaft's engagement in the lifter plus c.
+        turn_deg: the turn that lines the lugs up with the slots [degree]
+            (40 <= turn_deg <= 90: the lugs must start under the lip).
+        lobes: lobes of the shaft's cross-section [-] (>= 2).
+        lobe_depth: amplitude of the lobes [unit] (0 < lobe_depth <= 0.4).
+        contour_points: polygon vertices of the cross-section [-].
+
+    With the defaults the parts are 6.0 x 6.0 x 4.2 (bounding box) in all, the lift 2.0 per
+    90 degrees (k = -pi / 4 rad per unit height, the shaft twisting by about -126 degrees over its
+    2.8 units).
+
+    ``meta["interlock"]``: ``members`` ["turner", "lifter"], ``base`` "base", ``turn_axis``
+    [0, 0, 1], ``turn_point`` (a point on the well's axis, after centring), ``turn_deg`` (> 0:
+    counter-clockwise seen from +z), ``twist_rate`` k [rad / unit], ``lift`` (the lifter's rise
+    during the turn), ``travel`` (the straight rise of both afterwards, after which the turner's
+    underside is c above the base's top), ``paths`` (per member, two segments applied in lockstep
+    in the ``removal`` path convention: the turn, then the rise) and ``actions`` ({"turner":
+    "torque +z", "lifter": "+z"}, labels of ``asmwarp.actions.action_set``).
+    ``interlock_solution`` samples the motion. ``meta["removal"]`` keeps the two-part keys for
+    the pair: ``part`` None, ``parts`` the members, ``direction`` +z, ``needs_rotation`` True,
+    ``min_actions`` 2 (one per member), ``axis``, ``axis_point``, and an empty ``path`` (no single
+    part comes out).
+    """
+    if not 0 < clearance <= 0.1:
+        raise ValueError("need 0 < clearance <= 0.1")
+    if not 1.0 <= lift <= 2.5:
+        raise ValueError("need 1 <= lift <= 2.5")
+    if not 40.0 <= turn_deg <= 90.0:
+        raise ValueError("need 40 <= turn_deg <= 90 (the lugs must start under the lip)")
+    if int(lobes) != lobes or lobes < 2 or not 0 < lobe_depth <= 0.4 or contour_points < 4 * lobes:
+        raise ValueError("need integer lobes >= 2, 0 < lobe_depth <= 0.4 and contour_points >= 4 lobes")
+    c, n = clearance, CIRCLE_SEGMENTS
+    theta = math.radians(turn_deg)
+    rate = -theta / lift  # twist [rad / unit height]; < 0: a CCW turn of the turner lifts
+    # heights
+    flange_lo = c
+    flange_hi = flange_lo + INTERLOCK_FLANGE_THICKNESS
+    lip_lo = flange_hi + c
+    lip_hi = lip_lo + INTERLOCK_LIP_THICKNESS
+    lifter_lo = lip_hi + c
+    shaft_hi = lifter_lo + lift - c  # the lifter's underside ends c above it after the turn
+    lifter_hi = shaft_hi + INTERLOCK_SHAFT_HEADROOM
+    base_hi = lifter_hi - INTERLOCK_STICK_OUT
+    # radii
+    lip_r = INTERLOCK_FLANGE_RADIUS + INTERLOCK_LIP_GAP
+    chamber_r = INTERLOCK_LUG_RADIUS + INTERLOCK_CHAMBER_GAP
+    square = INTERLOCK_LIFTER_HALF + c  # half width of the square chamber
+    outer = square + INTERLOCK_WALL
+    if INTERLOCK_SHAFT_RADIUS + lobe_depth + 2 * c >= lip_r or chamber_r + c >= square:
+        raise ValueError("the shaft does not pass the lip, or the lugs the square chamber")  # pragma: no cover
+    # the twisted shaft and the tool of the lifter's hole share their layers (phase 0 at z_ref)
+    z_ref = flange_hi - 2 * INTERLOCK_LAYER  # the shaft starts inside the flange
+    layers = int(math.ceil((shaft_hi - z_ref) / INTERLOCK_LAYER))
+    dz = (shaft_hi - z_ref) / layers
+    poly = _lobed_contour(INTERLOCK_SHAFT_RADIUS, lobe_depth, int(lobes), int(contour_points))
+    hole_poly = _helical_offset(poly, c, rate, edge_checks=INTERLOCK_GAP_CHECKS)
+
+    def twisted(contour: np.ndarray, k: int) -> mf.Manifold:
+        height = k * dz
+        return mf.Manifold.extrude(mf.CrossSection([contour.tolist()]), height, k - 1,
+                                   math.degrees(rate * height)).translate((0.0, 0.0, z_ref))
+
+    shaft = twisted(poly, layers)
+    tool = twisted(hole_poly, int(math.ceil((lifter_hi + dz - z_ref) / dz)))
+    # base
+    slots = [mf.Manifold.extrude(_sector(0.0, chamber_r, a, INTERLOCK_SLOT_WIDTH_DEG), lip_hi + 0.5) for a in (0.0, 180.0)]
+    cavity = mf.Manifold.batch_boolean(
+        [_cylinder(chamber_r, 0.0, lip_lo, n), _cylinder(lip_r, 0.0, lip_hi + 0.5, n), *slots,
+         _box((-square, -square, lip_hi), (square, square, base_hi + 1.0))], mf.OpType.Add)
+    # the stops, just past each slot in the sense of the lifting turn, from into the floor to into the lip
+    stop_gap = math.degrees(INTERLOCK_STOP_GAP * c / INTERLOCK_LUG_RADIUS)
+    stop_centre = INTERLOCK_LUG_WIDTH_DEG / 2 + stop_gap + INTERLOCK_STOP_WIDTH_DEG / 2
+    stops = [mf.Manifold.extrude(_sector(INTERLOCK_FLANGE_RADIUS + c, chamber_r + c, a + stop_centre,
+                                         INTERLOCK_STOP_WIDTH_DEG), lip_lo + 1.5 * c).translate((0.0, 0.0, -c))
+             for a in (0.0, 180.0)]
+    base = _box((-outer, -outer, -INTERLOCK_FLOOR), (outer, outer, base_hi)) - cavity
+    base = mf.Manifold.batch_boolean([base, *stops], mf.OpType.Add)
+    # turner: lugs turned -turn_deg from the slots (a +turn_deg turn lines them up)
+    lugs = [mf.Manifold.extrude(_sector(0.0, INTERLOCK_LUG_RADIUS, a - turn_deg, INTERLOCK_LUG_WIDTH_DEG),
+                                INTERLOCK_FLANGE_THICKNESS).translate((0.0, 0.0, flange_lo)) for a in (0.0, 180.0)]
+    turner = mf.Manifold.batch_boolean([_cylinder(INTERLOCK_FLANGE_RADIUS, flange_lo, flange_hi, n), *lugs, shaft],
+                                       mf.OpType.Add)
+    # lifter
+    h = INTERLOCK_LIFTER_HALF
+    lifter = _box((-h, -h, lifter_lo), (h, h, lifter_hi)) - tool
+    travel = base_hi  # the turner's underside goes from c to c above the base's top
+    axis = [0.0, 0.0, 1.0]
+    up = [0.0, 0.0, 1.0]
+    meta = {
+        "generator": "interlock_turn_lift",
+        "params": {"clearance": clearance, "lift": lift, "turn_deg": turn_deg, "lobes": int(lobes),
+                   "lobe_depth": lobe_depth, "contour_points": int(contour_points)},
+        "removal": {
+            "part": None,
+            "parts": list(INTERLOCK_MEMBERS),
+            "direction": up,
+            "needs_rotation": True,
+            "min_actions": 2,
+            "axis": axis,
+            "axis_point": [0.0, 0.0, 0.0],
+            "path": [],
+        },
+        "interlock": {
+            "members": list(INTERLOCK_MEMBERS),
+            "base": "base",
+            "turn_axis": axis,
+            "turn_point": [0.0, 0.0, 0.0],
+            "turn_deg": float(turn_deg),
+            "twist_rate": rate,
+            "lift": lift,
+            "travel": travel,
+            "paths": {
+                "turner": [{"screw": {"axis": axis, "point": [0.0, 0.0, 0.0], "angle": theta, "translation": 0.0}},
+                           {"translate": [0.0, 0.0, travel]}],
+                "lifter": [{"translate": [0.0, 0.0, lift]}, {"translate": [0.0, 0.0, travel]}],
+            },
+            "actions": {"turner": "torque +z", "lifter": "+z"},
+        },
+    }
+    asm = _finish("interlock_turn_lift", {"base": base, "turner": turner, "lifter": lifter}, meta)
+    shift = np.asarray(asm.meta["centre_shift"])
+    lock = asm.meta["interlock"]
+    lock["turn_point"] = (np.asarray(lock["turn_point"]) + shift).tolist()
+    for seg in lock["paths"]["turner"]:
+        if "screw" in seg:
+            seg["screw"]["point"] = (np.asarray(seg["screw"]["point"]) + shift).tolist()
+    return asm
+
+
+def interlock_solution(assembly: Assembly, *, frames: int = 12) -> list[dict[str, np.ndarray]]:
+    """The known simultaneous disassembly motion of ``interlock_turn_lift``: (4, 4) poses of its
+    members per frame, from the assembled state (frame 0, identities) to the disassembled one.
+
+    Phase 1 (``frames`` steps): the turner turns by 0 .. ``turn_deg`` about the well's axis while
+    the lifter rises by the coupled 0 .. ``lift`` (no turn). Phase 2 (``frames`` steps): both rise
+    by 0 .. ``travel`` together. Returns ``2 frames + 1`` dicts {member: pose}, read from
+    ``assembly.meta["interlock"]`` (of an unrotated assembly).
+    """
+    if frames < 1:
+        raise ValueError("frames must be >= 1")
+    paths = assembly.meta["interlock"]["paths"]
+    out = []
+    for i in range(2 * frames + 1):
+        fraction = i / (2 * frames)
+        out.append({pid: apply_path_pose({"path": path}, fraction) for pid, path in paths.items()})
+    return out
