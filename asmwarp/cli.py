@@ -117,7 +117,8 @@ def cmd_plan(args) -> int:
     args.max_time = args.path_time  # a two-part assembly is one path search
     config = _plan_config(args)
     seq = SequenceConfig(path_time=args.path_time, sequence_time=args.sequence_time,
-                         batched_probe=not args.no_batched_probe, keep_base=not args.all_move)
+                         batched_probe=not args.no_batched_probe, keep_base=not args.all_move,
+                         interlock=args.interlock)
     start = None
     if args.start_poses:
         from asmwarp.reverse import read_start_poses
@@ -410,6 +411,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-worlds", type=int, default=None, help="worlds per batch")
     p.add_argument("--no-batched-probe", action="store_true", help="probe parts one at a time at depth 1")
     p.add_argument("--all-move", action="store_true", help="let the largest part move too (no fixed base)")
+    p.add_argument("--interlock", action="store_true", help="when no part nor rigid pair comes out, try pairs "
+                   "with a different action on each part (paper §6.4; 138 joint actions per node, so slow on a CPU)")
     p.add_argument("--start-poses", default=None, help="JSON of part id -> 4x4 start pose (input units); "
                    "default: a grid beside the assembly, on its floor level")
     p.add_argument("--no-assembly", action="store_true", help="disassembly only: no assembly paths (Alg. 3)")

@@ -7,6 +7,9 @@ compiles a kernel of its own.
 
 from __future__ import annotations
 
+import json
+
+import jsonschema
 import numpy as np
 import pytest
 import trimesh
@@ -14,7 +17,7 @@ import trimesh
 from asmwarp import fixtures
 from asmwarp.actions import action_set
 from asmwarp.assembly import assembly_from_meshes
-from asmwarp.config import SearchConfig
+from asmwarp.config import PlanConfig, SearchConfig, SimConfig
 from asmwarp.interlock import HOLD, InterlockProblem, joint_actions
 from asmwarp.similarity import StateIndex
 from asmwarp.simulation import BatchSim, BodySpec, Scene, WorldSpec
@@ -148,3 +151,46 @@ def test_interlock_problem_sees_each_member_against_the_rest(blocks):
     np.testing.assert_allclose(poses[a], np.eye(4))
     with pytest.raises(ValueError, match="takes 2 parts"):
         InterlockProblem(blocks, (a,), (), SearchConfig(), rotation=False)
+
+
+COARSE_EDGE = 1.5
+"""Contact-point spacing of the interlock test [unit]: 6.6k points instead of 16.5k, so the
+138-way joint search runs in about a minute on one CPU core."""
+
+
+@pytest.fixture(scope="module")
+def turn_lift(device):
+    asm = fixtures.interlock_turn_lift()
+    config = PlanConfig(sim=SimConfig(max_edge=COARSE_EDGE))
+    return asm, config, Scene.build(asm, sim=config.sim, device=device)
+
+
+def test_three_part_interlock_turns_one_part_while_the_other_lifts(turn_lift):
+    """The paper's Fig. 9 in code: neither the turner nor the lifter comes out alone or as one
+    rigid body (tests/test_interlock_fixture.py); the joint search turns the turner while the
+    lifter rises off its twisted shaft, until the bayonet's lugs meet their stops under the
+    slots, and the turner then lifts out. The plan passes the independent checker."""
+    from asmwarp.check import check_plan
+    from asmwarp.disassembly import removal_plan, removal_result
+    from asmwarp.interlock import PlannerInterlock
+    from asmwarp.io import SCHEMA_FILE
+    from asmwarp.search import Budget, PlanStatus
+
+    asm, config, scene = turn_lift
+    turner, lifter = _ids(scene, "turner", "lifter")
+    prob = InterlockProblem(scene, (turner, lifter), (), config.search, rotation=True)
+    res = PlannerInterlock().run(prob, Budget(seconds=600.0))
+    assert res.status == PlanStatus.SUCCESS
+    first = res.segments[0].action
+    assert first.actions[0].kind == "torque" and abs(first.actions[0].axis[2]) == 1.0
+    assert first.actions[1].label == "+z"
+    q = res.segments[0].rot[-1][0]  # the turner at the end of the joint push
+    turned = 2.0 * np.degrees(np.arccos(np.clip(abs(q[3]), 0.0, 1.0)))
+    assert 80.0 < turned < 100.0  # the lugs stopped at their slots, about 90 degrees on
+    step = removal_result(scene, prob, res)
+    plan = removal_plan(asm, [step], planner="bfs-interlock", config=config, seed=0, device=scene.device,
+                        time_s=res.time_s, scene=scene)
+    jsonschema.validate(json.loads(json.dumps(plan, default=float)), json.loads(SCHEMA_FILE.read_text()))
+    report = check_plan(plan, asm)
+    assert report.valid, report.format()
+    assert plan["disassembly"][0]["actions"][0]["members"]["lifter"]["label"] == "+z"
