@@ -8,7 +8,7 @@ Usage:
 A config ``DEVICE:WORKERS`` runs every assembly with ``WORKERS`` processes at once on ``DEVICE``
 (several plans share one GPU that way). Every config gets its own log folder, so each plans
 everything from scratch. SDF grids come from the shared cache, filled by a priming pass over the
-dataset on the first config's device before any timing (``--no-prime`` to skip), and Warp's kernels are compiled by a one-item
+dataset (on a GPU when a config uses one) before any timing (``--no-prime`` to skip), and Warp's kernels are compiled by a one-item
 warm-up run per device, so no config pays for either.
 
 Validation before anything is reported: every config planned every assembly, no task raised,
@@ -122,7 +122,9 @@ def main() -> int:
     configs = parse_configs(args.configs)
     results: dict = {}
     if not args.no_prime:
-        emit(results, "prime.sdf_s", prime(dataset, configs[0][0]))
+        # grids build fastest on a GPU; the cache serves every device alike
+        gpus = [d for d, _ in configs if d.startswith("cuda")]
+        emit(results, "prime.sdf_s", prime(dataset, gpus[0] if gpus else "cpu"))
     for device in dict.fromkeys(d for d, _ in configs):
         warm_up(dataset, device, work, args.max_time)
     runs = [run_config(dataset, work, d, w, args.max_time) for d, w in configs]

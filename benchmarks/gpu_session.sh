@@ -6,8 +6,8 @@
 #   sim         bench_sim on CUDA and on the host's CPU
 #   plan        bench_plan plan times on both
 #   scaling     bench_scaling: step time against contact points and parts, CUDA and CPU in one run
-#   throughput  bench_throughput over 100 generated two-part assemblies: 8 plans at once on the GPU
-#               against 16 CPU processes, then one plan at a time on the GPU
+#   throughput  bench_throughput over 100 generated two-part assemblies: 16 CPU processes (one plan
+#               per core: the per-assembly CPU baseline), 8 plans at once on the GPU, one at a time
 #   cpu1        the same assemblies one at a time on one CPU core (run on the same warm machine)
 # Each stage has its own time limit, so a slow one cannot starve the rest.
 set -uo pipefail
@@ -39,7 +39,7 @@ for stage in $stages; do
           | grep -v "^Module" | tee "$OUT/bench_scaling_cuda.log" ;;
     throughput)
       (cd benchmarks && timeout 560 python3 bench_throughput.py --generate 100 --seed 0 --work "$TP" \
-          --configs cuda:8,cpu:16,cuda:1 --out "$OUT/bench_throughput.json") 2>&1 | grep -v "^Module" \
+          --configs cpu:16,cuda:8,cuda:1 --out "$OUT/bench_throughput.json") 2>&1 | grep -v "^Module" \
           | tee "$OUT/bench_throughput.log" ;;
     cpu1)
       (cd benchmarks && timeout 560 python3 bench_throughput.py --generate 100 --seed 0 --work "$TP" --no-prime \
