@@ -18,13 +18,23 @@ out: they are the rigid pair's push, which the sub-assembly move has tried.
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from asmwarp.actions import Action, action_set, wrench
 from asmwarp.config import SearchConfig
-from asmwarp.search import IDENTITY_QUAT, ROOT_OWNER, Budget, PathResult, PlanStatus, RemovalProblem, Segment, _path_to
+from asmwarp.search import (
+    IDENTITY_QUAT,
+    ROOT_OWNER,
+    Budget,
+    PathResult,
+    PlanStatus,
+    RemovalProblem,
+    Segment,
+    _path_to,
+    _Push,
+)
 from asmwarp.similarity import StateIndex, quat_distance
 from asmwarp.simulation import BatchSim, BodySpec, Scene, WorldSpec, default_worlds
 
@@ -130,20 +140,6 @@ class _Node:
     segment: Segment | None
 
 
-@dataclass
-class _Push:
-    pid: int
-    node: int
-    action: JointAction
-    pos: np.ndarray
-    rot: np.ndarray
-    segment: Segment
-    max_pen: float = 0.0
-    slow: int = 0
-    travel: np.ndarray | None = None
-    travel_at: dict = field(default_factory=dict)
-
-
 class PlannerInterlock:
     """Algorithm 1 over joint actions (see the module docstring); one node's pushes per batch."""
 
@@ -181,6 +177,7 @@ class PlannerInterlock:
                 sim = BatchSim(problem.scene, min(cap, len(joints)), rotation=problem.rotation, bodies=nb)
             pushes = []
             for j in joints:
+                # the push's travel is per member here: (B,) [unit or rad]
                 pushes.append(_Push(pid, n, j, node.pos, node.rot, Segment(j, [], []), travel=np.zeros(nb)))
                 pid += 1
             while pushes:

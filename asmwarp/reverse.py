@@ -226,7 +226,12 @@ def assembly_steps(assembly: Assembly, disassembly: list[dict], *, start_poses: 
     for k in range(len(disassembly) - 1, -1, -1):
         step = disassembly[k]
         parts = step["parts"]
-        meshes = [assembly.parts[assembly.index(p)].mesh for p in parts]
+        final = {p: np.asarray(step["frames"][-1][p], float) for p in parts}
+        # each member's pose relative to the first at the end of the removal: the identity for a
+        # rigid group, and the pair's last configuration for an interlocking move, which the
+        # connection then carries as one body
+        rel = {p: np.linalg.inv(final[parts[0]]) @ final[p] for p in parts}
+        meshes = [assembly.parts[assembly.index(p)].mesh.copy().apply_transform(rel[p]) for p in parts]
         body = trimesh.util.concatenate(meshes) if len(meshes) > 1 else meshes[0]
         removal = [np.asarray(f[parts[0]]) for f in step["frames"]]
         centre = np.eye(4)
@@ -241,8 +246,8 @@ def assembly_steps(assembly: Assembly, disassembly: list[dict], *, start_poses: 
             uncentre = np.linalg.inv(centre)
             path = [pose @ uncentre for pose in path]
         # without a connection the step still holds the reversed removal, and is marked failed
-        connection = path or [removal[-1]]
-        frames = connection + removal[::-1][1:]
+        connection = [{p: pose @ rel[p] for p in parts} for pose in (path or [removal[-1]])]
+        frames = connection + [{p: np.asarray(f[p]) for p in parts} for f in step["frames"][::-1][1:]]
         actions = [{"kind": "path", "axis": [0.0, 0.0, 0.0], "magnitude": 0.0, "label": "rrt-connect",
                     "start_frame": 0, "end_frame": len(path) - 1}] if path else []
         start = len(connection) - 1
@@ -253,7 +258,7 @@ def assembly_steps(assembly: Assembly, disassembly: list[dict], *, start_poses: 
             start += length
         steps.append({
             "parts": parts, "status": "success" if path else "failure",
-            "frames": [{p: f.tolist() for p in parts} for f in frames],
+            "frames": [{p: f[p].tolist() for p in parts} for f in frames],
             "actions": actions, "depth": step["depth"], "nodes_expanded": 0, "sim_steps": 0,
             "max_penetration": step["max_penetration"],
             "penetration_threshold": step.get("penetration_threshold", {}),

@@ -167,30 +167,30 @@ def turn_lift(device):
 
 def test_three_part_interlock_turns_one_part_while_the_other_lifts(turn_lift):
     """The paper's Fig. 9 in code: neither the turner nor the lifter comes out alone or as one
-    rigid body (tests/test_interlock_fixture.py); the joint search turns the turner while the
-    lifter rises off its twisted shaft, until the bayonet's lugs meet their stops under the
-    slots, and the turner then lifts out. The plan passes the independent checker."""
+    rigid body (tests/test_interlock_fixture.py). The sequence planner, after the single parts
+    and the rigid pair fail, tries the pair as an interlocking move: the joint search turns the
+    turner while the lifter rises off its twisted shaft, until the bayonet's lugs meet their
+    stops under the slots, and the turner then lifts out. The base stays. The plan, with its
+    reversed assembly step, passes the schema and the independent checker."""
     from asmwarp.check import check_plan
-    from asmwarp.disassembly import removal_plan, removal_result
-    from asmwarp.interlock import PlannerInterlock
+    from asmwarp.config import SequenceConfig
     from asmwarp.io import SCHEMA_FILE
-    from asmwarp.search import Budget, PlanStatus
+    from asmwarp.sequence import plan_assembly
 
     asm, config, scene = turn_lift
-    turner, lifter = _ids(scene, "turner", "lifter")
-    prob = InterlockProblem(scene, (turner, lifter), (), config.search, rotation=True)
-    res = PlannerInterlock().run(prob, Budget(seconds=600.0))
-    assert res.status == PlanStatus.SUCCESS
-    first = res.segments[0].action
-    assert first.actions[0].kind == "torque" and abs(first.actions[0].axis[2]) == 1.0
-    assert first.actions[1].label == "+z"
-    q = res.segments[0].rot[-1][0]  # the turner at the end of the joint push
-    turned = 2.0 * np.degrees(np.arccos(np.clip(abs(q[3]), 0.0, 1.0)))
+    plan = plan_assembly(asm, rotation=True, config=config, seq=SequenceConfig(interlock=True),
+                         rng=np.random.default_rng(0), seed=0, device=scene.device, scene=scene)
+    assert plan["status"] == "success"
+    assert [sorted(s["parts"]) for s in plan["disassembly"]] == [["lifter", "turner"]]
+    assert plan["sequence"]["remaining"] == ["base"]
+    first = plan["disassembly"][0]["actions"][0]
+    assert first["kind"] == "joint"
+    assert first["members"]["lifter"]["label"] == "+z"
+    assert first["members"]["turner"]["label"] in ("torque +z", "torque -z")
+    turner = np.asarray(plan["disassembly"][0]["frames"][first["end_frame"]]["turner"])
+    turned = np.degrees(np.arccos(np.clip((np.trace(turner[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)))
     assert 80.0 < turned < 100.0  # the lugs stopped at their slots, about 90 degrees on
-    step = removal_result(scene, prob, res)
-    plan = removal_plan(asm, [step], planner="bfs-interlock", config=config, seed=0, device=scene.device,
-                        time_s=res.time_s, scene=scene)
     jsonschema.validate(json.loads(json.dumps(plan, default=float)), json.loads(SCHEMA_FILE.read_text()))
     report = check_plan(plan, asm)
     assert report.valid, report.format()
-    assert plan["disassembly"][0]["actions"][0]["members"]["lifter"]["label"] == "+z"
+    assert len(report.steps) == 2  # the removal and its reversed assembly step
