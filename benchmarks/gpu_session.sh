@@ -22,7 +22,7 @@ for stage in $stages; do
   case $stage in
     tests)  # from /tmp, so the source folder does not shadow the installed package
       (cd /tmp && timeout 300 python3 -m pytest -q -p no:cacheprovider "$R/tests/test_physics.py" \
-          "$R/tests/test_sdf.py" "$R/tests/test_plan.py" "$R/tests/test_interlock.py" -k cuda) 2>&1 | tail -25 \
+          "$R/tests/test_sdf.py" "$R/tests/test_plan.py" "$R/tests/test_interlock.py" -k "${TEST_FILTER:-cuda}") 2>&1 | tail -25 \
           | tee "$OUT/pytest_cuda.log" ;;
     sim)
       timeout 150 python3 benchmarks/bench_sim.py --device cuda --worlds 12,96,1024,8192 --skip-sdf \
