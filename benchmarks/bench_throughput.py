@@ -11,7 +11,7 @@ everything from scratch. SDF grids come from the shared cache, filled by a primi
 dataset (on a GPU when a config uses one) before any timing (``--no-prime`` to skip), and Warp's kernels are compiled by a one-item
 warm-up run per device, so no config pays for either.
 
-Validation before anything is reported: every config planned every assembly, no task raised,
+Validation before a config is reported: it planned every assembly, no task raised,
 and every plan that claims success passed ``asmwarp check`` (``bench`` counts a plan that fails
 the check as a failure; here it fails the benchmark: VALIDATION FAILED, exit 2).
 
@@ -127,16 +127,18 @@ def main() -> int:
         emit(results, "prime.sdf_s", prime(dataset, gpus[0] if gpus else "cpu"))
     for device in dict.fromkeys(d for d, _ in configs):
         warm_up(dataset, device, work, args.max_time)
-    runs = [run_config(dataset, work, d, w, args.max_time) for d, w in configs]
-    problems = validate(runs, count)
-    if problems:
-        for p in problems:
-            print(f"VALIDATION FAILED: {p}")
-        return 2
     emit(results, "dataset.assemblies", count)
+    runs: list[dict] = []
     base = None
-    for run in runs:
-        name = f"{run['device'].replace(':', '')}_w{run['workers']}"
+    for device, workers in configs:  # each config is validated, reported and saved as it ends
+        run = run_config(dataset, work, device, workers, args.max_time)
+        problems = validate([run], count)
+        if problems:
+            for p in problems:
+                print(f"VALIDATION FAILED: {p}")
+            return 2
+        runs.append(run)
+        name = f"{device.replace(':', '')}_w{workers}"
         plan = {r["assembly"]: r["time_s"] for r in run["records"]}
         times = np.array(list(plan.values()))
         emit(results, f"{name}.wall_s", run["wall_s"])
@@ -148,15 +150,16 @@ def main() -> int:
         emit(results, f"{name}.task_s_median", float(np.median([r["wall_s"] for r in run["records"]])))
         if base is None:
             base = (plan, run["wall_s"])
-            continue
-        both = [a for a in plan if a in base[0]]
-        emit(results, f"{name}.plan_ratio_median", float(np.median([base[0][a] / plan[a] for a in both])))
-        emit(results, f"{name}.throughput_ratio", base[1] / run["wall_s"])
-    plans = {f"{r['device'].replace(':', '')}_w{r['workers']}": {x["assembly"]: x["time_s"] for x in r["records"]}
-             for r in runs}
-    doc = {"benchmark": "bench_throughput", "meta": machine_meta(configs[0][0]),
-           "args": {k: str(v) for k, v in vars(args).items()}, "results": results, "plan_s": plans}
-    write_doc(args.out, doc)
+        else:
+            both = [a for a in plan if a in base[0]]
+            emit(results, f"{name}.plan_ratio_median", float(np.median([base[0][a] / plan[a] for a in both])))
+            emit(results, f"{name}.throughput_ratio", base[1] / run["wall_s"])
+        plans = {f"{r['device'].replace(':', '')}_w{r['workers']}": {x["assembly"]: x["time_s"] for x in r["records"]}
+                 for r in runs}
+        doc = {"benchmark": "bench_throughput", "meta": machine_meta(configs[0][0]),
+               "args": {k: str(v) for k, v in vars(args).items()}, "results": results, "plan_s": plans,
+               "partial": len(runs) < len(configs)}
+        write_doc(args.out, doc)
     print(f"wrote {args.out}")
     return 0
 
