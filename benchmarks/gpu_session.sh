@@ -39,7 +39,7 @@ for stage in $stages; do
           | grep -v "^Module" | tee "$OUT/bench_scaling_cuda.log" ;;
     throughput)
       (cd benchmarks && timeout 560 python3 bench_throughput.py --generate 100 --seed 0 --work "$TP" \
-          --configs cpu:16,cuda:8,cuda:1 --out "$OUT/bench_throughput.json") 2>&1 | grep -v "^Module" \
+          --configs "${THROUGHPUT_CONFIGS:-cpu:16,cuda:8,cuda:1}" --out "$OUT/bench_throughput.json") 2>&1 | grep -v "^Module" \
           | tee "$OUT/bench_throughput.log" ;;
     cpu1)
       (cd benchmarks && timeout 560 python3 bench_throughput.py --generate 100 --seed 0 --work "$TP" --no-prime \
