@@ -90,6 +90,8 @@ class _Planner:
         self.scene, self.config, self.seq = scene, config, seq
         self.rotation, self.planner, self.rng = rotation, planner, rng
         self.path_planner = path_planner
+        self.budget = Budget(seconds=seq.sequence_time)
+        """The whole sequence's budget (``run`` replaces it with the caller's)."""
         self.removed: list[int] = []
         self.steps: list[RemovalResult] = []
         self.attempts = 0
@@ -131,10 +133,15 @@ class _Planner:
         return out
 
     def _run(self, problems: list[RemovalProblem], max_depth: int | None) -> list[PathResult]:
-        """BFS searches share one batch of worlds and one budget; another path planner (the
-        baselines of paper §6.3) searches one problem after another, each with its own budget."""
+        """BFS searches share one batch of worlds and one budget, a path budget per problem (as
+        many as the part-by-part loop would spend) within what is left of the sequence's; another
+        path planner (the baselines of paper §6.3) searches one problem after another, each with
+        its own path budget."""
         if self.path_planner == PlannerBfs.name:
-            return PlannerBfs().run_many(problems, Budget(seconds=self.seq.path_time), max_depth=max_depth)
+            left = self.budget.seconds - self.budget.elapsed() if self.budget.seconds is not None else None
+            seconds = self.seq.path_time * len(problems)
+            seconds = seconds if left is None else max(min(seconds, left), 0.0)
+            return PlannerBfs().run_many(problems, Budget(seconds=seconds), max_depth=max_depth)
         planner = PLANNERS[self.path_planner]()
         return [planner.run(p, self.rng, Budget(seconds=self.seq.path_time), max_depth=max_depth) for p in problems]
 
@@ -166,6 +173,7 @@ class _Planner:
         return len(self.queue) <= (0 if self.base is not None else 1)
 
     def run(self, budget: Budget) -> str:
+        self.budget = budget
         while not self._done():
             if budget.out_of_time():
                 return "timeout"
