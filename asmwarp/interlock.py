@@ -118,16 +118,16 @@ class InterlockProblem:
         return WorldSpec(moving=first.moving, absent=self.absent, pos=first.pos, rot=first.rot, force=first.force,
                          torque=first.torque, others=tuple(bodies[1:]))
 
-    def progress(self, joint: JointAction, pos0, rot0, pos1, rot1) -> float:
-        """The largest motion of a pushed member along its action in one planning step, as a
-        fraction of its free flight [-]."""
-        return max(v.progress(a, pos0[b], rot0[b], pos1[b], rot1[b])
-                   for b, (v, a) in enumerate(zip(self.views, joint.actions)) if a is not HOLD)
-
-    def travel(self, joint: JointAction, pos0, rot0, pos1, rot1) -> np.ndarray:
-        """(B,) motion of each member along its action in one planning step [unit or rad]."""
-        return np.array([0.0 if a is HOLD else v.progress(a, pos0[b], rot0[b], pos1[b], rot1[b])
-                         * v.free_motion(a, rot0[b]) for b, (v, a) in enumerate(zip(self.views, joint.actions))])
+    def motion(self, joint: JointAction, pos0, rot0, pos1, rot1) -> tuple[float, np.ndarray]:
+        """One planning step's motion: the largest progress of a pushed member along its action,
+        as a fraction of its free flight [-], and (B,) each member's travel along its action
+        [unit or rad] (0 for a held member)."""
+        fraction = np.array([0.0 if a is HOLD else v.progress(a, pos0[b], rot0[b], pos1[b], rot1[b])
+                             for b, (v, a) in enumerate(zip(self.views, joint.actions))])
+        pushed = [b for b, a in enumerate(joint.actions) if a is not HOLD]
+        travel = np.array([0.0 if a is HOLD else fraction[b] * v.free_motion(a, rot0[b])
+                           for b, (v, a) in enumerate(zip(self.views, joint.actions))])
+        return float(fraction[pushed].max()), travel
 
 
 @dataclass
@@ -211,8 +211,8 @@ class PlannerInterlock:
         cfg = problem.config
         pos = step.pos[k]
         rot = step.rot[k] / np.linalg.norm(step.rot[k], axis=-1, keepdims=True)
-        moved = problem.progress(push.action, push.pos, push.rot, pos, rot)
-        push.travel = push.travel + problem.travel(push.action, push.pos, push.rot, pos, rot)
+        moved, travel = problem.motion(push.action, push.pos, push.rot, pos, rot)
+        push.travel = push.travel + travel
         push.pos, push.rot = pos, rot
         push.segment.pos.append(pos)
         push.segment.rot.append(rot)
