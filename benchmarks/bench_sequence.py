@@ -6,7 +6,13 @@ Every successful sequence is re-checked by the independent checker (``CheckConfi
 surface samples per part) before it counts; a sequence that fails the check counts as a failure.
 
     python benchmarks/bench_sequence.py [--device cpu] [--sizes 5,10,20,50] [--planners ...]
-        [--no-data] [--sequence-time 600] [--out bench_out/bench_sequence.json]
+        [--no-data] [--sequence-time 600] [--world-caps 0,96,1024] [--out bench_out/bench_sequence.json]
+
+``--world-caps`` runs every case and planner once per cap on ``SearchConfig.max_worlds`` (0: the
+default, ``simulation.default_worlds``: one node's actions on the CPU, ``GPU_WORLDS`` on a GPU),
+so that plan time can be read against how many worlds one launch may hold; each row's ``cap_ratio`` is its search time
+(sequence and plan frames, without the scene build, whose SDF cache only the first cap finds
+cold) over the same case and planner's at the first cap, from the same run.
 """
 
 from __future__ import annotations
@@ -92,9 +98,9 @@ def data_cases():
     return out
 
 
-def run(asm, planner: str, args) -> dict:
+def run(asm, planner: str, cap: int, args) -> dict:
     from asmwarp.check import check_plan
-    from asmwarp.config import CheckConfig, PlanConfig, SequenceConfig
+    from asmwarp.config import CheckConfig, PlanConfig, SearchConfig, SequenceConfig
     from asmwarp.sequence import plan_sequence, sequence_plan
     from asmwarp.simulation import Scene
 
@@ -103,18 +109,19 @@ def run(asm, planner: str, args) -> dict:
     scene = Scene.build(asm, device=args.device)
     t_build = time.perf_counter() - t0
     seq = SequenceConfig(path_time=args.path_time, sequence_time=args.sequence_time, batched_probe=batched)
-    result = plan_sequence(asm, seq_planner=name, seq=seq, rng=np.random.default_rng(args.seed), device=args.device,
-                           scene=scene)
-    plan = sequence_plan(asm, result, config=PlanConfig(), seed=args.seed, device=args.device, scene=scene)
+    config = PlanConfig(search=SearchConfig(max_worlds=cap or None))
+    result = plan_sequence(asm, seq_planner=name, seq=seq, config=config, rng=np.random.default_rng(args.seed),
+                           device=args.device, scene=scene)
+    plan = sequence_plan(asm, result, config=config, seed=args.seed, device=args.device, scene=scene)
     t_plan = time.perf_counter() - t0
     valid = None
     if result.steps:
         valid = check_plan(plan, asm, CheckConfig(surface_samples=CHECK_SAMPLES)).valid
     removed = len(result.steps)
     return {
-        "planner": planner, "status": result.status, "valid": valid,
+        "planner": planner, "world_cap": cap, "status": result.status, "valid": valid,
         "success": result.status == "success" and bool(valid), "parts": len(asm.parts), "removed": removed,
-        "total_s": t_plan, "setup_s": t_build, "sequence_s": result.time_s,
+        "total_s": t_plan, "setup_s": t_build, "search_s": t_plan - t_build, "sequence_s": result.time_s,
         "per_part_s": t_plan / max(removed, 1), "attempts": result.attempts, "probes": result.probes,
         "sim_steps": result.sim_steps, "order": result.order, "remaining": result.remaining,
     }
@@ -129,6 +136,7 @@ def main(argv=None) -> int:
     ap.add_argument("--path-time", type=float, default=120.0, help="[s] per path (paper: 120)")
     ap.add_argument("--sequence-time", type=float, default=600.0, help="[s] per sequence (paper: 7200)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--world-caps", default="0", help="SearchConfig.max_worlds values, 0 = default (e.g. 0,12,96,1024)")
     ap.add_argument("--out", default="bench_out/bench_sequence.json")
     args = ap.parse_args(argv)
     import warp as wp
@@ -138,20 +146,27 @@ def main(argv=None) -> int:
     cases = synthetic([int(s) for s in args.sizes.split(",") if s])
     if not args.no_data and DATA.is_dir():
         cases += data_cases()
+    caps = [int(c) for c in args.world_caps.split(",") if c]
     rows = []
     for kind, _size, asm in cases:
         for planner in args.planners.split(","):
-            rec = {"case": asm.name, "kind": kind, **run(asm, planner, args)}
-            rows.append(rec)
-            key = f"sequence.{asm.name}.{planner.replace('/', '_')}"
-            for m in ("total_s", "per_part_s", "removed", "attempts", "probes", "sim_steps"):
-                emit(f"{key}.{m}", rec[m])
-            emit(f"{key}.success", int(rec["success"]))
-    print("\n| assembly | parts | planner | success | removed | total [s] | per removed part [s] | attempts | probes |")
-    print("|---|---|---|---|---|---|---|---|---|")
+            first = None
+            for cap in caps:
+                rec = {"case": asm.name, "kind": kind, **run(asm, planner, cap, args)}
+                first = first or rec
+                rec["cap_ratio"] = rec["search_s"] / first["search_s"]
+                rows.append(rec)
+                key = f"sequence.{asm.name}.{planner.replace('/', '_')}" + (f".cap{cap}" if len(caps) > 1 else "")
+                for m in ("total_s", "per_part_s", "removed", "attempts", "probes", "sim_steps", "cap_ratio"):
+                    emit(f"{key}.{m}", rec[m])
+                emit(f"{key}.success", int(rec["success"]))
+    print("\n| assembly | parts | planner | world cap | success | removed | total [s] | per removed part [s] | "
+          "search vs first cap | attempts | probes |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['case']} | {r['parts']} | {r['planner']} | {'yes' if r['success'] else 'NO'} | {r['removed']} | "
-              f"{r['total_s']:.1f} | {r['per_part_s']:.2f} | {r['attempts']} | {r['probes']} |")
+        print(f"| {r['case']} | {r['parts']} | {r['planner']} | {r['world_cap'] or 'default'} | "
+              f"{'yes' if r['success'] else 'NO'} | {r['removed']} | {r['total_s']:.1f} | {r['per_part_s']:.2f} | "
+              f"{r['cap_ratio']:.2f} | {r['attempts']} | {r['probes']} |")
 
     out = Path(args.out)
     write_doc(out, {"meta": machine_meta(args.device), "metrics": RESULTS, "records": rows})
