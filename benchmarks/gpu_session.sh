@@ -9,6 +9,7 @@
 #   throughput  bench_throughput over 100 generated two-part assemblies: 16 CPU processes (one plan
 #               per core: the per-assembly CPU baseline), 8 plans at once on the GPU, one at a time
 #   cpu1        the same assemblies one at a time on one CPU core (run on the same warm machine)
+#   worlds      bench_sequence's peg boards of 20 and 50 parts, prog-queue, at world caps 1024 (the GPU default), 12 and 96
 # Each stage has its own time limit, so a slow one cannot starve the rest.
 set -uo pipefail
 OUT=${OUT:-bench_out}
@@ -16,7 +17,7 @@ mkdir -p "$OUT"
 R=$PWD
 TP=/tmp/asmwarp_throughput  # the generated dataset and logs, kept while the machine is warm
 export PYTHONUNBUFFERED=1
-stages=${*:-"tests sim plan scaling throughput cpu1"}
+stages=${*:-"tests sim plan scaling throughput cpu1 worlds"}
 nvidia-smi --query-gpu=name,memory.total,clocks.max.sm --format=csv | tee -a "$OUT/gpu.txt"
 for stage in $stages; do
   case $stage in
@@ -45,6 +46,10 @@ for stage in $stages; do
       (cd benchmarks && timeout 560 python3 bench_throughput.py --generate 100 --seed 0 --work "$TP" --no-prime \
           --configs cpu:1 --out "$OUT/bench_throughput_cpu1.json") 2>&1 | grep -v "^Module" \
           | tee "$OUT/bench_throughput_cpu1.log" ;;
+    worlds)
+      (cd benchmarks && timeout 400 python3 bench_sequence.py --device cuda --sizes 20,50 --planners prog-queue \
+          --no-data --world-caps 1024,12,96 --out "$OUT/bench_sequence_worlds.json") 2>&1 | grep -v "^Module" \
+          | tail -12 | tee "$OUT/bench_sequence_worlds.log" ;;
     *) echo "unknown stage $stage" >&2 ;;
   esac
 done
