@@ -178,10 +178,7 @@ def test_three_part_interlock_turns_one_part_while_the_other_lifts(turn_lift):
     from asmwarp.sequence import plan_assembly
 
     asm, config, scene = turn_lift
-    # the joint search takes 1-3 min of a 2-core CPU; the budget is not under test, so it is
-    # far above that, lest a loaded machine turn the outcome into a timeout
-    seq = SequenceConfig(interlock=True, path_time=1800.0)
-    plan = plan_assembly(asm, rotation=True, config=config, seq=seq,
+    plan = plan_assembly(asm, rotation=True, config=config, seq=SequenceConfig(interlock=True),
                          rng=np.random.default_rng(0), seed=0, device=scene.device, scene=scene)
     assert plan["status"] == "success"
     assert [sorted(s["parts"]) for s in plan["disassembly"]] == [["lifter", "turner"]]
