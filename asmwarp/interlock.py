@@ -122,12 +122,13 @@ class InterlockProblem:
         """One planning step's motion: the largest progress of a pushed member along its action,
         as a fraction of its free flight [-], and (B,) each member's travel along its action
         [unit or rad] (0 for a held member)."""
-        fraction = np.array([0.0 if a is HOLD else v.progress(a, pos0[b], rot0[b], pos1[b], rot1[b])
-                             for b, (v, a) in enumerate(zip(self.views, joint.actions))])
-        pushed = [b for b, a in enumerate(joint.actions) if a is not HOLD]
-        travel = np.array([0.0 if a is HOLD else fraction[b] * v.free_motion(a, rot0[b])
-                           for b, (v, a) in enumerate(zip(self.views, joint.actions))])
-        return float(fraction[pushed].max()), travel
+        progress, travel = -np.inf, np.zeros(len(self.views))  # every joint action pushes a member
+        for b, (v, a) in enumerate(zip(self.views, joint.actions)):
+            if a is not HOLD:
+                fraction = v.progress(a, pos0[b], rot0[b], pos1[b], rot1[b])
+                progress = max(progress, float(fraction))
+                travel[b] = fraction * v.free_motion(a, rot0[b])
+        return progress, travel
 
 
 @dataclass

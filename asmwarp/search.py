@@ -68,6 +68,10 @@ class Budget:
     def out_of_time(self) -> bool:
         return self.seconds is not None and self.elapsed() >= self.seconds
 
+    def left(self) -> float | None:
+        """Seconds left (never below 0), or None without a time limit."""
+        return None if self.seconds is None else max(self.seconds - self.elapsed(), 0.0)
+
     def out_of_expansions(self, expanded: int) -> bool:
         return self.expansions is not None and expanded >= self.expansions
 

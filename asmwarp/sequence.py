@@ -138,9 +138,9 @@ class _Planner:
         path planner (the baselines of paper §6.3) searches one problem after another, each with
         its own path budget."""
         if self.path_planner == PlannerBfs.name:
-            left = self.budget.seconds - self.budget.elapsed() if self.budget.seconds is not None else None
+            left = self.budget.left()
             seconds = self.seq.path_time * len(problems)
-            seconds = seconds if left is None else max(min(seconds, left), 0.0)
+            seconds = seconds if left is None else min(seconds, left)
             return PlannerBfs().run_many(problems, Budget(seconds=seconds), max_depth=max_depth)
         planner = PLANNERS[self.path_planner]()
         return [planner.run(p, self.rng, Budget(seconds=self.seq.path_time), max_depth=max_depth) for p in problems]
