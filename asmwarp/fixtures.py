@@ -463,7 +463,8 @@ def rotated(assembly: Assembly, rng: np.random.Generator) -> Assembly:
     whose rotated extents leave it raises ValueError.
 
     ``meta`` keeps the original's keys, with ``removal`` rotated (``direction``, ``axis``,
-    ``axis_point`` and every path segment), plus ``rotation`` (the 3x3 matrix R, applied as
+    ``axis_point`` and every path segment) and so ``interlock`` (``turn_axis``, ``turn_point``
+    and every member's path segments, less ``actions``, whose labels name world axes), plus ``rotation`` (the 3x3 matrix R, applied as
     x' = R (x - centre) + centre), ``rotation_centre`` [3] and ``base`` (the original name).
     """
     rot = random_rotation(rng)
@@ -483,6 +484,16 @@ def rotated(assembly: Assembly, rng: np.random.Generator) -> Assembly:
     def pt(v):
         return (rot @ (np.asarray(v, dtype=float) - centre) + centre).tolist()
 
+    def rotate_path(segments):
+        out = []
+        for seg in segments:
+            if "translate" in seg:
+                out.append({"translate": vec(seg["translate"])})
+            else:
+                s = seg["screw"]
+                out.append({"screw": {**s, "axis": vec(s["axis"]), "point": pt(s["point"])}})
+        return out
+
     meta = copy.deepcopy({k: v for k, v in assembly.meta.items() if k != "removal"})
     removal = copy.deepcopy(assembly.meta.get("removal", {}))
     if "direction" in removal:
@@ -491,15 +502,14 @@ def rotated(assembly: Assembly, rng: np.random.Generator) -> Assembly:
         removal["axis"] = vec(removal["axis"])
     if "axis_point" in removal:
         removal["axis_point"] = pt(removal["axis_point"])
-    path = []
-    for seg in removal.get("path", []):
-        if "translate" in seg:
-            path.append({"translate": vec(seg["translate"])})
-        else:
-            s = seg["screw"]
-            path.append({"screw": {**s, "axis": vec(s["axis"]), "point": pt(s["point"])}})
-    if path:
-        removal["path"] = path
+    if removal.get("path"):
+        removal["path"] = rotate_path(removal["path"])
+    if "interlock" in meta:
+        lock = meta["interlock"]
+        lock["turn_axis"] = vec(lock["turn_axis"])
+        lock["turn_point"] = pt(lock["turn_point"])
+        lock["paths"] = {pid: rotate_path(segs) for pid, segs in lock["paths"].items()}
+        lock.pop("actions", None)  # labels of world axes, which no longer match the members' axes
     meta.update(removal=removal, rotation=rot.tolist(), rotation_centre=centre.tolist(), base=assembly.name)
     lo = np.min([m.bounds[0] for m in meshes.values()], axis=0)
     hi = np.max([m.bounds[1] for m in meshes.values()], axis=0)
@@ -1534,7 +1544,7 @@ def interlock_solution(assembly: Assembly, *, frames: int = 12) -> list[dict[str
     Phase 1 (``frames`` steps): the turner turns by 0 .. ``turn_deg`` about the well's axis while
     the lifter rises by the coupled 0 .. ``lift`` (no turn). Phase 2 (``frames`` steps): both rise
     by 0 .. ``travel`` together. Returns ``2 frames + 1`` dicts {member: pose}, read from
-    ``assembly.meta["interlock"]`` (of an unrotated assembly).
+    ``assembly.meta["interlock"]`` (which ``rotated`` keeps in the rotated frame).
     """
     if frames < 1:
         raise ValueError("frames must be >= 1")

@@ -207,6 +207,27 @@ def test_known_solution_passes_check_plan():
     assert sc.violations == 0 and sc.separated is True
 
 
+def test_rotated_copy_keeps_its_solution():
+    """``fixtures.rotated`` carries the interlock's axis, point and paths into the rotated frame:
+    the solution read from the rotated copy is the original's conjugated by the rotation, and it
+    passes the check on the rotated parts."""
+    asm = get()
+    rot = fx.rotated(asm, np.random.default_rng(5))
+    lock = rot.meta["interlock"]
+    R, centre = np.asarray(rot.meta["rotation"]), np.asarray(rot.meta["rotation_centre"])
+    to_rotated = np.eye(4)
+    to_rotated[:3, :3], to_rotated[:3, 3] = R, centre - R @ centre
+    assert np.allclose(lock["turn_axis"], R @ asm.meta["interlock"]["turn_axis"])
+    assert "actions" not in lock
+    frames = fx.interlock_solution(rot, frames=12)
+    for original, moved in zip(fx.interlock_solution(asm, frames=12), frames):
+        for pid, T in original.items():
+            assert np.allclose(moved[pid], to_rotated @ T @ np.linalg.inv(to_rotated), atol=1e-9)
+    report = check_plan(_plan(rot, [_step(["turner", "lifter"], frames, "success")], "success"), rot)
+    assert report.valid, report.problems
+    assert report.steps[0].violations == 0 and report.steps[0].separated is True
+
+
 # ---------------------------------------------------------------------------------------------
 # 4. the action signs
 # ---------------------------------------------------------------------------------------------
