@@ -118,7 +118,7 @@ def cmd_plan(args) -> int:
     config = _plan_config(args)
     seq = SequenceConfig(path_time=args.path_time, sequence_time=args.sequence_time,
                          batched_probe=not args.no_batched_probe, keep_base=not args.all_move,
-                         interlock=args.interlock)
+                         interlock=args.interlock, interlock_time=args.interlock_time)
     start = None
     if args.start_poses:
         from asmwarp.reverse import read_start_poses
@@ -364,9 +364,11 @@ def build_parser() -> argparse.ArgumentParser:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--verbose", action="store_true", help="show Warp's messages")
     sub = parser.add_subparsers(dest="command", required=True)
+    from asmwarp.config import SequenceConfig
     from asmwarp.search import PLANNERS
 
     planners = sorted(PLANNERS)
+    seq = SequenceConfig()
 
     def common(p, *, device=True):
         p.add_argument("--allow-open", action="store_true", help="accept meshes that are not watertight")
@@ -406,13 +408,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="path planner of each removal (default bfs, the paper's; the rest are baselines)")
     p.add_argument("--seq-planner", default="prog-queue", choices=["prog-queue", "queue", "random"])
     p.add_argument("--rotation", action="store_true", help="try torques (12 actions) after forces (6) fail")
-    p.add_argument("--path-time", type=float, default=120.0, help="budget of one path search [s] (default 120)")
-    p.add_argument("--sequence-time", type=float, default=7200.0, help="budget of the sequence [s] (default 7200)")
+    p.add_argument("--path-time", type=float, default=seq.path_time, help=f"budget of one path search [s] (default {seq.path_time:g})")
+    p.add_argument("--sequence-time", type=float, default=seq.sequence_time,
+                   help=f"budget of the sequence [s] (default {seq.sequence_time:g})")
     p.add_argument("--max-worlds", type=int, default=None, help="worlds per batch")
     p.add_argument("--no-batched-probe", action="store_true", help="probe parts one at a time at depth 1")
     p.add_argument("--all-move", action="store_true", help="let the largest part move too (no fixed base)")
     p.add_argument("--interlock", action="store_true", help="when no part nor rigid pair comes out, try pairs "
                    "with a different action on each part (paper §6.4; 138 joint actions per node, so slow on a CPU)")
+    p.add_argument("--interlock-time", type=float, default=seq.interlock_time,
+                   help=f"budget of one pair's interlocking search [s] (default {seq.interlock_time:g})")
     p.add_argument("--start-poses", default=None, help="JSON of part id -> 4x4 start pose (input units); "
                    "default: a grid beside the assembly, on its floor level")
     p.add_argument("--no-assembly", action="store_true", help="disassembly only: no assembly paths (Alg. 3)")

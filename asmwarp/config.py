@@ -250,6 +250,9 @@ class SequenceConfig:
     a different action on each part, integrated together (paper §6.4, ``asmwarp.interlock``).
     Pairs only: the joint actions grow as 12^m (132 per node with rotation), so it is off by
     default: one pair's search costs about as much as 100 single-part searches."""
+    interlock_time: float = 120.0
+    """Budget of one pair's interlocking search [s]; its own, as it launches ~11x the worlds of a
+    single-part search per node; the default is ``path_time``'s (the paper gives none)."""
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -13,8 +13,8 @@ removed. A part whose search
 tree was exhausted below its depth limit, or that timed out, is likewise set aside until the
 assembly changes. Parts are queued smallest first (by volume). When every remaining part is
 set aside, connected groups of 2..``max_group`` parts are tried as rigid sub-assemblies
-(paper §6.4); interlocking moves, with a different action per member, are not implemented (the
-kernel integrates one moving body per world).
+(paper §6.4); with ``interlock`` a pair that does not come out so is then tried as an
+interlocking move, a different action per member integrated together (``asmwarp.interlock``).
 
 Blocking: every failed push records the parts that pushed back; the plan's precedence graph
 lists, for each removed part, the blockers that were removed before it.
@@ -237,7 +237,7 @@ class _Planner:
                 for g in groups:
                     prob = InterlockProblem(self.scene, g, tuple(self.removed), self.config.search, rotation=rotation)
                     self.attempts += 1
-                    res = PlannerInterlock().run(prob, Budget(seconds=self.seq.path_time),
+                    res = PlannerInterlock().run(prob, Budget(seconds=self.seq.interlock_time),
                                                  max_depth=self.config.search.max_depth)
                     self.sim_steps += res.sim_steps
                     if res.status in (PlanStatus.SUCCESS, PlanStatus.ALREADY_FREE):
