@@ -156,9 +156,6 @@ def test_interlock_problem_sees_each_member_against_the_rest(blocks):
 COARSE_EDGE = 1.5
 """Contact-point spacing of the interlock test [unit]: 6.6k points instead of 16.5k, so the
 138-way joint search runs in about a minute on one CPU core."""
-JOINT_TIME = 1800.0
-"""Budget of the joint search [s]: far above its minute, so a slow CI machine cannot time it out;
-the single-part searches before it keep the default budget (they end by exhausting their trees)."""
 
 
 @pytest.fixture(scope="module")
@@ -181,7 +178,7 @@ def test_three_part_interlock_turns_one_part_while_the_other_lifts(turn_lift):
     from asmwarp.sequence import plan_assembly
 
     asm, config, scene = turn_lift
-    plan = plan_assembly(asm, rotation=True, config=config, seq=SequenceConfig(interlock=True, interlock_time=JOINT_TIME),
+    plan = plan_assembly(asm, rotation=True, config=config, seq=SequenceConfig(interlock=True),
                          rng=np.random.default_rng(0), seed=0, device=scene.device, scene=scene)
     assert plan["status"] == "success"
     assert [sorted(s["parts"]) for s in plan["disassembly"]] == [["lifter", "turner"]]
