@@ -898,13 +898,22 @@ def dovetail(*, clearance: float = 0.05, width: float = 2.0, depth: float = 1.0,
 # ----------------------------------------------------------------------------------------------
 
 
+TWIST_LOCK_SLOT_PLAY = 2.5
+"""Gap between the lined-up bit and each side of the twist lock's slot, in clearances [-]: the
+bit turns on by up to one clearance at its tip before the stop holds it, and must still pass."""
+TWIST_LOCK_STOP_WIDTH = 0.3
+"""Thickness of the twist lock's stop across the slot [unit]."""
+TWIST_LOCK_STOP_START = 0.5
+"""Where the stop begins along the bit, as a fraction of its half length from the axis [-]."""
+
+
 def twist_lock(*, clearance: float = 0.05, angle_deg: float = 90.0, bit_length: float = 2.4,
                bit_width: float = 0.8, bit_height: float = 0.5, plate: float = 0.6) -> Assembly:
     """A key whose bit sits turned in a round cavity under a slotted plate: it must turn back
-    into line with the slot, then come out along +z.
+    into line with the slot, where a stop holds it, then come out along +z.
 
     Args:
-        clearance: gap between the key and the lock everywhere (bit and cavity, shaft and slot,
+        clearance: smallest gap between the key and the lock (bit and cavity, bit and stop,
             handle and plate) [unit].
         angle_deg: how far the bit is turned from the slot about +z [degree]; large enough that
             a straight lift is blocked (checked).
@@ -915,8 +924,11 @@ def twist_lock(*, clearance: float = 0.05, angle_deg: float = 90.0, bit_length: 
         plate: thickness of the slotted plate over the cavity [unit].
 
     The lock ("lock") is a block with a round cavity (its floor at z = 0) under the plate, the
-    slot along x through the plate. The key ("key") is the bit, a round shaft through the slot
-    and a handle shaped like the bit ``clearance`` above the plate. ``meta["removal"]``: part
+    slot along x through the plate, ``TWIST_LOCK_SLOT_PLAY`` clearances wider than the bit on
+    each side. A stop in the cavity (``TWIST_LOCK_STOP_*``) lies ``clearance`` beside the lined-up
+    bit's leading face, so that a turning push stalls with the bit in line (a free turn would go
+    round past the slot and end where it began). The key ("key") is the bit, a round shaft
+    through the slot and a handle shaped like the bit ``clearance`` above the plate. ``meta["removal"]``: part
     "key", direction +z, ``needs_rotation`` True, ``min_actions`` 2 (a torque, then a force; a
     push up meets the flat underside of the plate, which cannot turn the bit), ``angle`` =
     -angle [rad] about +z, then ``travel`` up, after which the bit is ``clearance`` above the
@@ -927,17 +939,23 @@ def twist_lock(*, clearance: float = 0.05, angle_deg: float = 90.0, bit_length: 
     c = clearance
     theta = math.radians(angle_deg)
     # the turned bit's reach across the slot (half width), which must exceed the slot's
+    slot_half = bit_width / 2 + TWIST_LOCK_SLOT_PLAY * c
     reach = (bit_length / 2) * abs(math.sin(theta)) + (bit_width / 2) * abs(math.cos(theta))
-    if reach <= bit_width / 2 + 2 * c or abs(angle_deg) > 90.0:
+    if reach <= slot_half + c or abs(angle_deg) > 90.0 or angle_deg == 0.0:
         raise ValueError("angle_deg must turn the bit out of line with the slot (and lie in [-90, 90])")
     wall, floor, handle = 0.8, 0.8, 0.6  # lock material round and under the cavity; handle height
     cavity_h = bit_height + 2 * c
     cavity_r = _prism_offset(math.hypot(bit_length / 2, bit_width / 2) + c, CIRCLE_SEGMENTS)
     plate_top = cavity_h + plate
     half = cavity_r + wall
-    lock = (_box((-half, -half, -floor), (half, half, plate_top))
-            - _cylinder(cavity_r, 0.0, cavity_h)
-            - _box((-bit_length / 2 - c, -bit_width / 2 - c, cavity_h / 2), (bit_length / 2 + c, bit_width / 2 + c, plate_top + 1.0)))
+    # the stop: beside the +x half of the lined-up bit, on the side its leading face turns to
+    # (the turn back is by -angle_deg), from into the floor to into the plate, into the wall
+    side = -math.copysign(1.0, angle_deg)
+    near, far = bit_width / 2 + c, bit_width / 2 + c + TWIST_LOCK_STOP_WIDTH
+    stop = _box((TWIST_LOCK_STOP_START * bit_length / 2, min(side * near, side * far), -floor / 2),
+                (cavity_r + wall / 2, max(side * near, side * far), cavity_h + plate / 2))
+    lock = ((_box((-half, -half, -floor), (half, half, plate_top)) - _cylinder(cavity_r, 0.0, cavity_h) + stop)
+            - _box((-bit_length / 2 - c, -slot_half, cavity_h / 2), (bit_length / 2 + c, slot_half, plate_top + 1.0)))
     bit = _box((-bit_length / 2, -bit_width / 2, c), (bit_length / 2, bit_width / 2, c + bit_height))
     grip = _box((-bit_length / 2, -bit_width / 2, plate_top + c), (bit_length / 2, bit_width / 2, plate_top + c + handle))
     shaft = _cylinder(bit_width / 2, c + bit_height / 2, plate_top + c + handle / 2)

@@ -363,3 +363,28 @@ def test_rotated_paths_still_work(name):
     assert pair.separated(poses[-1])
     lo, hi = asm.bounds()
     assert np.all(hi - lo <= 10.0)
+
+
+@pytest.mark.parametrize("angle_deg", [90.0, -60.0])
+def test_twist_lock_stop_holds_the_bit_in_line(angle_deg):
+    """Turned back past the slot, the key meets the stop before its tip has moved two clearances
+    on; at 0.9 clearance on (short of the stop) it still lifts out free through the slot's play,
+    and the documented removal is free. Exact mesh collisions (fcl)."""
+    asm = fx.twist_lock(angle_deg=angle_deg)
+    pair = pair_for(asm)
+    removal = asm.meta["removal"]
+    c, tip = asm.meta["params"]["clearance"], asm.meta["params"]["bit_length"] / 2
+    screw = removal["path"][0]["screw"]
+    back = removal["angle"]  # the turn that lines the bit up [rad]
+
+    def turned(on: float) -> np.ndarray:  # the turn back, then ``on`` [unit at the tip] further
+        return trimesh.transformations.rotation_matrix(back + np.sign(back) * on / tip, screw["axis"], screw["point"])
+
+    assert pair.collides(turned(2.0 * c))
+    assert not pair.collides(turned(0.9 * c))
+    rise = removal["path"][1]["translate"]
+    lifts = [shift(np.multiply(s, rise)) @ turned(0.9 * c) for s in np.linspace(0.0, 1.0, 41)]
+    assert not any(pair.collides(pose) for pose in lifts)
+    assert pair.separated(lifts[-1])
+    assert not any(pair.collides(pose) for pose in path_poses(removal, 60))
+    assert 0.99 * c <= pair.distance() <= 1.02 * c

@@ -181,3 +181,21 @@ def test_part_already_free(device):
     result = plan_part_removal(asm, "a", rng=np.random.default_rng(0), device=device)
     assert result.status == PlanStatus.ALREADY_FREE
     assert result.success and result.depth == 0
+
+
+def test_twist_lock_turns_into_its_stop_then_lifts_out(device):
+    """The key's free turn would go round past the slot and end where it began; the stop holds it
+    in line, so BFS finds the documented two actions: a torque about z, then +z."""
+    asm = fixtures.twist_lock()
+    result, plan = plan_and_check(asm, "key", device=device, rotation=True)
+    assert result.status == PlanStatus.SUCCESS
+    back = asm.meta["removal"]["angle"]  # the turn that lines the bit up [rad]
+    assert [a["label"] for a in result.actions] == ["torque +z" if back > 0 else "torque -z", "+z"]
+    assert result.depth == asm.meta["removal"]["min_actions"]
+    turn = np.asarray(result.frames[result.actions[0]["end_frame"]]["key"])
+    turned = np.arccos(np.clip((np.trace(turn[:3, :3]) - 1.0) / 2.0, -1.0, 1.0))
+    # past the line-up by at most: the stop's gap (c at the tip), then a pivot about the stop that
+    # carries the shaft across the slot's play, and c of contact compliance, all over the tip radius
+    c, tip = asm.meta["params"]["clearance"], asm.meta["params"]["bit_length"] / 2
+    assert 0.0 <= turned - abs(back) <= (fixtures.TWIST_LOCK_SLOT_PLAY + 2.0) * c / tip
+    assert_valid(plan, asm)
