@@ -464,8 +464,9 @@ def rotated(assembly: Assembly, rng: np.random.Generator) -> Assembly:
 
     ``meta`` keeps the original's keys, with ``removal`` rotated (``direction``, ``axis``,
     ``axis_point`` and every path segment) and so ``interlock`` (``turn_axis``, ``turn_point``
-    and every member's path segments, less ``actions``, whose labels name world axes), plus ``rotation`` (the 3x3 matrix R, applied as
-    x' = R (x - centre) + centre), ``rotation_centre`` [3] and ``base`` (the original name).
+    and every member's path segments, less ``actions``, whose labels name world axes), plus
+    ``rotation`` (the 3x3 matrix R, applied as x' = R (x - centre) + centre),
+    ``rotation_centre`` [3] and ``base`` (the original name).
     """
     rot = random_rotation(rng)
     centre = assembly.bounds().mean(axis=0)
@@ -928,11 +929,11 @@ def twist_lock(*, clearance: float = 0.05, angle_deg: float = 90.0, bit_length: 
     each side. A stop in the cavity (``TWIST_LOCK_STOP_*``) lies ``clearance`` beside the lined-up
     bit's leading face, so that a turning push stalls with the bit in line (a free turn would go
     round past the slot and end where it began). The key ("key") is the bit, a round shaft
-    through the slot and a handle shaped like the bit ``clearance`` above the plate. ``meta["removal"]``: part
-    "key", direction +z, ``needs_rotation`` True, ``min_actions`` 2 (a torque, then a force; a
-    push up meets the flat underside of the plate, which cannot turn the bit), ``angle`` =
-    -angle [rad] about +z, then ``travel`` up, after which the bit is ``clearance`` above the
-    plate.
+    through the slot and a handle shaped like the bit ``clearance`` above the plate.
+    ``meta["removal"]``: part "key", direction +z, ``needs_rotation`` True, ``min_actions`` 2
+    (a torque, then a force; a push up meets the flat underside of the plate, which cannot turn
+    the bit), ``angle`` = -angle [rad] about +z, then ``travel`` up, after which the bit is
+    ``clearance`` above the plate.
     """
     if bit_width <= 0 or bit_length < 1.5 * bit_width or bit_height <= 0 or plate <= 0 or clearance <= 0:
         raise ValueError("need positive sizes, clearance > 0 and bit_length >= 1.5 * bit_width")
@@ -941,7 +942,7 @@ def twist_lock(*, clearance: float = 0.05, angle_deg: float = 90.0, bit_length: 
     # the turned bit's reach across the slot (half width), which must exceed the slot's
     slot_half = bit_width / 2 + TWIST_LOCK_SLOT_PLAY * c
     reach = (bit_length / 2) * abs(math.sin(theta)) + (bit_width / 2) * abs(math.cos(theta))
-    if reach <= slot_half + c or abs(angle_deg) > 90.0 or angle_deg == 0.0:
+    if reach <= slot_half + c or abs(angle_deg) > 90.0:
         raise ValueError("angle_deg must turn the bit out of line with the slot (and lie in [-90, 90])")
     wall, floor, handle = 0.8, 0.8, 0.6  # lock material round and under the cavity; handle height
     cavity_h = bit_height + 2 * c
