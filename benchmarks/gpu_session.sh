@@ -10,6 +10,10 @@
 #               per core: the per-assembly CPU baseline), 8 plans at once on the GPU, one at a time
 #   cpu1        the same assemblies one at a time on one CPU core (run on the same warm machine)
 #   worlds      bench_sequence's peg boards of 20 and 50 parts, prog-queue, at world caps 1024 (the GPU default), 12 and 96
+# TP_DATASET=DIR makes throughput and cpu1 plan that folder of assemblies instead of generating 100
+# two-part ones on the device (about a minute): pack it here with
+# `mkdir -p .tp && tar czf .tp/two-part.tgz -C DATASET two-part` (17 MB for seed 0; add .tp to
+# .git/info/exclude), carry .tp beside .devwhl4 in the fourth call and `tar xzf .tp/two-part.tgz -C /tmp`.
 # Each stage has its own time limit, so a slow one cannot starve the rest.
 set -uo pipefail
 OUT=${OUT:-bench_out}
@@ -18,7 +22,9 @@ R=$PWD
 TP=/tmp/asmwarp_throughput  # the generated dataset and logs, kept while the machine is warm
 export PYTHONUNBUFFERED=1
 stages=${*:-"tests sim plan scaling throughput cpu1 worlds"}
-nvidia-smi --query-gpu=name,memory.total,clocks.max.sm --format=csv | tee -a "$OUT/gpu.txt"
+tp_input="--generate 100 --seed 0"
+[ -n "${TP_DATASET:-}" ] && tp_input="--dataset $TP_DATASET"
+command -v nvidia-smi >/dev/null && nvidia-smi --query-gpu=name,memory.total,clocks.max.sm --format=csv | tee -a "$OUT/gpu.txt"
 for stage in $stages; do
   case $stage in
     tests)  # from /tmp, so the source folder does not shadow the installed package
@@ -39,11 +45,11 @@ for stage in $stages; do
       timeout 400 python3 benchmarks/bench_scaling.py --device cuda --out "$OUT/bench_scaling_cuda.json" 2>&1 \
           | grep -v "^Module" | tee "$OUT/bench_scaling_cuda.log" ;;
     throughput)
-      (cd benchmarks && timeout 560 python3 bench_throughput.py --generate 100 --seed 0 --work "$TP" \
+      (cd benchmarks && timeout 560 python3 bench_throughput.py $tp_input --work "$TP" \
           --configs "${THROUGHPUT_CONFIGS:-cpu:16,cuda:8,cuda:1}" --out "$OUT/bench_throughput.json") 2>&1 | grep -v "^Module" \
           | tee "$OUT/bench_throughput.log" ;;
     cpu1)
-      (cd benchmarks && timeout 560 python3 bench_throughput.py --generate 100 --seed 0 --work "$TP" --no-prime \
+      (cd benchmarks && timeout 560 python3 bench_throughput.py $tp_input --work "$TP" --no-prime \
           --configs cpu:1 --out "$OUT/bench_throughput_cpu1.json") 2>&1 | grep -v "^Module" \
           | tee "$OUT/bench_throughput_cpu1.log" ;;
     worlds)
