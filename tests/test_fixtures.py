@@ -103,6 +103,11 @@ def shift(v) -> np.ndarray:
     return tf
 
 
+def rotation_angle(pose) -> float:
+    """Angle of the rotation part of a (4, 4) pose [rad], from its trace."""
+    return float(np.arccos(np.clip((np.trace(np.asarray(pose)[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)))
+
+
 def path_poses(removal: dict, steps: int):
     for f in np.linspace(0.0, 1.0, steps + 1):
         yield fx.apply_path_pose(removal, f)

@@ -22,6 +22,8 @@ from asmwarp.interlock import HOLD, InterlockProblem, joint_actions
 from asmwarp.similarity import StateIndex
 from asmwarp.simulation import BatchSim, BodySpec, Scene, WorldSpec
 
+from test_fixtures import rotation_angle
+
 FORCE = 100.0
 TORQUE = 300.0
 
@@ -187,8 +189,7 @@ def test_three_part_interlock_turns_one_part_while_the_other_lifts(turn_lift):
     assert first["kind"] == "joint"
     assert first["members"]["lifter"]["label"] == "+z"
     assert first["members"]["turner"]["label"] in ("torque +z", "torque -z")
-    turner = np.asarray(plan["disassembly"][0]["frames"][first["end_frame"]]["turner"])
-    turned = np.degrees(np.arccos(np.clip((np.trace(turner[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)))
+    turned = np.degrees(rotation_angle(plan["disassembly"][0]["frames"][first["end_frame"]]["turner"]))
     assert 80.0 < turned < 100.0  # the lugs stopped at their slots, about 90 degrees on
     jsonschema.validate(json.loads(json.dumps(plan, default=float)), json.loads(SCHEMA_FILE.read_text()))
     report = check_plan(plan, asm)

@@ -16,6 +16,8 @@ from asmwarp.io import SCHEMA_FILE
 from asmwarp.search import PlanStatus
 from asmwarp.simulation import Scene
 
+from test_fixtures import rotation_angle
+
 CHECK = CheckConfig(surface_samples=1000)
 """Fewer surface samples than the default keep the exact checks quick; still every frame."""
 
@@ -192,8 +194,7 @@ def test_twist_lock_turns_into_its_stop_then_lifts_out(device):
     back = asm.meta["removal"]["angle"]  # the turn that lines the bit up [rad]
     assert [a["label"] for a in result.actions] == ["torque +z" if back > 0 else "torque -z", "+z"]
     assert result.depth == asm.meta["removal"]["min_actions"]
-    turn = np.asarray(result.frames[result.actions[0]["end_frame"]]["key"])
-    turned = np.arccos(np.clip((np.trace(turn[:3, :3]) - 1.0) / 2.0, -1.0, 1.0))
+    turned = rotation_angle(result.frames[result.actions[0]["end_frame"]]["key"])
     # past the line-up by at most: the stop's gap (c at the tip), then a pivot about the stop that
     # carries the shaft across the slot's play, and c of contact compliance, all over the tip radius
     c, tip = asm.meta["params"]["clearance"], asm.meta["params"]["bit_length"] / 2
