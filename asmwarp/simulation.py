@@ -134,6 +134,7 @@ class Scene:
               device: str | None = None, use_cache: bool = True) -> "Scene":
         """Normalise, subdivide, build SDFs (cached) and measure initial penetrations."""
         from asmwarp.kernels.rollout import pair_penetration
+        from asmwarp.kernels.sdf import cull_grid
         from asmwarp.kernels.types import Model
 
         device = device or default_device()
@@ -161,6 +162,9 @@ class Scene:
         offsets = np.zeros(n, np.int32)
         sizes = [b.sdf.values.size for b in bodies]
         offsets[1:] = np.cumsum(sizes)[:-1]
+        culls = [cull_grid(b.sdf.values) for b in bodies]
+        cull_offsets = np.zeros(n, np.int32)
+        cull_offsets[1:] = np.cumsum([c.size for c in culls])[:-1]
         vec3 = lambda a: wp.array(np.asarray(a, np.float32), dtype=wp.vec3, device=device)  # noqa: E731
         model = Model(
             nparts=n,
@@ -169,6 +173,8 @@ class Scene:
             sdf_dims=wp.array(np.array([b.sdf.dims for b in bodies], np.int32), dtype=wp.vec3i, device=device),
             sdf_origin=vec3([b.sdf.origin for b in bodies]),
             sdf_inv_h=vec3([1.0 / b.sdf.h for b in bodies]),
+            sdf_cull=wp.array(np.concatenate([c.ravel() for c in culls]), dtype=float, device=device),
+            sdf_cull_offset=wp.array(cull_offsets, dtype=int, device=device),
             box_lo=vec3([b.sdf.origin for b in bodies]),
             box_hi=vec3([b.sdf.upper for b in bodies]),
             point_pos=vec3(np.concatenate([b.points for b in bodies])),

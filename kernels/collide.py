@@ -19,7 +19,7 @@ from __future__ import annotations
 import warp as wp
 
 from .rollout import box_overlap, in_box, moved_box
-from .sdf import sdf_sample
+from .sdf import sdf_may_penetrate, sdf_sample
 from .types import PART_FIXED, PART_MOVING, Model
 
 wp.set_module_options({"enable_backward": False})
@@ -34,6 +34,8 @@ def pose_penetration_kernel(
     sdf_dims: wp.array(dtype=wp.vec3i),
     sdf_origin: wp.array(dtype=wp.vec3),
     sdf_inv_h: wp.array(dtype=wp.vec3),
+    sdf_cull: wp.array(dtype=float),
+    sdf_cull_offset: wp.array(dtype=int),
     box_lo: wp.array(dtype=wp.vec3),
     box_hi: wp.array(dtype=wp.vec3),
     point_pos: wp.array(dtype=wp.vec3),
@@ -79,6 +81,8 @@ def pose_penetration_kernel(
                 p = cw + wp.quat_rotate(q, point_pos[i] - c)
                 if not in_box(p, flo, fhi):
                     continue
+                if not sdf_may_penetrate(sdf_cull, sdf_cull_offset[fp], sdf_dims[fp], sdf_origin[fp], sdf_inv_h[fp], p):
+                    continue
                 s = sdf_sample(sdf_data, sdf_offset[fp], sdf_dims[fp], sdf_origin[fp], sdf_inv_h[fp], p)
                 pen = wp.max(pen, -s[0])
             # fixed points in the moving part's SDF (sampled in the moving part's assembled frame)
@@ -88,6 +92,8 @@ def pose_penetration_kernel(
                     continue
                 yl = c + wp.quat_rotate_inv(q, y - cw)
                 if not in_box(yl, mlo, mhi):
+                    continue
+                if not sdf_may_penetrate(sdf_cull, sdf_cull_offset[mp], sdf_dims[mp], sdf_origin[mp], sdf_inv_h[mp], yl):
                     continue
                 s = sdf_sample(sdf_data, sdf_offset[mp], sdf_dims[mp], sdf_origin[mp], sdf_inv_h[mp], yl)
                 pen = wp.max(pen, -s[0])
@@ -132,7 +138,8 @@ def pose_penetration(model: Model, part_state: wp.array, pair_limit: wp.array, c
         dim=(npose, lanes),
         inputs=[
             model.nparts, model.sdf_data, model.sdf_offset, model.sdf_dims, model.sdf_origin,
-            model.sdf_inv_h, model.box_lo, model.box_hi, model.point_pos, model.point_start,
+            model.sdf_inv_h, model.sdf_cull, model.sdf_cull_offset, model.box_lo, model.box_hi, model.point_pos,
+            model.point_start,
             lanes, int(prefix), part_state, pair_limit, com, pos, rot,
         ],
         outputs=[pen_out, excess_out, first_invalid_out],

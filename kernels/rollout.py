@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from .sdf import sdf_sample
+from .sdf import sdf_may_penetrate, sdf_sample
 from .types import (
     ACC_LEN,
     BODIES_ACC_LEN,
@@ -144,6 +144,8 @@ def rollout_kernel(
     sdf_dims: wp.array(dtype=wp.vec3i),
     sdf_origin: wp.array(dtype=wp.vec3),
     sdf_inv_h: wp.array(dtype=wp.vec3),
+    sdf_cull: wp.array(dtype=float),
+    sdf_cull_offset: wp.array(dtype=int),
     box_lo: wp.array(dtype=wp.vec3),
     box_hi: wp.array(dtype=wp.vec3),
     point_pos: wp.array(dtype=wp.vec3),
@@ -212,6 +214,8 @@ def rollout_kernel(
                     p = cw + r
                     if not in_box(p, flo, fhi):
                         continue
+                    if not sdf_may_penetrate(sdf_cull, sdf_cull_offset[fp], sdf_dims[fp], sdf_origin[fp], sdf_inv_h[fp], p):
+                        continue
                     s = sdf_sample(sdf_data, sdf_offset[fp], sdf_dims[fp], sdf_origin[fp], sdf_inv_h[fp], p)
                     depth = -s[0]
                     if depth <= 0.0:
@@ -233,6 +237,8 @@ def rollout_kernel(
                         continue
                     yl = c + wp.quat_rotate_inv(q, y - cw)
                     if not in_box(yl, mlo, mhi):
+                        continue
+                    if not sdf_may_penetrate(sdf_cull, sdf_cull_offset[mp], sdf_dims[mp], sdf_origin[mp], sdf_inv_h[mp], yl):
                         continue
                     s = sdf_sample(sdf_data, sdf_offset[mp], sdf_dims[mp], sdf_origin[mp], sdf_inv_h[mp], yl)
                     depth = -s[0]
@@ -357,7 +363,7 @@ def points_in_sdf(
     # the SDF's part: slot (-1 fixed), centre of mass, displacement, rotation, world box, grid
     ps: int, cs: wp.vec3, xs: wp.vec3, qs: wp.quat, wlo: wp.vec3, whi: wp.vec3,
     sdf_data: wp.array(dtype=float), offset: int, dims: wp.vec3i, origin: wp.vec3, inv_h: wp.vec3,
-    lo: wp.vec3, hi: wp.vec3,
+    sdf_cull: wp.array(dtype=float), cull_offset: int, lo: wp.vec3, hi: wp.vec3,
     vel: vec_bodies, dz: float, kn: float, kd: float, turn: float,
 ):
     """One direction of a pair: the points ``first..last-1`` (assembled frame) of one body
@@ -371,6 +377,8 @@ def points_in_sdf(
             continue
         yl = cs + wp.quat_rotate_inv(qs, p - cws)
         if not in_box(yl, lo, hi):
+            continue
+        if not sdf_may_penetrate(sdf_cull, cull_offset, dims, origin, inv_h, yl):
             continue
         s = sdf_sample(sdf_data, offset, dims, origin, inv_h, yl)
         depth = -s[0]
@@ -400,6 +408,8 @@ def rollout_bodies_kernel(
     sdf_dims: wp.array(dtype=wp.vec3i),
     sdf_origin: wp.array(dtype=wp.vec3),
     sdf_inv_h: wp.array(dtype=wp.vec3),
+    sdf_cull: wp.array(dtype=float),
+    sdf_cull_offset: wp.array(dtype=int),
     box_lo: wp.array(dtype=wp.vec3),
     box_hi: wp.array(dtype=wp.vec3),
     point_pos: wp.array(dtype=wp.vec3),
@@ -485,12 +495,14 @@ def rollout_bodies_kernel(
                 acc, pen, exc = points_in_sdf(
                     acc, pen, exc, lane, nlane, point_pos, point_start[pa], point_start[pa + 1],
                     ba, ca, xa, qa, bb, cb, xb, qb, blo, bhi,
-                    sdf_data, sdf_offset[pb], sdf_dims[pb], sdf_origin[pb], sdf_inv_h[pb], box_lo[pb], box_hi[pb],
+                    sdf_data, sdf_offset[pb], sdf_dims[pb], sdf_origin[pb], sdf_inv_h[pb],
+                    sdf_cull, sdf_cull_offset[pb], box_lo[pb], box_hi[pb],
                     vel, dz, kn, kd, turn)
                 acc, pen, exc = points_in_sdf(
                     acc, pen, exc, lane, nlane, point_pos, point_start[pb], point_start[pb + 1],
                     bb, cb, xb, qb, ba, ca, xa, qa, alo, ahi,
-                    sdf_data, sdf_offset[pa], sdf_dims[pa], sdf_origin[pa], sdf_inv_h[pa], box_lo[pa], box_hi[pa],
+                    sdf_data, sdf_offset[pa], sdf_dims[pa], sdf_origin[pa], sdf_inv_h[pa],
+                    sdf_cull, sdf_cull_offset[pa], box_lo[pa], box_hi[pa],
                     vel, dz, kn, kd, turn)
                 if pen > 0.0:
                     wp.atomic_max(part_pen_out, worldid, pb, pen)
@@ -558,6 +570,8 @@ def pair_penetration_kernel(
     sdf_dims: wp.array(dtype=wp.vec3i),
     sdf_origin: wp.array(dtype=wp.vec3),
     sdf_inv_h: wp.array(dtype=wp.vec3),
+    sdf_cull: wp.array(dtype=float),
+    sdf_cull_offset: wp.array(dtype=int),
     box_lo: wp.array(dtype=wp.vec3),
     box_hi: wp.array(dtype=wp.vec3),
     point_pos: wp.array(dtype=wp.vec3),
@@ -576,6 +590,8 @@ def pair_penetration_kernel(
     for i in range(point_start[a], point_start[a + 1]):
         p = point_pos[i]
         if not in_box(p, lo, hi):
+            continue
+        if not sdf_may_penetrate(sdf_cull, sdf_cull_offset[b], sdf_dims[b], sdf_origin[b], sdf_inv_h[b], p):
             continue
         s = sdf_sample(sdf_data, sdf_offset[b], sdf_dims[b], sdf_origin[b], sdf_inv_h[b], p)
         pen = wp.max(pen, -s[0])
@@ -599,7 +615,8 @@ def rollout(model: Model, data: Data, *, kn: float, kd: float, dt: float, nsubst
         dim=[data.nworld],
         inputs=[
             model.nparts, model.sdf_data, model.sdf_offset, model.sdf_dims, model.sdf_origin,
-            model.sdf_inv_h, model.box_lo, model.box_hi, model.point_pos, model.point_start,
+            model.sdf_inv_h, model.sdf_cull, model.sdf_cull_offset, model.box_lo, model.box_hi, model.point_pos,
+            model.point_start,
             model.pair_deadzone, kn, kd, dt, nsubstep, int(rotation),
             data.part_state, data.com, data.mass, data.inertia, data.force, data.torque,
             data.pos, data.rot, data.lin_vel, data.ang_vel,
@@ -618,6 +635,7 @@ def pair_penetration(model: Model, out: wp.array) -> None:
         dim=(model.nparts, model.nparts),
         inputs=[
             model.sdf_data, model.sdf_offset, model.sdf_dims, model.sdf_origin, model.sdf_inv_h,
+            model.sdf_cull, model.sdf_cull_offset,
             model.box_lo, model.box_hi, model.point_pos, model.point_start,
         ],
         outputs=[out],

@@ -25,6 +25,40 @@ WINDING_THRESHOLD = wp.constant(0.5)
 """Winding number above which a point is inside (Warp's default)."""
 INDEX_EPS = wp.constant(1.0e-4)
 """Points on a grid's upper face would round past the last cell; clamp by this [cells]."""
+CULL_BLOCK = wp.constant(4)
+"""Fine cells per axis in one block of a cull grid (``cull_grid``): the cull grid is then 1/64
+of the SDF grid's size, and one read rules out a point more than a block outside the surface."""
+
+
+@wp.func
+def grid_coords(dims: wp.vec3i, origin: wp.vec3, inv_h: wp.vec3, p: wp.vec3):
+    """``p`` in cell units [cells], and the same clamped into the grid's last cell."""
+    u = wp.cw_mul(p - origin, inv_h)
+    hi = wp.vec3(float(dims[0] - 1), float(dims[1] - 1), float(dims[2] - 1)) - wp.vec3(INDEX_EPS)
+    uc = wp.vec3(wp.clamp(u[0], 0.0, hi[0]), wp.clamp(u[1], 0.0, hi[1]), wp.clamp(u[2], 0.0, hi[2]))
+    return u, uc
+
+
+@wp.func
+def sdf_may_penetrate(
+    cull: wp.array(dtype=float),
+    offset: int,
+    dims: wp.vec3i,
+    origin: wp.vec3,
+    inv_h: wp.vec3,
+    p: wp.vec3,
+):
+    """False where ``sdf_sample`` at ``p`` cannot be negative, from one read of the cull grid
+    (``cull_grid``; ``offset`` is the part's first block in ``cull``): a trilinear value is a
+    convex combination of its cell's corners, which rounds to no less than their least (rounding
+    is monotone), and the outside term only adds."""
+    u, uc = grid_coords(dims, origin, inv_h, p)
+    bi = int(wp.floor(uc[0])) // CULL_BLOCK
+    bj = int(wp.floor(uc[1])) // CULL_BLOCK
+    bk = int(wp.floor(uc[2])) // CULL_BLOCK
+    nby = (dims[1] - 2) // CULL_BLOCK + 1
+    nbz = (dims[2] - 2) // CULL_BLOCK + 1
+    return cull[offset + (bi * nby + bj) * nbz + bk] < 0.0
 
 
 @wp.func
@@ -41,9 +75,7 @@ def sdf_sample(
     Outside the grid the value is the clamped sample plus the distance to the grid box, a
     conservative (never too deep) estimate; the gradient is the clamped one.
     """
-    u = wp.cw_mul(p - origin, inv_h)
-    hi = wp.vec3(float(dims[0] - 1), float(dims[1] - 1), float(dims[2] - 1)) - wp.vec3(INDEX_EPS)
-    uc = wp.vec3(wp.clamp(u[0], 0.0, hi[0]), wp.clamp(u[1], 0.0, hi[1]), wp.clamp(u[2], 0.0, hi[2]))
+    u, uc = grid_coords(dims, origin, inv_h, p)
     i = int(wp.floor(uc[0]))
     j = int(wp.floor(uc[1]))
     k = int(wp.floor(uc[2]))
@@ -172,6 +204,23 @@ def sdf_sample_kernel(
     out[tid] = sdf_sample(data, offset, dims, origin, inv_h, points[tid])
 
 
+@wp.kernel
+def sdf_may_penetrate_kernel(
+    # Model:
+    cull: wp.array(dtype=float),
+    dims: wp.vec3i,
+    origin: wp.vec3,
+    inv_h: wp.vec3,
+    # Data in:
+    points: wp.array(dtype=wp.vec3),
+    # Data out:
+    out: wp.array(dtype=wp.int32),
+):
+    """``sdf_may_penetrate`` at arbitrary points (1 or 0). Launch with dim = points."""
+    tid = wp.tid()
+    out[tid] = wp.where(sdf_may_penetrate(cull, 0, dims, origin, inv_h, points[tid]), 1, 0)
+
+
 def _launch_split(kernel, n: int, inputs: list, out, device: str) -> None:
     """Launch over nodes 0..n-1. A CPU launch runs on one thread but releases the GIL, so on the
     CPU the nodes are split into one contiguous slab per core, launched from a thread pool."""
@@ -220,6 +269,30 @@ def points_inside(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, *
                                                    wp.array(pts, dtype=wp.vec3, device=device)],
               outputs=[out], device=device)
     return out.numpy().astype(bool)
+
+
+def cull_grid(values: np.ndarray) -> np.ndarray:
+    """The cull grid of an SDF grid, read by ``sdf_may_penetrate``.
+
+    Args:
+        values: (nx, ny, nz) float SDF grid [unit], nx, ny, nz >= 2.
+    Returns:
+        (bx, by, bz) float32, bx = ceil((nx - 1) / CULL_BLOCK): the least value over each block of
+        CULL_BLOCK^3 cells, the nodes on the block's upper faces included, so that it bounds every
+        trilinear sample in the block from below [unit].
+    """
+    block = int(CULL_BLOCK)
+    out = np.asarray(values, np.float32)
+    for axis in range(3):
+        n = out.shape[axis]
+        nblock = (n - 2) // block + 1
+        pad = [(0, 0)] * 3
+        pad[axis] = (0, nblock * block + 1 - n)  # nodes past the grid, never read by a sample
+        a = np.moveaxis(np.pad(out, pad, constant_values=np.inf), axis, 0)
+        inner = a[: nblock * block].reshape(nblock, block, *a.shape[1:]).min(axis=1)
+        upper = a[block::block]  # node (b + 1) * block closes block b
+        out = np.moveaxis(np.minimum(inner, upper), 0, axis)
+    return np.ascontiguousarray(out)
 
 
 def _grid_dims(lo: np.ndarray, hi: np.ndarray, h: np.ndarray) -> np.ndarray:
@@ -337,3 +410,22 @@ def sample_sdf(grid: np.ndarray, origin, h, points: np.ndarray, *, device: str) 
         device=device,
     )
     return out.numpy()
+
+
+def may_penetrate(grid: np.ndarray, origin, h, points: np.ndarray, *, device: str) -> np.ndarray:
+    """The contact kernels' cull at points: (N,) bool, False where a sample of ``grid`` cannot be
+    negative (``sdf_may_penetrate`` on ``cull_grid(grid)``)."""
+    cull = cull_grid(grid)
+    pts = wp.array(np.asarray(points, np.float32), dtype=wp.vec3, device=device)
+    out = wp.empty(pts.shape[0], dtype=wp.int32, device=device)
+    wp.launch(
+        sdf_may_penetrate_kernel,
+        dim=pts.shape[0],
+        inputs=[
+            wp.array(cull.ravel(), dtype=float, device=device), wp.vec3i(*grid.shape),
+            wp.vec3(*np.asarray(origin, np.float32)), wp.vec3(*(1.0 / np.asarray(h, np.float64))), pts,
+        ],
+        outputs=[out],
+        device=device,
+    )
+    return out.numpy().astype(bool)

@@ -56,6 +56,12 @@ class Model:
     """(nparts,) vec3: position of node (0, 0, 0) [unit], assembled frame."""
     sdf_inv_h: wp.array
     """(nparts,) vec3: inverse cell size per axis [1/unit]."""
+    sdf_cull: wp.array
+    """(sum of cull blocks,) float: each part's ``cull_grid`` (the least SDF value per block of
+    CULL_BLOCK^3 cells [unit]), concatenated; a point in a block whose value is >= 0 cannot
+    penetrate and skips the 8-value sample."""
+    sdf_cull_offset: wp.array
+    """(nparts,) int: first block of each part's cull grid in ``sdf_cull``."""
     box_lo: wp.array
     """(nparts,) vec3: lower corner of the part's grid box [unit]; contacts are culled outside."""
     box_hi: wp.array

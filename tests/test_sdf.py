@@ -28,7 +28,7 @@ import pytest
 import trimesh
 
 from asmwarp.config import SdfConfig
-from asmwarp.kernels.sdf import build_sdf, build_sdf_exact, sample_sdf
+from asmwarp.kernels.sdf import CULL_BLOCK, build_sdf, build_sdf_exact, cull_grid, may_penetrate, sample_sdf
 from asmwarp.sdf import cache_dir, grid_layout, mesh_key, part_sdf
 
 CFG = SdfConfig()
@@ -473,6 +473,45 @@ def test_outside_grid_is_conservative(sphere: Grid):
     np.testing.assert_allclose(v_far, v_clamped + np.linalg.norm(far - clamped, axis=1), atol=1e-4)
     # never deeper than the truth: f is 1-Lipschitz, so f(p) <= f(clamped) + |p - clamped|
     assert (v_far >= np.linalg.norm(far, axis=1) - SPHERE_R - F32).all()
+
+
+# ---------------------------------------------------------------------------------------------
+# 6b. the contact kernels' cull grid
+# ---------------------------------------------------------------------------------------------
+
+
+def test_cull_grid_is_the_least_node_of_each_block():
+    """Against a loop over the blocks, on a grid whose sizes are not multiples of the block (the
+    last block of each axis is partial)."""
+    b = int(CULL_BLOCK)
+    values = np.random.default_rng(RNG_SEED + 4).normal(size=(2 * b + 2, b + 1, 3 * b)).astype(np.float32)
+    cull = cull_grid(values)
+    nblock = [-(-(n - 1) // b) for n in values.shape]
+    assert cull.shape == tuple(nblock)
+    for i, j, k in np.ndindex(*cull.shape):
+        block = values[i * b:(i + 1) * b + 1, j * b:(j + 1) * b + 1, k * b:(k + 1) * b + 1]
+        assert cull[i, j, k] == block.min()
+
+
+@pytest.mark.parametrize("name", ["torus", "nut"])
+def test_cull_never_drops_a_penetrating_point(name, device, request):
+    """Where the cull says a point cannot penetrate, the trilinear sample is >= 0 (exactly, so
+    the contact kernels' results do not change), inside the grid and out; and it rules out most
+    points more than a block's diagonal outside the surface."""
+    g: Grid = request.getfixturevalue(name)
+    rng = np.random.default_rng(RNG_SEED + 5)
+    span = g.upper - g.origin
+    points = np.concatenate([
+        rng.uniform(g.origin - 0.2 * span, g.upper + 0.2 * span, (20000, 3)),
+        near_surface_points(g.mesh, 20000, 2.0 * float(np.linalg.norm(g.h)), RNG_SEED + 5),
+    ])
+    value = g.sample(points)[:, 0]
+    may = may_penetrate(g.values, g.origin, g.h, points, device=g.device)
+    assert (value[~may] >= 0.0).all()
+    assert may[value < 0.0].all()
+    far = value > float(np.linalg.norm(g.h)) * int(CULL_BLOCK) * 2.0
+    assert far.sum() > 1000
+    assert (~may[far]).mean() > 0.9
 
 
 # ---------------------------------------------------------------------------------------------
