@@ -217,6 +217,7 @@ def run_workload(name: str, asm, sim_cfg, moving_id: str, runs: list[tuple[str, 
             emit(f"{name}.overlap_points", int(sum(points[moving] + points[f] for f in pairs)))
             emit(f"{name}.visited_points_mean", float(visited.mean() / n))
             emit(f"{name}.sampled_fraction", float(np.sum(replay["sampled_per_step"]) / visited.sum()))
+            emit(f"{name}.read_fraction", float(np.sum(replay["read_per_step"]) / visited.sum()))
             emit(f"{name}.free_flight", free_flight(scene, moving))
             out.update(points=points, pairs=[scene.part_ids[f] for f in pairs], replay=replay)
         reps = args.repeats or (QUICK_REPEATS if args.quick else REPEATS)["cpu" if label == "cpu" else "cuda"]
@@ -226,6 +227,7 @@ def run_workload(name: str, asm, sim_cfg, moving_id: str, runs: list[tuple[str, 
         n_act = len(replay["labels"])
         evals = float(sum(replay["visited_per_step"][k % n_act] for k in range(worlds)))
         sampled = float(sum(replay["sampled_per_step"][k % n_act] for k in range(worlds)))
+        read = float(sum(replay["read_per_step"][k % n_act] for k in range(worlds)))
         t = statistics.median(r["step_s"])
         rate = evals / t
         first.setdefault(label, rate)
@@ -239,6 +241,7 @@ def run_workload(name: str, asm, sim_cfg, moving_id: str, runs: list[tuple[str, 
         emit(f"{p}.planning_steps_per_s", worlds / t)
         emit(f"{p}.contact_evals_per_s", rate)
         emit(f"{p}.sampled_evals_per_s", sampled / t)
+        emit(f"{p}.read_evals_per_s", read / t)
         emit(f"{p}.ns_per_contact_eval", 1e9 / rate)
         emit(f"{p}.rate_over_first", rate / first[label])
         emit(f"{p}.max_excess", r["validation"]["max_excess"])

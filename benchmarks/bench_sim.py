@@ -11,9 +11,11 @@ Definitions (see README):
                       part's SDF, fixed points in the moving part's SDF) for every
                       (moving, fixed) pair whose boxes overlap, BEFORE the per-point box cull:
                       evals per planning step and world = substeps x points_per_world.
-  sampled evaluation  the subset that survives the per-point box cull and really reads the
-                      grid (trilinear value + gradient); counted on the host by replaying the
-                      kernel's cull in numpy at every substep of the first planning step.
+  sampled evaluation  the subset that survives the per-point box cull and reads the grid: one
+                      value of the cull grid; counted on the host by replaying the kernel's
+                      culls in numpy at every substep of the first planning step.
+  read evaluation     the subset of those that the cull grid lets through to the trilinear
+                      sample (8 values, value + gradient).
 """
 
 from __future__ import annotations
@@ -161,12 +163,26 @@ def make_worlds(n: int, moving: int):
 # ------------------------------------------------------------------------------------------------
 
 
-def cull_counts(scene, moving: int, com: np.ndarray, pos: np.ndarray, quat: np.ndarray) -> tuple[int, int]:
-    """(points visited, points sampled) for one world at one pose: the kernel's loops, in numpy.
+def read_mask(body, cull: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """(N,) bool: the points ``q`` (N, 3) of the body's grid frame, inside its grid box, that its
+    cull grid ``cull`` lets through to the 8-value sample (``kernels/sdf.py``, ``sdf_may_penetrate``)."""
+    from asmwarp.kernels.sdf import CULL_BLOCK
+
+    dims = np.asarray(body.sdf.values.shape)
+    u = np.clip((q - body.sdf.origin) / body.sdf.h, 0.0, dims - 1 - 1e-4)
+    b = np.floor(u).astype(np.int64) // int(CULL_BLOCK)
+    return cull[b[:, 0], b[:, 1], b[:, 2]] < 0.0
+
+
+def cull_counts(scene, culls: list, moving: int, com: np.ndarray, pos: np.ndarray, quat: np.ndarray) -> tuple[int, int, int]:
+    """(points visited, points sampled, points read) for one world at one pose: the kernel's
+    loops, in numpy (``culls``: each body's ``cull_grid``).
 
     Visited: every point of both parts of each (moving, fixed) pair whose boxes overlap.
     Sampled: the moving points inside the fixed grid box, plus the fixed points inside the
-    moving grid box's world AABB and, mapped back, inside the moving grid box.
+    moving grid box's world AABB and, mapped back, inside the moving grid box; each reads one
+    value of the cull grid. Read: the sampled points the cull grid lets through, which read the
+    8 values of the trilinear sample.
     """
     from scipy.spatial.transform import Rotation
 
@@ -176,7 +192,7 @@ def cull_counts(scene, moving: int, com: np.ndarray, pos: np.ndarray, quat: np.n
     corners = np.array([[(mhi if (k >> a) & 1 else mlo)[a] for a in range(3)] for k in range(8)])
     wc = com + pos + (corners - com) @ R.T
     mwlo, mwhi = wc.min(axis=0), wc.max(axis=0)
-    visited = sampled = 0
+    visited = sampled = read = 0
     for fp, fb in enumerate(scene.bodies):
         if fp == moving:
             continue
@@ -185,18 +201,23 @@ def cull_counts(scene, moving: int, com: np.ndarray, pos: np.ndarray, quat: np.n
             continue
         visited += len(mb.points) + len(fb.points)
         p = com + pos + (mb.points - com) @ R.T
-        sampled += int(np.all((p >= flo) & (p <= fhi), axis=1).sum())
+        p = p[np.all((p >= flo) & (p <= fhi), axis=1)]
+        sampled += len(p)
+        read += int(read_mask(fb, culls[fp], p).sum())
         y = fb.points
         inb = np.all((y >= mwlo) & (y <= mwhi), axis=1)
         yl = com + (y[inb] - (com + pos)) @ R  # R^T (y - cw)
-        sampled += int(np.all((yl >= mlo) & (yl <= mhi), axis=1).sum())
-    return visited, sampled
+        yl = yl[np.all((yl >= mlo) & (yl <= mhi), axis=1)]
+        sampled += len(yl)
+        read += int(read_mask(mb, culls[moving], yl).sum())
+    return visited, sampled, read
 
 
 def replay_first_step(scene, moving: int, rotation: bool) -> dict:
     """Re-run the first planning step of the 6 actions one substep per launch, recording the pose
     at the start of every substep, and count the sampled points there. The final poses are
     compared with the 100-substep launch (same arithmetic, so they agree to float rounding)."""
+    from asmwarp.kernels.sdf import cull_grid
     from asmwarp.simulation import BatchSim
 
     sim_cfg = scene.sim
@@ -207,13 +228,16 @@ def replay_first_step(scene, moving: int, rotation: bool) -> dict:
     com = bs.data.com.numpy()[: len(worlds)].astype(np.float64)
     visited = np.zeros(len(worlds))
     sampled = np.zeros(len(worlds))
+    read = np.zeros(len(worlds))
+    culls = [cull_grid(b.sdf.values) for b in scene.bodies]
     for s in range(sim_cfg.substeps):
         pos = bs.data.pos.numpy()[: len(worlds)].astype(np.float64)
         rot = bs.data.rot.numpy()[: len(worlds)].astype(np.float64)
         for k in range(len(worlds)):
-            v, n = cull_counts(scene, moving, com[k], pos[k], rot[k])
+            v, n, r8 = cull_counts(scene, culls, moving, com[k], pos[k], rot[k])
             visited[k] += v
             sampled[k] += n
+            read[k] += r8
         bs.step(zero_velocity=(s == 0))
     ref = BatchSim(scene, len(worlds), rotation=rotation)
     ref.load(worlds)
@@ -225,6 +249,7 @@ def replay_first_step(scene, moving: int, rotation: bool) -> dict:
         "labels": [a[0] for a in acts],
         "visited_per_step": (visited).tolist(),
         "sampled_per_step": (sampled).tolist(),
+        "read_per_step": (read).tolist(),
         "replay_max_drift": drift,
     }
 
@@ -321,6 +346,7 @@ def bench_sim(args, scene, moving: int, rotation: bool, replay: dict) -> dict:
         tk = statistics.median(kern_t)
         # sampled (after the box cull): the replayed first step of each action, cycled like the worlds
         sampled_world = float(np.mean([replay["sampled_per_step"][k % n_act] for k in range(w)]))
+        read_world = float(np.mean([replay["read_per_step"][k % n_act] for k in range(w)]))
         rate = w * evals_world / t
         emit(f"{name}.worlds", w)
         emit(f"{name}.repeats", reps)
@@ -334,6 +360,8 @@ def bench_sim(args, scene, moving: int, rotation: bool, replay: dict) -> dict:
         emit(f"{name}.sampled_evals_per_step", sampled_world * w)
         emit(f"{name}.sampled_fraction", sampled_world / evals_world)
         emit(f"{name}.sampled_evals_per_s", sampled_world * w / t)
+        emit(f"{name}.read_fraction", read_world / evals_world)
+        emit(f"{name}.read_evals_per_s", read_world * w / t)
         emit(f"{name}.ns_per_contact_eval", 1e9 / rate)
         emit(f"{name}.ratio_vs_official", rate / OFFICIAL_EVALS_PER_S)
         if base_rate is None:
@@ -464,8 +492,10 @@ def main(argv=None) -> int:
     check(scene.scale == 1.0 or abs(scene.scale - 1.0) < 1e-9, f"unexpected normalisation {scene.scale}")
 
     replay = replay_first_step(scene, moving, rotation)
-    for lab, s, vis in zip(replay["labels"], replay["sampled_per_step"], replay["visited_per_step"]):
+    for lab, s, r8, vis in zip(replay["labels"], replay["sampled_per_step"], replay["read_per_step"],
+                               replay["visited_per_step"]):
         emit(f"sim.action{lab}.sampled_fraction", s / vis)
+        emit(f"sim.action{lab}.read_fraction", r8 / vis)
     sims = bench_sim(args, scene, moving, rotation, replay)
     sdf = None if args.skip_sdf else bench_sdf(args)
     emit("total_s", time.perf_counter() - t_all)
