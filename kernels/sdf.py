@@ -208,6 +208,7 @@ def sdf_sample_kernel(
 def sdf_may_penetrate_kernel(
     # Model:
     cull: wp.array(dtype=float),
+    offset: int,
     dims: wp.vec3i,
     origin: wp.vec3,
     inv_h: wp.vec3,
@@ -218,7 +219,7 @@ def sdf_may_penetrate_kernel(
 ):
     """``sdf_may_penetrate`` at arbitrary points (1 or 0). Launch with dim = points."""
     tid = wp.tid()
-    out[tid] = wp.where(sdf_may_penetrate(cull, 0, dims, origin, inv_h, points[tid]), 1, 0)
+    out[tid] = wp.where(sdf_may_penetrate(cull, offset, dims, origin, inv_h, points[tid]), 1, 0)
 
 
 def _launch_split(kernel, n: int, inputs: list, out, device: str) -> None:
@@ -394,17 +395,17 @@ def build_sdf_exact(vertices, faces, origin, h, dims, *, device: str) -> np.ndar
     return out.numpy().reshape(tuple(int(d) for d in dims))
 
 
-def sample_sdf(grid: np.ndarray, origin, h, points: np.ndarray, *, device: str) -> np.ndarray:
-    """Sample one grid at points: (N, 4) of (value, gradient) [unit, -]."""
-    grid = np.ascontiguousarray(grid, np.float32)
+def _launch_at_points(kernel, data: np.ndarray, dims, origin, h, points: np.ndarray, dtype, device: str) -> np.ndarray:
+    """One thread per point of a kernel taking (data, offset 0, dims, origin, inv_h, points) -> out."""
     pts = wp.array(np.asarray(points, np.float32), dtype=wp.vec3, device=device)
-    out = wp.empty(pts.shape[0], dtype=wp.vec4, device=device)
+    out = wp.empty(pts.shape[0], dtype=dtype, device=device)
     wp.launch(
-        sdf_sample_kernel,
+        kernel,
         dim=pts.shape[0],
         inputs=[
-            wp.array(grid.ravel(), dtype=float, device=device), 0, wp.vec3i(*grid.shape),
-            wp.vec3(*np.asarray(origin, np.float32)), wp.vec3(*(1.0 / np.asarray(h, np.float64))), pts,
+            wp.array(np.ascontiguousarray(data, np.float32).ravel(), dtype=float, device=device), 0,
+            wp.vec3i(*dims), wp.vec3(*np.asarray(origin, np.float32)), wp.vec3(*(1.0 / np.asarray(h, np.float64))),
+            pts,
         ],
         outputs=[out],
         device=device,
@@ -412,20 +413,13 @@ def sample_sdf(grid: np.ndarray, origin, h, points: np.ndarray, *, device: str) 
     return out.numpy()
 
 
+def sample_sdf(grid: np.ndarray, origin, h, points: np.ndarray, *, device: str) -> np.ndarray:
+    """Sample one grid at points: (N, 4) of (value, gradient) [unit, -]."""
+    return _launch_at_points(sdf_sample_kernel, grid, grid.shape, origin, h, points, wp.vec4, device)
+
+
 def may_penetrate(grid: np.ndarray, origin, h, points: np.ndarray, *, device: str) -> np.ndarray:
     """The contact kernels' cull at points: (N,) bool, False where a sample of ``grid`` cannot be
     negative (``sdf_may_penetrate`` on ``cull_grid(grid)``)."""
-    cull = cull_grid(grid)
-    pts = wp.array(np.asarray(points, np.float32), dtype=wp.vec3, device=device)
-    out = wp.empty(pts.shape[0], dtype=wp.int32, device=device)
-    wp.launch(
-        sdf_may_penetrate_kernel,
-        dim=pts.shape[0],
-        inputs=[
-            wp.array(cull.ravel(), dtype=float, device=device), wp.vec3i(*grid.shape),
-            wp.vec3(*np.asarray(origin, np.float32)), wp.vec3(*(1.0 / np.asarray(h, np.float64))), pts,
-        ],
-        outputs=[out],
-        device=device,
-    )
-    return out.numpy().astype(bool)
+    return _launch_at_points(sdf_may_penetrate_kernel, cull_grid(grid), grid.shape, origin, h, points, wp.int32,
+                             device).astype(bool)
