@@ -166,10 +166,10 @@ def make_worlds(n: int, moving: int):
 def read_mask(body, cull: np.ndarray, q: np.ndarray) -> np.ndarray:
     """(N,) bool: the points ``q`` (N, 3) of the body's grid frame, inside its grid box, that its
     cull grid ``cull`` lets through to the 8-value sample (``kernels/sdf.py``, ``sdf_may_penetrate``)."""
-    from asmwarp.kernels.sdf import CULL_BLOCK
+    from asmwarp.kernels.sdf import CULL_BLOCK, INDEX_EPS
 
     dims = np.asarray(body.sdf.values.shape)
-    u = np.clip((q - body.sdf.origin) / body.sdf.h, 0.0, dims - 1 - 1e-4)
+    u = np.clip((q - body.sdf.origin) / body.sdf.h, 0.0, dims - 1 - float(INDEX_EPS))
     b = np.floor(u).astype(np.int64) // int(CULL_BLOCK)
     return cull[b[:, 0], b[:, 1], b[:, 2]] < 0.0
 

@@ -497,7 +497,7 @@ def test_cull_grid_is_the_least_node_of_each_block():
 def test_cull_never_drops_a_penetrating_point(name, device, request):
     """Where the cull says a point cannot penetrate, the trilinear sample is >= 0 (exactly, so
     the contact kernels' results do not change), inside the grid and out; and it rules out most
-    points more than a block's diagonal outside the surface."""
+    points more than two block diagonals outside the surface."""
     g: Grid = request.getfixturevalue(name)
     rng = np.random.default_rng(RNG_SEED + 5)
     span = g.upper - g.origin
