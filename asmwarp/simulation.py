@@ -252,7 +252,10 @@ class BatchSim:
     fused launch and reads back only per-world summaries.
     """
 
-    def __init__(self, scene: Scene, capacity: int, *, rotation: bool, bodies: int = 1):
+    def __init__(self, scene: Scene, capacity: int, *, rotation: bool, bodies: int = 1, lanes: int | None = None):
+        """``lanes``: threads per world (the tile's block size); None picks the device's default
+        (``lanes_for``; at most ``TILE_LANES_BODIES`` for coupled bodies). It changes only the
+        order of the per-world sums, so results agree to float rounding."""
         from asmwarp.kernels.types import MAX_BODIES, PART_ABSENT, PART_FIXED, PART_MOVING, Data
 
         if bodies not in (1, MAX_BODIES):
@@ -263,7 +266,11 @@ class BatchSim:
         self.bodies = int(bodies)
         # the coupled kernel's accumulator is BODIES_ACC_LEN floats per lane, too many for 256 lanes
         # of shared memory, so its worlds get fewer lanes on a GPU
-        self.lanes = lanes_for(scene.device) if bodies == 1 else min(lanes_for(scene.device), TILE_LANES_BODIES)
+        if lanes is None:
+            lanes = lanes_for(scene.device) if bodies == 1 else min(lanes_for(scene.device), TILE_LANES_BODIES)
+        if lanes < 1:
+            raise ValueError(f"lanes must be at least 1, got {lanes}")
+        self.lanes = int(lanes)
         self._codes = (int(PART_ABSENT), int(PART_FIXED), int(PART_MOVING))
         d, n, w, wb = scene.device, scene.nparts, self.capacity, self.capacity * self.bodies
         self.data = Data(

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import itertools
 import os
 import statistics
 import sys
@@ -308,16 +309,26 @@ def bench_sim(args, scene, moving: int, rotation: bool, replay: dict) -> dict:
     base_rate = None
     wanted = [int(w) for w in args.worlds.split(",") if w.strip()]
     table = {b["worlds"]: b for b in SIM_BENCHMARKS}
-    for w in wanted:
+    lane_counts = [int(x) for x in args.lanes.split(",") if x.strip()] or [None]
+    for w, lanes in itertools.product(wanted, lane_counts):
         spec = table.get(w, {"name": f"sim.w{w}", "worlds": w, "repeats": {"cpu": 3, "cuda": 20}})
-        name = spec["name"]
+        # one lane count keeps the plain names; a sweep tags each row with its lanes
+        name = spec["name"] if len(lane_counts) == 1 else f"{spec['name']}.l{lanes}"
         reps = (QUICK_REPEATS if args.quick else spec["repeats"])[dev_kind]
         worlds, _ = make_worlds(w, moving)
-        sim = BatchSim(scene, w, rotation=rotation)
+        sim = BatchSim(scene, w, rotation=rotation, lanes=lanes)
         # warm-up (compiles / loads the module on first use), then validate
         sim.load(worlds)
         t0 = time.perf_counter()
-        res = sim.step()
+        try:
+            res = sim.step()
+            sync(args.device)
+        except Exception as e:  # a lane count the card cannot launch (registers, shared memory)
+            if len(lane_counts) == 1:
+                raise
+            emit(f"{name}.error", f"{type(e).__name__}: {e}".splitlines()[0])
+            out[name] = {"worlds": w, "lanes": sim.lanes, "error": str(e)}
+            continue
         warm_s = time.perf_counter() - t0
         val = validate_step(res, acts, w, free_flight, name)
         # timed, interleaved so that machine noise hits both alike:
@@ -349,6 +360,7 @@ def bench_sim(args, scene, moving: int, rotation: bool, replay: dict) -> dict:
         read_world = float(np.mean([replay["read_per_step"][k % n_act] for k in range(w)]))
         rate = w * evals_world / t
         emit(f"{name}.worlds", w)
+        emit(f"{name}.lanes", sim.lanes)
         emit(f"{name}.repeats", reps)
         emit(f"{name}.warmup_s", warm_s)
         emit(f"{name}.step_s_median", t)
@@ -370,7 +382,7 @@ def bench_sim(args, scene, moving: int, rotation: bool, replay: dict) -> dict:
         emit(f"{name}.rate_over_w{base_w}", rate / base_rate)
         emit(f"{name}.max_excess", val["max_excess"])
         emit(f"{name}.contacts_last_substep_mean", float(np.mean(res.contact_count)))
-        out[name] = {"worlds": w, "repeats": reps, "step_s": step_t, "kernel_s": kern_t,
+        out[name] = {"worlds": w, "lanes": sim.lanes, "repeats": reps, "step_s": step_t, "kernel_s": kern_t,
                      "validation": val, "contact_count": res.contact_count.tolist()[:n_act]}
     return out
 
@@ -459,6 +471,8 @@ def main(argv=None) -> int:
     ap.add_argument("--worlds", default="1,6,12,96,1024", help="comma-separated world counts")
     ap.add_argument("--out", default="bench_out/bench_sim.json", help="JSON output file")
     ap.add_argument("--quick", action="store_true", help="reduced run: 1 timed step, small SDF mesh")
+    ap.add_argument("--lanes", default="",
+                    help="comma-separated threads per world to sweep (default: the device's, 1 on the CPU, 256 on CUDA)")
     ap.add_argument("--no-rotation", action="store_true", help="translation-only bodies (3-DoF solve)")
     ap.add_argument("--skip-sdf", action="store_true", help="only the simulator benchmark")
     args = ap.parse_args(argv)
@@ -472,9 +486,8 @@ def main(argv=None) -> int:
     if hasattr(wp, "LOG_ERROR"):
         wp.config.log_level = wp.LOG_ERROR
     wp.init()
-    from asmwarp.simulation import Scene
+    from asmwarp.simulation import Scene, lanes_for
 
-    device = wp.get_device(args.device)
     rotation = not args.no_rotation
     t_all = time.perf_counter()
 
@@ -505,7 +518,8 @@ def main(argv=None) -> int:
         "numpy": np.__version__,
         "quick": bool(args.quick),
         "rotation": rotation,
-        "lanes_per_world": 1 if device.is_cpu else 256,
+        "lanes_per_world": lanes_for(args.device),
+        "lanes_swept": args.lanes or None,
         "official_evals_per_s": OFFICIAL_EVALS_PER_S,
         "assembly": PEG,
         "sim_config": dataclasses.asdict(scene.sim),

@@ -4,6 +4,8 @@
 # Stages (default: all, in this order):
 #   tests       the CUDA tests
 #   sim         bench_sim on CUDA and on the host's CPU
+#   lanes       bench_sim on CUDA at 12, 96 and 1024 worlds with 128-1024 threads per world (a
+#               new block size compiles the rollout module again, so this stage is slow to start)
 #   plan        bench_plan plan times on both
 #   scaling     bench_scaling: step time against contact points and parts, CUDA and CPU in one run
 #   throughput  bench_throughput over 100 generated two-part assemblies: 16 CPU processes (one plan
@@ -21,7 +23,7 @@ mkdir -p "$OUT"
 R=$PWD
 TP=/tmp/asmwarp_throughput  # the generated dataset and logs, kept while the machine is warm
 export PYTHONUNBUFFERED=1
-stages=${*:-"tests sim plan scaling throughput cpu1 worlds"}
+stages=${*:-"tests sim lanes plan scaling throughput cpu1 worlds"}
 tp_input="--generate 100 --seed 0"
 [ -n "${TP_DATASET:-}" ] && tp_input="--dataset $TP_DATASET"
 command -v nvidia-smi >/dev/null && nvidia-smi --query-gpu=name,memory.total,clocks.max.sm --format=csv | tee -a "$OUT/gpu.txt"
@@ -36,6 +38,10 @@ for stage in $stages; do
           --out "$OUT/bench_sim_cuda.json" 2>&1 | grep -v "^Module" | tee "$OUT/bench_sim_cuda.log"
       timeout 60 python3 benchmarks/bench_sim.py --device cpu --worlds 12,96 --skip-sdf \
           --out "$OUT/bench_sim_cpu.json" 2>&1 | grep -v "^Module" | tee "$OUT/bench_sim_cpu.log" ;;
+    lanes)
+      timeout 240 python3 benchmarks/bench_sim.py --device cuda --worlds 12,96,1024 --lanes 128,256,512,1024 \
+          --skip-sdf --out "$OUT/bench_sim_lanes.json" 2>&1 | grep -v "^Module" \
+          | grep -E "(step_s_median|contact_evals_per_s|lanes|error|FAIL)" | tee "$OUT/bench_sim_lanes.log" ;;
     plan)
       timeout 90 python3 benchmarks/bench_plan.py --device cuda --no-data --caches warm \
           --out "$OUT/bench_plan_cuda.json" 2>&1 | grep -v "^Module" | tail -30 | tee "$OUT/bench_plan_cuda.log"

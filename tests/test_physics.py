@@ -173,6 +173,24 @@ def test_batch_equals_separate_runs_and_is_deterministic(peg, device):
         np.testing.assert_array_equal(repeat[-1].pos, together[-1].pos)
 
 
+@pytest.mark.parametrize("lanes", [64, 512])
+def test_threads_per_world_change_only_the_summation_order(peg, device, lanes):
+    """A world's trajectory does not depend on how many threads share out its points (the
+    block size of the tiled launch): other lane counts agree with the default to float rounding."""
+    if device == "cpu":
+        pytest.skip("a CPU launch runs one thread per world whatever the block size")
+    ip = peg.part_ids.index("peg")
+    specs = [WorldSpec(moving=(ip,), force=tuple(np.array(a) * FORCE)) for a in AXES.values()]
+    runs = []
+    for n in (None, lanes):
+        sim = BatchSim(peg, len(specs), rotation=True, lanes=n)
+        sim.load(specs)
+        runs.append([sim.step() for _ in range(2)])
+    for a, b in zip(*runs):
+        np.testing.assert_allclose(b.pos, a.pos, atol=1e-5)
+        np.testing.assert_allclose(b.part_pen, a.part_pen, atol=1e-5)
+
+
 def test_initial_overlap_up_to_the_threshold_launches_nothing(device):
     """CAD parts that interpenetrate at rest (here by 0.03) stay put with no action, and a push
     into the overlap meets the penalty beyond the adaptive threshold only."""
