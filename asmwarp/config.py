@@ -66,6 +66,10 @@ class SimConfig:
     max_edge: float = 0.5
     """Contact points are the vertices of each part after subdividing to this edge length [unit];
     paper App. B.1 step 9."""
+    cpu_threads: int = 0
+    """Host threads a CPU planning step shares its worlds out over [-]; 0: every core this process
+    may use. Each world is one thread's work, so no result depends on it; a batch runner with
+    several worker processes gives each its share of the cores. Ignored on a GPU."""
 
     @property
     def planning_dt(self) -> float:

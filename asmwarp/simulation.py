@@ -8,6 +8,7 @@ step at a time through ``asmwarp.kernels.rollout``.
 
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import dataclass, field
 
@@ -36,6 +37,19 @@ def default_device() -> str:
 def default_worlds(device: str, actions: int) -> int:
     """World cap of a search when none is configured (see ``SearchConfig.max_worlds``)."""
     return actions if wp.get_device(device).is_cpu else max(actions, GPU_WORLDS)
+
+
+def cpu_threads(configured: int) -> int:
+    """Host threads for ``SimConfig.cpu_threads``: the value itself, or for 0 the cores this
+    process may run on (its CPU affinity, which a batch scheduler or container may narrow)."""
+    if configured < 0:
+        raise ValueError(f"cpu_threads must be >= 0, got {configured}")
+    if configured:
+        return int(configured)
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # no affinity call on this platform (macOS, Windows)
+        return os.cpu_count() or 1
 
 
 def lanes_for(device: str) -> int:
@@ -271,6 +285,8 @@ class BatchSim:
         if lanes < 1:
             raise ValueError(f"lanes must be at least 1, got {lanes}")
         self.lanes = int(lanes)
+        self.threads = cpu_threads(scene.sim.cpu_threads)
+        """Host threads of a CPU step (``SimConfig.cpu_threads`` resolved)."""
         self._codes = (int(PART_ABSENT), int(PART_FIXED), int(PART_MOVING))
         d, n, w, wb = scene.device, scene.nparts, self.capacity, self.capacity * self.bodies
         self.data = Data(
@@ -350,7 +366,7 @@ class BatchSim:
             d.lin_vel.zero_()
             d.ang_vel.zero_()
         rollout(self.scene.model, d, kn=cfg.contact_stiffness, kd=cfg.contact_damping, dt=cfg.dt,
-                nsubstep=cfg.substeps, rotation=self.rotation, block_dim=self.lanes)
+                nsubstep=cfg.substeps, rotation=self.rotation, block_dim=self.lanes, threads=self.threads)
         self.steps_run += d.nworld
         w, nb = d.nworld, self.bodies
         shape = (w, 3) if nb == 1 else (w, nb, 3)

@@ -11,13 +11,18 @@ Integration is backward Euler with the contact stiffness linearised, as the pape
 contact, then ``x' = x + h v'``. It is stable at k_n = 1e6, h = 1e-3 with thousands of
 contacts, where an explicit step blows up. The 6x6 solve uses the 3x3 Schur complement.
 
-The kernel is tiled: a block of ``block_dim`` lanes per world strides over the contact points
-and ``tile_sum`` reduces the per-lane sums, so the same source runs with one lane per world
-on the CPU and 256 per world on a GPU. All lanes integrate the body redundantly from the
-reduced sums, so there is no host sync and no second launch inside a planning step.
+On a GPU the kernel is tiled: a block of ``block_dim`` lanes per world strides over the contact
+points and ``tile_sum`` reduces the per-lane sums. All lanes integrate the body redundantly from
+the reduced sums, so there is no host sync and no second launch inside a planning step. The same
+source, built with ``tiled`` off, is one thread per world with no tile operation: the CPU's form,
+which host threads can run at once over disjoint worlds (Warp's CPU tile storage is one static
+pointer per module, so concurrent tiled CPU launches would corrupt each other).
 """
 
 from __future__ import annotations
+
+import dataclasses
+from concurrent.futures import ThreadPoolExecutor
 
 import warp as wp
 
@@ -135,161 +140,176 @@ def sym33(a: float, b: float, c: float, xy: float, xz: float, yz: float):
     return wp.mat33(a, xy, xz, xy, b, yz, xz, yz, c)
 
 
-@wp.kernel
-def rollout_kernel(
-    # Model:
-    nparts: int,
-    sdf_data: wp.array(dtype=float),
-    sdf_offset: wp.array(dtype=int),
-    sdf_dims: wp.array(dtype=wp.vec3i),
-    sdf_origin: wp.array(dtype=wp.vec3),
-    sdf_inv_h: wp.array(dtype=wp.vec3),
-    sdf_cull: wp.array(dtype=float),
-    sdf_cull_offset: wp.array(dtype=int),
-    box_lo: wp.array(dtype=wp.vec3),
-    box_hi: wp.array(dtype=wp.vec3),
-    point_pos: wp.array(dtype=wp.vec3),
-    point_start: wp.array(dtype=int),
-    pair_deadzone: wp.array2d(dtype=float),
-    kn: float,
-    kd: float,
-    dt: float,
-    nsubstep: int,
-    rotation: int,
-    # Data in:
-    part_state: wp.array2d(dtype=int),
-    com_in: wp.array(dtype=wp.vec3),
-    mass_in: wp.array(dtype=float),
-    inertia_in: wp.array(dtype=wp.mat33),
-    force_in: wp.array(dtype=wp.vec3),
-    torque_in: wp.array(dtype=wp.vec3),
-    # Data in/out:
-    pos: wp.array(dtype=wp.vec3),
-    rot: wp.array(dtype=wp.quat),
-    lin_vel: wp.array(dtype=wp.vec3),
-    ang_vel: wp.array(dtype=wp.vec3),
-    # Data out:
-    part_pen_out: wp.array2d(dtype=float),
-    part_excess_out: wp.array2d(dtype=float),
-    contact_count_out: wp.array(dtype=int),
-):
-    """Advance each world by ``nsubstep`` steps of ``dt``. Launch tiled with dim = nworld."""
-    worldid, lane = wp.tid()
-    nlane = wp.block_dim()
-    c = com_in[worldid]
-    m = mass_in[worldid]
-    ib = inertia_in[worldid]
-    fa = force_in[worldid]
-    ta = torque_in[worldid]
-    x = pos[worldid]
-    q = rot[worldid]
-    v = lin_vel[worldid]
-    w = ang_vel[worldid]
-    if rotation == 0:
-        ta = wp.vec3(0.0)
-        w = wp.vec3(0.0)
-    count = int(0)
-    for _step in range(nsubstep):
-        acc = vec_acc()
-        cw = c + x  # current centre of mass, world
-        for mp in range(nparts):
-            if part_state[worldid, mp] != PART_MOVING:
-                continue
-            mlo = box_lo[mp]
-            mhi = box_hi[mp]
-            mwlo, mwhi = moved_box(mlo, mhi, c, x, q)
-            for fp in range(nparts):
-                if part_state[worldid, fp] != PART_FIXED:
-                    continue
-                flo = box_lo[fp]
-                fhi = box_hi[fp]
-                if not box_overlap(mwlo, mwhi, flo, fhi):
-                    continue
-                dz = pair_deadzone[mp, fp]
-                pen = float(0.0)
-                exc = float(0.0)
-                # moving points in the fixed part's SDF (fixed part is in the assembled frame)
-                for i in range(point_start[mp] + lane, point_start[mp + 1], nlane):
-                    r = wp.quat_rotate(q, point_pos[i] - c)
-                    p = cw + r
-                    if not in_box(p, flo, fhi):
-                        continue
-                    if not sdf_may_penetrate(sdf_cull, sdf_cull_offset[fp], sdf_dims[fp], sdf_origin[fp], sdf_inv_h[fp], p):
-                        continue
-                    s = sdf_sample(sdf_data, sdf_offset[fp], sdf_dims[fp], sdf_origin[fp], sdf_inv_h[fp], p)
-                    depth = -s[0]
-                    if depth <= 0.0:
-                        continue
-                    pen = wp.max(pen, depth)
-                    e = depth - dz
-                    g = wp.vec3(s[1], s[2], s[3])
-                    gl = wp.length(g)
-                    if e <= 0.0 or gl < MIN_GRAD:
-                        continue
-                    exc = wp.max(exc, e)
-                    nb = g / gl
-                    ddot = wp.dot(nb, v + wp.cross(w, r))
-                    acc = acc_contact(acc, nb, r, e, ddot, kn, kd)
-                # fixed points in the moving part's SDF (sampled in the assembled frame)
-                for i in range(point_start[fp] + lane, point_start[fp + 1], nlane):
-                    y = point_pos[i]
-                    if not in_box(y, mwlo, mwhi):
-                        continue
-                    yl = c + wp.quat_rotate_inv(q, y - cw)
-                    if not in_box(yl, mlo, mhi):
-                        continue
-                    if not sdf_may_penetrate(sdf_cull, sdf_cull_offset[mp], sdf_dims[mp], sdf_origin[mp], sdf_inv_h[mp], yl):
-                        continue
-                    s = sdf_sample(sdf_data, sdf_offset[mp], sdf_dims[mp], sdf_origin[mp], sdf_inv_h[mp], yl)
-                    depth = -s[0]
-                    if depth <= 0.0:
-                        continue
-                    pen = wp.max(pen, depth)
-                    e = depth - dz
-                    g = wp.quat_rotate(q, wp.vec3(s[1], s[2], s[3]))
-                    gl = wp.length(g)
-                    if e <= 0.0 or gl < MIN_GRAD:
-                        continue
-                    exc = wp.max(exc, e)
-                    nb = -g / gl  # the fixed point is pushed out along +n, the body along -n
-                    r = y - cw
-                    ddot = wp.dot(nb, v + wp.cross(w, r))
-                    acc = acc_contact(acc, nb, r, e, ddot, kn, kd)
-                if pen > 0.0:
-                    wp.atomic_max(part_pen_out, worldid, fp, pen)
-                if exc > 0.0:
-                    wp.atomic_max(part_excess_out, worldid, fp, exc)
-        tot = wp.tile_sum(wp.tile(acc, preserve_type=True))[0]
-        count = int(tot[27])
-        f = wp.vec3(tot[0], tot[1], tot[2]) + fa
-        sff = sym33(tot[6], tot[7], tot[8], tot[9], tot[10], tot[11])
-        # A v' = M v + h F with A = M + h^2 kn S; damping (k_d, zero by default) acts through ddot
-        kh2 = kn * dt * dt
-        a11 = wp.identity(3, dtype=float) * m + sff * kh2
-        b1 = v * m + f * dt
-        if rotation == 0:
-            v = wp.inverse(a11) * b1
+def _rollout_kernel(tiled: bool):
+    """The one-body rollout kernel: ``tiled`` for a GPU (a block of lanes per world, launched
+    with ``wp.launch_tiled``), else one thread per world with no tile operation (``wp.launch``),
+    which several host threads may run at once on the CPU (see ``rollout``)."""
+
+    def rollout_kernel(
+        # Model:
+        nparts: int,
+        sdf_data: wp.array(dtype=float),
+        sdf_offset: wp.array(dtype=int),
+        sdf_dims: wp.array(dtype=wp.vec3i),
+        sdf_origin: wp.array(dtype=wp.vec3),
+        sdf_inv_h: wp.array(dtype=wp.vec3),
+        sdf_cull: wp.array(dtype=float),
+        sdf_cull_offset: wp.array(dtype=int),
+        box_lo: wp.array(dtype=wp.vec3),
+        box_hi: wp.array(dtype=wp.vec3),
+        point_pos: wp.array(dtype=wp.vec3),
+        point_start: wp.array(dtype=int),
+        pair_deadzone: wp.array2d(dtype=float),
+        kn: float,
+        kd: float,
+        dt: float,
+        nsubstep: int,
+        rotation: int,
+        # Data in:
+        part_state: wp.array2d(dtype=int),
+        com_in: wp.array(dtype=wp.vec3),
+        mass_in: wp.array(dtype=float),
+        inertia_in: wp.array(dtype=wp.mat33),
+        force_in: wp.array(dtype=wp.vec3),
+        torque_in: wp.array(dtype=wp.vec3),
+        # Data in/out:
+        pos: wp.array(dtype=wp.vec3),
+        rot: wp.array(dtype=wp.quat),
+        lin_vel: wp.array(dtype=wp.vec3),
+        ang_vel: wp.array(dtype=wp.vec3),
+        # Data out:
+        part_pen_out: wp.array2d(dtype=float),
+        part_excess_out: wp.array2d(dtype=float),
+        contact_count_out: wp.array(dtype=int),
+    ):
+        """Advance each world by ``nsubstep`` steps of ``dt``. Launch tiled with dim = nworld."""
+        if wp.static(tiled):
+            worldid, lane = wp.tid()
+            nlane = wp.block_dim()
         else:
-            tq = wp.vec3(tot[3], tot[4], tot[5]) + ta
-            rm = wp.quat_to_matrix(q)
-            iw = rm * ib * wp.transpose(rm)
-            stt = sym33(tot[12], tot[13], tot[14], tot[15], tot[16], tot[17])
-            sft = wp.mat33(tot[18], tot[19], tot[20], tot[21], tot[22], tot[23], tot[24], tot[25], tot[26])
-            a12 = sft * kh2
-            a22 = iw + stt * kh2
-            b2 = iw * w + tq * dt
-            a11i = wp.inverse(a11)
-            schur = a22 - wp.transpose(a12) * a11i * a12
-            w = wp.inverse(schur) * (b2 - wp.transpose(a12) * (a11i * b1))
-            v = a11i * (b1 - a12 * w)
-            q = integrate_rotation(q, w, dt)
-        x = x + v * dt
-    if lane == 0:
-        pos[worldid] = x
-        rot[worldid] = q
-        lin_vel[worldid] = v
-        ang_vel[worldid] = w
-        contact_count_out[worldid] = count
+            worldid = wp.tid()
+            lane = 0
+            nlane = 1
+        c = com_in[worldid]
+        m = mass_in[worldid]
+        ib = inertia_in[worldid]
+        fa = force_in[worldid]
+        ta = torque_in[worldid]
+        x = pos[worldid]
+        q = rot[worldid]
+        v = lin_vel[worldid]
+        w = ang_vel[worldid]
+        if rotation == 0:
+            ta = wp.vec3(0.0)
+            w = wp.vec3(0.0)
+        count = int(0)
+        for _step in range(nsubstep):
+            acc = vec_acc()
+            cw = c + x  # current centre of mass, world
+            for mp in range(nparts):
+                if part_state[worldid, mp] != PART_MOVING:
+                    continue
+                mlo = box_lo[mp]
+                mhi = box_hi[mp]
+                mwlo, mwhi = moved_box(mlo, mhi, c, x, q)
+                for fp in range(nparts):
+                    if part_state[worldid, fp] != PART_FIXED:
+                        continue
+                    flo = box_lo[fp]
+                    fhi = box_hi[fp]
+                    if not box_overlap(mwlo, mwhi, flo, fhi):
+                        continue
+                    dz = pair_deadzone[mp, fp]
+                    pen = float(0.0)
+                    exc = float(0.0)
+                    # moving points in the fixed part's SDF (fixed part is in the assembled frame)
+                    for i in range(point_start[mp] + lane, point_start[mp + 1], nlane):
+                        r = wp.quat_rotate(q, point_pos[i] - c)
+                        p = cw + r
+                        if not in_box(p, flo, fhi):
+                            continue
+                        if not sdf_may_penetrate(sdf_cull, sdf_cull_offset[fp], sdf_dims[fp], sdf_origin[fp], sdf_inv_h[fp], p):
+                            continue
+                        s = sdf_sample(sdf_data, sdf_offset[fp], sdf_dims[fp], sdf_origin[fp], sdf_inv_h[fp], p)
+                        depth = -s[0]
+                        if depth <= 0.0:
+                            continue
+                        pen = wp.max(pen, depth)
+                        e = depth - dz
+                        g = wp.vec3(s[1], s[2], s[3])
+                        gl = wp.length(g)
+                        if e <= 0.0 or gl < MIN_GRAD:
+                            continue
+                        exc = wp.max(exc, e)
+                        nb = g / gl
+                        ddot = wp.dot(nb, v + wp.cross(w, r))
+                        acc = acc_contact(acc, nb, r, e, ddot, kn, kd)
+                    # fixed points in the moving part's SDF (sampled in the assembled frame)
+                    for i in range(point_start[fp] + lane, point_start[fp + 1], nlane):
+                        y = point_pos[i]
+                        if not in_box(y, mwlo, mwhi):
+                            continue
+                        yl = c + wp.quat_rotate_inv(q, y - cw)
+                        if not in_box(yl, mlo, mhi):
+                            continue
+                        if not sdf_may_penetrate(sdf_cull, sdf_cull_offset[mp], sdf_dims[mp], sdf_origin[mp], sdf_inv_h[mp], yl):
+                            continue
+                        s = sdf_sample(sdf_data, sdf_offset[mp], sdf_dims[mp], sdf_origin[mp], sdf_inv_h[mp], yl)
+                        depth = -s[0]
+                        if depth <= 0.0:
+                            continue
+                        pen = wp.max(pen, depth)
+                        e = depth - dz
+                        g = wp.quat_rotate(q, wp.vec3(s[1], s[2], s[3]))
+                        gl = wp.length(g)
+                        if e <= 0.0 or gl < MIN_GRAD:
+                            continue
+                        exc = wp.max(exc, e)
+                        nb = -g / gl  # the fixed point is pushed out along +n, the body along -n
+                        r = y - cw
+                        ddot = wp.dot(nb, v + wp.cross(w, r))
+                        acc = acc_contact(acc, nb, r, e, ddot, kn, kd)
+                    if pen > 0.0:
+                        wp.atomic_max(part_pen_out, worldid, fp, pen)
+                    if exc > 0.0:
+                        wp.atomic_max(part_excess_out, worldid, fp, exc)
+            if wp.static(tiled):
+                tot = wp.tile_sum(wp.tile(acc, preserve_type=True))[0]
+            else:
+                tot = acc
+            count = int(tot[27])
+            f = wp.vec3(tot[0], tot[1], tot[2]) + fa
+            sff = sym33(tot[6], tot[7], tot[8], tot[9], tot[10], tot[11])
+            # A v' = M v + h F with A = M + h^2 kn S; damping (k_d, zero by default) acts through ddot
+            kh2 = kn * dt * dt
+            a11 = wp.identity(3, dtype=float) * m + sff * kh2
+            b1 = v * m + f * dt
+            if rotation == 0:
+                v = wp.inverse(a11) * b1
+            else:
+                tq = wp.vec3(tot[3], tot[4], tot[5]) + ta
+                rm = wp.quat_to_matrix(q)
+                iw = rm * ib * wp.transpose(rm)
+                stt = sym33(tot[12], tot[13], tot[14], tot[15], tot[16], tot[17])
+                sft = wp.mat33(tot[18], tot[19], tot[20], tot[21], tot[22], tot[23], tot[24], tot[25], tot[26])
+                a12 = sft * kh2
+                a22 = iw + stt * kh2
+                b2 = iw * w + tq * dt
+                a11i = wp.inverse(a11)
+                schur = a22 - wp.transpose(a12) * a11i * a12
+                w = wp.inverse(schur) * (b2 - wp.transpose(a12) * (a11i * b1))
+                v = a11i * (b1 - a12 * w)
+                q = integrate_rotation(q, w, dt)
+            x = x + v * dt
+        if lane == 0:
+            pos[worldid] = x
+            rot[worldid] = q
+            lin_vel[worldid] = v
+            ang_vel[worldid] = w
+            contact_count_out[worldid] = count
+
+    return wp.kernel(rollout_kernel, name=f"rollout_kernel_{'tiled' if tiled else 'thread'}", module="unique",
+                     enable_backward=False)
 
 
 @wp.func
@@ -399,167 +419,186 @@ def points_in_sdf(
     return acc, pen, exc
 
 
-@wp.kernel
-def rollout_bodies_kernel(
-    # Model:
-    nparts: int,
-    sdf_data: wp.array(dtype=float),
-    sdf_offset: wp.array(dtype=int),
-    sdf_dims: wp.array(dtype=wp.vec3i),
-    sdf_origin: wp.array(dtype=wp.vec3),
-    sdf_inv_h: wp.array(dtype=wp.vec3),
-    sdf_cull: wp.array(dtype=float),
-    sdf_cull_offset: wp.array(dtype=int),
-    box_lo: wp.array(dtype=wp.vec3),
-    box_hi: wp.array(dtype=wp.vec3),
-    point_pos: wp.array(dtype=wp.vec3),
-    point_start: wp.array(dtype=int),
-    pair_deadzone: wp.array2d(dtype=float),
-    kn: float,
-    kd: float,
-    dt: float,
-    nsubstep: int,
-    rotation: int,
-    # Data in (per body: world w's body b at w * MAX_BODIES + b):
-    part_state: wp.array2d(dtype=int),
-    com_in: wp.array(dtype=wp.vec3),
-    mass_in: wp.array(dtype=float),
-    inertia_in: wp.array(dtype=wp.mat33),
-    force_in: wp.array(dtype=wp.vec3),
-    torque_in: wp.array(dtype=wp.vec3),
-    # Data in/out:
-    pos: wp.array(dtype=wp.vec3),
-    rot: wp.array(dtype=wp.quat),
-    lin_vel: wp.array(dtype=wp.vec3),
-    ang_vel: wp.array(dtype=wp.vec3),
-    # Data out:
-    part_pen_out: wp.array2d(dtype=float),
-    part_excess_out: wp.array2d(dtype=float),
-    contact_count_out: wp.array(dtype=int),
-):
-    """``rollout_kernel`` for worlds of up to MAX_BODIES moving bodies, each with its own wrench.
-    Contacts between two moving bodies act on both, so the backward-Euler system couples them:
-    ``(M + h^2 k_n sum J^T J) V' = M V + h F`` over all bodies' velocities V, solved by Cholesky.
-    Launch tiled with dim = nworld."""
-    worldid, lane = wp.tid()
-    nlane = wp.block_dim()
-    turn = wp.where(rotation == 0, 0.0, 1.0)
-    k0 = worldid * MAX_BODIES
-    k1 = k0 + 1
-    c0 = com_in[k0]
-    c1 = com_in[k1]
-    x0 = pos[k0]
-    x1 = pos[k1]
-    q0 = rot[k0]
-    q1 = rot[k1]
-    vel = vec_bodies()
-    v0 = lin_vel[k0]
-    v1 = lin_vel[k1]
-    w0 = ang_vel[k0] * turn
-    w1 = ang_vel[k1] * turn
-    count = int(0)
-    for _step in range(nsubstep):
-        vel = set_body_row(vel, 0, v0, w0)
-        vel = set_body_row(vel, 1, v1, w1)
-        acc = vec_bodies_acc()
-        for pa in range(nparts):
-            sa = part_state[worldid, pa]
-            if sa < PART_MOVING:
-                continue
-            ba = sa - PART_MOVING
-            ca = body_select(ba, c0, c1)
-            xa = body_select(ba, x0, x1)
-            qa = wp.where(ba == 0, q0, q1)
-            alo, ahi = moved_box(box_lo[pa], box_hi[pa], ca, xa, qa)
-            for pb in range(nparts):
-                sb = part_state[worldid, pb]
-                if sb == PART_ABSENT:
+def _rollout_bodies_kernel(tiled: bool):
+    """The coupled-bodies rollout kernel, tiled or one thread per world (as ``_rollout_kernel``)."""
+
+    def rollout_bodies_kernel(
+        # Model:
+        nparts: int,
+        sdf_data: wp.array(dtype=float),
+        sdf_offset: wp.array(dtype=int),
+        sdf_dims: wp.array(dtype=wp.vec3i),
+        sdf_origin: wp.array(dtype=wp.vec3),
+        sdf_inv_h: wp.array(dtype=wp.vec3),
+        sdf_cull: wp.array(dtype=float),
+        sdf_cull_offset: wp.array(dtype=int),
+        box_lo: wp.array(dtype=wp.vec3),
+        box_hi: wp.array(dtype=wp.vec3),
+        point_pos: wp.array(dtype=wp.vec3),
+        point_start: wp.array(dtype=int),
+        pair_deadzone: wp.array2d(dtype=float),
+        kn: float,
+        kd: float,
+        dt: float,
+        nsubstep: int,
+        rotation: int,
+        # Data in (per body: world w's body b at w * MAX_BODIES + b):
+        part_state: wp.array2d(dtype=int),
+        com_in: wp.array(dtype=wp.vec3),
+        mass_in: wp.array(dtype=float),
+        inertia_in: wp.array(dtype=wp.mat33),
+        force_in: wp.array(dtype=wp.vec3),
+        torque_in: wp.array(dtype=wp.vec3),
+        # Data in/out:
+        pos: wp.array(dtype=wp.vec3),
+        rot: wp.array(dtype=wp.quat),
+        lin_vel: wp.array(dtype=wp.vec3),
+        ang_vel: wp.array(dtype=wp.vec3),
+        # Data out:
+        part_pen_out: wp.array2d(dtype=float),
+        part_excess_out: wp.array2d(dtype=float),
+        contact_count_out: wp.array(dtype=int),
+    ):
+        """``rollout_kernel`` for worlds of up to MAX_BODIES moving bodies, each with its own wrench.
+        Contacts between two moving bodies act on both, so the backward-Euler system couples them:
+        ``(M + h^2 k_n sum J^T J) V' = M V + h F`` over all bodies' velocities V, solved by Cholesky.
+        Launch tiled with dim = nworld."""
+        if wp.static(tiled):
+            worldid, lane = wp.tid()
+            nlane = wp.block_dim()
+        else:
+            worldid = wp.tid()
+            lane = 0
+            nlane = 1
+        turn = wp.where(rotation == 0, 0.0, 1.0)
+        k0 = worldid * MAX_BODIES
+        k1 = k0 + 1
+        c0 = com_in[k0]
+        c1 = com_in[k1]
+        x0 = pos[k0]
+        x1 = pos[k1]
+        q0 = rot[k0]
+        q1 = rot[k1]
+        vel = vec_bodies()
+        v0 = lin_vel[k0]
+        v1 = lin_vel[k1]
+        w0 = ang_vel[k0] * turn
+        w1 = ang_vel[k1] * turn
+        count = int(0)
+        for _step in range(nsubstep):
+            vel = set_body_row(vel, 0, v0, w0)
+            vel = set_body_row(vel, 1, v1, w1)
+            acc = vec_bodies_acc()
+            for pa in range(nparts):
+                sa = part_state[worldid, pa]
+                if sa < PART_MOVING:
                     continue
-                bb = int(-1)
-                cb = wp.vec3(0.0)
-                xb = wp.vec3(0.0)
-                qb = wp.quat_identity()
-                if sb >= PART_MOVING:
-                    bb = sb - PART_MOVING
-                    if bb <= ba:  # same body, or a pair of bodies met from the other side
+                ba = sa - PART_MOVING
+                ca = body_select(ba, c0, c1)
+                xa = body_select(ba, x0, x1)
+                qa = wp.where(ba == 0, q0, q1)
+                alo, ahi = moved_box(box_lo[pa], box_hi[pa], ca, xa, qa)
+                for pb in range(nparts):
+                    sb = part_state[worldid, pb]
+                    if sb == PART_ABSENT:
                         continue
-                    cb = body_select(bb, c0, c1)
-                    xb = body_select(bb, x0, x1)
-                    qb = wp.where(bb == 0, q0, q1)
-                blo, bhi = moved_box(box_lo[pb], box_hi[pb], cb, xb, qb)
-                if not box_overlap(alo, ahi, blo, bhi):
-                    continue
-                dz = pair_deadzone[pa, pb]
-                pen = float(0.0)
-                exc = float(0.0)
-                acc, pen, exc = points_in_sdf(
-                    acc, pen, exc, lane, nlane, point_pos, point_start[pa], point_start[pa + 1],
-                    ba, ca, xa, qa, bb, cb, xb, qb, blo, bhi,
-                    sdf_data, sdf_offset[pb], sdf_dims[pb], sdf_origin[pb], sdf_inv_h[pb],
-                    sdf_cull, sdf_cull_offset[pb], box_lo[pb], box_hi[pb],
-                    vel, dz, kn, kd, turn)
-                acc, pen, exc = points_in_sdf(
-                    acc, pen, exc, lane, nlane, point_pos, point_start[pb], point_start[pb + 1],
-                    bb, cb, xb, qb, ba, ca, xa, qa, alo, ahi,
-                    sdf_data, sdf_offset[pa], sdf_dims[pa], sdf_origin[pa], sdf_inv_h[pa],
-                    sdf_cull, sdf_cull_offset[pa], box_lo[pa], box_hi[pa],
-                    vel, dz, kn, kd, turn)
-                if pen > 0.0:
-                    wp.atomic_max(part_pen_out, worldid, pb, pen)
-                    if bb >= 0:
-                        wp.atomic_max(part_pen_out, worldid, pa, pen)
-                if exc > 0.0:
-                    wp.atomic_max(part_excess_out, worldid, pb, exc)
-                    if bb >= 0:
-                        wp.atomic_max(part_excess_out, worldid, pa, exc)
-        tot = wp.tile_sum(wp.tile(acc, preserve_type=True))[0]
-        count = int(tot[BODIES_ACC_LEN - 1])
-        # A = M + h^2 kn S, b = M V + h F; without rotation the angular rows are identity and zero
-        kh2 = kn * dt * dt
-        a = mat_bodies()
-        rhs = vec_bodies()
-        idx = BODIES_DOF
-        for r in range(BODIES_DOF):
-            for c in range(r, BODIES_DOF):
-                a[r, c] = tot[idx] * kh2
-                a[c, r] = a[r, c]
-                idx += 1
-            rhs[r] = tot[r] * dt
-        for b in range(MAX_BODIES):
-            k = worldid * MAX_BODIES + b
-            m = mass_in[k]
-            fa = force_in[k]
-            rm = wp.quat_to_matrix(wp.where(b == 0, q0, q1))
-            iw = rm * inertia_in[k] * wp.transpose(rm) * turn + wp.identity(3, dtype=float) * (1.0 - turn)
-            vb = body_select(b, v0, v1)
-            wb = body_select(b, w0, w1)
-            lb = iw * wb
-            ta = torque_in[k] * turn
-            for i in range(3):
-                a[6 * b + i, 6 * b + i] = a[6 * b + i, 6 * b + i] + m
-                rhs[6 * b + i] += m * vb[i] + dt * fa[i]
-                rhs[6 * b + 3 + i] += lb[i] + dt * ta[i]
-                for j in range(3):
-                    a[6 * b + 3 + i, 6 * b + 3 + j] = a[6 * b + 3 + i, 6 * b + 3 + j] + iw[i, j]
-        sol = spd_solve(a, rhs)
-        v0 = wp.vec3(sol[0], sol[1], sol[2])
-        w0 = wp.vec3(sol[3], sol[4], sol[5]) * turn
-        v1 = wp.vec3(sol[6], sol[7], sol[8])
-        w1 = wp.vec3(sol[9], sol[10], sol[11]) * turn
-        x0 = x0 + v0 * dt
-        x1 = x1 + v1 * dt
-        q0 = integrate_rotation(q0, w0, dt)
-        q1 = integrate_rotation(q1, w1, dt)
-    if lane == 0:
-        pos[k0] = x0
-        pos[k1] = x1
-        rot[k0] = q0
-        rot[k1] = q1
-        lin_vel[k0] = v0
-        lin_vel[k1] = v1
-        ang_vel[k0] = w0
-        ang_vel[k1] = w1
-        contact_count_out[worldid] = count
+                    bb = int(-1)
+                    cb = wp.vec3(0.0)
+                    xb = wp.vec3(0.0)
+                    qb = wp.quat_identity()
+                    if sb >= PART_MOVING:
+                        bb = sb - PART_MOVING
+                        if bb <= ba:  # same body, or a pair of bodies met from the other side
+                            continue
+                        cb = body_select(bb, c0, c1)
+                        xb = body_select(bb, x0, x1)
+                        qb = wp.where(bb == 0, q0, q1)
+                    blo, bhi = moved_box(box_lo[pb], box_hi[pb], cb, xb, qb)
+                    if not box_overlap(alo, ahi, blo, bhi):
+                        continue
+                    dz = pair_deadzone[pa, pb]
+                    pen = float(0.0)
+                    exc = float(0.0)
+                    acc, pen, exc = points_in_sdf(
+                        acc, pen, exc, lane, nlane, point_pos, point_start[pa], point_start[pa + 1],
+                        ba, ca, xa, qa, bb, cb, xb, qb, blo, bhi,
+                        sdf_data, sdf_offset[pb], sdf_dims[pb], sdf_origin[pb], sdf_inv_h[pb],
+                        sdf_cull, sdf_cull_offset[pb], box_lo[pb], box_hi[pb],
+                        vel, dz, kn, kd, turn)
+                    acc, pen, exc = points_in_sdf(
+                        acc, pen, exc, lane, nlane, point_pos, point_start[pb], point_start[pb + 1],
+                        bb, cb, xb, qb, ba, ca, xa, qa, alo, ahi,
+                        sdf_data, sdf_offset[pa], sdf_dims[pa], sdf_origin[pa], sdf_inv_h[pa],
+                        sdf_cull, sdf_cull_offset[pa], box_lo[pa], box_hi[pa],
+                        vel, dz, kn, kd, turn)
+                    if pen > 0.0:
+                        wp.atomic_max(part_pen_out, worldid, pb, pen)
+                        if bb >= 0:
+                            wp.atomic_max(part_pen_out, worldid, pa, pen)
+                    if exc > 0.0:
+                        wp.atomic_max(part_excess_out, worldid, pb, exc)
+                        if bb >= 0:
+                            wp.atomic_max(part_excess_out, worldid, pa, exc)
+            if wp.static(tiled):
+                tot = wp.tile_sum(wp.tile(acc, preserve_type=True))[0]
+            else:
+                tot = acc
+            count = int(tot[BODIES_ACC_LEN - 1])
+            # A = M + h^2 kn S, b = M V + h F; without rotation the angular rows are identity and zero
+            kh2 = kn * dt * dt
+            a = mat_bodies()
+            rhs = vec_bodies()
+            idx = BODIES_DOF
+            for r in range(BODIES_DOF):
+                for c in range(r, BODIES_DOF):
+                    a[r, c] = tot[idx] * kh2
+                    a[c, r] = a[r, c]
+                    idx += 1
+                rhs[r] = tot[r] * dt
+            for b in range(MAX_BODIES):
+                k = worldid * MAX_BODIES + b
+                m = mass_in[k]
+                fa = force_in[k]
+                rm = wp.quat_to_matrix(wp.where(b == 0, q0, q1))
+                iw = rm * inertia_in[k] * wp.transpose(rm) * turn + wp.identity(3, dtype=float) * (1.0 - turn)
+                vb = body_select(b, v0, v1)
+                wb = body_select(b, w0, w1)
+                lb = iw * wb
+                ta = torque_in[k] * turn
+                for i in range(3):
+                    a[6 * b + i, 6 * b + i] = a[6 * b + i, 6 * b + i] + m
+                    rhs[6 * b + i] += m * vb[i] + dt * fa[i]
+                    rhs[6 * b + 3 + i] += lb[i] + dt * ta[i]
+                    for j in range(3):
+                        a[6 * b + 3 + i, 6 * b + 3 + j] = a[6 * b + 3 + i, 6 * b + 3 + j] + iw[i, j]
+            sol = spd_solve(a, rhs)
+            v0 = wp.vec3(sol[0], sol[1], sol[2])
+            w0 = wp.vec3(sol[3], sol[4], sol[5]) * turn
+            v1 = wp.vec3(sol[6], sol[7], sol[8])
+            w1 = wp.vec3(sol[9], sol[10], sol[11]) * turn
+            x0 = x0 + v0 * dt
+            x1 = x1 + v1 * dt
+            q0 = integrate_rotation(q0, w0, dt)
+            q1 = integrate_rotation(q1, w1, dt)
+        if lane == 0:
+            pos[k0] = x0
+            pos[k1] = x1
+            rot[k0] = q0
+            rot[k1] = q1
+            lin_vel[k0] = v0
+            lin_vel[k1] = v1
+            ang_vel[k0] = w0
+            ang_vel[k1] = w1
+            contact_count_out[worldid] = count
+
+    return wp.kernel(rollout_bodies_kernel, name=f"rollout_bodies_kernel_{'tiled' if tiled else 'thread'}", module="unique",
+                     enable_backward=False)
+
+
+ROLLOUT_KERNELS = {(bodies, tiled): (_rollout_kernel if bodies == 1 else _rollout_bodies_kernel)(tiled)
+                   for bodies in (1, MAX_BODIES) for tiled in (True, False)}
+"""The rollout kernels by (moving bodies per world, tiled). Each is its own module, so a device
+compiles only the variants it launches: the tiled ones on a GPU, the one-thread ones on the CPU."""
 
 
 @wp.kernel
@@ -598,33 +637,72 @@ def pair_penetration_kernel(
     pen_out[a, b] = pen
 
 
+def _world_slice(data: Data, a: int, b: int) -> Data:
+    """Worlds ``a .. b-1`` of ``data`` as views (no copy): per-world arrays sliced by world,
+    per-body ones by ``world * bodies``."""
+    nb = data.bodies
+    per_world = {"part_state", "part_pen", "part_excess", "contact_count"}
+    views = {f.name: (getattr(data, f.name)[a:b] if f.name in per_world else getattr(data, f.name)[a * nb: b * nb])
+             for f in dataclasses.fields(data) if isinstance(getattr(data, f.name), wp.array)}
+    return Data(nworld=b - a, bodies=nb, **views)
+
+
+_POOL: list = [None, 0]
+"""[ThreadPoolExecutor or None, its size]: the process's launch threads, made on first use."""
+
+
+def _pool(threads: int) -> ThreadPoolExecutor:
+    """At least ``threads`` launch threads (a CPU launch releases the GIL, so they run at once)."""
+    if _POOL[1] < threads:
+        if _POOL[0] is not None:
+            _POOL[0].shutdown(wait=True)
+        _POOL[:] = [ThreadPoolExecutor(max_workers=threads, thread_name_prefix="asmwarp-rollout"), threads]
+    return _POOL[0]
+
+
 def rollout(model: Model, data: Data, *, kn: float, kd: float, dt: float, nsubstep: int,
-            rotation: bool, block_dim: int) -> None:
+            rotation: bool, block_dim: int, threads: int = 1) -> None:
     """One planning step of every world: ``nsubstep`` implicit steps of ``dt`` seconds.
 
     Updates ``data.pos/rot/lin_vel/ang_vel`` in place and writes ``data.part_pen``,
-    ``data.part_excess`` (both zeroed here first) and ``data.contact_count``. No host sync.
-    ``data.bodies`` picks the kernel: one moving body per world, or MAX_BODIES coupled ones.
+    ``data.part_excess`` (both zeroed here first) and ``data.contact_count``. No host sync on a
+    GPU. ``data.bodies`` picks the kernel: one moving body per world, or MAX_BODIES coupled ones.
+
+    On a GPU the launch is tiled with ``block_dim`` lanes per world. On the CPU each world is one
+    thread's work, and ``threads`` > 1 shares the worlds out in contiguous runs over that many
+    host threads at once, returning when all are done; a world's result does not depend on it.
     """
     if data.bodies not in (1, MAX_BODIES):
         raise ValueError(f"{data.bodies} moving bodies per world; the kernels take 1 or {MAX_BODIES}")
     data.part_pen.zero_()
     data.part_excess.zero_()
-    wp.launch_tiled(
-        rollout_kernel if data.bodies == 1 else rollout_bodies_kernel,
-        dim=[data.nworld],
-        inputs=[
+    device = data.pos.device
+    tiled = not device.is_cpu
+    kernel = ROLLOUT_KERNELS[(data.bodies, tiled)]
+
+    def launch(d: Data) -> None:
+        inputs = [
             model.nparts, model.sdf_data, model.sdf_offset, model.sdf_dims, model.sdf_origin,
             model.sdf_inv_h, model.sdf_cull, model.sdf_cull_offset, model.box_lo, model.box_hi, model.point_pos,
             model.point_start,
             model.pair_deadzone, kn, kd, dt, nsubstep, int(rotation),
-            data.part_state, data.com, data.mass, data.inertia, data.force, data.torque,
-            data.pos, data.rot, data.lin_vel, data.ang_vel,
-        ],
-        outputs=[data.part_pen, data.part_excess, data.contact_count],
-        block_dim=block_dim,
-        device=data.pos.device,
-    )
+            d.part_state, d.com, d.mass, d.inertia, d.force, d.torque,
+            d.pos, d.rot, d.lin_vel, d.ang_vel,
+        ]
+        outputs = [d.part_pen, d.part_excess, d.contact_count]
+        if tiled:
+            wp.launch_tiled(kernel, dim=[d.nworld], inputs=inputs, outputs=outputs, block_dim=block_dim, device=device)
+        else:
+            wp.launch(kernel, dim=d.nworld, inputs=inputs, outputs=outputs, device=device)
+
+    runs = 1 if tiled else max(1, min(int(threads), data.nworld))
+    if runs == 1:
+        launch(data)
+        return
+    cuts = [data.nworld * k // runs for k in range(runs + 1)]
+    pool = _pool(runs)
+    for job in [pool.submit(launch, _world_slice(data, a, b)) for a, b in zip(cuts[:-1], cuts[1:])]:
+        job.result()
 
 
 def pair_penetration(model: Model, out: wp.array) -> None:
