@@ -32,10 +32,10 @@ import time
 import traceback
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
-from asmwarp.config import BenchConfig, SequencePlanner
+from asmwarp.config import BenchConfig, SequencePlanner, cpu_threads
 
 RESULT_SCHEMA = "asmwarp.bench-result/1"
 ROTATION_CATEGORIES = {"screw": "screw", "puzzle": "puzzle", "others": "others", "general": "others"}
@@ -81,6 +81,9 @@ class Task:
     """Accept meshes that are not watertight (real data before ``asmwarp prepare``)."""
     plan_path: str
     result_path: str
+    cpu_threads: int = 0
+    """Host threads of the task's CPU planning steps (``SimConfig.cpu_threads``): a local run
+    gives each of its worker processes an equal share of the cores, a Ray task the one CPU it asks for."""
 
 
 def run_name(planner: str, seq_planner: str, rotation: bool) -> str:
@@ -212,7 +215,7 @@ def run_task(task: Task) -> dict:
 
     from asmwarp.assembly import load_assembly
     from asmwarp.check import check_plan
-    from asmwarp.config import PlanConfig, SearchConfig, SequenceConfig
+    from asmwarp.config import PlanConfig, SearchConfig, SequenceConfig, SimConfig
     from asmwarp.io import atomic_write_json
     from asmwarp.sequence import plan_assembly
 
@@ -221,7 +224,8 @@ def run_task(task: Task) -> dict:
     try:
         assembly = load_assembly(task.item.path, allow_open=task.allow_open)
         two_part = len(assembly.parts) == 2
-        config = PlanConfig(search=SearchConfig(max_time=task.max_time if two_part else task.path_time))
+        config = PlanConfig(sim=SimConfig(cpu_threads=task.cpu_threads),
+                            search=SearchConfig(max_time=task.max_time if two_part else task.path_time))
         seq = SequenceConfig(path_time=task.path_time, sequence_time=task.max_time)
         plan = plan_assembly(assembly, planner=task.planner, seq_planner=task.seq_planner, rotation=task.rotation,
                              config=config, seq=seq, rng=np.random.default_rng(task.seed), seed=task.seed,
@@ -435,6 +439,9 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
     todo = [t for t in tasks if old[t.result_path] is None]
     done = [r for r in old.values() if r is not None]
     bar = Progress(len(tasks), len(done), sum(not r["success"] for r in done), enabled=progress)
+    # share the cores out: W local workers get cores // W threads each, a Ray task its one CPU
+    threads = 1 if executor == "ray" else max(1, cpu_threads(0) // max(1, workers))
+    todo = [replace(t, cpu_threads=threads) for t in todo]
     try:
         if executor == "ray":
             new = _run_ray(todo, bar, address=ray_address, config=config) if todo else []

@@ -9,6 +9,7 @@ mass follows from ``SimConfig.density`` (mass per cubic simulation unit).
 from __future__ import annotations
 
 import dataclasses
+import os
 from dataclasses import dataclass
 from typing import Any
 
@@ -288,3 +289,16 @@ class BenchConfig:
     """Time budgets at which the success-against-budget plot is sampled [-]."""
     histogram_bins: int = 30
     """Bins of the time-per-part histogram [-]."""
+
+
+def cpu_threads(configured: int) -> int:
+    """Host threads for ``SimConfig.cpu_threads``: the value itself, or for 0 the cores this
+    process may run on (its CPU affinity, which a batch scheduler or container may narrow)."""
+    if configured < 0:
+        raise ValueError(f"cpu_threads must be >= 0, got {configured}")
+    if configured:
+        return int(configured)
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # no affinity call on this platform (macOS, Windows)
+        return os.cpu_count() or 1

@@ -8,7 +8,6 @@ step at a time through ``asmwarp.kernels.rollout``.
 
 from __future__ import annotations
 
-import os
 import time
 from dataclasses import dataclass, field
 
@@ -17,7 +16,7 @@ import trimesh
 import warp as wp
 
 from asmwarp.assembly import Assembly
-from asmwarp.config import SdfConfig, SimConfig
+from asmwarp.config import SdfConfig, SimConfig, cpu_threads
 from asmwarp.sdf import SdfGrid, part_sdf
 
 TILE_LANES_CUDA = 256
@@ -37,19 +36,6 @@ def default_device() -> str:
 def default_worlds(device: str, actions: int) -> int:
     """World cap of a search when none is configured (see ``SearchConfig.max_worlds``)."""
     return actions if wp.get_device(device).is_cpu else max(actions, GPU_WORLDS)
-
-
-def cpu_threads(configured: int) -> int:
-    """Host threads for ``SimConfig.cpu_threads``: the value itself, or for 0 the cores this
-    process may run on (its CPU affinity, which a batch scheduler or container may narrow)."""
-    if configured < 0:
-        raise ValueError(f"cpu_threads must be >= 0, got {configured}")
-    if configured:
-        return int(configured)
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # no affinity call on this platform (macOS, Windows)
-        return os.cpu_count() or 1
 
 
 def lanes_for(device: str) -> int:

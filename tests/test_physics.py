@@ -6,13 +6,15 @@ reuses the two kernel modules, so nothing here compiles a new kernel.
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 import trimesh
 
 from asmwarp import fixtures
 from asmwarp.assembly import assembly_from_meshes
-from asmwarp.config import SimConfig
+from asmwarp.config import SimConfig, cpu_threads
 from asmwarp.simulation import BatchSim, Scene, WorldSpec
 
 FORCE = 100.0
@@ -171,6 +173,28 @@ def test_batch_equals_separate_runs_and_is_deterministic(peg, device):
     repeat = [again.step() for _ in range(2)]
     if device == "cpu":
         np.testing.assert_array_equal(repeat[-1].pos, together[-1].pos)
+
+
+def test_cpu_threads_share_out_worlds_bit_for_bit(peg, device):
+    """A CPU step over 3 host threads (runs of 2 worlds each) gives every world the result of
+    one thread, bit for bit; 0 resolves to this process's cores."""
+    if device != "cpu":
+        pytest.skip("host threads serve the CPU only")
+    ip = peg.part_ids.index("peg")
+    specs = [WorldSpec(moving=(ip,), force=tuple(np.array(a) * FORCE)) for a in AXES.values()]
+    runs = {}
+    for threads in (1, 3):
+        scene = Scene.build(fixtures.peg_in_hole(), sim=SimConfig(cpu_threads=threads), device=device)
+        sim = BatchSim(scene, len(specs), rotation=True)
+        assert sim.threads == threads
+        sim.load(specs)
+        runs[threads] = [sim.step() for _ in range(2)]
+    for a, b in zip(runs[1], runs[3]):
+        for field in ("pos", "rot", "part_pen", "part_excess", "contact_count"):
+            np.testing.assert_array_equal(getattr(b, field), getattr(a, field))
+    assert cpu_threads(0) == len(os.sched_getaffinity(0))
+    with pytest.raises(ValueError, match="cpu_threads"):
+        cpu_threads(-1)
 
 
 @pytest.mark.parametrize("lanes", [64, 512])
