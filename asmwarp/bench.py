@@ -35,7 +35,8 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
-from asmwarp.config import BenchConfig, SequencePlanner, cpu_threads
+from asmwarp.config import BenchConfig, SequencePlanner
+from asmwarp.config import cpu_threads as resolve_threads
 
 RESULT_SCHEMA = "asmwarp.bench-result/1"
 ROTATION_CATEGORIES = {"screw": "screw", "puzzle": "puzzle", "others": "others", "general": "others"}
@@ -395,7 +396,8 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
               seq_planner: str = SequencePlanner.PROG_QUEUE, rotation: bool = False, seeds: list[int] = (0,),
               max_time: float | None = None, device: str = "cpu",
               workers: int = 1, executor: str = "local", ray_address: str | None = None,
-              progress: bool = True, allow_open: bool = False, config: BenchConfig = BenchConfig()) -> BenchSummary:
+              progress: bool = True, allow_open: bool = False, config: BenchConfig = BenchConfig(),
+              cpu_threads: int | None = None) -> BenchSummary:
     """Plan every assembly of a dataset with one planner and several seeds; resumable.
 
     Args:
@@ -413,6 +415,8 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
         progress: show the progress bar.
         allow_open: accept meshes that are not watertight.
         config: budgets per kind (the paper's by default), size classes, Ray resources.
+        cpu_threads: host threads of each CPU plan (``SimConfig.cpu_threads``); None shares the
+            cores out: ``workers`` local processes get cores // workers each, a Ray task 1.
 
     Returns:
         A BenchSummary. Results are in the log folder; ``asmwarp.report`` tabulates them.
@@ -440,7 +444,8 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
     done = [r for r in old.values() if r is not None]
     bar = Progress(len(tasks), len(done), sum(not r["success"] for r in done), enabled=progress)
     # share the cores out: W local workers get cores // W threads each, a Ray task its one CPU
-    threads = 1 if executor == "ray" else max(1, cpu_threads(0) // max(1, workers))
+    threads = cpu_threads if cpu_threads is not None else (
+        1 if executor == "ray" else max(1, resolve_threads(0) // max(1, workers)))
     todo = [replace(t, cpu_threads=threads) for t in todo]
     try:
         if executor == "ray":

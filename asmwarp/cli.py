@@ -61,8 +61,12 @@ def _device(arg: str | None) -> str:
 
 
 def _plan_config(args):
-    from asmwarp.config import PlanConfig, SearchConfig
+    from asmwarp.config import PlanConfig, SearchConfig, SimConfig
 
+    threads = getattr(args, "cpu_threads", None)
+    if threads is not None and threads < 0:
+        raise InputError(f"--cpu-threads {threads}", "must be 0 (every core) or a positive thread count")
+    sim = SimConfig() if threads is None else SimConfig(cpu_threads=threads)
     search = SearchConfig()
     changes = {}
     if getattr(args, "max_time", None) is not None:
@@ -73,7 +77,7 @@ def _plan_config(args):
         changes["max_worlds"] = args.max_worlds
     if getattr(args, "strict", False):
         changes["disassembled"] = "strict"
-    return PlanConfig(search=search.replace(**changes))
+    return PlanConfig(sim=sim, search=search.replace(**changes))
 
 
 def cmd_plan_path(args) -> int:
@@ -375,6 +379,10 @@ def build_parser() -> argparse.ArgumentParser:
         if device:
             p.add_argument("--device", default=None, help="cpu, cuda or cuda:N (default: cuda when present, else cpu)")
 
+    def threads(p):
+        p.add_argument("--cpu-threads", type=int, default=None,
+                       help="host threads of a CPU planning step (default 0: every core this process may use)")
+
     p = sub.add_parser("demo", help="run the main job on a built-in example and check the plan")
     p.add_argument("--example", default="peg_in_hole", help="built-in assembly (default peg_in_hole)")
     p.add_argument("--out", default="demo_plan.json", help="plan file to write")
@@ -398,6 +406,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--usd", default=None, help="also write the plan as an animated USD stage (.usda text, "
                    ".usdc binary), both time ranges")
     common(p)
+    threads(p)
     p.set_defaults(func=cmd_plan_path)
 
     p = sub.add_parser("plan", help="plan a whole assembly: one path search for two parts, the disassembly "
@@ -427,6 +436,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--usd", default=None, help="also write the plan as an animated USD stage (.usda text, "
                    ".usdc binary), both time ranges")
     common(p)
+    threads(p)
     p.set_defaults(func=cmd_plan)
 
     p = sub.add_parser("check", help="re-check a plan with exact mesh distances (independent of the simulator)")

@@ -6,7 +6,9 @@ Usage:
     python benchmarks/bench_throughput.py --generate 100 --seed 0 --work /tmp/tp   # generates first
 
 A config ``DEVICE:WORKERS`` runs every assembly with ``WORKERS`` processes at once on ``DEVICE``
-(several plans share one GPU that way). Every config gets its own log folder, so each plans
+(several plans share one GPU that way); ``cpu:WORKERSxTHREADS`` fixes each CPU plan's host threads
+(``SimConfig.cpu_threads``; default the cores shared out over the workers), so ``cpu:1x1,cpu:1x16``
+compares one plan at a time on one core and on sixteen. Every config gets its own log folder, so each plans
 everything from scratch. SDF grids come from the shared cache, filled by a priming pass over the
 dataset (on a GPU when a config uses one) before any timing (``--no-prime`` to skip), and Warp's kernels are compiled by a one-item
 warm-up run per device, so no config pays for either.
@@ -15,7 +17,7 @@ Validation before a config is reported: it planned every assembly, no task raise
 and every plan that claims success passed ``asmwarp check`` (``bench`` counts a plan that fails
 the check as a failure; here it fails the benchmark: VALIDATION FAILED, exit 2).
 
-Output lines (``name.metric value``), per config ``<device>_w<workers>``:
+Output lines (``name.metric value``), per config ``<device>_w<workers>`` (``_t<threads>`` when given):
     wall_s, assemblies_per_min, succeeded, plan_s_median / _mean / _p90 (the plan's own time,
     ``time_s`` of the record: search plus scene set-up), task_s_median (plan + check + loading),
 and, against the first config, ``plan_ratio_median`` (median over assemblies of first / this
@@ -42,12 +44,18 @@ P90 = 90
 """Percentile reported beside the median and the mean [%]."""
 
 
-def parse_configs(text: str) -> list[tuple[str, int]]:
+def parse_configs(text: str) -> list[tuple[str, int, int | None]]:
+    """``DEVICE:WORKERS[xTHREADS],...`` -> (device, workers, threads or None)."""
     out = []
     for item in text.split(","):
-        device, _, workers = item.strip().partition(":")
-        out.append((device, int(workers or 1)))
+        device, _, spec = item.strip().partition(":")
+        workers, _, threads = spec.partition("x")
+        out.append((device, int(workers or 1), int(threads) if threads else None))
     return out
+
+
+def config_name(device: str, workers: int, threads: int | None) -> str:
+    return f"{device.replace(':', '')}_w{workers}" + ("" if threads is None else f"_t{threads}")
 
 
 def prime(dataset: Path, device: str) -> float:
@@ -72,19 +80,21 @@ def warm_up(dataset: Path, device: str, work: Path, max_time: float) -> None:
     run_bench(one, work / f"warmup_{device.replace(':', '_')}", device=device, max_time=max_time, progress=False)
 
 
-def run_config(dataset: Path, work: Path, device: str, workers: int, max_time: float) -> dict:
-    log = work / f"logs_{device.replace(':', '_')}_w{workers}"
+def run_config(dataset: Path, work: Path, device: str, workers: int, threads: int | None, max_time: float) -> dict:
+    name = config_name(device, workers, threads)
+    log = work / f"logs_{name}"
     shutil.rmtree(log, ignore_errors=True)
     summary = run_bench(dataset, log, device=device, workers=workers, max_time=max_time, progress=False,
-                        config=BenchConfig())
+                        config=BenchConfig(), cpu_threads=threads)
     records = read_results(log)
-    return {"device": device, "workers": workers, "wall_s": summary.time_s, "records": records}
+    return {"name": name, "device": device, "workers": workers, "threads": threads, "wall_s": summary.time_s,
+            "records": records}
 
 
 def validate(runs: list[dict], count: int) -> list[str]:
     problems = []
     for run in runs:
-        name = f"{run['device']}_w{run['workers']}"
+        name = run["name"]
         recs = run["records"]
         if len(recs) != count:
             problems.append(f"{name}: {len(recs)} records for {count} assemblies")
@@ -101,7 +111,7 @@ def main() -> int:
     ap.add_argument("--dataset", type=Path, help="folder of assemblies (see asmwarp bench)")
     ap.add_argument("--generate", type=int, default=0, help="generate this many two-part assemblies first")
     ap.add_argument("--seed", type=int, default=0, help="seed of --generate")
-    ap.add_argument("--configs", default="cpu:1", help="DEVICE:WORKERS,... (default cpu:1)")
+    ap.add_argument("--configs", default="cpu:1", help="DEVICE:WORKERS[xTHREADS],... (default cpu:1)")
     ap.add_argument("--max-time", type=float, default=BenchConfig().two_part_time, help="budget per assembly [s]")
     ap.add_argument("--work", type=Path, default=None, help="folder for logs (default: a temporary one)")
     ap.add_argument("--no-prime", action="store_true", help="do not fill the SDF cache before timing")
@@ -123,22 +133,22 @@ def main() -> int:
     results: dict = {}
     if not args.no_prime:
         # grids build fastest on a GPU; the cache serves every device alike
-        gpus = [d for d, _ in configs if d.startswith("cuda")]
+        gpus = [d for d, _, _ in configs if d.startswith("cuda")]
         emit(results, "prime.sdf_s", prime(dataset, gpus[0] if gpus else "cpu"))
-    for device in dict.fromkeys(d for d, _ in configs):
+    for device in dict.fromkeys(d for d, _, _ in configs):
         warm_up(dataset, device, work, args.max_time)
     emit(results, "dataset.assemblies", count)
     runs: list[dict] = []
     base = None
-    for device, workers in configs:  # each config is validated, reported and saved as it ends
-        run = run_config(dataset, work, device, workers, args.max_time)
+    for device, workers, threads in configs:  # each config is validated, reported and saved as it ends
+        run = run_config(dataset, work, device, workers, threads, args.max_time)
         problems = validate([run], count)
         if problems:
             for p in problems:
                 print(f"VALIDATION FAILED: {p}")
             return 2
         runs.append(run)
-        name = f"{device.replace(':', '')}_w{workers}"
+        name = run["name"]
         plan = {r["assembly"]: r["time_s"] for r in run["records"]}
         times = np.array(list(plan.values()))
         emit(results, f"{name}.wall_s", run["wall_s"])
@@ -154,8 +164,7 @@ def main() -> int:
             both = [a for a in plan if a in base[0]]
             emit(results, f"{name}.plan_ratio_median", float(np.median([base[0][a] / plan[a] for a in both])))
             emit(results, f"{name}.throughput_ratio", base[1] / run["wall_s"])
-        plans = {f"{r['device'].replace(':', '')}_w{r['workers']}": {x["assembly"]: x["time_s"] for x in r["records"]}
-                 for r in runs}
+        plans = {r["name"]: {x["assembly"]: x["time_s"] for x in r["records"]} for r in runs}
         doc = {"benchmark": "bench_throughput", "meta": machine_meta(configs[0][0]),
                "args": {k: str(v) for k, v in vars(args).items()}, "results": results, "plan_s": plans,
                "partial": len(runs) < len(configs)}

@@ -10,7 +10,8 @@
 #   scaling     bench_scaling: step time against contact points and parts, CUDA and CPU in one run
 #   throughput  bench_throughput over 100 generated two-part assemblies: 16 CPU processes (one plan
 #               per core: the per-assembly CPU baseline), 8 plans at once on the GPU, one at a time
-#   cpu1        the same assemblies one at a time on one CPU core (run on the same warm machine)
+#   cpu1        the same assemblies one at a time on the CPU: on one core, and with each plan's
+#               worlds shared out over all 16 cores (SimConfig.cpu_threads; run on the same warm machine)
 #   worlds      bench_sequence's peg boards of 20 and 50 parts, prog-queue, at world caps 1024 (the GPU default), 12 and 96
 # TP_DATASET=DIR makes throughput and cpu1 plan that folder of assemblies instead of generating 100
 # two-part ones on the device (about a minute): pack it here with
@@ -56,7 +57,7 @@ for stage in $stages; do
           | tee "$OUT/bench_throughput.log" ;;
     cpu1)
       (cd benchmarks && timeout 560 python3 bench_throughput.py $tp_input --work "$TP" --no-prime \
-          --configs cpu:1 --out "$OUT/bench_throughput_cpu1.json") 2>&1 | grep -v "^Module" \
+          --configs cpu:1x1,cpu:1x16 --out "$OUT/bench_throughput_cpu1.json") 2>&1 | grep -v "^Module" \
           | tee "$OUT/bench_throughput_cpu1.log" ;;
     worlds)
       (cd benchmarks && timeout 400 python3 bench_sequence.py --device cuda --sizes 20,50 --planners prog-queue \
