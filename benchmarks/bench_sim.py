@@ -350,7 +350,7 @@ def bench_sim(args, scene, moving: int, rotation: bool, replay: dict) -> dict:
             sync(args.device)
             t0 = time.perf_counter()
             rollout(scene.model, d, kn=cfg.contact_stiffness, kd=cfg.contact_damping, dt=cfg.dt,
-                    nsubstep=cfg.substeps, rotation=rotation, block_dim=sim.lanes)
+                    nsubstep=cfg.substeps, rotation=rotation, block_dim=sim.lanes, threads=sim.threads)
             sync(args.device)
             kern_t.append(time.perf_counter() - t0)
         t = statistics.median(step_t)
@@ -361,6 +361,8 @@ def bench_sim(args, scene, moving: int, rotation: bool, replay: dict) -> dict:
         rate = w * evals_world / t
         emit(f"{name}.worlds", w)
         emit(f"{name}.lanes", sim.lanes)
+        if dev_kind == "cpu":
+            emit(f"{name}.cpu_threads", min(sim.threads, w))
         emit(f"{name}.repeats", reps)
         emit(f"{name}.warmup_s", warm_s)
         emit(f"{name}.step_s_median", t)
@@ -473,6 +475,8 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="reduced run: 1 timed step, small SDF mesh")
     ap.add_argument("--lanes", default="",
                     help="comma-separated threads per world to sweep (default: the device's, 1 on the CPU, 256 on CUDA)")
+    ap.add_argument("--cpu-threads", type=int, default=0,
+                    help="host threads of a CPU step (SimConfig.cpu_threads; default 0: every core)")
     ap.add_argument("--no-rotation", action="store_true", help="translation-only bodies (3-DoF solve)")
     ap.add_argument("--skip-sdf", action="store_true", help="only the simulator benchmark")
     args = ap.parse_args(argv)
@@ -486,14 +490,16 @@ def main(argv=None) -> int:
     if hasattr(wp, "LOG_ERROR"):
         wp.config.log_level = wp.LOG_ERROR
     wp.init()
+    from asmwarp.config import SimConfig, cpu_threads
     from asmwarp.simulation import Scene, lanes_for
 
+    device = wp.get_device(args.device)
     rotation = not args.no_rotation
     t_all = time.perf_counter()
 
     asm = peg_assembly()
     t0 = time.perf_counter()
-    scene = Scene.build(asm, device=args.device)
+    scene = Scene.build(asm, sim=SimConfig(cpu_threads=args.cpu_threads), device=args.device)
     emit("scene.build_s", time.perf_counter() - t0)
     emit("scene.sdf_cache_hits", int(scene.timings["sdf_cache_hits"]))
     moving = asm.index("peg")
@@ -519,6 +525,7 @@ def main(argv=None) -> int:
         "quick": bool(args.quick),
         "rotation": rotation,
         "lanes_per_world": lanes_for(args.device),
+        "cpu_threads": cpu_threads(args.cpu_threads) if device.is_cpu else None,
         "lanes_swept": args.lanes or None,
         "official_evals_per_s": OFFICIAL_EVALS_PER_S,
         "assembly": PEG,
