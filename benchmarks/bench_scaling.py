@@ -179,6 +179,7 @@ def time_steps(scene, moving: int, worlds: int, reps: int, tag: str) -> dict:
         step_s.append(time.perf_counter() - t0)
     return {
         "worlds": worlds,
+        "cpu_threads": min(sim.threads, worlds) if scene.device == "cpu" else None,
         "repeats": reps,
         "warmup_s": warm_s,
         "step_s": step_s,
@@ -233,6 +234,8 @@ def run_workload(name: str, asm, sim_cfg, moving_id: str, runs: list[tuple[str, 
         first.setdefault(label, rate)
         p = f"{name}.{label}"
         emit(f"{p}.worlds", worlds)
+        if r["cpu_threads"] is not None:
+            emit(f"{p}.cpu_threads", r["cpu_threads"])
         emit(f"{p}.repeats", reps)
         emit(f"{p}.warmup_s", r["warmup_s"])
         emit(f"{p}.step_s_median", t)
