@@ -9,7 +9,6 @@ mass follows from ``SimConfig.density`` (mass per cubic simulation unit).
 from __future__ import annotations
 
 import dataclasses
-import os
 from dataclasses import dataclass
 from typing import Any
 
@@ -298,7 +297,6 @@ def cpu_threads(configured: int) -> int:
         raise ValueError(f"cpu_threads must be >= 0, got {configured}")
     if configured:
         return int(configured)
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # no affinity call on this platform (macOS, Windows)
-        return os.cpu_count() or 1
+    from asmwarp.kernels.threads import host_cores  # plain os calls: importing it loads no Warp
+
+    return host_cores()

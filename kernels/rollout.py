@@ -22,11 +22,11 @@ pointer per module, so concurrent tiled CPU launches would corrupt each other).
 from __future__ import annotations
 
 import dataclasses
-from concurrent.futures import ThreadPoolExecutor
 
 import warp as wp
 
 from .sdf import sdf_may_penetrate, sdf_sample
+from .threads import run_slabs
 from .types import (
     ACC_LEN,
     BODIES_ACC_LEN,
@@ -647,19 +647,6 @@ def _world_slice(data: Data, a: int, b: int) -> Data:
     return Data(nworld=b - a, bodies=nb, **views)
 
 
-_POOL: list = [None, 0]
-"""[ThreadPoolExecutor or None, its size]: the process's launch threads, made on first use."""
-
-
-def _pool(threads: int) -> ThreadPoolExecutor:
-    """At least ``threads`` launch threads (a CPU launch releases the GIL, so they run at once)."""
-    if _POOL[1] < threads:
-        if _POOL[0] is not None:
-            _POOL[0].shutdown(wait=True)
-        _POOL[:] = [ThreadPoolExecutor(max_workers=threads, thread_name_prefix="asmwarp-rollout"), threads]
-    return _POOL[0]
-
-
 def rollout(model: Model, data: Data, *, kn: float, kd: float, dt: float, nsubstep: int,
             rotation: bool, block_dim: int, threads: int = 1) -> None:
     """One planning step of every world: ``nsubstep`` implicit steps of ``dt`` seconds.
@@ -695,14 +682,10 @@ def rollout(model: Model, data: Data, *, kn: float, kd: float, dt: float, nsubst
         else:
             wp.launch(kernel, dim=d.nworld, inputs=inputs, outputs=outputs, device=device)
 
-    runs = 1 if tiled else max(1, min(int(threads), data.nworld))
-    if runs == 1:
+    if tiled or threads <= 1:
         launch(data)
-        return
-    cuts = [data.nworld * k // runs for k in range(runs + 1)]
-    pool = _pool(runs)
-    for job in [pool.submit(launch, _world_slice(data, a, b)) for a, b in zip(cuts[:-1], cuts[1:])]:
-        job.result()
+    else:
+        run_slabs(kernel, device, data.nworld, threads, lambda a, b: launch(_world_slice(data, a, b)))
 
 
 def pair_penetration(model: Model, out: wp.array) -> None:

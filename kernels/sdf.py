@@ -8,11 +8,10 @@ it is evaluated on the coarse grid and next to the surface only (see ``build_sdf
 
 from __future__ import annotations
 
-import os
-from concurrent.futures import ThreadPoolExecutor
-
 import numpy as np
 import warp as wp
+
+from .threads import host_cores, run_slabs
 
 wp.set_module_options({"enable_backward": False})
 
@@ -223,17 +222,12 @@ def sdf_may_penetrate_kernel(
 
 
 def _launch_split(kernel, n: int, inputs: list, out, device: str) -> None:
-    """Launch over nodes 0..n-1. A CPU launch runs on one thread but releases the GIL, so on the
-    CPU the nodes are split into one contiguous slab per core, launched from a thread pool."""
-    parts = (os.cpu_count() or 1) if wp.get_device(device).is_cpu else 1
-    bounds = np.linspace(0, n, min(parts, max(n, 1)) + 1).astype(int)
+    """Launch over nodes 0..n-1: on the CPU as one slab per core at once (``run_slabs``), the
+    slab's first node passed as the kernel's last input."""
     outputs = list(out) if isinstance(out, (list, tuple)) else [out]
-    launch = lambda a, b: wp.launch(kernel, dim=int(b - a), inputs=[*inputs, int(a)], outputs=outputs,  # noqa: E731
-                                    device=device)
-    launch(bounds[0], bounds[1])  # the first slab also loads the module, once, on this thread
-    if len(bounds) > 2:
-        with ThreadPoolExecutor(max_workers=len(bounds) - 2) as pool:
-            list(pool.map(launch, bounds[1:-1], bounds[2:]))
+    threads = host_cores() if wp.get_device(device).is_cpu else 1
+    run_slabs(kernel, device, n, threads,
+              lambda a, b: wp.launch(kernel, dim=int(b - a), inputs=[*inputs, int(a)], outputs=outputs, device=device))
 
 
 @wp.kernel
