@@ -639,12 +639,15 @@ def pair_penetration_kernel(
 
 def _world_slice(data: Data, a: int, b: int) -> Data:
     """Worlds ``a .. b-1`` of ``data`` as views (no copy): per-world arrays sliced by world,
-    per-body ones by ``world * bodies``."""
-    nb = data.bodies
-    per_world = {"part_state", "part_pen", "part_excess", "contact_count"}
-    views = {f.name: (getattr(data, f.name)[a:b] if f.name in per_world else getattr(data, f.name)[a * nb: b * nb])
-             for f in dataclasses.fields(data) if isinstance(getattr(data, f.name), wp.array)}
-    return Data(nworld=b - a, bodies=nb, **views)
+    per-body ones by ``world * bodies``. Cached in ``data.views`` while the arrays stay the same."""
+    arrays = {f.name: getattr(data, f.name) for f in dataclasses.fields(data) if isinstance(getattr(data, f.name), wp.array)}
+    key = (a, b, tuple(id(x) for x in arrays.values()))
+    if key not in data.views:
+        nb = data.bodies
+        per_world = {"part_state", "part_pen", "part_excess", "contact_count"}
+        views = {name: x[a:b] if name in per_world else x[a * nb: b * nb] for name, x in arrays.items()}
+        data.views[key] = Data(nworld=b - a, bodies=nb, **views)
+    return data.views[key]
 
 
 def rollout(model: Model, data: Data, *, kn: float, kd: float, dt: float, nsubstep: int,

@@ -7,7 +7,7 @@ Every per-world array has a leading ``nworld`` dimension.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import warp as wp
 
@@ -115,3 +115,6 @@ class Data:
     """(nworld,) int out: contacts exerting force at the last substep."""
     bodies: int = 1
     """Moving bodies per world: 1 (``rollout``) or ``MAX_BODIES`` (``rollout_bodies``)."""
+    views: dict = field(default_factory=dict, repr=False, compare=False)
+    """Cache of ``rollout``'s per-thread runs of worlds, (first, end) -> Data of views into these
+    arrays (a wp.array slice costs about 15 µs of Python, a run's 14 of them 0.2 ms per step)."""
