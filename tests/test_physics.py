@@ -177,7 +177,8 @@ def test_batch_equals_separate_runs_and_is_deterministic(peg, device):
 
 def test_cpu_threads_share_out_worlds_bit_for_bit(peg, device):
     """A CPU step over 3 host threads (runs of 2 worlds each) gives every world the result of
-    one thread, bit for bit; 0 resolves to this process's cores."""
+    one thread, bit for bit, in the one-body and the coupled kernel; 0 resolves to this
+    process's cores."""
     if device != "cpu":
         pytest.skip("host threads serve the CPU only")
     ip = peg.part_ids.index("peg")
@@ -185,13 +186,15 @@ def test_cpu_threads_share_out_worlds_bit_for_bit(peg, device):
     runs = {}
     for threads in (1, 3):
         scene = Scene.build(fixtures.peg_in_hole(), sim=SimConfig(cpu_threads=threads), device=device)
-        sim = BatchSim(scene, len(specs), rotation=True)
-        assert sim.threads == threads
-        sim.load(specs)
-        runs[threads] = [sim.step() for _ in range(2)]
-    for a, b in zip(runs[1], runs[3]):
-        for field in ("pos", "rot", "part_pen", "part_excess", "contact_count"):
-            np.testing.assert_array_equal(getattr(b, field), getattr(a, field))
+        for bodies in (1, 2):  # the one-body kernel and the coupled one
+            sim = BatchSim(scene, len(specs), rotation=True, bodies=bodies)
+            assert sim.threads == threads
+            sim.load(specs)
+            runs[threads, bodies] = [sim.step() for _ in range(2)]
+    for bodies in (1, 2):
+        for a, b in zip(runs[1, bodies], runs[3, bodies]):
+            for field in ("pos", "rot", "part_pen", "part_excess", "contact_count"):
+                np.testing.assert_array_equal(getattr(b, field), getattr(a, field))
     assert cpu_threads(0) == len(os.sched_getaffinity(0))
     with pytest.raises(ValueError, match="cpu_threads"):
         cpu_threads(-1)
