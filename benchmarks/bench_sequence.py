@@ -148,7 +148,11 @@ def main(argv=None) -> int:
         cases += data_cases()
     caps = [int(c) for c in args.world_caps.split(",") if c]
     rows = []
+    from asmwarp.simulation import Scene
+
     for kind, _size, asm in cases:
+        # fill the SDF cache first, so that no planner or cap pays the cold grid build in its total
+        Scene.build(asm, device=args.device)
         for planner in args.planners.split(","):
             first = None
             for cap in caps:
@@ -157,7 +161,7 @@ def main(argv=None) -> int:
                 rec["cap_ratio"] = rec["search_s"] / first["search_s"]
                 rows.append(rec)
                 key = f"sequence.{asm.name}.{planner.replace('/', '_')}" + (f".cap{cap}" if len(caps) > 1 else "")
-                for m in ("total_s", "per_part_s", "removed", "attempts", "probes", "sim_steps", "cap_ratio"):
+                for m in ("total_s", "search_s", "per_part_s", "removed", "attempts", "probes", "sim_steps", "cap_ratio"):
                     emit(f"{key}.{m}", rec[m])
                 emit(f"{key}.success", int(rec["success"]))
     print("\n| assembly | parts | planner | world cap | success | removed | total [s] | per removed part [s] | "
