@@ -182,7 +182,7 @@ def _rollout_kernel(tiled: bool):
         part_excess_out: wp.array2d(dtype=float),
         contact_count_out: wp.array(dtype=int),
     ):
-        """Advance each world by ``nsubstep`` steps of ``dt``. Launch tiled with dim = nworld."""
+        """Advance each world by ``nsubstep`` steps of ``dt``. Launch with dim = nworld (the tiled form with ``wp.launch_tiled``)."""
         if wp.static(tiled):
             worldid, lane = wp.tid()
             nlane = wp.block_dim()
@@ -462,7 +462,7 @@ def _rollout_bodies_kernel(tiled: bool):
         """``rollout_kernel`` for worlds of up to MAX_BODIES moving bodies, each with its own wrench.
         Contacts between two moving bodies act on both, so the backward-Euler system couples them:
         ``(M + h^2 k_n sum J^T J) V' = M V + h F`` over all bodies' velocities V, solved by Cholesky.
-        Launch tiled with dim = nworld."""
+        Launch with dim = nworld (the tiled form with ``wp.launch_tiled``)."""
         if wp.static(tiled):
             worldid, lane = wp.tid()
             nlane = wp.block_dim()
