@@ -11,6 +11,7 @@ import os
 import numpy as np
 import pytest
 import trimesh
+import warp as wp
 
 from asmwarp import fixtures
 from asmwarp.assembly import assembly_from_meshes
@@ -175,17 +176,15 @@ def test_batch_equals_separate_runs_and_is_deterministic(peg, device):
         np.testing.assert_array_equal(repeat[-1].pos, together[-1].pos)
 
 
-def test_cpu_threads_share_out_worlds_bit_for_bit(peg, device):
+def test_cpu_threads_share_out_worlds_bit_for_bit():
     """A CPU step over 3 host threads (runs of 2 worlds each) gives every world the result of
     one thread, bit for bit, in the one-body and the coupled kernel; 0 resolves to this
-    process's cores."""
-    if device != "cpu":
-        pytest.skip("host threads serve the CPU only")
-    ip = peg.part_ids.index("peg")
-    specs = [WorldSpec(moving=(ip,), force=tuple(np.array(a) * FORCE)) for a in AXES.values()]
+    process's cores. (Host threads serve the CPU only, so this runs there whatever devices exist.)"""
     runs = {}
     for threads in (1, 3):
-        scene = Scene.build(fixtures.peg_in_hole(), sim=SimConfig(cpu_threads=threads), device=device)
+        scene = Scene.build(fixtures.peg_in_hole(), sim=SimConfig(cpu_threads=threads), device="cpu")
+        ip = scene.part_ids.index("peg")
+        specs = [WorldSpec(moving=(ip,), force=tuple(np.array(a) * FORCE)) for a in AXES.values()]
         for bodies in (1, 2):  # the one-body kernel and the coupled one
             sim = BatchSim(scene, len(specs), rotation=True, bodies=bodies)
             assert sim.threads == threads
@@ -200,17 +199,17 @@ def test_cpu_threads_share_out_worlds_bit_for_bit(peg, device):
         cpu_threads(-1)
 
 
+@pytest.mark.skipif(not wp.is_cuda_available(), reason="needs a CUDA device (lanes are a GPU launch's threads per world)")
 @pytest.mark.parametrize("lanes", [64, 512])
-def test_threads_per_world_change_only_the_summation_order(peg, device, lanes):
-    """A world's trajectory does not depend on how many threads share out its points (the
-    block size of the tiled launch): other lane counts agree with the default to float rounding."""
-    if device == "cpu":
-        pytest.skip("a CPU launch runs one thread per world whatever the block size")
-    ip = peg.part_ids.index("peg")
+def test_cuda_threads_per_world_change_only_the_summation_order(lanes):
+    """A world's trajectory on a GPU does not depend on how many threads share out its points
+    (the block size of the tiled launch): other lane counts agree with the default to float rounding."""
+    scene = Scene.build(fixtures.peg_in_hole(), device="cuda:0")
+    ip = scene.part_ids.index("peg")
     specs = [WorldSpec(moving=(ip,), force=tuple(np.array(a) * FORCE)) for a in AXES.values()]
     runs = []
     for n in (None, lanes):
-        sim = BatchSim(peg, len(specs), rotation=True, lanes=n)
+        sim = BatchSim(scene, len(specs), rotation=True, lanes=n)
         sim.load(specs)
         runs.append([sim.step() for _ in range(2)])
     for a, b in zip(*runs):
