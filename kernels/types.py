@@ -116,5 +116,6 @@ class Data:
     bodies: int = 1
     """Moving bodies per world: 1 (``rollout``) or ``MAX_BODIES`` (``rollout_bodies``)."""
     views: dict = field(default_factory=dict, repr=False, compare=False)
-    """Cache of ``rollout``'s per-thread runs of worlds, (first, end) -> Data of views into these
-    arrays (a wp.array slice costs about 15 µs of Python, a run's 14 of them 0.2 ms per step)."""
+    """Cache of ``rollout``'s per-thread runs of worlds: (first, end, the arrays' ids) -> Data of
+    views into these arrays (a wp.array slice costs about 15 µs of Python, a run's 14 of them
+    0.2 ms per step); the ids make a reassigned array miss the cache rather than hit a stale view."""
