@@ -66,6 +66,11 @@ class SimConfig:
     max_edge: float = 0.5
     """Contact points are the vertices of each part after subdividing to this edge length [unit];
     paper App. B.1 step 9."""
+    cluster_points: int = 32
+    """Contact points per cluster [-]: each part's points are ordered into spatially compact runs
+    of this many, and a run whose bounding ball misses the other part's box is skipped with one
+    test. 32 is a GPU warp, so one warp takes one cluster and a skipped cluster idles no lane of
+    a working one. Changes only which points are tested, never a contact."""
     cpu_threads: int = 0
     """Host threads a CPU planning step shares its worlds out over [-]; 0: every core this process
     may use. Each world is one thread's work, so no result depends on it; a batch runner with

@@ -155,6 +155,7 @@ class Scene:
             t_sdf += time.perf_counter() - ts
             hits += int(hit)
             points = np.unique(np.round(sv, 9), axis=0)
+            points = points[cluster_order(points, sim.cluster_points)]
             bodies.append(PartBody(part.id, v, f, points, mass, com, inertia, grid))
         n = len(bodies)
         starts = np.zeros(n + 1, np.int32)
@@ -162,6 +163,10 @@ class Scene:
         offsets = np.zeros(n, np.int32)
         sizes = [b.sdf.values.size for b in bodies]
         offsets[1:] = np.cumsum(sizes)[:-1]
+        clusters = [cluster_bounds(b.points, sim.cluster_points) for b in bodies]
+        cluster_starts = np.zeros(n + 1, np.int32)
+        cluster_starts[1:] = np.cumsum([len(r) for _, r in clusters])
+        cluster_points = np.concatenate([np.arange(starts[i], starts[i + 1], sim.cluster_points) for i in range(n)] + [starts[-1:]])
         culls = [cull_grid(b.sdf.values) for b in bodies]
         cull_offsets = np.zeros(n, np.int32)
         cull_offsets[1:] = np.cumsum([c.size for c in culls])[:-1]
@@ -179,6 +184,11 @@ class Scene:
             box_hi=vec3([b.sdf.upper for b in bodies]),
             point_pos=vec3(np.concatenate([b.points for b in bodies])),
             point_start=wp.array(starts, dtype=int, device=device),
+            cluster_center=vec3(np.concatenate([c for c, _ in clusters])),
+            cluster_radius=wp.array(np.concatenate([r for _, r in clusters]).astype(np.float32), dtype=float, device=device),
+            cluster_start=wp.array(cluster_starts, dtype=int, device=device),
+            cluster_point=wp.array(cluster_points.astype(np.int32), dtype=int, device=device),
+            cluster_width=sim.cluster_points,
             pair_deadzone=wp.zeros((n, n), dtype=float, device=device),
         )
         pen = wp.zeros((n, n), dtype=float, device=device)
@@ -189,6 +199,42 @@ class Scene:
         model.pair_deadzone.assign(dead_zone.astype(np.float32))
         timings = {"build_s": time.perf_counter() - t0, "sdf_s": t_sdf, "sdf_cache_hits": hits}
         return cls(assembly, sim, sdf, device, center, scale, bodies, model, initial, timings)
+
+
+def cluster_order(points: np.ndarray, size: int) -> np.ndarray:
+    """Order of ``points`` (n, 3) that makes each run of ``size`` consecutive points (the last
+    run may be shorter) a spatially compact cluster: split at the median of the longest extent,
+    rounded to a multiple of ``size``, until a piece holds at most ``size`` points. Returns the
+    permutation (n,)."""
+    if size < 1:
+        raise ValueError(f"cluster size must be at least 1, got {size}")
+    order = np.arange(len(points))
+    done = []
+    todo = [order]
+    while todo:
+        idx = todo.pop()
+        if len(idx) <= size:
+            done.append(idx)
+            continue
+        p = points[idx]
+        axis = int(np.argmax(p.max(axis=0) - p.min(axis=0)))
+        idx = idx[np.argsort(p[:, axis], kind="stable")]
+        cut = size * int(np.ceil(len(idx) / (2 * size)))
+        todo += [idx[cut:], idx[:cut]]  # the lower half is popped first: it comes first
+    return np.concatenate(done) if done else order
+
+
+def cluster_bounds(points: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """Bounding ball of each run of ``size`` consecutive ``points`` (n, 3): centres (k, 3) at
+    the runs' box centres and radii (k,) [unit], k = ceil(n / size)."""
+    starts = np.arange(0, len(points), size)
+    centers = np.empty((len(starts), 3))
+    radii = np.empty(len(starts))
+    for j, a in enumerate(starts):
+        run = points[a:a + size]
+        centers[j] = 0.5 * (run.min(axis=0) + run.max(axis=0))
+        radii[j] = np.sqrt(np.max(np.sum((run - centers[j]) ** 2, axis=1)))
+    return centers, radii
 
 
 @dataclass

@@ -49,6 +49,10 @@ MIN_GRAD = wp.constant(1.0e-8)
 """Gradients shorter than this give no usable normal (flat SDF plateau); the contact is skipped."""
 MIN_ANGLE = wp.constant(1.0e-12)
 """Rotation angles below this [rad] are treated as no rotation."""
+CLUSTER_SLACK = wp.constant(1.0e-3)
+"""Added to a point cluster's bounding radius [unit] before its box test, so that the float32
+rounding of moving its centre and of moving each point (about 1e-6 of coordinates within the
+10-unit box) cannot cull a cluster one of whose points passes the per-point test."""
 MIN_PIVOT = wp.constant(1.0e-30)
 """Floor of a Cholesky pivot: the coupled system is positive definite (mass on its diagonal), so
 this only keeps round-off from taking the square root of a negative number."""
@@ -66,6 +70,23 @@ def box_overlap(alo: wp.vec3, ahi: wp.vec3, blo: wp.vec3, bhi: wp.vec3):
 @wp.func
 def in_box(p: wp.vec3, lo: wp.vec3, hi: wp.vec3):
     return p[0] >= lo[0] and p[0] <= hi[0] and p[1] >= lo[1] and p[1] <= hi[1] and p[2] >= lo[2] and p[2] <= hi[2]
+
+
+@wp.func
+def near_box(p: wp.vec3, r: float, lo: wp.vec3, hi: wp.vec3):
+    """False where no point within r of p is in the box [lo, hi] (the box grown by r contains
+    the ball, so a True may still miss)."""
+    return in_box(p, lo - wp.vec3(r), hi + wp.vec3(r))
+
+
+@wp.func
+def cluster_lanes(lane: int, nlane: int, width: int):
+    """How a world's lanes share out point clusters of up to ``width`` points: groups of ``gw``
+    lanes, lane ``sub`` of group ``grp`` of ``ngrp``, each group one cluster at a time (on a GPU
+    with width 32, a warp per cluster, so a culled cluster idles no lane of a working one).
+    Lanes past ``ngrp * gw`` (nlane not a multiple of gw) have ``grp >= ngrp`` and take none."""
+    gw = wp.min(nlane, width)
+    return gw, lane % gw, lane // gw, nlane // gw
 
 
 @wp.func
@@ -158,7 +179,11 @@ def _rollout_kernel(tiled: bool):
         box_lo: wp.array(dtype=wp.vec3),
         box_hi: wp.array(dtype=wp.vec3),
         point_pos: wp.array(dtype=wp.vec3),
-        point_start: wp.array(dtype=int),
+        cluster_center: wp.array(dtype=wp.vec3),
+        cluster_radius: wp.array(dtype=float),
+        cluster_start: wp.array(dtype=int),
+        cluster_point: wp.array(dtype=int),
+        cluster_width: int,
         pair_deadzone: wp.array2d(dtype=float),
         kn: float,
         kd: float,
@@ -190,6 +215,7 @@ def _rollout_kernel(tiled: bool):
             worldid = wp.tid()
             lane = 0
             nlane = 1
+        gw, sub, grp, ngrp = cluster_lanes(lane, nlane, cluster_width)
         c = com_in[worldid]
         m = mass_in[worldid]
         ib = inertia_in[worldid]
@@ -223,52 +249,60 @@ def _rollout_kernel(tiled: bool):
                     pen = float(0.0)
                     exc = float(0.0)
                     # moving points in the fixed part's SDF (fixed part is in the assembled frame)
-                    for i in range(point_start[mp] + lane, point_start[mp + 1], nlane):
-                        r = wp.quat_rotate(q, point_pos[i] - c)
-                        p = cw + r
-                        if not in_box(p, flo, fhi):
+                    for k in range(cluster_start[mp] + grp, wp.where(grp < ngrp, cluster_start[mp + 1], 0), ngrp):
+                        if not near_box(cw + wp.quat_rotate(q, cluster_center[k] - c), cluster_radius[k] + CLUSTER_SLACK, flo, fhi):
                             continue
-                        if not sdf_may_penetrate(sdf_cull, sdf_cull_offset[fp], sdf_dims[fp], sdf_origin[fp], sdf_inv_h[fp], p):
-                            continue
-                        s = sdf_sample(sdf_data, sdf_offset[fp], sdf_dims[fp], sdf_origin[fp], sdf_inv_h[fp], p)
-                        depth = -s[0]
-                        if depth <= 0.0:
-                            continue
-                        pen = wp.max(pen, depth)
-                        e = depth - dz
-                        g = wp.vec3(s[1], s[2], s[3])
-                        gl = wp.length(g)
-                        if e <= 0.0 or gl < MIN_GRAD:
-                            continue
-                        exc = wp.max(exc, e)
-                        nb = g / gl
-                        ddot = wp.dot(nb, v + wp.cross(w, r))
-                        acc = acc_contact(acc, nb, r, e, ddot, kn, kd)
+                        for i in range(cluster_point[k] + sub, cluster_point[k + 1], gw):
+                            r = wp.quat_rotate(q, point_pos[i] - c)
+                            p = cw + r
+                            if not in_box(p, flo, fhi):
+                                continue
+                            if not sdf_may_penetrate(sdf_cull, sdf_cull_offset[fp], sdf_dims[fp], sdf_origin[fp], sdf_inv_h[fp], p):
+                                continue
+                            s = sdf_sample(sdf_data, sdf_offset[fp], sdf_dims[fp], sdf_origin[fp], sdf_inv_h[fp], p)
+                            depth = -s[0]
+                            if depth <= 0.0:
+                                continue
+                            pen = wp.max(pen, depth)
+                            e = depth - dz
+                            g = wp.vec3(s[1], s[2], s[3])
+                            gl = wp.length(g)
+                            if e <= 0.0 or gl < MIN_GRAD:
+                                continue
+                            exc = wp.max(exc, e)
+                            nb = g / gl
+                            ddot = wp.dot(nb, v + wp.cross(w, r))
+                            acc = acc_contact(acc, nb, r, e, ddot, kn, kd)
                     # fixed points in the moving part's SDF (sampled in the assembled frame)
-                    for i in range(point_start[fp] + lane, point_start[fp + 1], nlane):
-                        y = point_pos[i]
-                        if not in_box(y, mwlo, mwhi):
+                    for k in range(cluster_start[fp] + grp, wp.where(grp < ngrp, cluster_start[fp + 1], 0), ngrp):
+                        yc = cluster_center[k]
+                        rk = cluster_radius[k] + CLUSTER_SLACK
+                        if not near_box(yc, rk, mwlo, mwhi) or not near_box(c + wp.quat_rotate_inv(q, yc - cw), rk, mlo, mhi):
                             continue
-                        yl = c + wp.quat_rotate_inv(q, y - cw)
-                        if not in_box(yl, mlo, mhi):
-                            continue
-                        if not sdf_may_penetrate(sdf_cull, sdf_cull_offset[mp], sdf_dims[mp], sdf_origin[mp], sdf_inv_h[mp], yl):
-                            continue
-                        s = sdf_sample(sdf_data, sdf_offset[mp], sdf_dims[mp], sdf_origin[mp], sdf_inv_h[mp], yl)
-                        depth = -s[0]
-                        if depth <= 0.0:
-                            continue
-                        pen = wp.max(pen, depth)
-                        e = depth - dz
-                        g = wp.quat_rotate(q, wp.vec3(s[1], s[2], s[3]))
-                        gl = wp.length(g)
-                        if e <= 0.0 or gl < MIN_GRAD:
-                            continue
-                        exc = wp.max(exc, e)
-                        nb = -g / gl  # the fixed point is pushed out along +n, the body along -n
-                        r = y - cw
-                        ddot = wp.dot(nb, v + wp.cross(w, r))
-                        acc = acc_contact(acc, nb, r, e, ddot, kn, kd)
+                        for i in range(cluster_point[k] + sub, cluster_point[k + 1], gw):
+                            y = point_pos[i]
+                            if not in_box(y, mwlo, mwhi):
+                                continue
+                            yl = c + wp.quat_rotate_inv(q, y - cw)
+                            if not in_box(yl, mlo, mhi):
+                                continue
+                            if not sdf_may_penetrate(sdf_cull, sdf_cull_offset[mp], sdf_dims[mp], sdf_origin[mp], sdf_inv_h[mp], yl):
+                                continue
+                            s = sdf_sample(sdf_data, sdf_offset[mp], sdf_dims[mp], sdf_origin[mp], sdf_inv_h[mp], yl)
+                            depth = -s[0]
+                            if depth <= 0.0:
+                                continue
+                            pen = wp.max(pen, depth)
+                            e = depth - dz
+                            g = wp.quat_rotate(q, wp.vec3(s[1], s[2], s[3]))
+                            gl = wp.length(g)
+                            if e <= 0.0 or gl < MIN_GRAD:
+                                continue
+                            exc = wp.max(exc, e)
+                            nb = -g / gl  # the fixed point is pushed out along +n, the body along -n
+                            r = y - cw
+                            ddot = wp.dot(nb, v + wp.cross(w, r))
+                            acc = acc_contact(acc, nb, r, e, ddot, kn, kd)
                     if pen > 0.0:
                         wp.atomic_max(part_pen_out, worldid, fp, pen)
                     if exc > 0.0:
@@ -376,8 +410,9 @@ def body_select(b: int, a0: wp.vec3, a1: wp.vec3):
 
 @wp.func
 def points_in_sdf(
-    acc: vec_bodies_acc, pen: float, exc: float, lane: int, nlane: int,
-    point_pos: wp.array(dtype=wp.vec3), first: int, last: int,
+    acc: vec_bodies_acc, pen: float, exc: float, gw: int, sub: int, grp: int, ngrp: int,
+    point_pos: wp.array(dtype=wp.vec3), cluster_center: wp.array(dtype=wp.vec3), cluster_radius: wp.array(dtype=float),
+    cluster_point: wp.array(dtype=int), first: int, last: int,
     # the points' body: slot (-1 fixed), centre of mass, displacement, rotation
     po: int, co: wp.vec3, xo: wp.vec3, qo: wp.quat,
     # the SDF's part: slot (-1 fixed), centre of mass, displacement, rotation, world box, grid
@@ -386,36 +421,42 @@ def points_in_sdf(
     sdf_cull: wp.array(dtype=float), cull_offset: int, lo: wp.vec3, hi: wp.vec3,
     vel: vec_bodies, dz: float, kn: float, kd: float, turn: float,
 ):
-    """One direction of a pair: the points ``first..last-1`` (assembled frame) of one body
-    against the SDF of a part of another body (or a fixed part). The contact normal n points
-    out of the SDF's part; the points' body is pushed along +n and the SDF's body along -n."""
+    """One direction of a pair: the points of clusters ``first..last-1`` (assembled frame) of one
+    body against the SDF of a part of another body (or a fixed part), the clusters shared out as
+    ``cluster_lanes`` says. The contact normal n points out of the SDF's part; the points' body
+    is pushed along +n and the SDF's body along -n."""
     cwo = co + xo
     cws = cs + xs
-    for i in range(first + lane, last, nlane):
-        p = cwo + wp.quat_rotate(qo, point_pos[i] - co)
-        if not in_box(p, wlo, whi):
+    for k in range(first + grp, wp.where(grp < ngrp, last, 0), ngrp):
+        pc = cwo + wp.quat_rotate(qo, cluster_center[k] - co)
+        rk = cluster_radius[k] + CLUSTER_SLACK
+        if not near_box(pc, rk, wlo, whi) or not near_box(cs + wp.quat_rotate_inv(qs, pc - cws), rk, lo, hi):
             continue
-        yl = cs + wp.quat_rotate_inv(qs, p - cws)
-        if not in_box(yl, lo, hi):
-            continue
-        if not sdf_may_penetrate(sdf_cull, cull_offset, dims, origin, inv_h, yl):
-            continue
-        s = sdf_sample(sdf_data, offset, dims, origin, inv_h, yl)
-        depth = -s[0]
-        if depth <= 0.0:
-            continue
-        pen = wp.max(pen, depth)
-        e = depth - dz
-        g = wp.quat_rotate(qs, wp.vec3(s[1], s[2], s[3]))
-        gl = wp.length(g)
-        if e <= 0.0 or gl < MIN_GRAD:
-            continue
-        exc = wp.max(exc, e)
-        n = g / gl
-        jac = vec_bodies()
-        jac = set_body_row(jac, po, n, wp.cross(p - cwo, n) * turn)
-        jac = set_body_row(jac, ps, -n, -wp.cross(p - cws, n) * turn)
-        acc = acc_bodies_contact(acc, jac, e, wp.dot(jac, vel), kn, kd)
+        for i in range(cluster_point[k] + sub, cluster_point[k + 1], gw):
+            p = cwo + wp.quat_rotate(qo, point_pos[i] - co)
+            if not in_box(p, wlo, whi):
+                continue
+            yl = cs + wp.quat_rotate_inv(qs, p - cws)
+            if not in_box(yl, lo, hi):
+                continue
+            if not sdf_may_penetrate(sdf_cull, cull_offset, dims, origin, inv_h, yl):
+                continue
+            s = sdf_sample(sdf_data, offset, dims, origin, inv_h, yl)
+            depth = -s[0]
+            if depth <= 0.0:
+                continue
+            pen = wp.max(pen, depth)
+            e = depth - dz
+            g = wp.quat_rotate(qs, wp.vec3(s[1], s[2], s[3]))
+            gl = wp.length(g)
+            if e <= 0.0 or gl < MIN_GRAD:
+                continue
+            exc = wp.max(exc, e)
+            n = g / gl
+            jac = vec_bodies()
+            jac = set_body_row(jac, po, n, wp.cross(p - cwo, n) * turn)
+            jac = set_body_row(jac, ps, -n, -wp.cross(p - cws, n) * turn)
+            acc = acc_bodies_contact(acc, jac, e, wp.dot(jac, vel), kn, kd)
     return acc, pen, exc
 
 
@@ -435,7 +476,11 @@ def _rollout_bodies_kernel(tiled: bool):
         box_lo: wp.array(dtype=wp.vec3),
         box_hi: wp.array(dtype=wp.vec3),
         point_pos: wp.array(dtype=wp.vec3),
-        point_start: wp.array(dtype=int),
+        cluster_center: wp.array(dtype=wp.vec3),
+        cluster_radius: wp.array(dtype=float),
+        cluster_start: wp.array(dtype=int),
+        cluster_point: wp.array(dtype=int),
+        cluster_width: int,
         pair_deadzone: wp.array2d(dtype=float),
         kn: float,
         kd: float,
@@ -470,6 +515,7 @@ def _rollout_bodies_kernel(tiled: bool):
             worldid = wp.tid()
             lane = 0
             nlane = 1
+        gw, sub, grp, ngrp = cluster_lanes(lane, nlane, cluster_width)
         turn = wp.where(rotation == 0, 0.0, 1.0)
         k0 = worldid * MAX_BODIES
         k1 = k0 + 1
@@ -520,13 +566,15 @@ def _rollout_bodies_kernel(tiled: bool):
                     pen = float(0.0)
                     exc = float(0.0)
                     acc, pen, exc = points_in_sdf(
-                        acc, pen, exc, lane, nlane, point_pos, point_start[pa], point_start[pa + 1],
+                        acc, pen, exc, gw, sub, grp, ngrp, point_pos, cluster_center, cluster_radius, cluster_point,
+                        cluster_start[pa], cluster_start[pa + 1],
                         ba, ca, xa, qa, bb, cb, xb, qb, blo, bhi,
                         sdf_data, sdf_offset[pb], sdf_dims[pb], sdf_origin[pb], sdf_inv_h[pb],
                         sdf_cull, sdf_cull_offset[pb], box_lo[pb], box_hi[pb],
                         vel, dz, kn, kd, turn)
                     acc, pen, exc = points_in_sdf(
-                        acc, pen, exc, lane, nlane, point_pos, point_start[pb], point_start[pb + 1],
+                        acc, pen, exc, gw, sub, grp, ngrp, point_pos, cluster_center, cluster_radius, cluster_point,
+                        cluster_start[pb], cluster_start[pb + 1],
                         bb, cb, xb, qb, ba, ca, xa, qa, alo, ahi,
                         sdf_data, sdf_offset[pa], sdf_dims[pa], sdf_origin[pa], sdf_inv_h[pa],
                         sdf_cull, sdf_cull_offset[pa], box_lo[pa], box_hi[pa],
@@ -674,7 +722,7 @@ def rollout(model: Model, data: Data, *, kn: float, kd: float, dt: float, nsubst
         inputs = [
             model.nparts, model.sdf_data, model.sdf_offset, model.sdf_dims, model.sdf_origin,
             model.sdf_inv_h, model.sdf_cull, model.sdf_cull_offset, model.box_lo, model.box_hi, model.point_pos,
-            model.point_start,
+            model.cluster_center, model.cluster_radius, model.cluster_start, model.cluster_point, model.cluster_width,
             model.pair_deadzone, kn, kd, dt, nsubstep, int(rotation),
             d.part_state, d.com, d.mass, d.inertia, d.force, d.torque,
             d.pos, d.rot, d.lin_vel, d.ang_vel,

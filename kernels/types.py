@@ -70,6 +70,19 @@ class Model:
     """(npoints,) vec3: contact points (subdivided vertices) in the assembled pose [unit]."""
     point_start: wp.array
     """(nparts + 1,) int: part p owns points point_start[p] .. point_start[p + 1] - 1."""
+    cluster_center: wp.array
+    """(nclusters,) vec3: centre of each point cluster's bounding ball [unit], assembled pose.
+    Each part's points are ordered into spatially compact clusters of ``cluster_width`` points
+    (the last of a part may have fewer); a cluster whose ball misses the other part's box skips
+    all its points with one test."""
+    cluster_radius: wp.array
+    """(nclusters,) float: radius of each cluster's bounding ball [unit]."""
+    cluster_start: wp.array
+    """(nparts + 1,) int: part p owns clusters cluster_start[p] .. cluster_start[p + 1] - 1."""
+    cluster_point: wp.array
+    """(nclusters + 1,) int: cluster k owns points cluster_point[k] .. cluster_point[k + 1] - 1."""
+    cluster_width: int
+    """Most points per cluster [-] (``SimConfig.cluster_points``)."""
     pair_deadzone: wp.array
     """(nparts, nparts) float: penetration [unit] beyond which contact force acts, symmetric:
     the initial penetration plus part of the collision margin, so CAD overlap at rest launches

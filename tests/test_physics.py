@@ -6,6 +6,7 @@ reuses the two kernel modules, so nothing here compiles a new kernel.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 
 import numpy as np
@@ -16,7 +17,7 @@ import warp as wp
 from asmwarp import fixtures
 from asmwarp.assembly import assembly_from_meshes
 from asmwarp.config import SimConfig, cpu_threads
-from asmwarp.simulation import BatchSim, Scene, WorldSpec
+from asmwarp.simulation import BatchSim, Scene, WorldSpec, cluster_bounds, cluster_order
 
 FORCE = 100.0
 AXES = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0), "+z": (0, 0, 1), "-z": (0, 0, -1)}
@@ -197,6 +198,55 @@ def test_cpu_threads_share_out_worlds_bit_for_bit():
     assert cpu_threads(0) == len(os.sched_getaffinity(0))
     with pytest.raises(ValueError, match="cpu_threads"):
         cpu_threads(-1)
+
+
+def test_cluster_order_makes_compact_full_clusters():
+    """Clusters are a permutation of the points in full runs (the last may be short), every
+    point lies within its cluster's ball, and the balls are far tighter than runs of the sorted
+    input (the order np.unique gives)."""
+    rng = np.random.default_rng(0)
+    points = np.unique(np.round(rng.uniform(-5.0, 5.0, (1000, 3)), 9), axis=0)
+    size = 32
+    order = cluster_order(points, size)
+    np.testing.assert_array_equal(np.sort(order), np.arange(len(points)))
+    centers, radii = cluster_bounds(points[order], size)
+    assert len(radii) == -(-len(points) // size)
+    for k, (c, r) in enumerate(zip(centers, radii)):
+        run = points[order][k * size:(k + 1) * size]
+        assert np.all(np.linalg.norm(run - c, axis=1) <= r * (1.0 + 1e-12))
+    _, sorted_radii = cluster_bounds(points, size)
+    # 32 uniform points of a 1000-point cube: a compact cluster spans about 10 / (1000/32)^(1/3)
+    assert np.median(radii) < 0.5 * np.median(sorted_radii)
+    with pytest.raises(ValueError, match="cluster size"):
+        cluster_order(points, 0)
+
+
+def test_cluster_cull_skips_no_contact(device, peg):
+    """Culling whole clusters by their balls changes no result, bit for bit: the same steps with
+    balls too large to miss anything (every cluster tested point by point) agree exactly, in the
+    one-body and the coupled kernel. The real balls do cull: some of the hole's clusters miss
+    the peg's box at rest."""
+    ip = peg.part_ids.index("peg")
+    model = peg.model
+    huge = wp.full(model.cluster_radius.shape, 1.0e30, dtype=float, device=model.cluster_radius.device)
+    no_cull = dataclasses.replace(peg, model=dataclasses.replace(model, cluster_radius=huge))
+    specs = [WorldSpec(moving=(ip,), force=tuple(np.array(a) * FORCE), torque=tuple(np.array(a) * 3.0 * FORCE))
+             for a in AXES.values()]
+    for bodies in (1, 2):
+        runs = []
+        for scene in (peg, no_cull):
+            sim = BatchSim(scene, len(specs), rotation=True, bodies=bodies)
+            sim.load(specs)
+            runs.append([sim.step() for _ in range(2)])
+        for a, b in zip(*runs):
+            for field in ("pos", "rot", "part_pen", "part_excess", "contact_count"):
+                np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+    ih = 1 - ip
+    lo, hi = model.box_lo.numpy()[ip], model.box_hi.numpy()[ip]
+    k0, k1 = model.cluster_start.numpy()[ih:ih + 2]
+    centers, radii = model.cluster_center.numpy()[k0:k1], model.cluster_radius.numpy()[k0:k1]
+    outside = np.any((centers < lo - radii[:, None]) | (centers > hi + radii[:, None]), axis=1)
+    assert 0 < outside.sum() < len(outside)
 
 
 @pytest.mark.skipif(not wp.is_cuda_available(), reason="needs a CUDA device (lanes are a GPU launch's threads per world)")
