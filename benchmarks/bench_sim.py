@@ -9,7 +9,8 @@ Definitions (see README):
   contact evaluation  one contact point of one part processed against the other part's SDF in
                       one substep, counted in both directions (moving points in the fixed
                       part's SDF, fixed points in the moving part's SDF) for every
-                      (moving, fixed) pair whose boxes overlap, BEFORE the per-point box cull:
+                      (moving, fixed) pair whose boxes overlap, BEFORE the cluster and the
+                      per-point box culls:
                       evals per planning step and world = substeps x points_per_world.
   sampled evaluation  the subset that survives the per-point box cull and reads the grid: one
                       value of the cull grid; counted on the host by replaying the kernel's
