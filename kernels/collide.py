@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from .rollout import box_overlap, in_box, moved_box
+from .rollout import CLUSTER_SLACK, box_overlap, cluster_lanes, in_box, moved_box, near_box
 from .sdf import sdf_may_penetrate, sdf_sample
 from .types import PART_FIXED, PART_MOVING, Model
 
@@ -39,7 +39,11 @@ def pose_penetration_kernel(
     box_lo: wp.array(dtype=wp.vec3),
     box_hi: wp.array(dtype=wp.vec3),
     point_pos: wp.array(dtype=wp.vec3),
-    point_start: wp.array(dtype=int),
+    cluster_center: wp.array(dtype=wp.vec3),
+    cluster_radius: wp.array(dtype=float),
+    cluster_start: wp.array(dtype=int),
+    cluster_point: wp.array(dtype=int),
+    cluster_width: int,
     # In:
     nlane: int,
     prefix: int,
@@ -62,6 +66,7 @@ def pose_penetration_kernel(
     x = pos_in[poseid]
     q = rot_in[poseid]
     cw = c + x  # centre of mass, world
+    gw, sub, grp, ngrp = cluster_lanes(lane, nlane, cluster_width)
     for mp in range(nparts):
         if part_state_in[mp] != PART_MOVING:
             continue
@@ -77,26 +82,34 @@ def pose_penetration_kernel(
                 continue
             pen = float(0.0)
             # moving points in the fixed part's SDF (the fixed part is in the assembled frame)
-            for i in range(point_start[mp] + lane, point_start[mp + 1], nlane):
-                p = cw + wp.quat_rotate(q, point_pos[i] - c)
-                if not in_box(p, flo, fhi):
+            for k in range(cluster_start[mp] + grp, wp.where(grp < ngrp, cluster_start[mp + 1], 0), ngrp):
+                if not near_box(cw + wp.quat_rotate(q, cluster_center[k] - c), cluster_radius[k] + CLUSTER_SLACK, flo, fhi):
                     continue
-                if not sdf_may_penetrate(sdf_cull, sdf_cull_offset[fp], sdf_dims[fp], sdf_origin[fp], sdf_inv_h[fp], p):
-                    continue
-                s = sdf_sample(sdf_data, sdf_offset[fp], sdf_dims[fp], sdf_origin[fp], sdf_inv_h[fp], p)
-                pen = wp.max(pen, -s[0])
+                for i in range(cluster_point[k] + sub, cluster_point[k + 1], gw):
+                    p = cw + wp.quat_rotate(q, point_pos[i] - c)
+                    if not in_box(p, flo, fhi):
+                        continue
+                    if not sdf_may_penetrate(sdf_cull, sdf_cull_offset[fp], sdf_dims[fp], sdf_origin[fp], sdf_inv_h[fp], p):
+                        continue
+                    s = sdf_sample(sdf_data, sdf_offset[fp], sdf_dims[fp], sdf_origin[fp], sdf_inv_h[fp], p)
+                    pen = wp.max(pen, -s[0])
             # fixed points in the moving part's SDF (sampled in the moving part's assembled frame)
-            for i in range(point_start[fp] + lane, point_start[fp + 1], nlane):
-                y = point_pos[i]
-                if not in_box(y, mwlo, mwhi):
+            for k in range(cluster_start[fp] + grp, wp.where(grp < ngrp, cluster_start[fp + 1], 0), ngrp):
+                yc = cluster_center[k]
+                rk = cluster_radius[k] + CLUSTER_SLACK
+                if not near_box(yc, rk, mwlo, mwhi) or not near_box(c + wp.quat_rotate_inv(q, yc - cw), rk, mlo, mhi):
                     continue
-                yl = c + wp.quat_rotate_inv(q, y - cw)
-                if not in_box(yl, mlo, mhi):
-                    continue
-                if not sdf_may_penetrate(sdf_cull, sdf_cull_offset[mp], sdf_dims[mp], sdf_origin[mp], sdf_inv_h[mp], yl):
-                    continue
-                s = sdf_sample(sdf_data, sdf_offset[mp], sdf_dims[mp], sdf_origin[mp], sdf_inv_h[mp], yl)
-                pen = wp.max(pen, -s[0])
+                for i in range(cluster_point[k] + sub, cluster_point[k + 1], gw):
+                    y = point_pos[i]
+                    if not in_box(y, mwlo, mwhi):
+                        continue
+                    yl = c + wp.quat_rotate_inv(q, y - cw)
+                    if not in_box(yl, mlo, mhi):
+                        continue
+                    if not sdf_may_penetrate(sdf_cull, sdf_cull_offset[mp], sdf_dims[mp], sdf_origin[mp], sdf_inv_h[mp], yl):
+                        continue
+                    s = sdf_sample(sdf_data, sdf_offset[mp], sdf_dims[mp], sdf_origin[mp], sdf_inv_h[mp], yl)
+                    pen = wp.max(pen, -s[0])
             if pen > 0.0:
                 wp.atomic_max(pen_out, poseid, fp, pen)
                 excess = pen - pair_limit_in[mp, fp]
@@ -123,8 +136,8 @@ def pose_penetration(model: Model, part_state: wp.array, pair_limit: wp.array, c
         excess_out: (npose, nparts) float out: deepest penetration beyond the pair's limit
             [unit], >= 0; > 0 means the pose collides (zeroed here first).
         first_invalid_out: (1,) int out: index of the first pose with an excess, npose if none.
-        lanes: threads per pose striding over the points (1 on the CPU, where a launch runs on
-            one thread; a block's worth on a GPU).
+        lanes: threads per pose sharing out its point clusters (``cluster_lanes``; 1 on the CPU,
+            where a launch runs on one thread; a block's worth on a GPU).
         prefix: skip the poses after the first invalid one (their rows are then unspecified).
     """
     npose = pos.shape[0]
@@ -139,7 +152,7 @@ def pose_penetration(model: Model, part_state: wp.array, pair_limit: wp.array, c
         inputs=[
             model.nparts, model.sdf_data, model.sdf_offset, model.sdf_dims, model.sdf_origin,
             model.sdf_inv_h, model.sdf_cull, model.sdf_cull_offset, model.box_lo, model.box_hi, model.point_pos,
-            model.point_start,
+            model.cluster_center, model.cluster_radius, model.cluster_start, model.cluster_point, model.cluster_width,
             lanes, int(prefix), part_state, pair_limit, com, pos, rot,
         ],
         outputs=[pen_out, excess_out, first_invalid_out],

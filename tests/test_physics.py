@@ -224,8 +224,8 @@ def test_cluster_order_makes_compact_full_clusters():
 def test_cluster_cull_skips_no_contact(device, peg):
     """Culling whole clusters by their balls changes no result, bit for bit: the same steps with
     balls too large to miss anything (every cluster tested point by point) agree exactly, in the
-    one-body and the coupled kernel. The real balls do cull: some of the hole's clusters miss
-    the peg's box at rest."""
+    one-body and the coupled kernel, and the pose test of the geometric planners at random poses.
+    The real balls do cull: some of the hole's clusters miss the peg's box at rest."""
     ip = peg.part_ids.index("peg")
     model = peg.model
     huge = wp.full(model.cluster_radius.shape, 1.0e30, dtype=float, device=model.cluster_radius.device)
@@ -241,6 +241,28 @@ def test_cluster_cull_skips_no_contact(device, peg):
         for a, b in zip(*runs):
             for field in ("pos", "rot", "part_pen", "part_excess", "contact_count"):
                 np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+    # the geometric planners' pose test (kernels/collide.py) culls the same way
+    from asmwarp.kernels.collide import pose_penetration
+    from asmwarp.kernels.types import PART_FIXED, PART_MOVING
+    from asmwarp.simulation import lanes_for
+
+    rng = np.random.default_rng(3)
+    npose = 64
+    state = wp.array([int(PART_MOVING) if i == ip else int(PART_FIXED) for i in range(peg.nparts)], dtype=int, device=device)
+    limit = wp.zeros((peg.nparts, peg.nparts), dtype=float, device=device)
+    axis = rng.normal(size=(npose, 3))
+    half = rng.uniform(0.0, 0.2, npose)[:, None]
+    quat = np.hstack([np.sin(half) * axis / np.linalg.norm(axis, axis=1, keepdims=True), np.cos(half)])
+    pos = wp.array(rng.uniform(-8.0, 8.0, (npose, 3)).astype(np.float32), dtype=wp.vec3, device=device)
+    rot = wp.array(quat.astype(np.float32), dtype=wp.quat, device=device)
+    com = wp.vec3(*peg.body((ip,))[1].astype(np.float32))
+    pens = []
+    for scene in (peg, no_cull):
+        out = [wp.empty((npose, peg.nparts), dtype=float, device=device) for _ in range(2)] + [wp.empty(1, dtype=int, device=device)]
+        pose_penetration(scene.model, state, limit, com, pos, rot, *out, lanes=lanes_for(device), prefix=False)
+        pens.append(out[0].numpy())
+    np.testing.assert_array_equal(pens[0], pens[1])
+    assert 0 < np.count_nonzero(pens[0][:, 1 - ip]) < npose
     ih = 1 - ip
     lo, hi = model.box_lo.numpy()[ip], model.box_hi.numpy()[ip]
     k0, k1 = model.cluster_start.numpy()[ih:ih + 2]
