@@ -83,7 +83,7 @@ class Task:
     plan_path: str
     result_path: str
     cpu_threads: int = 0
-    """Host threads of the task's CPU planning steps (``SimConfig.cpu_threads``): a local run
+    """Host threads of the task's CPU planning steps and SDF builds (``SimConfig.cpu_threads``): a local run
     gives each of its worker processes an equal share of the cores, a Ray task the one CPU it asks for."""
 
 

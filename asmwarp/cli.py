@@ -381,7 +381,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     def threads(p):
         p.add_argument("--cpu-threads", type=int, default=None,
-                       help="host threads of a CPU planning step (default 0: every core this process may use)")
+                       help="host threads of a CPU planning step and SDF build (default 0: every core this process may use)")
 
     p = sub.add_parser("demo", help="run the main job on a built-in example and check the plan")
     p.add_argument("--example", default="peg_in_hole", help="built-in assembly (default peg_in_hole)")

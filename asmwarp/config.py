@@ -72,9 +72,10 @@ class SimConfig:
     test. 32 is a GPU warp, so one warp takes one cluster and a skipped cluster idles no lane of
     a working one. Changes only which points are tested, never a contact."""
     cpu_threads: int = 0
-    """Host threads a CPU planning step shares its worlds out over [-]; 0: every core this process
-    may use. Each world is one thread's work, so no result depends on it; a batch runner with
-    several worker processes gives each its share of the cores. Ignored on a GPU."""
+    """Host threads a CPU planning step shares its worlds out over, and a CPU SDF build its grid
+    nodes [-]; 0: every core this process may use. Each world and node is one thread's work, so
+    no result depends on it; a batch runner with several worker processes gives each its share
+    of the cores. Ignored on a GPU."""
 
     @property
     def planning_dt(self) -> float:

@@ -73,13 +73,14 @@ def mesh_key(vertices: np.ndarray, faces: np.ndarray, config: SdfConfig) -> str:
 
 
 def part_sdf(vertices: np.ndarray, faces: np.ndarray, config: SdfConfig, *, device: str,
-             use_cache: bool = True) -> tuple[SdfGrid, bool]:
+             use_cache: bool = True, threads: int = 0) -> tuple[SdfGrid, bool]:
     """The SDF grid of one mesh, from the cache when present.
 
     Args:
         vertices: (V, 3) [unit]. faces: (F, 3) int.
         config: grid parameters. device: Warp device for the build.
         use_cache: read and write the cache.
+        threads: host threads of a CPU build (0: every core this process may use).
     Returns:
         (grid, cache_hit).
     """
@@ -99,7 +100,7 @@ def part_sdf(vertices: np.ndarray, faces: np.ndarray, config: SdfConfig, *, devi
     lo, hi = vertices.min(axis=0), vertices.max(axis=0)
     origin, h, dims = grid_layout(lo, hi, config)
     values = build_sdf(vertices, faces, origin, h, dims, coarse_factor=config.coarse_factor,
-                       band_cells=config.band_cells, device=device)
+                       band_cells=config.band_cells, device=device, threads=threads)
     grid = SdfGrid(values=values.astype(np.float32), origin=origin, h=h)
     if use_cache:
         import io

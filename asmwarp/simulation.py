@@ -138,6 +138,7 @@ class Scene:
         from asmwarp.kernels.types import Model
 
         device = device or default_device()
+        threads = cpu_threads(sim.cpu_threads)  # the SDF builds share the planning step's cores
         t0 = time.perf_counter()
         lo, hi = assembly.bounds()
         center = 0.5 * (lo + hi)
@@ -151,7 +152,7 @@ class Scene:
             sv, _ = trimesh.remesh.subdivide_to_size(v, f, max_edge=sim.max_edge)
             mass, com, inertia = mass_properties(trimesh.Trimesh(v, f, process=False), sim.density)
             ts = time.perf_counter()
-            grid, hit = part_sdf(v, f, sdf, device=device, use_cache=use_cache)
+            grid, hit = part_sdf(v, f, sdf, device=device, use_cache=use_cache, threads=threads)
             t_sdf += time.perf_counter() - ts
             hits += int(hit)
             points = np.unique(np.round(sv, 9), axis=0)

@@ -221,11 +221,12 @@ def sdf_may_penetrate_kernel(
     out[tid] = wp.where(sdf_may_penetrate(cull, offset, dims, origin, inv_h, points[tid]), 1, 0)
 
 
-def _launch_split(kernel, n: int, inputs: list, out, device: str) -> None:
-    """Launch over nodes 0..n-1: on the CPU as one slab per core at once (``run_slabs``), the
-    slab's first node passed as the kernel's last input."""
+def _launch_split(kernel, n: int, inputs: list, out, device: str, threads: int) -> None:
+    """Launch over nodes 0..n-1: on the CPU as one slab per host thread at once (``run_slabs``;
+    ``threads`` 0: one per core this process may use), the slab's first node passed as the
+    kernel's last input. Every node is computed alone, so the grid does not depend on it."""
     outputs = list(out) if isinstance(out, (list, tuple)) else [out]
-    threads = host_cores() if wp.get_device(device).is_cpu else 1
+    threads = (threads or host_cores()) if wp.get_device(device).is_cpu else 1
     run_slabs(kernel, device, n, threads,
               lambda a, b: wp.launch(kernel, dim=int(b - a), inputs=[*inputs, int(a)], outputs=outputs, device=device))
 
@@ -304,6 +305,7 @@ def build_sdf(
     coarse_factor: int,
     band_cells: float,
     device: str,
+    threads: int = 0,
 ) -> np.ndarray:
     """Dense signed-distance grid of a triangle mesh, negative inside.
 
@@ -320,6 +322,7 @@ def build_sdf(
         vertices: (V, 3) float [unit]. faces: (F, 3) int.
         origin: (3,) position of node (0, 0, 0) [unit]. h: (3,) cell size per axis [unit].
         dims: (3,) node counts.
+        threads: host threads of a CPU build (0: every core this process may use).
     Returns:
         (dims[0], dims[1], dims[2]) float32 array [unit].
     """
@@ -338,7 +341,7 @@ def build_sdf(
     max_dist = float(np.linalg.norm(hi - origin)) + coarse_diag
     coarse = wp.empty(int(np.prod(cdims)), dtype=float, device=device)
     _launch_split(sdf_dense_kernel, coarse.shape[0], [mesh.id, wp.vec3(*origin), wp.vec3(*hc), wp.vec3i(*cdims),
-                                                      max_dist], coarse, device)
+                                                      max_dist], coarse, device, threads)
     n = int(np.prod(dims))
     fine = wp.empty(n, dtype=float, device=device)
     sign = wp.empty(n, dtype=wp.int8, device=device)
@@ -346,7 +349,7 @@ def build_sdf(
         mesh.id, coarse, wp.vec3i(*cdims), wp.vec3(*origin), wp.vec3(*(1.0 / hc)),
         wp.vec3(*origin), wp.vec3(*h), wp.vec3i(*dims), band_cells * coarse_diag, coarse_diag,
         float(np.linalg.norm(h)),
-    ], (fine, sign), device)
+    ], (fine, sign), device, threads)
     shape = tuple(int(d) for d in dims)
     return _resolve_signs(fine.numpy().reshape(shape), sign.numpy().reshape(shape))
 
@@ -374,8 +377,9 @@ def _resolve_signs(values: np.ndarray, sign: np.ndarray) -> np.ndarray:
     return out
 
 
-def build_sdf_exact(vertices, faces, origin, h, dims, *, device: str) -> np.ndarray:
-    """Every node queried exactly (the reference the banded build is tested against)."""
+def build_sdf_exact(vertices, faces, origin, h, dims, *, device: str, threads: int = 0) -> np.ndarray:
+    """Every node queried exactly (the reference the banded build is tested against); ``threads``
+    as in ``build_sdf``."""
     mesh = wp.Mesh(
         points=wp.array(np.asarray(vertices, np.float32), dtype=wp.vec3, device=device),
         indices=wp.array(np.asarray(faces, np.int32).ravel(), dtype=wp.int32, device=device),
@@ -385,7 +389,7 @@ def build_sdf_exact(vertices, faces, origin, h, dims, *, device: str) -> np.ndar
     out = wp.empty(int(np.prod(dims)), dtype=float, device=device)
     extent = float(np.linalg.norm((dims - 1) * np.asarray(h)))
     _launch_split(sdf_dense_kernel, out.shape[0], [mesh.id, wp.vec3(*origin), wp.vec3(*h), wp.vec3i(*dims),
-                                                   2.0 * extent], out, device)
+                                                   2.0 * extent], out, device, threads)
     return out.numpy().reshape(tuple(int(d) for d in dims))
 
 

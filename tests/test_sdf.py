@@ -264,6 +264,19 @@ def test_banded_matches_exact_within_band(torus: Grid):
     )
 
 
+def test_cpu_build_does_not_depend_on_threads(torus: Grid):
+    """A CPU build split over 1 or 3 host threads gives the grid of the default split (every
+    core), bit for bit, banded and exact: each node is computed alone."""
+    if torus.device != "cpu":
+        pytest.skip("host threads split CPU builds only; a GPU build is one launch")
+    v, f = np.asarray(torus.mesh.vertices), np.asarray(torus.mesh.faces)
+    for threads in (1, 3):
+        np.testing.assert_array_equal(build(v, f, torus.origin, torus.h, torus.dims, torus.config, torus.device,
+                                            threads=threads), torus.values)
+    np.testing.assert_array_equal(build_sdf_exact(v, f, torus.origin, torus.h, torus.dims, device=torus.device, threads=3),
+                                  torus.exact)
+
+
 def test_signs_resolved_from_neighbours(torus: Grid):
     """A wide band: most band nodes are farther than a cell from the surface and take their sign
     from a neighbouring region instead of a winding-number query; still exact in the band, and
