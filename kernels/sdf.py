@@ -221,7 +221,7 @@ def sdf_may_penetrate_kernel(
     out[tid] = wp.where(sdf_may_penetrate(cull, offset, dims, origin, inv_h, points[tid]), 1, 0)
 
 
-def _launch_split(kernel, n: int, inputs: list, out, device: str, threads: int) -> None:
+def _launch_split(kernel, n: int, inputs: list, out, device: str, threads: int = 0) -> None:
     """Launch over nodes 0..n-1: on the CPU as one slab per host thread at once (``run_slabs``;
     ``threads`` 0: one per core this process may use), the slab's first node passed as the
     kernel's last input. Every node is computed alone, so the grid does not depend on it."""
