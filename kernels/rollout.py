@@ -11,12 +11,15 @@ Integration is backward Euler with the contact stiffness linearised, as the pape
 contact, then ``x' = x + h v'``. It is stable at k_n = 1e6, h = 1e-3 with thousands of
 contacts, where an explicit step blows up. The 6x6 solve uses the 3x3 Schur complement.
 
-On a GPU the kernel is tiled: a block of ``block_dim`` lanes per world strides over the contact
-points and ``tile_sum`` reduces the per-lane sums. All lanes integrate the body redundantly from
-the reduced sums, so there is no host sync and no second launch inside a planning step. The same
-source, built with ``tiled`` off, is one thread per world with no tile operation: the CPU's form,
-which host threads can run at once over disjoint worlds (Warp's CPU tile storage is one static
-pointer per module, so concurrent tiled CPU launches would corrupt each other).
+Each part's points come in spatially compact clusters (``Model.cluster_*``); a cluster whose
+bounding ball misses the other part's box is skipped with one test. On a GPU the kernel is
+tiled: a block of ``block_dim`` lanes per world shares out the clusters, a group of 32 lanes (a
+warp) per cluster (``cluster_lanes``), and ``tile_sum`` reduces the per-lane sums. All lanes
+integrate the body redundantly from the reduced sums, so there is no host sync and no second
+launch inside a planning step. The same source, built with ``tiled`` off, is one thread per
+world with no tile operation: the CPU's form, which host threads can run at once over disjoint
+worlds (Warp's CPU tile storage is one static pointer per module, so concurrent tiled CPU
+launches would corrupt each other).
 """
 
 from __future__ import annotations
