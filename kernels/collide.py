@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from .rollout import CLUSTER_SLACK, box_overlap, cluster_lanes, in_box, moved_box, near_box
+from .rollout import box_overlap, cluster_lanes, cluster_misses, in_box, moved_box
 from .sdf import sdf_may_penetrate, sdf_sample
 from .types import PART_FIXED, PART_MOVING, Model
 
@@ -67,6 +67,8 @@ def pose_penetration_kernel(
     q = rot_in[poseid]
     cw = c + x  # centre of mass, world
     gw, sub, grp, ngrp = cluster_lanes(lane, nlane, cluster_width)
+    zero = wp.vec3(0.0)  # the pose of a fixed part
+    still = wp.quat_identity()
     for mp in range(nparts):
         if part_state_in[mp] != PART_MOVING:
             continue
@@ -83,7 +85,7 @@ def pose_penetration_kernel(
             pen = float(0.0)
             # moving points in the fixed part's SDF (the fixed part is in the assembled frame)
             for k in range(cluster_start[mp] + grp, wp.where(grp < ngrp, cluster_start[mp + 1], 0), ngrp):
-                if not near_box(cw + wp.quat_rotate(q, cluster_center[k] - c), cluster_radius[k] + CLUSTER_SLACK, flo, fhi):
+                if cluster_misses(cluster_center[k], cluster_radius[k], c, x, q, flo, fhi, zero, zero, still, flo, fhi):
                     continue
                 for i in range(cluster_point[k] + sub, cluster_point[k + 1], gw):
                     p = cw + wp.quat_rotate(q, point_pos[i] - c)
@@ -95,9 +97,7 @@ def pose_penetration_kernel(
                     pen = wp.max(pen, -s[0])
             # fixed points in the moving part's SDF (sampled in the moving part's assembled frame)
             for k in range(cluster_start[fp] + grp, wp.where(grp < ngrp, cluster_start[fp + 1], 0), ngrp):
-                yc = cluster_center[k]
-                rk = cluster_radius[k] + CLUSTER_SLACK
-                if not near_box(yc, rk, mwlo, mwhi) or not near_box(c + wp.quat_rotate_inv(q, yc - cw), rk, mlo, mhi):
+                if cluster_misses(cluster_center[k], cluster_radius[k], zero, zero, still, mwlo, mwhi, c, x, q, mlo, mhi):
                     continue
                 for i in range(cluster_point[k] + sub, cluster_point[k + 1], gw):
                     y = point_pos[i]

@@ -83,6 +83,20 @@ def near_box(p: wp.vec3, r: float, lo: wp.vec3, hi: wp.vec3):
 
 
 @wp.func
+def cluster_misses(center: wp.vec3, radius: float, com: wp.vec3, pos: wp.vec3, rot: wp.quat, wlo: wp.vec3, whi: wp.vec3,
+                   scom: wp.vec3, spos: wp.vec3, srot: wp.quat, lo: wp.vec3, hi: wp.vec3):
+    """True where no point of a cluster can pass the per-point box tests: its ball (centre in the
+    assembled pose, radius grown by CLUSTER_SLACK), moved with its body (com, pos, rot), misses
+    the world box [wlo, whi], or, taken into the assembled frame of the SDF's part (moved by
+    scom, spos, srot), that part's box [lo, hi]."""
+    r = radius + CLUSTER_SLACK
+    pc = com + pos + wp.quat_rotate(rot, center - com)
+    if not near_box(pc, r, wlo, whi):
+        return True
+    return not near_box(scom + wp.quat_rotate_inv(srot, pc - scom - spos), r, lo, hi)
+
+
+@wp.func
 def cluster_lanes(lane: int, nlane: int, width: int):
     """How a world's lanes share out point clusters of up to ``width`` points: groups of ``gw``
     lanes, lane ``sub`` of group ``grp`` of ``ngrp``, each group one cluster at a time (on a GPU
@@ -219,6 +233,8 @@ def _rollout_kernel(tiled: bool):
             lane = 0
             nlane = 1
         gw, sub, grp, ngrp = cluster_lanes(lane, nlane, cluster_width)
+        zero = wp.vec3(0.0)  # the pose of a fixed part
+        still = wp.quat_identity()
         c = com_in[worldid]
         m = mass_in[worldid]
         ib = inertia_in[worldid]
@@ -253,7 +269,7 @@ def _rollout_kernel(tiled: bool):
                     exc = float(0.0)
                     # moving points in the fixed part's SDF (fixed part is in the assembled frame)
                     for k in range(cluster_start[mp] + grp, wp.where(grp < ngrp, cluster_start[mp + 1], 0), ngrp):
-                        if not near_box(cw + wp.quat_rotate(q, cluster_center[k] - c), cluster_radius[k] + CLUSTER_SLACK, flo, fhi):
+                        if cluster_misses(cluster_center[k], cluster_radius[k], c, x, q, flo, fhi, zero, zero, still, flo, fhi):
                             continue
                         for i in range(cluster_point[k] + sub, cluster_point[k + 1], gw):
                             r = wp.quat_rotate(q, point_pos[i] - c)
@@ -278,9 +294,7 @@ def _rollout_kernel(tiled: bool):
                             acc = acc_contact(acc, nb, r, e, ddot, kn, kd)
                     # fixed points in the moving part's SDF (sampled in the assembled frame)
                     for k in range(cluster_start[fp] + grp, wp.where(grp < ngrp, cluster_start[fp + 1], 0), ngrp):
-                        yc = cluster_center[k]
-                        rk = cluster_radius[k] + CLUSTER_SLACK
-                        if not near_box(yc, rk, mwlo, mwhi) or not near_box(c + wp.quat_rotate_inv(q, yc - cw), rk, mlo, mhi):
+                        if cluster_misses(cluster_center[k], cluster_radius[k], zero, zero, still, mwlo, mwhi, c, x, q, mlo, mhi):
                             continue
                         for i in range(cluster_point[k] + sub, cluster_point[k + 1], gw):
                             y = point_pos[i]
@@ -431,9 +445,7 @@ def points_in_sdf(
     cwo = co + xo
     cws = cs + xs
     for k in range(first + grp, wp.where(grp < ngrp, last, 0), ngrp):
-        pc = cwo + wp.quat_rotate(qo, cluster_center[k] - co)
-        rk = cluster_radius[k] + CLUSTER_SLACK
-        if not near_box(pc, rk, wlo, whi) or not near_box(cs + wp.quat_rotate_inv(qs, pc - cws), rk, lo, hi):
+        if cluster_misses(cluster_center[k], cluster_radius[k], co, xo, qo, wlo, whi, cs, xs, qs, lo, hi):
             continue
         for i in range(cluster_point[k] + sub, cluster_point[k + 1], gw):
             p = cwo + wp.quat_rotate(qo, point_pos[i] - co)
