@@ -264,17 +264,20 @@ def test_banded_matches_exact_within_band(torus: Grid):
     )
 
 
-def test_cpu_build_does_not_depend_on_threads(torus: Grid):
+def test_cpu_build_does_not_depend_on_threads():
     """A CPU build split over 1 or 3 host threads gives the grid of the default split (every
-    core), bit for bit, banded and exact: each node is computed alone."""
-    if torus.device != "cpu":
-        pytest.skip("host threads split CPU builds only; a GPU build is one launch")
-    v, f = np.asarray(torus.mesh.vertices), np.asarray(torus.mesh.faces)
-    for threads in (1, 3):
-        np.testing.assert_array_equal(build(v, f, torus.origin, torus.h, torus.dims, torus.config, torus.device,
-                                            threads=threads), torus.values)
-    np.testing.assert_array_equal(build_sdf_exact(v, f, torus.origin, torus.h, torus.dims, device=torus.device, threads=3),
-                                  torus.exact)
+    core), bit for bit, banded and exact: each node is computed alone. (Host threads split CPU
+    builds only, so this runs on the CPU whatever devices exist.)"""
+    mesh = trimesh.creation.torus(major_radius=TORUS_R, minor_radius=TORUS_r, major_sections=48, minor_sections=24)
+    config = SdfConfig(margin=0.2)
+    origin, h, dims = grid_layout(mesh.vertices.min(0), mesh.vertices.max(0), config)
+    v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    banded = [build(v, f, origin, h, dims, config, "cpu", threads=t) for t in (0, 1, 3)]
+    exact = [build_sdf_exact(v, f, origin, h, dims, device="cpu", threads=t) for t in (0, 3)]
+    for grid in banded[1:]:
+        np.testing.assert_array_equal(grid, banded[0])
+    np.testing.assert_array_equal(exact[1], exact[0])
+    assert np.any(banded[0] < 0.0) and np.any(banded[0] > 0.0)
 
 
 def test_signs_resolved_from_neighbours(torus: Grid):
