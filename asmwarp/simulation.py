@@ -302,7 +302,9 @@ class BatchSim:
     def __init__(self, scene: Scene, capacity: int, *, rotation: bool, bodies: int = 1, lanes: int | None = None):
         """``lanes``: threads per world (the tile's block size); None picks the device's default
         (``lanes_for``; at most ``TILE_LANES_BODIES`` for coupled bodies). It changes only the
-        order of the per-world sums, so results agree to float rounding."""
+        order of the per-world sums, so results agree to float rounding; it must be at most the
+        cluster width (``SimConfig.cluster_points``) or a multiple of it (``check_lanes``)."""
+        from asmwarp.kernels.rollout import check_lanes
         from asmwarp.kernels.types import MAX_BODIES, PART_ABSENT, PART_FIXED, PART_MOVING, Data
 
         if bodies not in (1, MAX_BODIES):
@@ -315,8 +317,7 @@ class BatchSim:
         # of shared memory, so its worlds get fewer lanes on a GPU
         if lanes is None:
             lanes = lanes_for(scene.device) if bodies == 1 else min(lanes_for(scene.device), TILE_LANES_BODIES)
-        if lanes < 1:
-            raise ValueError(f"lanes must be at least 1, got {lanes}")
+        check_lanes(lanes, scene.model.cluster_width)
         self.lanes = int(lanes)
         self.threads = cpu_threads(scene.sim.cpu_threads)
         """Host threads of a CPU step (``SimConfig.cpu_threads`` resolved)."""

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from .rollout import box_overlap, cluster_lanes, cluster_misses, in_box, moved_box
+from .rollout import box_overlap, check_lanes, cluster_lanes, cluster_misses, in_box, moved_box
 from .sdf import sdf_may_penetrate, sdf_sample
 from .types import PART_FIXED, PART_MOVING, Model
 
@@ -84,7 +84,7 @@ def pose_penetration_kernel(
                 continue
             pen = float(0.0)
             # moving points in the fixed part's SDF (the fixed part is in the assembled frame)
-            for k in range(cluster_start[mp] + grp, wp.where(grp < ngrp, cluster_start[mp + 1], 0), ngrp):
+            for k in range(cluster_start[mp] + grp, cluster_start[mp + 1], ngrp):
                 if cluster_misses(cluster_center[k], cluster_radius[k], c, x, q, flo, fhi, zero, zero, still, flo, fhi):
                     continue
                 for i in range(cluster_point[k] + sub, cluster_point[k + 1], gw):
@@ -96,7 +96,7 @@ def pose_penetration_kernel(
                     s = sdf_sample(sdf_data, sdf_offset[fp], sdf_dims[fp], sdf_origin[fp], sdf_inv_h[fp], p)
                     pen = wp.max(pen, -s[0])
             # fixed points in the moving part's SDF (sampled in the moving part's assembled frame)
-            for k in range(cluster_start[fp] + grp, wp.where(grp < ngrp, cluster_start[fp + 1], 0), ngrp):
+            for k in range(cluster_start[fp] + grp, cluster_start[fp + 1], ngrp):
                 if cluster_misses(cluster_center[k], cluster_radius[k], zero, zero, still, mwlo, mwhi, c, x, q, mlo, mhi):
                     continue
                 for i in range(cluster_point[k] + sub, cluster_point[k + 1], gw):
@@ -140,6 +140,7 @@ def pose_penetration(model: Model, part_state: wp.array, pair_limit: wp.array, c
             where a launch runs on one thread; a block's worth on a GPU).
         prefix: skip the poses after the first invalid one (their rows are then unspecified).
     """
+    check_lanes(lanes, model.cluster_width)
     npose = pos.shape[0]
     pen_out.zero_()
     excess_out.zero_()

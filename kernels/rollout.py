@@ -101,9 +101,16 @@ def cluster_lanes(lane: int, nlane: int, width: int):
     """How a world's lanes share out point clusters of up to ``width`` points: groups of ``gw``
     lanes, lane ``sub`` of group ``grp`` of ``ngrp``, each group one cluster at a time (on a GPU
     with width 32, a warp per cluster, so a culled cluster idles no lane of a working one).
-    Lanes past ``ngrp * gw`` (nlane not a multiple of gw) have ``grp >= ngrp`` and take none."""
+    ``nlane`` must pass ``check_lanes``, so that the groups cover every lane exactly."""
     gw = wp.min(nlane, width)
     return gw, lane % gw, lane // gw, nlane // gw
+
+
+def check_lanes(lanes: int, width: int) -> None:
+    """Raise ValueError unless ``lanes`` threads per world (or pose) split into whole groups of
+    ``cluster_lanes``: at most ``width`` (one group), or a multiple of it."""
+    if lanes < 1 or (lanes > width and lanes % width != 0):
+        raise ValueError(f"lanes must be 1 to {width} or a multiple of {width} (the cluster width), got {lanes}")
 
 
 @wp.func
@@ -268,7 +275,7 @@ def _rollout_kernel(tiled: bool):
                     pen = float(0.0)
                     exc = float(0.0)
                     # moving points in the fixed part's SDF (fixed part is in the assembled frame)
-                    for k in range(cluster_start[mp] + grp, wp.where(grp < ngrp, cluster_start[mp + 1], 0), ngrp):
+                    for k in range(cluster_start[mp] + grp, cluster_start[mp + 1], ngrp):
                         if cluster_misses(cluster_center[k], cluster_radius[k], c, x, q, flo, fhi, zero, zero, still, flo, fhi):
                             continue
                         for i in range(cluster_point[k] + sub, cluster_point[k + 1], gw):
@@ -293,7 +300,7 @@ def _rollout_kernel(tiled: bool):
                             ddot = wp.dot(nb, v + wp.cross(w, r))
                             acc = acc_contact(acc, nb, r, e, ddot, kn, kd)
                     # fixed points in the moving part's SDF (sampled in the assembled frame)
-                    for k in range(cluster_start[fp] + grp, wp.where(grp < ngrp, cluster_start[fp + 1], 0), ngrp):
+                    for k in range(cluster_start[fp] + grp, cluster_start[fp + 1], ngrp):
                         if cluster_misses(cluster_center[k], cluster_radius[k], zero, zero, still, mwlo, mwhi, c, x, q, mlo, mhi):
                             continue
                         for i in range(cluster_point[k] + sub, cluster_point[k + 1], gw):
@@ -444,7 +451,7 @@ def points_in_sdf(
     is pushed along +n and the SDF's body along -n."""
     cwo = co + xo
     cws = cs + xs
-    for k in range(first + grp, wp.where(grp < ngrp, last, 0), ngrp):
+    for k in range(first + grp, last, ngrp):
         if cluster_misses(cluster_center[k], cluster_radius[k], co, xo, qo, wlo, whi, cs, xs, qs, lo, hi):
             continue
         for i in range(cluster_point[k] + sub, cluster_point[k + 1], gw):
@@ -727,10 +734,12 @@ def rollout(model: Model, data: Data, *, kn: float, kd: float, dt: float, nsubst
     """
     if data.bodies not in (1, MAX_BODIES):
         raise ValueError(f"{data.bodies} moving bodies per world; the kernels take 1 or {MAX_BODIES}")
-    data.part_pen.zero_()
-    data.part_excess.zero_()
     device = data.pos.device
     tiled = not device.is_cpu
+    if tiled:
+        check_lanes(block_dim, model.cluster_width)
+    data.part_pen.zero_()
+    data.part_excess.zero_()
     kernel = ROLLOUT_KERNELS[(data.bodies, tiled)]
 
     def launch(d: Data) -> None:

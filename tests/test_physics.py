@@ -271,6 +271,17 @@ def test_cluster_cull_skips_no_contact(device, peg):
     assert 0 < outside.sum() < len(outside)
 
 
+def test_lanes_must_split_into_whole_cluster_groups(peg):
+    """Threads per world share out clusters in groups of the cluster width (32), so a count
+    that leaves a partial group (48) or none (0) is refused before any launch; one group or
+    less (16, 32) and whole multiples (64) are taken."""
+    for lanes in (0, 48, 100):
+        with pytest.raises(ValueError, match="lanes must be"):
+            BatchSim(peg, 1, rotation=False, lanes=lanes)
+    for lanes in (16, 32, 64):
+        assert BatchSim(peg, 1, rotation=False, lanes=lanes).lanes == lanes
+
+
 @pytest.mark.skipif(not wp.is_cuda_available(), reason="needs a CUDA device (lanes are a GPU launch's threads per world)")
 @pytest.mark.parametrize("lanes", [64, 512])
 def test_cuda_threads_per_world_change_only_the_summation_order(lanes):
