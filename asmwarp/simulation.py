@@ -228,14 +228,12 @@ def cluster_order(points: np.ndarray, size: int) -> np.ndarray:
 def cluster_bounds(points: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
     """Bounding ball of each run of ``size`` consecutive ``points`` (n, 3): centres (k, 3) at
     the runs' box centres and radii (k,) [unit], k = ceil(n / size)."""
+    if len(points) == 0:
+        return np.zeros((0, 3)), np.zeros(0)
     starts = np.arange(0, len(points), size)
-    centers = np.empty((len(starts), 3))
-    radii = np.empty(len(starts))
-    for j, a in enumerate(starts):
-        run = points[a:a + size]
-        centers[j] = 0.5 * (run.min(axis=0) + run.max(axis=0))
-        radii[j] = np.sqrt(np.max(np.sum((run - centers[j]) ** 2, axis=1)))
-    return centers, radii
+    centers = 0.5 * (np.minimum.reduceat(points, starts) + np.maximum.reduceat(points, starts))
+    dist = np.linalg.norm(points - np.repeat(centers, size, axis=0)[:len(points)], axis=1)
+    return centers, np.maximum.reduceat(dist, starts)
 
 
 @dataclass
