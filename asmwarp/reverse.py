@@ -85,28 +85,46 @@ def read_start_poses(path) -> dict:
 class _Obstacles:
     """The placed parts, for exact triangle collision tests (python-fcl).
 
-    The moving part's bounding-volume hierarchy is built once and only its transform changes per
-    query: trimesh's ``in_collision_single`` rebuilds it on every call, which cost most of an
-    assembly step's planning time."""
+    Every body's bounding-volume hierarchy is built once (``geometry``) and then only moved: a
+    placed part keeps it for the later steps, and the moving body only changes its transform per
+    query. trimesh's ``in_collision_single`` rebuilds the moving one on every call, and rebuilding
+    the placed ones for every step cost most of an assembly's planning time."""
 
-    def __init__(self, meshes: list[trimesh.Trimesh]):
+    def __init__(self):
         import fcl
 
         self._fcl = fcl
         self.manager = fcl.DynamicAABBTreeCollisionManager()
-        self.manager.registerObjects([fcl.CollisionObject(trimesh.collision.mesh_to_BVH(m), fcl.Transform())
-                                      for m in meshes])
         self.manager.setup()
-        self._moving: dict[int, object] = {}
 
-    def free(self, mesh: trimesh.Trimesh, pose: np.ndarray) -> bool:
-        fcl = self._fcl
-        obj = self._moving.get(id(mesh))
-        if obj is None:
-            obj = self._moving[id(mesh)] = fcl.CollisionObject(trimesh.collision.mesh_to_BVH(mesh), fcl.Transform())
-        obj.setTransform(fcl.Transform(pose[:3, :3], pose[:3, 3]))
-        data = fcl.CollisionData()
-        self.manager.collide(obj, data, fcl.defaultCollisionCallback)
+    @staticmethod
+    def geometry(mesh: trimesh.Trimesh):
+        """The mesh's bounding-volume hierarchy, in its own coordinates."""
+        return trimesh.collision.mesh_to_BVH(mesh)
+
+    def body(self, geometry):
+        """A collision object of ``geometry`` to move through ``free``."""
+        return self._fcl.CollisionObject(geometry, self._fcl.Transform())
+
+    def place(self, geometry, pose: np.ndarray) -> None:
+        """Add an obstacle: ``geometry`` at the 4x4 ``pose``."""
+        self.manager.registerObject(self._fcl.CollisionObject(geometry, self._fcl.Transform(pose[:3, :3], pose[:3, 3])))
+        self.manager.update()
+
+    def free(self, body, pose: np.ndarray) -> bool:
+        """Whether the collision object ``body`` at the 4x4 ``pose`` touches no placed part."""
+        return self._free(body, self._fcl.Transform(pose[:3, :3], pose[:3, 3]))
+
+    def free_state(self, body, state) -> bool:
+        """``free`` at an OMPL SE(3) state, read as a quaternion with no rotation matrix."""
+        r = state.rotation()
+        q = np.array([r.w, r.x, r.y, r.z])
+        return self._free(body, self._fcl.Transform(q / np.linalg.norm(q), np.array([state.getX(), state.getY(), state.getZ()])))
+
+    def _free(self, body, transform) -> bool:
+        body.setTransform(transform)
+        data = self._fcl.CollisionData()
+        self.manager.collide(body, data, self._fcl.defaultCollisionCallback)
         return not data.result.is_collision
 
 
@@ -137,10 +155,11 @@ def seed_ompl_once(seed: int) -> None:
         _ompl_seeded = True
 
 
-def connect(mesh: trimesh.Trimesh, start: np.ndarray, goal: np.ndarray, obstacles: list[trimesh.Trimesh],
-            bounds: np.ndarray, *, config: ConnectConfig, seed: int | None, frame_step: float) -> list[np.ndarray] | None:
-    """A collision-free path of poses from ``start`` to ``goal`` (4x4 each) for ``mesh`` among
-    ``obstacles``, by OMPL's RRT-Connect in SE(3); None when none was found in time."""
+def connect(geometry, start: np.ndarray, goal: np.ndarray, world: _Obstacles, bounds: np.ndarray, *,
+            config: ConnectConfig, seed: int | None, frame_step: float) -> list[np.ndarray] | None:
+    """A collision-free path of poses from ``start`` to ``goal`` (4x4 each) for the body of
+    ``geometry`` (``_Obstacles.geometry``) among the parts placed in ``world``, by OMPL's
+    RRT-Connect in SE(3); None when none was found in time."""
     from ompl import base as ob
     from ompl import geometric as og
     from ompl import util as ou
@@ -148,8 +167,8 @@ def connect(mesh: trimesh.Trimesh, start: np.ndarray, goal: np.ndarray, obstacle
     if seed is not None:
         seed_ompl_once(int(seed) + 1)  # OMPL rejects seed 0
     ou.setLogLevel(ou.LOG_ERROR)
-    world = _Obstacles(obstacles)
-    if not (world.free(mesh, start) and world.free(mesh, goal)):
+    body = world.body(geometry)
+    if not (world.free(body, start) and world.free(body, goal)):
         return None
     space = ob.SE3StateSpace()
     b = ob.RealVectorBounds(3)
@@ -158,7 +177,7 @@ def connect(mesh: trimesh.Trimesh, start: np.ndarray, goal: np.ndarray, obstacle
         b.setHigh(i, float(bounds[1][i]))
     space.setBounds(b)
     ss = og.SimpleSetup(space)
-    ss.setStateValidityChecker(lambda s: world.free(mesh, _pose_of(s)))
+    ss.setStateValidityChecker(lambda s: world.free_state(body, s))
     ss.getSpaceInformation().setStateValidityCheckingResolution(config.resolution)
     s0, s1 = space.allocState(), space.allocState()
     _set_state(s0, start)
@@ -221,7 +240,10 @@ def assembly_steps(assembly: Assembly, disassembly: list[dict], *, start_poses: 
     # bounds of the moving body's centre [input units]: OMPL bounds the state's translation, so each
     # body is planned centred on its box centre, whose world position that translation then is
     bounds = np.array([np.min(corners, axis=0) - pad, np.max(corners, axis=0) + pad])
-    placed = [p for p in assembly.part_ids if p not in removed]
+    world = _Obstacles()
+    for p in assembly.part_ids:
+        if p not in removed:
+            world.place(world.geometry(assembly.parts[assembly.index(p)].mesh), np.eye(4))
     steps = []
     for k in range(len(disassembly) - 1, -1, -1):
         step = disassembly[k]
@@ -230,7 +252,7 @@ def assembly_steps(assembly: Assembly, disassembly: list[dict], *, start_poses: 
         # each member's pose relative to the first at the end of the removal: the identity for a
         # rigid group, and the pair's last configuration for an interlocking move, which the
         # connection then carries as one body
-        rel = {p: np.linalg.inv(final[parts[0]]) @ final[p] for p in parts}
+        rel = {p: np.linalg.inv(final[parts[0]]) @ final[p] if p != parts[0] else np.eye(4) for p in parts}
         meshes = [assembly.parts[assembly.index(p)].mesh.copy().apply_transform(rel[p]) for p in parts]
         body = trimesh.util.concatenate(meshes) if len(meshes) > 1 else meshes[0]
         removal = [np.asarray(f[parts[0]]) for f in step["frames"]]
@@ -239,8 +261,8 @@ def assembly_steps(assembly: Assembly, disassembly: list[dict], *, start_poses: 
         centred = body.copy()
         centred.apply_translation(-centre[:3, 3])
         # a group keeps its members' relative poses: it starts where its first member's start puts it
-        path = connect(centred, start_poses[parts[0]] @ centre, removal[-1] @ centre,
-                       [assembly.parts[assembly.index(p)].mesh for p in placed], bounds,
+        geometry = world.geometry(centred)
+        path = connect(geometry, start_poses[parts[0]] @ centre, removal[-1] @ centre, world, bounds,
                        config=config, seed=seed, frame_step=config.frame_step * size)
         if path:
             uncentre = np.linalg.inv(centre)
@@ -263,5 +285,12 @@ def assembly_steps(assembly: Assembly, disassembly: list[dict], *, start_poses: 
             "max_penetration": step["max_penetration"],
             "penetration_threshold": step.get("penetration_threshold", {}),
         })
-        placed += parts
+        # the parts stay assembled for the later steps: a single part is its centred body moved back
+        # by the centre, and a group's members (an interlocking pair's relative pose differs from
+        # the assembled one) are placed one by one
+        if len(parts) == 1:
+            world.place(geometry, centre)
+        else:
+            for p in parts:
+                world.place(world.geometry(assembly.parts[assembly.index(p)].mesh), np.eye(4))
     return steps

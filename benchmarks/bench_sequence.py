@@ -1,12 +1,13 @@
 """Sequence planning benchmark (paper §6.3, Table 4 layout): time per removed part and success for
 random, queue and prog-queue (batched probe, and part by part) on synthetic assemblies of 5, 10,
-20 and 50 parts and on the multi-part assemblies under ../shared/data.
+20 and 50 parts and on the multi-part assemblies under ../shared/data, each followed by its assembly
+paths (Alg. 3; ``assembly_s``, not in ``search_s``) unless ``--no-assemble``.
 
 Every successful sequence is re-checked by the independent checker (``CheckConfig`` with 500
 surface samples per part) before it counts; a sequence that fails the check counts as a failure.
 
     python benchmarks/bench_sequence.py [--device cpu] [--sizes 5,10,20,50] [--planners ...]
-        [--no-data] [--sequence-time 600] [--world-caps 0,96,1024] [--out bench_out/bench_sequence.json]
+        [--no-data] [--no-assemble] [--sequence-time 600] [--world-caps 0,96,1024] [--out bench_out/bench_sequence.json]
 
 ``--world-caps`` runs every case and planner once per cap on ``SearchConfig.max_worlds`` (0: the
 default, ``simulation.default_worlds``: one node's actions on the CPU, ``GPU_WORLDS`` on a GPU),
@@ -112,16 +113,20 @@ def run(asm, planner: str, cap: int, args) -> dict:
     config = PlanConfig(search=SearchConfig(max_worlds=cap or None))
     result = plan_sequence(asm, seq_planner=name, seq=seq, config=config, rng=np.random.default_rng(args.seed),
                            device=args.device, scene=scene)
-    plan = sequence_plan(asm, result, config=config, seed=args.seed, device=args.device, scene=scene)
+    plan = sequence_plan(asm, result, config=config, seed=args.seed, device=args.device, scene=scene,
+                         assemble=not args.no_assemble)
     t_plan = time.perf_counter() - t0
+    # Algorithm 3's share: the plan's time is the sequence's plus the assembly paths'
+    t_assembly = plan["time_s"] - result.time_s
     valid = None
     if result.steps:
         valid = check_plan(plan, asm, CheckConfig(surface_samples=CHECK_SAMPLES)).valid
     removed = len(result.steps)
     return {
         "planner": planner, "world_cap": cap, "status": result.status, "valid": valid,
-        "success": result.status == "success" and bool(valid), "parts": len(asm.parts), "removed": removed,
-        "total_s": t_plan, "setup_s": t_build, "search_s": t_plan - t_build, "sequence_s": result.time_s,
+        "success": plan["status"] == "success" and bool(valid), "parts": len(asm.parts), "removed": removed,
+        "total_s": t_plan, "setup_s": t_build, "search_s": t_plan - t_build - t_assembly, "sequence_s": result.time_s,
+        "assembly_s": t_assembly,
         "per_part_s": t_plan / max(removed, 1), "attempts": result.attempts, "probes": result.probes,
         "sim_steps": result.sim_steps, "order": result.order, "remaining": result.remaining,
     }
@@ -136,6 +141,7 @@ def main(argv=None) -> int:
     ap.add_argument("--path-time", type=float, default=120.0, help="[s] per path (paper: 120)")
     ap.add_argument("--sequence-time", type=float, default=600.0, help="[s] per sequence (paper: 7200)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--no-assemble", action="store_true", help="skip the assembly paths (Alg. 3) after each sequence")
     ap.add_argument("--world-caps", default="0", help="SearchConfig.max_worlds values, 0 = default (e.g. 0,12,96,1024)")
     ap.add_argument("--out", default="bench_out/bench_sequence.json")
     args = ap.parse_args(argv)
@@ -161,15 +167,15 @@ def main(argv=None) -> int:
                 rec["cap_ratio"] = rec["search_s"] / first["search_s"]
                 rows.append(rec)
                 key = f"sequence.{asm.name}.{planner.replace('/', '_')}" + (f".cap{cap}" if len(caps) > 1 else "")
-                for m in ("total_s", "search_s", "per_part_s", "removed", "attempts", "probes", "sim_steps", "cap_ratio"):
+                for m in ("total_s", "search_s", "assembly_s", "per_part_s", "removed", "attempts", "probes", "sim_steps", "cap_ratio"):
                     emit(f"{key}.{m}", rec[m])
                 emit(f"{key}.success", int(rec["success"]))
-    print("\n| assembly | parts | planner | world cap | success | removed | total [s] | per removed part [s] | "
-          "search vs first cap | attempts | probes |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("\n| assembly | parts | planner | world cap | success | removed | total [s] | assembly paths [s] | "
+          "per removed part [s] | search vs first cap | attempts | probes |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['case']} | {r['parts']} | {r['planner']} | {r['world_cap'] or 'default'} | "
-              f"{'yes' if r['success'] else 'NO'} | {r['removed']} | {r['total_s']:.1f} | {r['per_part_s']:.2f} | "
+              f"{'yes' if r['success'] else 'NO'} | {r['removed']} | {r['total_s']:.1f} | {r['assembly_s']:.2f} | {r['per_part_s']:.2f} | "
               f"{r['cap_ratio']:.2f} | {r['attempts']} | {r['probes']} |")
 
     out = Path(args.out)
