@@ -130,8 +130,8 @@ class RemovalProblem:
         if not self.fixed:
             raise ValueError("nothing is left to remove the part from")
         self.mass, self.com, self.inertia = scene.body(self.moving)
-        verts_m = np.concatenate([scene.bodies[i].vertices for i in self.moving])
-        verts_r = np.concatenate([scene.bodies[i].vertices for i in self.fixed])
+        verts_m = np.concatenate([scene.bodies[i].hull_vertices for i in self.moving])
+        verts_r = np.concatenate([scene.bodies[i].hull_vertices for i in self.fixed])
         self.separated = SeparationTest(verts_m, verts_r, mode=config.disassembled, clearance=config.strict_clearance)
         self.size = float(np.linalg.norm(verts_m.max(axis=0) - verts_m.min(axis=0)))
         sim = scene.sim

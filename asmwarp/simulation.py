@@ -8,6 +8,7 @@ step at a time through ``asmwarp.kernels.rollout``.
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass, field
 
@@ -61,6 +62,12 @@ class PartBody:
     inertia: np.ndarray
     """(3, 3) inertia about com [mass unit^2]."""
     sdf: SdfGrid
+
+    @functools.cached_property
+    def hull_vertices(self) -> np.ndarray:
+        """(H, 3) vertices of the convex hull of ``vertices`` [unit]: the hull of several parts is
+        the hull of theirs, far fewer points to hull again for every moving set of a sequence."""
+        return np.asarray(trimesh.convex.convex_hull(self.vertices).vertices, float)
 
 
 def mass_properties(mesh: trimesh.Trimesh, density: float) -> tuple[float, np.ndarray, np.ndarray]:
