@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import trimesh
-from scipy.spatial.transform import Rotation, Slerp
+from scipy.spatial.transform import Rotation
 
 from asmwarp.assembly import Assembly, InputError
 
@@ -155,11 +155,17 @@ def seed_ompl_once(seed: int) -> None:
         _ompl_seeded = True
 
 
-def connect(geometry, start: np.ndarray, goal: np.ndarray, world: _Obstacles, bounds: np.ndarray, *,
+def connect(geometry, radius: float, start: np.ndarray, goal: np.ndarray, world: _Obstacles, bounds: np.ndarray, *,
             config: ConnectConfig, seed: int | None, frame_step: float) -> list[np.ndarray] | None:
     """A collision-free path of poses from ``start`` to ``goal`` (4x4 each) for the body of
-    ``geometry`` (``_Obstacles.geometry``) among the parts placed in ``world``, by OMPL's
-    RRT-Connect in SE(3); None when none was found in time."""
+    ``geometry`` (``_Obstacles.geometry``; no point of it farther than ``radius`` from its origin)
+    among the parts placed in ``world``, by OMPL's RRT-Connect in SE(3); None when none was found
+    in time.
+
+    Every returned pose is one that the collision test passed: the frames are a subset of the
+    states that OMPL's motion validator checked along the final path, no point of the body moving
+    more than about ``frame_step`` between two of them. Frames interpolated between checked states
+    could graze a placed part that the test never saw."""
     from ompl import base as ob
     from ompl import geometric as og
     from ompl import util as ou
@@ -178,7 +184,11 @@ def connect(geometry, start: np.ndarray, goal: np.ndarray, world: _Obstacles, bo
     space.setBounds(b)
     ss = og.SimpleSetup(space)
     ss.setStateValidityChecker(lambda s: world.free_state(body, s))
-    ss.getSpaceInformation().setStateValidityCheckingResolution(config.resolution)
+    # a checked motion step moves the body by at most fraction x (translation extent + pi x radius)
+    # (OMPL's SO(3) distance is half the rotation angle, its extent pi / 2), so a fraction this
+    # small puts a checked state at least every frame_step
+    reach = float(np.linalg.norm(bounds[1] - bounds[0])) + np.pi * radius
+    ss.getSpaceInformation().setStateValidityCheckingResolution(min(config.resolution, frame_step / reach))
     s0, s1 = space.allocState(), space.allocState()
     _set_state(s0, start)
     _set_state(s1, goal)
@@ -188,21 +198,26 @@ def connect(geometry, start: np.ndarray, goal: np.ndarray, world: _Obstacles, bo
         return None
     ss.simplifySolution()
     path = ss.getSolutionPath()
-    waypoints = [_pose_of(path.getState(i)) for i in range(path.getStateCount())]
-    return _densify(waypoints, frame_step)
+    path.interpolate()  # the states the motion validator checked along each segment
+    return _thin([_pose_of(path.getState(i)) for i in range(path.getStateCount())], frame_step, radius)
 
 
-def _densify(waypoints: list[np.ndarray], step: float) -> list[np.ndarray]:
-    """Frames along a polyline of poses, no more than ``step`` apart in translation."""
-    out = [waypoints[0]]
-    for a, b in zip(waypoints[:-1], waypoints[1:]):
-        n = max(1, int(np.ceil(np.linalg.norm(b[:3, 3] - a[:3, 3]) / step)))
-        slerp = Slerp([0.0, 1.0], Rotation.from_matrix([a[:3, :3], b[:3, :3]]))
-        for t in np.linspace(0.0, 1.0, n + 1)[1:]:
-            m = np.eye(4)
-            m[:3, :3] = slerp([t]).as_matrix()[0]
-            m[:3, 3] = (1 - t) * a[:3, 3] + t * b[:3, 3]
-            out.append(m)
+def _thin(poses: list[np.ndarray], step: float, radius: float) -> list[np.ndarray]:
+    """A subsequence of ``poses`` (first and last kept) in which no point within ``radius`` of
+    the body's origin moves more than ``step`` between neighbours, where the input allows it:
+    a pose is kept only when skipping it would make the next gap longer than ``step``."""
+
+    def moved(a: np.ndarray, b: np.ndarray) -> float:
+        # translation plus radius x rotation angle: a bound on any body point's displacement
+        cos = np.clip((np.trace(a[:3, :3].T @ b[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)
+        return float(np.linalg.norm(b[:3, 3] - a[:3, 3]) + radius * np.arccos(cos))
+
+    out = [poses[0]]
+    for pose, after in zip(poses[1:-1], poses[2:]):
+        if moved(out[-1], after) > step:
+            out.append(pose)
+    if len(poses) > 1:
+        out.append(poses[-1])
     return out
 
 
@@ -262,7 +277,8 @@ def assembly_steps(assembly: Assembly, disassembly: list[dict], *, start_poses: 
         centred.apply_translation(-centre[:3, 3])
         # a group keeps its members' relative poses: it starts where its first member's start puts it
         geometry = world.geometry(centred)
-        path = connect(geometry, start_poses[parts[0]] @ centre, removal[-1] @ centre, world, bounds,
+        radius = float(np.max(np.linalg.norm(centred.vertices, axis=1)))
+        path = connect(geometry, radius, start_poses[parts[0]] @ centre, removal[-1] @ centre, world, bounds,
                        config=config, seed=seed, frame_step=config.frame_step * size)
         if path:
             uncentre = np.linalg.inv(centre)

@@ -215,3 +215,41 @@ def test_assembly_steps_far_from_the_origin():
     assert step["status"] == "success" and step["actions"][0]["kind"] == "path"
     np.testing.assert_allclose(step["frames"][-1]["peg"], np.eye(4), atol=1e-9)
     assert check_plan(plan, far).valid
+
+
+def test_connection_frames_are_checked_states():
+    """Alg. 3's connection paths through a slot in a wall, from a start that no straight line joins
+    to the goal: every frame is collision-free by an independent test (trimesh's collision manager
+    on the meshes), and no vertex of the body moves more than ``frame_step`` between frames,
+    measured on the vertices themselves. Frames interpolated between the states OMPL checked grazed
+    the wall in 2 of 10 such paths (and a real bookcase's part once), and, framed by translation
+    alone, vertices of a turning body moved 1.5 ``frame_step``."""
+    from asmwarp.reverse import ConnectConfig, _Obstacles, connect
+
+    half_w, slot_w, slot_h, thick = 2.0, 0.8, 0.2, 1.0  # wall half width; slot width, height; wall thickness
+    wall = [trimesh.creation.box(bounds=b) for b in (
+        [[-half_w, 0.0, -half_w], [-slot_w / 2, thick, half_w]], [[slot_w / 2, 0.0, -half_w], [half_w, thick, half_w]],
+        [[-slot_w / 2, 0.0, slot_h / 2], [slot_w / 2, thick, half_w]], [[-slot_w / 2, 0.0, -half_w], [slot_w / 2, thick, -slot_h / 2]])]
+    plate = trimesh.creation.box(extents=[0.7, 0.4, 0.15])  # passes the slot only flat
+    world = _Obstacles()
+    for m in wall:
+        world.place(world.geometry(m), np.eye(4))
+    start, goal = np.eye(4), np.eye(4)
+    start[:3, 3] = [1.2, -1.5, 1.0]
+    goal[:3, 3] = [-1.2, 2.0, -1.0]
+    radius = float(np.max(np.linalg.norm(plate.vertices, axis=1)))
+    bounds = np.array([[-8.0] * 3, [8.0] * 3])  # a wide sampling box: OMPL's default check spacing is coarse
+    step = 0.1
+    manager = trimesh.collision.CollisionManager()
+    for k, m in enumerate(wall):
+        manager.add_object(f"wall{k}", m)
+    for _ in range(10):
+        path = connect(world.geometry(plate), radius, start, goal, world, bounds, config=ConnectConfig(), seed=0, frame_step=step)
+        assert path is not None
+        np.testing.assert_allclose(path[0], start, atol=1e-12)
+        np.testing.assert_allclose(path[-1], goal, atol=1e-12)
+        assert not any(manager.in_collision_single(plate, transform=pose) for pose in path)
+        moved = [np.max(np.linalg.norm(trimesh.transform_points(plate.vertices, b) - trimesh.transform_points(plate.vertices, a), axis=1))
+                 for a, b in zip(path[:-1], path[1:])]
+        assert max(moved) <= step * (1.0 + 1e-9)
+        assert any(0.0 < pose[1, 3] < thick for pose in path)  # it went through the slot
