@@ -82,8 +82,8 @@ def synthetic(sizes: list[int]):
     out = []
     for n in sizes:
         if n <= 10:
-            out.append(("stack", n, fixtures.stack(layers=n)))
-        out.append(("peg_board", n, peg_board(n)))
+            out.append(("stack", f"stack_{n}", fixtures.stack(layers=n)))
+        out.append(("peg_board", f"peg_board_{n}", peg_board(n)))
     return out
 
 
@@ -154,19 +154,29 @@ def main(argv=None) -> int:
         cases += data_cases()
     caps = [int(c) for c in args.world_caps.split(",") if c]
     rows = []
+    refused = []
+    from asmwarp.assembly import InputError
+    from asmwarp.prepare import refuse_overlaps
     from asmwarp.simulation import Scene
 
-    for kind, _size, asm in cases:
-        # fill the SDF cache first, so that no planner or cap pays the cold grid build in its total
-        Scene.build(asm, device=args.device)
+    for kind, label, asm in cases:
+        # fill the SDF cache first, so that no planner or cap pays the cold grid build in its total;
+        # an assembly the planner refuses (overlapping parts, say) is recorded, and the run goes on
+        try:
+            refuse_overlaps(Scene.build(asm, device=args.device))
+        except InputError as exc:
+            print(f"# refused {label}: {exc}")
+            refused.append({"case": label, "kind": kind, "reason": str(exc)})
+            emit(f"sequence.{label}.refused", 1)
+            continue
         for planner in args.planners.split(","):
             first = None
             for cap in caps:
-                rec = {"case": asm.name, "kind": kind, **run(asm, planner, cap, args)}
+                rec = {"case": label, "kind": kind, **run(asm, planner, cap, args)}
                 first = first or rec
                 rec["cap_ratio"] = rec["search_s"] / first["search_s"]
                 rows.append(rec)
-                key = f"sequence.{asm.name}.{planner.replace('/', '_')}" + (f".cap{cap}" if len(caps) > 1 else "")
+                key = f"sequence.{label}.{planner.replace('/', '_')}" + (f".cap{cap}" if len(caps) > 1 else "")
                 for m in ("total_s", "search_s", "assembly_s", "per_part_s", "removed", "attempts", "probes", "sim_steps", "cap_ratio"):
                     emit(f"{key}.{m}", rec[m])
                 emit(f"{key}.success", int(rec["success"]))
@@ -179,7 +189,7 @@ def main(argv=None) -> int:
               f"{r['cap_ratio']:.2f} | {r['attempts']} | {r['probes']} |")
 
     out = Path(args.out)
-    write_doc(out, {"meta": machine_meta(args.device), "metrics": RESULTS, "records": rows})
+    write_doc(out, {"meta": machine_meta(args.device), "metrics": RESULTS, "records": rows, "refused": refused})
     print(f"# wrote {out}")
     return 0
 
