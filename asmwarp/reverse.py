@@ -36,9 +36,11 @@ class ConnectConfig:
     """Gap between parts laid out on the default start grid, as a fraction of the largest part's
     size [-]."""
     resolution: float = 0.01
-    """OMPL's state validity checking resolution, a fraction of the space's extent [-] (OMPL's default)."""
+    """OMPL's state validity checking resolution, a fraction of the space's extent [-] (OMPL's
+    default); finer where ``frame_step`` needs it."""
     frame_step: float = 0.05
-    """Spacing of the saved frames along a connection path, a fraction of the assembly's size [-]."""
+    """Most travel of any vertex between two saved frames of a connection path, a fraction of the
+    assembly's size [-]; every frame is a state the collision test passed."""
     margin: float = 0.5
     """The sampling box is the assembly's and the start poses' box grown by this fraction of the
     largest part's size on each side [-]."""
