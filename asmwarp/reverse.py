@@ -14,6 +14,7 @@ given the same seed gives the same connection paths, later plans in the same pro
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -98,6 +99,9 @@ class _Obstacles:
         self._fcl = fcl
         self.manager = fcl.DynamicAABBTreeCollisionManager()
         self.manager.setup()
+        self.lo = [np.inf] * 3
+        self.hi = [-np.inf] * 3
+        """Box around every placed part [input units], as floats for the per-state test."""
 
     @staticmethod
     def geometry(mesh: trimesh.Trimesh):
@@ -108,20 +112,34 @@ class _Obstacles:
         """A collision object of ``geometry`` to move through ``free``."""
         return self._fcl.CollisionObject(geometry, self._fcl.Transform())
 
-    def place(self, geometry, pose: np.ndarray) -> None:
-        """Add an obstacle: ``geometry`` at the 4x4 ``pose``."""
+    def place(self, mesh: trimesh.Trimesh, pose: np.ndarray, geometry=None) -> None:
+        """Add an obstacle: ``mesh`` at the 4x4 ``pose``; ``geometry``, its hierarchy if built."""
+        geometry = self.geometry(mesh) if geometry is None else geometry
         self.manager.registerObject(self._fcl.CollisionObject(geometry, self._fcl.Transform(pose[:3, :3], pose[:3, 3])))
         self.manager.update()
+        corners = trimesh.transform_points(trimesh.bounds.corners(mesh.bounds), pose)
+        self.lo = [float(v) for v in np.minimum(self.lo, corners.min(axis=0))]
+        self.hi = [float(v) for v in np.maximum(self.hi, corners.max(axis=0))]
 
     def free(self, body, pose: np.ndarray) -> bool:
         """Whether the collision object ``body`` at the 4x4 ``pose`` touches no placed part."""
         return self._free(body, self._fcl.Transform(pose[:3, :3], pose[:3, 3]))
 
-    def free_state(self, body, state) -> bool:
-        """``free`` at an OMPL SE(3) state, read as a quaternion with no rotation matrix."""
+    def free_state(self, body, radius: float, state) -> bool:
+        """``free`` at an OMPL SE(3) state, for a body with no point farther than ``radius`` from
+        its origin. Most states RRT-Connect tries are far from every placed part: a ball around
+        the body that misses the placed parts' box settles them, in plain floats, with no
+        triangle test (the states and their verdicts are the same)."""
+        x, y, z = state.getX(), state.getY(), state.getZ()
+        lo, hi = self.lo, self.hi
+        dx = max(lo[0] - x, 0.0, x - hi[0])
+        dy = max(lo[1] - y, 0.0, y - hi[1])
+        dz = max(lo[2] - z, 0.0, z - hi[2])
+        if dx * dx + dy * dy + dz * dz > radius * radius:
+            return True
         r = state.rotation()
-        q = np.array([r.w, r.x, r.y, r.z])
-        return self._free(body, self._fcl.Transform(q / np.linalg.norm(q), np.array([state.getX(), state.getY(), state.getZ()])))
+        n = math.sqrt(r.w * r.w + r.x * r.x + r.y * r.y + r.z * r.z)
+        return self._free(body, self._fcl.Transform((r.w / n, r.x / n, r.y / n, r.z / n), (x, y, z)))
 
     def _free(self, body, transform) -> bool:
         body.setTransform(transform)
@@ -131,11 +149,15 @@ class _Obstacles:
 
 
 def _pose_of(state) -> np.ndarray:
+    """4x4 pose of an OMPL SE(3) state (the unit quaternion's rotation matrix, written out)."""
     r = state.rotation()
-    m = np.eye(4)
-    m[:3, :3] = Rotation.from_quat([r.x, r.y, r.z, r.w]).as_matrix()
-    m[:3, 3] = [state.getX(), state.getY(), state.getZ()]
-    return m
+    n = math.sqrt(r.w * r.w + r.x * r.x + r.y * r.y + r.z * r.z)
+    w, x, y, z = r.w / n, r.x / n, r.y / n, r.z / n
+    return np.array([
+        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y), state.getX()],
+        [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x), state.getY()],
+        [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y), state.getZ()],
+        [0.0, 0.0, 0.0, 1.0]])
 
 
 def _set_state(state, pose: np.ndarray) -> None:
@@ -185,7 +207,7 @@ def connect(geometry, radius: float, start: np.ndarray, goal: np.ndarray, world:
         b.setHigh(i, float(bounds[1][i]))
     space.setBounds(b)
     ss = og.SimpleSetup(space)
-    ss.setStateValidityChecker(lambda s: world.free_state(body, s))
+    ss.setStateValidityChecker(lambda s: world.free_state(body, radius, s))
     # a checked motion step moves the body by at most fraction x (translation extent + pi x radius)
     # (OMPL's SO(3) distance is half the rotation angle, its extent pi / 2), so a fraction this
     # small puts a checked state at least every frame_step
@@ -260,7 +282,7 @@ def assembly_steps(assembly: Assembly, disassembly: list[dict], *, start_poses: 
     world = _Obstacles()
     for p in assembly.part_ids:
         if p not in removed:
-            world.place(world.geometry(assembly.parts[assembly.index(p)].mesh), np.eye(4))
+            world.place(assembly.parts[assembly.index(p)].mesh, np.eye(4))
     steps = []
     for k in range(len(disassembly) - 1, -1, -1):
         step = disassembly[k]
@@ -307,8 +329,8 @@ def assembly_steps(assembly: Assembly, disassembly: list[dict], *, start_poses: 
         # by the centre, and a group's members (an interlocking pair's relative pose differs from
         # the assembled one) are placed one by one
         if len(parts) == 1:
-            world.place(geometry, centre)
+            world.place(centred, centre, geometry)
         else:
             for p in parts:
-                world.place(world.geometry(assembly.parts[assembly.index(p)].mesh), np.eye(4))
+                world.place(assembly.parts[assembly.index(p)].mesh, np.eye(4))
     return steps

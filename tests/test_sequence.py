@@ -233,7 +233,7 @@ def test_connection_frames_are_checked_states():
     plate = trimesh.creation.box(extents=[0.7, 0.4, 0.15])  # passes the slot only flat
     world = _Obstacles()
     for m in wall:
-        world.place(world.geometry(m), np.eye(4))
+        world.place(m, np.eye(4))
     start, goal = np.eye(4), np.eye(4)
     start[:3, 3] = [1.2, -1.5, 1.0]
     goal[:3, 3] = [-1.2, 2.0, -1.0]
