@@ -323,6 +323,34 @@ def _print_scene(scene) -> None:
               f"initial penetration {pen / scene.scale:.3g}")
 
 
+def cmd_cache(args) -> int:
+    """Where the SDF cache is, what it holds and its limit; ``clear`` empties it."""
+    from asmwarp.sdf import CACHE_LIMIT_ENV, cache_dir, cache_entries, cache_limit, prune_cache
+
+    folder = cache_dir()
+    limit = cache_limit()
+    if args.action == "clear":
+        removed = freed = 0
+        for path, size, _ in cache_entries(folder):
+            try:
+                path.unlink()
+            except FileNotFoundError:
+                continue
+            removed += 1
+            freed += size
+        print(f"removed {removed} grid(s), {freed / 2**20:.1f} MiB, from {folder}")
+        return EXIT_OK
+    if args.action == "prune":
+        removed, freed = prune_cache(limit, folder)
+        print(f"removed {removed} grid(s), {freed / 2**20:.1f} MiB, from {folder}")
+    entries = cache_entries(folder)
+    total = sum(size for _, size, _ in entries)
+    print(f"SDF cache: {folder}")
+    print(f"  {len(entries)} grid(s), {total / 2**20:.1f} MiB; limit "
+          + (f"{limit / 2**20:.1f} MiB" if limit else "none") + f" (${CACHE_LIMIT_ENV} or CacheConfig.max_bytes)")
+    return EXIT_OK
+
+
 def cmd_demo(args) -> int:
     """Load a built-in assembly, build SDFs, push the part each way once, plan, check."""
     from asmwarp.actions import action_set
@@ -533,6 +561,11 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument(f"--no-{flag}", action="store_true", help=f"skip the {what}")
     common(p, device=False)
     p.set_defaults(func=cmd_prepare)
+
+    p = sub.add_parser("cache", help="the SDF grid cache: where it is, its size and limit; prune it to the "
+                       "limit, or clear it")
+    p.add_argument("action", nargs="?", choices=("info", "prune", "clear"), default="info")
+    p.set_defaults(func=cmd_cache)
 
     p = sub.add_parser("simulate", help="push one part with a constant force/torque and print its motion")
     p.add_argument("assembly")

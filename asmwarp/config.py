@@ -33,6 +33,16 @@ class SdfConfig:
 
 
 @dataclass(frozen=True, kw_only=True)
+class CacheConfig:
+    """The SDF cache folder (``asmwarp.sdf.cache_dir``). Not part of an entry's key."""
+
+    max_bytes: int = 4 * 1024**3
+    """Largest total size of the cached grids [bytes]; after each new entry the least recently
+    used ones are removed until the rest fit (the newest always stays). 0: no limit. The
+    environment variable ASMWARP_CACHE_MAX_BYTES overrides it."""
+
+
+@dataclass(frozen=True, kw_only=True)
 class SimConfig:
     """Penalty-contact rigid-body simulation (paper §4.1 and Table 5)."""
 

@@ -2,7 +2,8 @@
 
 The cell size is min(max_cell, L_i / cells_per_extent) along each axis i of the part, the grid
 covers the part's bounding box plus a margin, and the grid is cached under the user cache
-directory keyed by a hash of the mesh and every parameter, never in the input folder.
+directory keyed by a hash of the mesh and every parameter, never in the input folder. The cache
+keeps to a size limit (``CacheConfig``), dropping the least recently used grids first.
 """
 
 from __future__ import annotations
@@ -15,13 +16,18 @@ from pathlib import Path
 
 import numpy as np
 
-from asmwarp.config import SdfConfig
+from asmwarp.assembly import InputError
+from asmwarp.config import CacheConfig, SdfConfig
 from asmwarp.io import atomic_write_bytes
 
 CACHE_FORMAT = 2
 """Bumped whenever the grid layout or the build changes, to invalidate old cache entries."""
 CACHE_ENV = "ASMWARP_CACHE_DIR"
 """Environment variable that overrides the cache folder."""
+CACHE_LIMIT_ENV = "ASMWARP_CACHE_MAX_BYTES"
+"""Environment variable that overrides ``CacheConfig.max_bytes``."""
+CACHE_SUFFIX = ".npz"
+"""File suffix of a cache entry (a temporary file being written ends in .tmp)."""
 
 
 @dataclass(frozen=True)
@@ -52,6 +58,58 @@ def cache_dir() -> Path:
         return Path(env)
     base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
     return Path(base) / "asmwarp" / "sdf"
+
+
+def cache_limit(config: CacheConfig = CacheConfig()) -> int:
+    """The cache's size limit [bytes]: $ASMWARP_CACHE_MAX_BYTES, else ``config.max_bytes``;
+    0 means none. Raises InputError for a value that is not a whole number of bytes."""
+    env = os.environ.get(CACHE_LIMIT_ENV)
+    if env is None:
+        return int(config.max_bytes)
+    if not env.strip().isdigit():
+        raise InputError(f"${CACHE_LIMIT_ENV}", f"must be a whole number of bytes (0: no limit), not {env!r}")
+    return int(env)
+
+
+def cache_entries(folder: Path | None = None) -> list[tuple[Path, int, float]]:
+    """(path, size [bytes], last use [s since the epoch]) of every grid in the cache folder,
+    most recently used first. A read touches its entry, so last use is the file's mtime."""
+    folder = cache_dir() if folder is None else Path(folder)
+    entries = []
+    try:
+        with os.scandir(folder) as it:
+            for e in it:
+                if e.name.endswith(CACHE_SUFFIX) and e.is_file():
+                    try:
+                        st = e.stat()
+                    except FileNotFoundError:  # removed by another process meanwhile
+                        continue
+                    entries.append((Path(e.path), st.st_size, st.st_mtime))
+    except FileNotFoundError:
+        return []
+    entries.sort(key=lambda t: (t[2], t[0].name), reverse=True)
+    return entries
+
+
+def prune_cache(max_bytes: int, folder: Path | None = None, keep: Path | None = None) -> tuple[int, int]:
+    """Remove the least recently used grids until the rest take at most ``max_bytes``
+    (0: no limit); ``keep`` (the entry just written) always stays. Returns (files, bytes)
+    removed. Safe beside other processes: an entry already gone is skipped, and one being read
+    stays readable to that reader."""
+    if max_bytes <= 0:
+        return 0, 0
+    total = removed = freed = 0
+    for path, size, _ in cache_entries(folder):
+        if total + size <= max_bytes or path == keep:
+            total += size
+            continue
+        try:
+            path.unlink()
+        except FileNotFoundError:
+            continue
+        removed += 1
+        freed += size
+    return removed, freed
 
 
 def grid_layout(lo: np.ndarray, hi: np.ndarray, config: SdfConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -88,12 +146,17 @@ def part_sdf(vertices: np.ndarray, faces: np.ndarray, config: SdfConfig, *, devi
 
     vertices = np.asarray(vertices, np.float64)
     key = mesh_key(vertices, faces, config)
-    path = cache_dir() / f"{key}.npz"
+    path = cache_dir() / f"{key}{CACHE_SUFFIX}"
+    limit = cache_limit() if use_cache else 0  # a bad limit stops the run before any build
     if use_cache and path.exists():
         try:
             with np.load(path) as z:
                 grid = SdfGrid(values=z["values"], origin=z["origin"], h=z["h"])
             if grid.values.ndim == 3 and grid.origin.shape == (3,) and grid.h.shape == (3,):
+                try:
+                    os.utime(path)  # last use, for the size limit's eviction order
+                except OSError:
+                    pass  # a read-only cache still serves
                 return grid, True
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
             pass  # a damaged entry is rebuilt and replaced below
@@ -108,4 +171,5 @@ def part_sdf(vertices: np.ndarray, faces: np.ndarray, config: SdfConfig, *, devi
         buf = io.BytesIO()
         np.savez(buf, values=grid.values, origin=grid.origin, h=grid.h)
         atomic_write_bytes(path, buf.getvalue())
+        prune_cache(limit, path.parent, keep=path)
     return grid, False

@@ -159,3 +159,31 @@ def test_plan_cli_on_a_multi_part_builtin(tmp_path, capsys):
     plan = json.loads(out.read_text())
     assert plan["sequence"]["order"][0] == "lid" and plan["sequence"]["remaining"] == ["base"]
     assert "order: lid ->" in capsys.readouterr().out
+
+
+def test_cache_command_reports_prunes_and_clears(tmp_path, monkeypatch, capsys):
+    """``asmwarp cache``: the folder, entry count and limit; ``prune`` to the limit, least recently
+    used first; ``clear``; a limit that is no byte count is bad input (exit 2)."""
+    import os
+
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    monkeypatch.setenv("ASMWARP_CACHE_DIR", str(cache))
+    for k, size in enumerate((300, 200, 100)):  # entry0 is the most recently used
+        (cache / f"entry{k}.npz").write_bytes(b"x" * size)
+        os.utime(cache / f"entry{k}.npz", (2000.0 - k, 2000.0 - k))
+    (cache / ".entry9.npz.abc.tmp").write_bytes(b"x" * 50)  # a write in progress is no entry
+    monkeypatch.setenv("ASMWARP_CACHE_MAX_BYTES", "0")
+    assert main(["cache"]) == EXIT_OK
+    out = capsys.readouterr().out
+    assert str(cache) in out and "3 grid(s)" in out and "limit none" in out
+    monkeypatch.setenv("ASMWARP_CACHE_MAX_BYTES", "500")
+    assert main(["cache", "prune"]) == EXIT_OK
+    assert "removed 1 grid(s)" in capsys.readouterr().out
+    assert sorted(p.name for p in cache.glob("*.npz")) == ["entry0.npz", "entry1.npz"]
+    assert main(["cache", "clear"]) == EXIT_OK
+    assert "removed 2 grid(s)" in capsys.readouterr().out
+    assert sorted(p.name for p in cache.iterdir()) == [".entry9.npz.abc.tmp"]
+    monkeypatch.setenv("ASMWARP_CACHE_MAX_BYTES", "-1")
+    assert main(["cache"]) == EXIT_BAD_INPUT
+    assert "ASMWARP_CACHE_MAX_BYTES" in capsys.readouterr().err

@@ -604,6 +604,42 @@ def test_corrupt_cache_is_rebuilt(cache_case, device, damage):
     _same(g, good)
 
 
+def test_cache_keeps_to_its_limit_dropping_the_least_recently_used(cache_case, monkeypatch):
+    """Three grids (three margins), each about the same size; a limit of two entries keeps the two
+    used last, and a cache hit counts as a use (it touches the entry's mtime)."""
+    mesh, _, cache = cache_case
+    v, f = mesh.vertices, mesh.faces
+    cfgs = [SdfConfig(margin=CFG.margin + 0.01 * k) for k in range(3)]
+    path = {k: cache / f"{mesh_key(v, f, c)}.npz" for k, c in enumerate(cfgs)}
+    monkeypatch.setenv("ASMWARP_CACHE_MAX_BYTES", "0")  # no limit while filling
+    for k in (0, 1):
+        part_sdf(v, f, cfgs[k], device="cpu")
+        os.utime(path[k], (1000.0 + k, 1000.0 + k))  # entry 0 is the older
+    _, hit = part_sdf(v, f, cfgs[0], device="cpu")
+    assert hit and path[0].stat().st_mtime > 1001.0  # the hit made entry 0 the most recent
+    sizes = {k: p.stat().st_size for k, p in path.items() if p.exists()}
+    limit = sizes[0] + sizes[1] + sizes[1] // 2  # room for two entries, not three
+    monkeypatch.setenv("ASMWARP_CACHE_MAX_BYTES", str(limit))
+    _, hit = part_sdf(v, f, cfgs[2], device="cpu")
+    assert not hit
+    assert {k for k, p in path.items() if p.exists()} == {0, 2}  # entry 1, used longest ago, went
+    assert sum(p.stat().st_size for p in cache.glob("*.npz")) <= limit
+    # the entry just written stays even when it alone is over the limit
+    monkeypatch.setenv("ASMWARP_CACHE_MAX_BYTES", "1")
+    part_sdf(v, f, cfgs[1], device="cpu")
+    assert [p.name for p in cache.glob("*.npz")] == [path[1].name]
+
+
+def test_cache_limit_must_be_a_byte_count(cache_case, monkeypatch):
+    from asmwarp.assembly import InputError
+
+    mesh, _, cache = cache_case
+    monkeypatch.setenv("ASMWARP_CACHE_MAX_BYTES", "4GB")
+    with pytest.raises(InputError, match="ASMWARP_CACHE_MAX_BYTES.*whole number of bytes.*'4GB'"):
+        part_sdf(mesh.vertices, mesh.faces, CFG, device="cpu")
+    assert not cache.exists() or not list(cache.iterdir())  # stopped before building or writing
+
+
 def test_grid_layout_long_thin_box():
     lo, hi = np.zeros(3), np.array([10.0, 1.0, 0.4])
     cfg = SdfConfig()
