@@ -85,7 +85,7 @@ def read_start_poses(path) -> dict:
     return poses
 
 
-class _Obstacles:
+class Obstacles:
     """The placed parts, for exact triangle collision tests (python-fcl).
 
     Every body's bounding-volume hierarchy is built once (``geometry``) and then only moved: a
@@ -179,10 +179,10 @@ def seed_ompl_once(seed: int) -> None:
         _ompl_seeded = True
 
 
-def connect(geometry, radius: float, start: np.ndarray, goal: np.ndarray, world: _Obstacles, bounds: np.ndarray, *,
+def connect(geometry, radius: float, start: np.ndarray, goal: np.ndarray, world: Obstacles, bounds: np.ndarray, *,
             config: ConnectConfig, seed: int | None, frame_step: float) -> list[np.ndarray] | None:
     """A collision-free path of poses from ``start`` to ``goal`` (4x4 each) for the body of
-    ``geometry`` (``_Obstacles.geometry``; no point of it farther than ``radius`` from its origin)
+    ``geometry`` (``Obstacles.geometry``; no point of it farther than ``radius`` from its origin)
     among the parts placed in ``world``, by OMPL's RRT-Connect in SE(3); None when none was found
     in time.
 
@@ -279,7 +279,7 @@ def assembly_steps(assembly: Assembly, disassembly: list[dict], *, start_poses: 
     # bounds of the moving body's centre [input units]: OMPL bounds the state's translation, so each
     # body is planned centred on its box centre, whose world position that translation then is
     bounds = np.array([np.min(corners, axis=0) - pad, np.max(corners, axis=0) + pad])
-    world = _Obstacles()
+    world = Obstacles()
     for p in assembly.part_ids:
         if p not in removed:
             world.place(assembly.parts[assembly.index(p)].mesh, np.eye(4))

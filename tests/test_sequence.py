@@ -224,14 +224,14 @@ def test_connection_frames_are_checked_states():
     measured on the vertices themselves. Frames interpolated between the states OMPL checked grazed
     the wall in 2 of 10 such paths (and a real bookcase's part once), and, framed by translation
     alone, vertices of a turning body moved 1.5 ``frame_step``."""
-    from asmwarp.reverse import ConnectConfig, _Obstacles, connect
+    from asmwarp.reverse import ConnectConfig, Obstacles, connect
 
     half_w, slot_w, slot_h, thick = 2.0, 0.8, 0.2, 1.0  # wall half width; slot width, height; wall thickness
     wall = [trimesh.creation.box(bounds=b) for b in (
         [[-half_w, 0.0, -half_w], [-slot_w / 2, thick, half_w]], [[slot_w / 2, 0.0, -half_w], [half_w, thick, half_w]],
         [[-slot_w / 2, 0.0, slot_h / 2], [slot_w / 2, thick, half_w]], [[-slot_w / 2, 0.0, -half_w], [slot_w / 2, thick, -slot_h / 2]])]
     plate = trimesh.creation.box(extents=[0.7, 0.4, 0.15])  # passes the slot only flat
-    world = _Obstacles()
+    world = Obstacles()
     for m in wall:
         world.place(m, np.eye(4))
     start, goal = np.eye(4), np.eye(4)
