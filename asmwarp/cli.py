@@ -324,24 +324,14 @@ def _print_scene(scene) -> None:
 
 
 def cmd_cache(args) -> int:
-    """Where the SDF cache is, what it holds and its limit; ``clear`` empties it."""
-    from asmwarp.sdf import CACHE_LIMIT_ENV, cache_dir, cache_entries, cache_limit, prune_cache
+    """Where the SDF cache is, what it holds and its limit, after ``prune`` (to the limit) or
+    ``clear`` (every grid) when asked."""
+    from asmwarp.sdf import CACHE_LIMIT_ENV, cache_dir, cache_entries, cache_limit, clear_cache, prune_cache
 
     folder = cache_dir()
     limit = cache_limit()
-    if args.action == "clear":
-        removed = freed = 0
-        for path, size, _ in cache_entries(folder):
-            try:
-                path.unlink()
-            except FileNotFoundError:
-                continue
-            removed += 1
-            freed += size
-        print(f"removed {removed} grid(s), {freed / 2**20:.1f} MiB, from {folder}")
-        return EXIT_OK
-    if args.action == "prune":
-        removed, freed = prune_cache(limit, folder)
+    if args.action in ("prune", "clear"):
+        removed, freed = prune_cache(limit, folder) if args.action == "prune" else clear_cache(folder)
         print(f"removed {removed} grid(s), {freed / 2**20:.1f} MiB, from {folder}")
     entries = cache_entries(folder)
     total = sum(size for _, size, _ in entries)

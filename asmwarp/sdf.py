@@ -98,14 +98,27 @@ def prune_cache(max_bytes: int, folder: Path | None = None, keep: Path | None = 
     stays readable to that reader."""
     if max_bytes <= 0:
         return 0, 0
-    total = removed = freed = 0
+    total = 0
+    drop = []
     for path, size, _ in cache_entries(folder):
         if total + size <= max_bytes or path == keep:
             total += size
-            continue
+        else:
+            drop.append((path, size))
+    return _remove(drop)
+
+
+def clear_cache(folder: Path | None = None) -> tuple[int, int]:
+    """Remove every grid of the cache folder (not a write in progress). Returns (files, bytes)."""
+    return _remove([(path, size) for path, size, _ in cache_entries(folder)])
+
+
+def _remove(entries: list[tuple[Path, int]]) -> tuple[int, int]:
+    removed = freed = 0
+    for path, size in entries:
         try:
             path.unlink()
-        except FileNotFoundError:
+        except FileNotFoundError:  # another process removed it first
             continue
         removed += 1
         freed += size
