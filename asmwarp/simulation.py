@@ -66,14 +66,11 @@ class PartBody:
     @functools.cached_property
     def hull_vertices(self) -> np.ndarray:
         """(H, 3) vertices of the convex hull of ``vertices`` [unit]: the hull of several parts is
-        the hull of theirs, far fewer points to hull again for every moving set of a sequence. A
-        flat part (an open sheet) has no 3-D hull and keeps every vertex, which spans the same set."""
-        from scipy.spatial import ConvexHull, QhullError
+        the hull of theirs, far fewer points to hull again for every moving set of a sequence.
+        (The loader refuses flat parts, so every part has a 3-D hull.)"""
+        from scipy.spatial import ConvexHull
 
-        try:
-            return np.asarray(self.vertices[ConvexHull(self.vertices).vertices], float)
-        except QhullError:
-            return np.asarray(self.vertices, float)
+        return np.asarray(self.vertices[ConvexHull(self.vertices).vertices], float)
 
 
 def mass_properties(mesh: trimesh.Trimesh, density: float) -> tuple[float, np.ndarray, np.ndarray]:

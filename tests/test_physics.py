@@ -149,13 +149,8 @@ def test_peg_pushed_along_its_axis_comes_out(peg):
 
 def test_hull_vertices_span_each_part(peg):
     """``PartBody.hull_vertices``, which the separation tests hull again per moving set: the
-    block's are its box's 8 corners, the peg's span the same hull as all its vertices, and a flat
-    sheet (no 3-D hull) keeps every vertex."""
-    from types import SimpleNamespace
-
+    block's are its box's 8 corners, and the peg's span the same hull as all its vertices."""
     from scipy.spatial import ConvexHull
-
-    from asmwarp.simulation import PartBody
 
     block = peg.bodies[peg.part_ids.index("block")]
     corners = trimesh.bounds.corners(np.array([block.vertices.min(axis=0), block.vertices.max(axis=0)]))
@@ -163,8 +158,6 @@ def test_hull_vertices_span_each_part(peg):
     pin = peg.bodies[peg.part_ids.index("peg")]
     assert len(pin.hull_vertices) < len(pin.vertices)
     assert ConvexHull(pin.hull_vertices).volume == pytest.approx(ConvexHull(pin.vertices).volume, rel=1e-12)
-    sheet = np.random.default_rng(0).random((12, 3)) * [1.0, 1.0, 0.0]
-    np.testing.assert_array_equal(PartBody.hull_vertices.func(SimpleNamespace(vertices=sheet)), sheet)
 
 
 def _pose(pos):
