@@ -42,6 +42,16 @@ class CacheConfig:
     environment variable ASMWARP_CACHE_MAX_BYTES overrides it."""
 
 
+class GridPrecision:
+    """Storage types of the resident SDF grids (``SimConfig.grid_precision``)."""
+
+    FLOAT32 = "float32"
+    """4 bytes per node, as built."""
+    FLOAT16 = "float16"
+    """2 bytes per node (IEEE half): half the memory and read traffic of each sample."""
+    ALL = (FLOAT32, FLOAT16)
+
+
 @dataclass(frozen=True, kw_only=True)
 class SimConfig:
     """Penalty-contact rigid-body simulation (paper §4.1 and Table 5)."""
@@ -86,6 +96,15 @@ class SimConfig:
     nodes [-]; 0: every core this process may use. Each world and node is one thread's work, so
     no result depends on it; a batch runner with several worker processes gives each its share
     of the cores. Ignored on a GPU."""
+    grid_precision: str = GridPrecision.FLOAT32
+    """Storage of the SDF grids the planning steps read (``GridPrecision``): ``float16`` halves
+    their memory and the bytes each sample reads, rounding every node's value to 11 significant
+    bits (relative error <= 2^-11; <= 3.1e-5 unit where |d| < 0.125 unit, the nodes around a
+    contact). Builds and caches stay float32, and all arithmetic is float32."""
+
+    def __post_init__(self):
+        if self.grid_precision not in GridPrecision.ALL:
+            raise ValueError(f"unknown grid precision {self.grid_precision!r}; use one of {', '.join(GridPrecision.ALL)}")
 
     @property
     def planning_dt(self) -> float:

@@ -145,7 +145,7 @@ class Scene:
         """Normalise, subdivide, build SDFs (cached) and measure initial penetrations."""
         from asmwarp.kernels.rollout import pair_penetration
         from asmwarp.kernels.sdf import cull_grid
-        from asmwarp.kernels.types import Model
+        from asmwarp.kernels.types import GRID_DTYPES, Model
 
         device = device or default_device()
         threads = cpu_threads(sim.cpu_threads)  # the SDF builds share the planning step's cores
@@ -178,13 +178,17 @@ class Scene:
         cluster_starts = np.zeros(n + 1, np.int32)
         cluster_starts[1:] = np.cumsum([len(r) for _, r in clusters])
         cluster_points = np.concatenate([np.arange(starts[i], starts[i + 1], sim.cluster_points) for i in range(n)] + [starts[-1:]])
-        culls = [cull_grid(b.sdf.values) for b in bodies]
+        grid = GRID_DTYPES[sim.grid_precision]
+        nodes = np.concatenate([b.sdf.values.ravel() for b in bodies]).astype(wp.dtype_to_numpy(grid))
+        # the cull grids bound the values as stored, so that a cull still never hides a contact
+        culls = [cull_grid(nodes[o:o + size].astype(np.float32).reshape(b.sdf.values.shape))
+                 for b, o, size in zip(bodies, offsets, sizes, strict=True)]
         cull_offsets = np.zeros(n, np.int32)
         cull_offsets[1:] = np.cumsum([c.size for c in culls])[:-1]
         vec3 = lambda a: wp.array(np.asarray(a, np.float32), dtype=wp.vec3, device=device)  # noqa: E731
         model = Model(
             nparts=n,
-            sdf_data=wp.array(np.concatenate([b.sdf.values.ravel() for b in bodies]), dtype=float, device=device),
+            sdf_data=wp.array(nodes, dtype=grid, device=device),
             sdf_offset=wp.array(offsets, dtype=int, device=device),
             sdf_dims=wp.array(np.array([b.sdf.dims for b in bodies], np.int32), dtype=wp.vec3i, device=device),
             sdf_origin=vec3([b.sdf.origin for b in bodies]),

@@ -20,102 +20,110 @@ import warp as wp
 
 from .rollout import box_overlap, check_lanes, cluster_lanes, cluster_misses, in_box, moved_box
 from .sdf import sdf_may_penetrate, sdf_sample
-from .types import PART_FIXED, PART_MOVING, Model
+from .types import GRID_DTYPES, PART_FIXED, PART_MOVING, Model, grid_kernel
 
 wp.set_module_options({"enable_backward": False})
 
 
-@wp.kernel
-def pose_penetration_kernel(
-    # Model:
-    nparts: int,
-    sdf_data: wp.array(dtype=float),
-    sdf_offset: wp.array(dtype=int),
-    sdf_dims: wp.array(dtype=wp.vec3i),
-    sdf_origin: wp.array(dtype=wp.vec3),
-    sdf_inv_h: wp.array(dtype=wp.vec3),
-    sdf_cull: wp.array(dtype=float),
-    sdf_cull_offset: wp.array(dtype=int),
-    box_lo: wp.array(dtype=wp.vec3),
-    box_hi: wp.array(dtype=wp.vec3),
-    point_pos: wp.array(dtype=wp.vec3),
-    cluster_center: wp.array(dtype=wp.vec3),
-    cluster_radius: wp.array(dtype=float),
-    cluster_start: wp.array(dtype=int),
-    cluster_point: wp.array(dtype=int),
-    cluster_width: int,
-    # In:
-    nlane: int,
-    prefix: int,
-    part_state_in: wp.array(dtype=int),
-    pair_limit_in: wp.array2d(dtype=float),
-    com_in: wp.vec3,
-    pos_in: wp.array(dtype=wp.vec3),
-    rot_in: wp.array(dtype=wp.quat),
-    # Out:
-    pen_out: wp.array2d(dtype=float),
-    excess_out: wp.array2d(dtype=float),
-    first_invalid_out: wp.array(dtype=int),
-):
-    """Penetrations of every pose. Launch with dim = (npose, nlane), pen and excess zeroed and
-    first_invalid set to npose."""
-    poseid, lane = wp.tid()
-    if prefix != 0 and first_invalid_out[0] < poseid:
-        return
-    c = com_in
-    x = pos_in[poseid]
-    q = rot_in[poseid]
-    cw = c + x  # centre of mass, world
-    gw, sub, grp, ngrp = cluster_lanes(lane, nlane, cluster_width)
-    zero = wp.vec3(0.0)  # the pose of a fixed part
-    still = wp.quat_identity()
-    for mp in range(nparts):
-        if part_state_in[mp] != PART_MOVING:
-            continue
-        mlo = box_lo[mp]
-        mhi = box_hi[mp]
-        mwlo, mwhi = moved_box(mlo, mhi, c, x, q)
-        for fp in range(nparts):
-            if part_state_in[fp] != PART_FIXED:
+def _pose_penetration_kernel(grid) -> wp.Kernel:
+    """The pose test's kernel, reading ``grid`` nodes (``grid_kernel``)."""
+
+    def pose_penetration_kernel(
+        # Model:
+        nparts: int,
+        sdf_data: wp.array,
+        sdf_offset: wp.array(dtype=int),
+        sdf_dims: wp.array(dtype=wp.vec3i),
+        sdf_origin: wp.array(dtype=wp.vec3),
+        sdf_inv_h: wp.array(dtype=wp.vec3),
+        sdf_cull: wp.array(dtype=float),
+        sdf_cull_offset: wp.array(dtype=int),
+        box_lo: wp.array(dtype=wp.vec3),
+        box_hi: wp.array(dtype=wp.vec3),
+        point_pos: wp.array(dtype=wp.vec3),
+        cluster_center: wp.array(dtype=wp.vec3),
+        cluster_radius: wp.array(dtype=float),
+        cluster_start: wp.array(dtype=int),
+        cluster_point: wp.array(dtype=int),
+        cluster_width: int,
+        # In:
+        nlane: int,
+        prefix: int,
+        part_state_in: wp.array(dtype=int),
+        pair_limit_in: wp.array2d(dtype=float),
+        com_in: wp.vec3,
+        pos_in: wp.array(dtype=wp.vec3),
+        rot_in: wp.array(dtype=wp.quat),
+        # Out:
+        pen_out: wp.array2d(dtype=float),
+        excess_out: wp.array2d(dtype=float),
+        first_invalid_out: wp.array(dtype=int),
+    ):
+        """Penetrations of every pose. Launch with dim = (npose, nlane), pen and excess zeroed and
+        first_invalid set to npose."""
+        poseid, lane = wp.tid()
+        if prefix != 0 and first_invalid_out[0] < poseid:
+            return
+        c = com_in
+        x = pos_in[poseid]
+        q = rot_in[poseid]
+        cw = c + x  # centre of mass, world
+        gw, sub, grp, ngrp = cluster_lanes(lane, nlane, cluster_width)
+        zero = wp.vec3(0.0)  # the pose of a fixed part
+        still = wp.quat_identity()
+        for mp in range(nparts):
+            if part_state_in[mp] != PART_MOVING:
                 continue
-            flo = box_lo[fp]
-            fhi = box_hi[fp]
-            if not box_overlap(mwlo, mwhi, flo, fhi):
-                continue
-            pen = float(0.0)
-            # moving points in the fixed part's SDF (the fixed part is in the assembled frame)
-            for k in range(cluster_start[mp] + grp, cluster_start[mp + 1], ngrp):
-                if cluster_misses(cluster_center[k], cluster_radius[k], c, x, q, flo, fhi, zero, zero, still, flo, fhi):
+            mlo = box_lo[mp]
+            mhi = box_hi[mp]
+            mwlo, mwhi = moved_box(mlo, mhi, c, x, q)
+            for fp in range(nparts):
+                if part_state_in[fp] != PART_FIXED:
                     continue
-                for i in range(cluster_point[k] + sub, cluster_point[k + 1], gw):
-                    p = cw + wp.quat_rotate(q, point_pos[i] - c)
-                    if not in_box(p, flo, fhi):
-                        continue
-                    if not sdf_may_penetrate(sdf_cull, sdf_cull_offset[fp], sdf_dims[fp], sdf_origin[fp], sdf_inv_h[fp], p):
-                        continue
-                    s = sdf_sample(sdf_data, sdf_offset[fp], sdf_dims[fp], sdf_origin[fp], sdf_inv_h[fp], p)
-                    pen = wp.max(pen, -s[0])
-            # fixed points in the moving part's SDF (sampled in the moving part's assembled frame)
-            for k in range(cluster_start[fp] + grp, cluster_start[fp + 1], ngrp):
-                if cluster_misses(cluster_center[k], cluster_radius[k], zero, zero, still, mwlo, mwhi, c, x, q, mlo, mhi):
+                flo = box_lo[fp]
+                fhi = box_hi[fp]
+                if not box_overlap(mwlo, mwhi, flo, fhi):
                     continue
-                for i in range(cluster_point[k] + sub, cluster_point[k + 1], gw):
-                    y = point_pos[i]
-                    if not in_box(y, mwlo, mwhi):
+                pen = float(0.0)
+                # moving points in the fixed part's SDF (the fixed part is in the assembled frame)
+                for k in range(cluster_start[mp] + grp, cluster_start[mp + 1], ngrp):
+                    if cluster_misses(cluster_center[k], cluster_radius[k], c, x, q, flo, fhi, zero, zero, still, flo, fhi):
                         continue
-                    yl = c + wp.quat_rotate_inv(q, y - cw)
-                    if not in_box(yl, mlo, mhi):
+                    for i in range(cluster_point[k] + sub, cluster_point[k + 1], gw):
+                        p = cw + wp.quat_rotate(q, point_pos[i] - c)
+                        if not in_box(p, flo, fhi):
+                            continue
+                        if not sdf_may_penetrate(sdf_cull, sdf_cull_offset[fp], sdf_dims[fp], sdf_origin[fp], sdf_inv_h[fp], p):
+                            continue
+                        s = sdf_sample(sdf_data, sdf_offset[fp], sdf_dims[fp], sdf_origin[fp], sdf_inv_h[fp], p)
+                        pen = wp.max(pen, -s[0])
+                # fixed points in the moving part's SDF (sampled in the moving part's assembled frame)
+                for k in range(cluster_start[fp] + grp, cluster_start[fp + 1], ngrp):
+                    if cluster_misses(cluster_center[k], cluster_radius[k], zero, zero, still, mwlo, mwhi, c, x, q, mlo, mhi):
                         continue
-                    if not sdf_may_penetrate(sdf_cull, sdf_cull_offset[mp], sdf_dims[mp], sdf_origin[mp], sdf_inv_h[mp], yl):
-                        continue
-                    s = sdf_sample(sdf_data, sdf_offset[mp], sdf_dims[mp], sdf_origin[mp], sdf_inv_h[mp], yl)
-                    pen = wp.max(pen, -s[0])
-            if pen > 0.0:
-                wp.atomic_max(pen_out, poseid, fp, pen)
-                excess = pen - pair_limit_in[mp, fp]
-                if excess > 0.0:
-                    wp.atomic_max(excess_out, poseid, fp, excess)
-                    wp.atomic_min(first_invalid_out, 0, poseid)
+                    for i in range(cluster_point[k] + sub, cluster_point[k + 1], gw):
+                        y = point_pos[i]
+                        if not in_box(y, mwlo, mwhi):
+                            continue
+                        yl = c + wp.quat_rotate_inv(q, y - cw)
+                        if not in_box(yl, mlo, mhi):
+                            continue
+                        if not sdf_may_penetrate(sdf_cull, sdf_cull_offset[mp], sdf_dims[mp], sdf_origin[mp], sdf_inv_h[mp], yl):
+                            continue
+                        s = sdf_sample(sdf_data, sdf_offset[mp], sdf_dims[mp], sdf_origin[mp], sdf_inv_h[mp], yl)
+                        pen = wp.max(pen, -s[0])
+                if pen > 0.0:
+                    wp.atomic_max(pen_out, poseid, fp, pen)
+                    excess = pen - pair_limit_in[mp, fp]
+                    if excess > 0.0:
+                        wp.atomic_max(excess_out, poseid, fp, excess)
+                        wp.atomic_min(first_invalid_out, 0, poseid)
+
+    return grid_kernel(pose_penetration_kernel, "pose_penetration_kernel", grid)
+
+
+POSE_PENETRATION_KERNELS = {grid: _pose_penetration_kernel(grid) for grid in GRID_DTYPES.values()}
+"""The pose test's kernel by the grids' storage type."""
 
 
 def pose_penetration(model: Model, part_state: wp.array, pair_limit: wp.array, com: wp.vec3, pos: wp.array,
@@ -148,7 +156,7 @@ def pose_penetration(model: Model, part_state: wp.array, pair_limit: wp.array, c
     if npose == 0:
         return
     wp.launch(
-        pose_penetration_kernel,
+        POSE_PENETRATION_KERNELS[model.sdf_data.dtype],
         dim=(npose, lanes),
         inputs=[
             model.nparts, model.sdf_data, model.sdf_offset, model.sdf_dims, model.sdf_origin,

@@ -25,6 +25,7 @@ launches would corrupt each other).
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import warp as wp
 
@@ -34,12 +35,15 @@ from .types import (
     ACC_LEN,
     BODIES_ACC_LEN,
     BODIES_DOF,
+    GRID_DTYPES,
     MAX_BODIES,
     PART_ABSENT,
     PART_FIXED,
     PART_MOVING,
     Data,
     Model,
+    grid_kernel,
+    grid_variants,
     mat_bodies,
     vec_acc,
     vec_bodies,
@@ -185,15 +189,16 @@ def sym33(a: float, b: float, c: float, xy: float, xz: float, yz: float):
     return wp.mat33(a, xy, xz, xy, b, yz, xz, yz, c)
 
 
-def _rollout_kernel(tiled: bool):
+def _rollout_kernel(tiled: bool, grid) -> wp.Kernel:
     """The one-body rollout kernel: ``tiled`` for a GPU (a block of lanes per world, launched
     with ``wp.launch_tiled``), else one thread per world with no tile operation (``wp.launch``),
-    which several host threads may run at once on the CPU (see ``rollout``)."""
+    which several host threads may run at once on the CPU (see ``rollout``); ``grid`` is the
+    storage type of ``sdf_data`` (``grid_kernel``)."""
 
     def rollout_kernel(
         # Model:
         nparts: int,
-        sdf_data: wp.array(dtype=float),
+        sdf_data: wp.array,
         sdf_offset: wp.array(dtype=int),
         sdf_dims: wp.array(dtype=wp.vec3i),
         sdf_origin: wp.array(dtype=wp.vec3),
@@ -366,8 +371,7 @@ def _rollout_kernel(tiled: bool):
             ang_vel[worldid] = w
             contact_count_out[worldid] = count
 
-    return wp.kernel(rollout_kernel, name=f"rollout_kernel_{'tiled' if tiled else 'thread'}", module="unique",
-                     enable_backward=False)
+    return grid_kernel(rollout_kernel, f"rollout_kernel_{'tiled' if tiled else 'thread'}", grid)
 
 
 @wp.func
@@ -441,7 +445,7 @@ def points_in_sdf(
     po: int, co: wp.vec3, xo: wp.vec3, qo: wp.quat,
     # the SDF's part: slot (-1 fixed), centre of mass, displacement, rotation, world box, grid
     ps: int, cs: wp.vec3, xs: wp.vec3, qs: wp.quat, wlo: wp.vec3, whi: wp.vec3,
-    sdf_data: wp.array(dtype=float), offset: int, dims: wp.vec3i, origin: wp.vec3, inv_h: wp.vec3,
+    sdf_data: wp.array(dtype=Any), offset: int, dims: wp.vec3i, origin: wp.vec3, inv_h: wp.vec3,
     sdf_cull: wp.array(dtype=float), cull_offset: int, lo: wp.vec3, hi: wp.vec3,
     vel: vec_bodies, dz: float, kn: float, kd: float, turn: float,
 ):
@@ -482,13 +486,14 @@ def points_in_sdf(
     return acc, pen, exc
 
 
-def _rollout_bodies_kernel(tiled: bool):
-    """The coupled-bodies rollout kernel, tiled or one thread per world (as ``_rollout_kernel``)."""
+def _rollout_bodies_kernel(tiled: bool, grid) -> wp.Kernel:
+    """The coupled-bodies rollout kernel, tiled or one thread per world, reading ``grid`` nodes
+    (as ``_rollout_kernel``)."""
 
     def rollout_bodies_kernel(
         # Model:
         nparts: int,
-        sdf_data: wp.array(dtype=float),
+        sdf_data: wp.array,
         sdf_offset: wp.array(dtype=int),
         sdf_dims: wp.array(dtype=wp.vec3i),
         sdf_origin: wp.array(dtype=wp.vec3),
@@ -661,50 +666,58 @@ def _rollout_bodies_kernel(tiled: bool):
             ang_vel[k1] = w1
             contact_count_out[worldid] = count
 
-    return wp.kernel(rollout_bodies_kernel, name=f"rollout_bodies_kernel_{'tiled' if tiled else 'thread'}", module="unique",
-                     enable_backward=False)
+    return grid_kernel(rollout_bodies_kernel, f"rollout_bodies_kernel_{'tiled' if tiled else 'thread'}", grid)
 
 
-ROLLOUT_KERNELS = {(bodies, tiled): (_rollout_kernel if bodies == 1 else _rollout_bodies_kernel)(tiled)
-                   for bodies in (1, MAX_BODIES) for tiled in (True, False)}
-"""The rollout kernels by (moving bodies per world, tiled). Each is its own module, so a device
-compiles only the variants it launches: the tiled ones on a GPU, the one-thread ones on the CPU."""
+ROLLOUT_KERNELS = grid_variants(lambda bodies, tiled, grid: (_rollout_kernel if bodies == 1 else _rollout_bodies_kernel)(tiled, grid),
+                                (1, MAX_BODIES), (True, False))
+"""The rollout kernels by (moving bodies per world, tiled, grid storage type). Each is its own
+module, so a device compiles only the variants it launches: the tiled ones on a GPU, the
+one-thread ones on the CPU, each for the grids' storage type."""
 
 
-@wp.kernel
-def pair_penetration_kernel(
-    # Model:
-    sdf_data: wp.array(dtype=float),
-    sdf_offset: wp.array(dtype=int),
-    sdf_dims: wp.array(dtype=wp.vec3i),
-    sdf_origin: wp.array(dtype=wp.vec3),
-    sdf_inv_h: wp.array(dtype=wp.vec3),
-    sdf_cull: wp.array(dtype=float),
-    sdf_cull_offset: wp.array(dtype=int),
-    box_lo: wp.array(dtype=wp.vec3),
-    box_hi: wp.array(dtype=wp.vec3),
-    point_pos: wp.array(dtype=wp.vec3),
-    point_start: wp.array(dtype=int),
-    # Data out:
-    pen_out: wp.array2d(dtype=float),
-):
-    """Deepest penetration of part a's points into part b's SDF, in the assembled pose.
-    Launch with dim = (nparts, nparts)."""
-    a, b = wp.tid()
-    if a == b:
-        return
-    lo = box_lo[b]
-    hi = box_hi[b]
-    pen = float(0.0)
-    for i in range(point_start[a], point_start[a + 1]):
-        p = point_pos[i]
-        if not in_box(p, lo, hi):
-            continue
-        if not sdf_may_penetrate(sdf_cull, sdf_cull_offset[b], sdf_dims[b], sdf_origin[b], sdf_inv_h[b], p):
-            continue
-        s = sdf_sample(sdf_data, sdf_offset[b], sdf_dims[b], sdf_origin[b], sdf_inv_h[b], p)
-        pen = wp.max(pen, -s[0])
-    pen_out[a, b] = pen
+def _pair_penetration_kernel(grid) -> wp.Kernel:
+    """The assembled pose's penetration kernel, reading ``grid`` nodes (``grid_kernel``)."""
+
+    def pair_penetration_kernel(
+        # Model:
+        sdf_data: wp.array,
+        sdf_offset: wp.array(dtype=int),
+        sdf_dims: wp.array(dtype=wp.vec3i),
+        sdf_origin: wp.array(dtype=wp.vec3),
+        sdf_inv_h: wp.array(dtype=wp.vec3),
+        sdf_cull: wp.array(dtype=float),
+        sdf_cull_offset: wp.array(dtype=int),
+        box_lo: wp.array(dtype=wp.vec3),
+        box_hi: wp.array(dtype=wp.vec3),
+        point_pos: wp.array(dtype=wp.vec3),
+        point_start: wp.array(dtype=int),
+        # Data out:
+        pen_out: wp.array2d(dtype=float),
+    ):
+        """Deepest penetration of part a's points into part b's SDF, in the assembled pose.
+        Launch with dim = (nparts, nparts)."""
+        a, b = wp.tid()
+        if a == b:
+            return
+        lo = box_lo[b]
+        hi = box_hi[b]
+        pen = float(0.0)
+        for i in range(point_start[a], point_start[a + 1]):
+            p = point_pos[i]
+            if not in_box(p, lo, hi):
+                continue
+            if not sdf_may_penetrate(sdf_cull, sdf_cull_offset[b], sdf_dims[b], sdf_origin[b], sdf_inv_h[b], p):
+                continue
+            s = sdf_sample(sdf_data, sdf_offset[b], sdf_dims[b], sdf_origin[b], sdf_inv_h[b], p)
+            pen = wp.max(pen, -s[0])
+        pen_out[a, b] = pen
+
+    return grid_kernel(pair_penetration_kernel, "pair_penetration_kernel", grid)
+
+
+PAIR_PENETRATION_KERNELS = {grid: _pair_penetration_kernel(grid) for grid in GRID_DTYPES.values()}
+"""The pair penetration kernel by the grids' storage type."""
 
 
 def _world_slice(data: Data, a: int, b: int) -> Data:
@@ -740,7 +753,7 @@ def rollout(model: Model, data: Data, *, kn: float, kd: float, dt: float, nsubst
         check_lanes(block_dim, model.cluster_width)
     data.part_pen.zero_()
     data.part_excess.zero_()
-    kernel = ROLLOUT_KERNELS[(data.bodies, tiled)]
+    kernel = ROLLOUT_KERNELS[(data.bodies, tiled, model.sdf_data.dtype)]
 
     def launch(d: Data) -> None:
         inputs = [
@@ -767,7 +780,7 @@ def pair_penetration(model: Model, out: wp.array) -> None:
     """Fill ``out`` (nparts, nparts) with the one-sided initial penetrations (see kernel)."""
     out.zero_()
     wp.launch(
-        pair_penetration_kernel,
+        PAIR_PENETRATION_KERNELS[model.sdf_data.dtype],
         dim=(model.nparts, model.nparts),
         inputs=[
             model.sdf_data, model.sdf_offset, model.sdf_dims, model.sdf_origin, model.sdf_inv_h,

@@ -8,6 +8,8 @@ it is evaluated on the coarse grid and next to the surface only (see ``build_sdf
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import warp as wp
 
@@ -62,7 +64,7 @@ def sdf_may_penetrate(
 
 @wp.func
 def sdf_sample(
-    data: wp.array(dtype=float),
+    data: wp.array(dtype=Any),
     offset: int,
     dims: wp.vec3i,
     origin: wp.vec3,
@@ -72,7 +74,8 @@ def sdf_sample(
     """Trilinear value and gradient at ``p``: vec4(d, dd/dx, dd/dy, dd/dz) [unit, -].
 
     Outside the grid the value is the clamped sample plus the distance to the grid box, a
-    conservative (never too deep) estimate; the gradient is the clamped one.
+    conservative (never too deep) estimate; the gradient is the clamped one. ``data`` holds
+    float32 or float16 nodes (``GRID_DTYPES``); the arithmetic is float32 either way.
     """
     u, uc = grid_coords(dims, origin, inv_h, p)
     i = int(wp.floor(uc[0]))
@@ -84,14 +87,14 @@ def sdf_sample(
     sy = dims[2]
     sx = dims[1] * dims[2]
     base = offset + i * sx + j * sy + k
-    c000 = data[base]
-    c001 = data[base + 1]
-    c010 = data[base + sy]
-    c011 = data[base + sy + 1]
-    c100 = data[base + sx]
-    c101 = data[base + sx + 1]
-    c110 = data[base + sx + sy]
-    c111 = data[base + sx + sy + 1]
+    c000 = float(data[base])
+    c001 = float(data[base + 1])
+    c010 = float(data[base + sy])
+    c011 = float(data[base + sy + 1])
+    c100 = float(data[base + sx])
+    c101 = float(data[base + sx + 1])
+    c110 = float(data[base + sx + sy])
+    c111 = float(data[base + sx + sy + 1])
     # interpolate along z, then y, then x; keep the partials for the analytic gradient
     c00 = c000 + (c001 - c000) * fz
     c01 = c010 + (c011 - c010) * fz

@@ -7,6 +7,7 @@ Every per-world array has a leading ``nworld`` dimension.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 
 import warp as wp
@@ -37,6 +38,24 @@ vec_bodies = wp.types.vector(length=BODIES_DOF, dtype=wp.float32)
 mat_bodies = wp.types.matrix(shape=(BODIES_DOF, BODIES_DOF), dtype=wp.float32)
 vec_bodies_acc = wp.types.vector(length=BODIES_ACC_LEN, dtype=wp.float32)
 
+GRID_DTYPES = {"float32": wp.float32, "float16": wp.float16}
+"""Storage types of ``Model.sdf_data`` by name (the driver's ``SimConfig.grid_precision``)."""
+
+
+def grid_kernel(func, name: str, grid) -> wp.Kernel:
+    """``func`` as a kernel of its own module whose ``sdf_data`` argument holds ``grid`` nodes
+    (a ``GRID_DTYPES`` value), named ``{name}_{grid}``: one variant per storage type, compiled
+    only where it is launched. The argument is typed here because a string annotation (this
+    package's ``from __future__ import annotations``) cannot name a factory's local."""
+    func.__annotations__["sdf_data"] = wp.array(dtype=grid)
+    return wp.kernel(func, name=f"{name}_{grid.__name__}", module="unique", enable_backward=False)
+
+
+def grid_variants(factory, *flags) -> dict:
+    """``factory(*flag, grid)`` for every combination of ``flags`` (each an iterable) and every
+    ``GRID_DTYPES`` value, keyed ``(*flag, grid)``."""
+    return {(*combo, grid): factory(*combo, grid) for combo in itertools.product(*flags) for grid in GRID_DTYPES.values()}
+
 
 @dataclass
 class Model:
@@ -47,7 +66,8 @@ class Model:
 
     nparts: int
     sdf_data: wp.array
-    """(sum of grid nodes,) float: signed distance [unit], negative inside."""
+    """(sum of grid nodes,) float32 or float16 (``GRID_DTYPES``): signed distance [unit],
+    negative inside. The kernels' variant is picked by this array's dtype."""
     sdf_offset: wp.array
     """(nparts,) int: first node of each part's grid in ``sdf_data``."""
     sdf_dims: wp.array

@@ -17,6 +17,7 @@ import warp as wp
 
 import asmwarp.kernels
 from asmwarp.kernels.rollout import ROLLOUT_KERNELS
+from asmwarp.kernels.types import GRID_DTYPES
 from asmwarp.simulation import TILE_LANES_BODIES, TILE_LANES_CUDA
 
 ARCH = 90
@@ -25,14 +26,17 @@ ARCH = 90
 
 def kernel_modules() -> dict[str, tuple[wp.context.Module, int]]:
     """Every Warp module of ``asmwarp.kernels``, by name, with the block size it is launched at:
-    the tiled rollout kernels at their lane counts, every other kernel at Warp's default."""
+    the tiled rollout kernels at their lane counts, every other kernel at Warp's default. A
+    kernel is a module attribute, or a value of a module's dict of variants (one per grid
+    storage type)."""
     modules = {}
     for info in pkgutil.iter_modules(asmwarp.kernels.__path__):
         source = importlib.import_module(f"asmwarp.kernels.{info.name}")
         for value in vars(source).values():
-            if isinstance(value, wp.Kernel):
-                modules[value.module.name] = (value.module, value.module.options["block_dim"])
-    for (bodies, tiled), kernel in ROLLOUT_KERNELS.items():
+            for kernel in value.values() if isinstance(value, dict) else [value]:
+                if isinstance(kernel, wp.Kernel):
+                    modules[kernel.module.name] = (kernel.module, kernel.module.options["block_dim"])
+    for (bodies, tiled, _grid), kernel in ROLLOUT_KERNELS.items():
         lanes = (TILE_LANES_CUDA if bodies == 1 else TILE_LANES_BODIES) if tiled else kernel.module.options["block_dim"]
         modules[kernel.module.name] = (kernel.module, lanes)
     return modules
@@ -42,8 +46,9 @@ def test_every_kernel_compiles_for_sm90(tmp_path):
     if ARCH not in wp.get_cuda_supported_archs():
         pytest.skip(f"this Warp build has no NVRTC that targets sm_{ARCH}")
     modules = kernel_modules()
-    # the four rollout variants and the SDF, pose-test and render kernels
-    assert len(modules) >= len(ROLLOUT_KERNELS) + 3
+    # the eight rollout variants (bodies x tiled x grid type), two of the pose test and of the
+    # pair penetration, and the SDF and render modules
+    assert len(modules) >= len(ROLLOUT_KERNELS) + 2 * len(GRID_DTYPES) + 2
     for name, (module, lanes) in modules.items():
         saved = module.options["block_dim"]
         module.options["block_dim"] = lanes

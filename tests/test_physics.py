@@ -16,7 +16,7 @@ import warp as wp
 
 from asmwarp import fixtures
 from asmwarp.assembly import assembly_from_meshes
-from asmwarp.config import SimConfig, cpu_threads
+from asmwarp.config import GridPrecision, SimConfig, cpu_threads
 from asmwarp.simulation import BatchSim, Scene, WorldSpec, cluster_bounds, cluster_order
 
 FORCE = 100.0
@@ -44,6 +44,12 @@ def free_flight(n: int, accel: float, dt: float) -> float:
 @pytest.fixture(scope="module")
 def peg(device):
     return Scene.build(fixtures.peg_in_hole(), device=device)
+
+
+@pytest.fixture(scope="module")
+def peg16(device):
+    """The peg in its hole with half-precision grids (``SimConfig.grid_precision``)."""
+    return Scene.build(fixtures.peg_in_hole(), sim=SimConfig(grid_precision=GridPrecision.FLOAT16), device=device)
 
 
 @pytest.fixture(scope="module")
@@ -118,8 +124,10 @@ def test_washer_on_tilted_shaft_slides_off_under_a_vertical_force(washer):
     assert all(np.isfinite(r.pos).all() for r in results)
 
 
+@pytest.mark.parametrize("grids", ["peg", "peg16"])
 @pytest.mark.parametrize("direction", ["+x", "-x", "+y", "-y", "-z"])
-def test_peg_pushed_against_the_hole_stays_in(peg, direction):
+def test_peg_pushed_against_the_hole_stays_in(request, device, grids, direction):
+    peg = request.getfixturevalue(grids)
     ip, ib = peg.part_ids.index("peg"), peg.part_ids.index("block")
     results = push(peg, "peg", np.array(AXES[direction]) * FORCE, steps=5)
     clearance = peg.assembly.meta["params"]["clearance"] * peg.scale
@@ -133,9 +141,11 @@ def test_peg_pushed_against_the_hole_stays_in(peg, direction):
     assert results[-1].contact_count[0] > 0
 
 
-def test_peg_pushed_along_its_axis_comes_out(peg):
+@pytest.mark.parametrize("grids", ["peg", "peg16"])
+def test_peg_pushed_along_its_axis_comes_out(request, device, grids):
     from asmwarp.separation import SeparationTest
 
+    peg = request.getfixturevalue(grids)
     ip, ib = peg.part_ids.index("peg"), peg.part_ids.index("block")
     sep = SeparationTest(peg.bodies[ip].vertices, peg.bodies[ib].vertices, mode="hull", clearance=0.0)
     results = push(peg, "peg", np.array(AXES["+z"]) * FORCE, steps=15)
@@ -145,6 +155,54 @@ def test_peg_pushed_along_its_axis_comes_out(peg):
     assert results[out].pos[0, 2] >= depth - clearance  # not out before the bottom clears the top
     assert np.abs(results[out].pos[0, :2]).max() < 1e-3  # straight up
     assert max(r.part_pen[0].max() for r in results) <= peg.threshold(ip, ib)
+
+
+def test_float16_grids_err_by_at_most_their_rounding(device, peg, peg16):
+    """Half-precision grids hold half the bytes, and the penetrations they give (the initial
+    pair penetrations, and the pose test at random poses around the assembled one) are the
+    float32 grids' within the rounding bound: each node's value is rounded by at most 2^-11 of
+    itself, so a sample (a convex combination of its cell's corners) by at most 2^-11 of the
+    largest |corner|, which is at most |value| plus one cell diagonal (an SDF is 1-Lipschitz)."""
+    from asmwarp.kernels.collide import pose_penetration
+    from asmwarp.kernels.types import PART_FIXED, PART_MOVING
+    from asmwarp.simulation import lanes_for
+
+    assert peg16.model.sdf_data.dtype == wp.float16
+    assert 2 * peg16.model.sdf_data.capacity == peg.model.sdf_data.capacity
+    diag = max(float(np.linalg.norm(b.sdf.h)) for b in peg.bodies)
+    rounding = 2.0 ** -11
+    arithmetic = 1e-6  # float32 sums of coordinates within the 10-unit box
+
+    def bound(pen):
+        return rounding * (np.abs(pen) + diag) + arithmetic
+
+    pen32, pen16 = peg.initial_penetration, peg16.initial_penetration
+    assert np.all(np.abs(pen16 - pen32) <= bound(pen32))
+    ip = peg.part_ids.index("peg")
+    rng = np.random.default_rng(5)
+    npose = 128
+    state = wp.array([int(PART_MOVING) if i == ip else int(PART_FIXED) for i in range(peg.nparts)], dtype=int, device=device)
+    limit = wp.zeros((peg.nparts, peg.nparts), dtype=float, device=device)
+    axis = rng.normal(size=(npose, 3))
+    half = rng.uniform(0.0, 0.05, npose)[:, None]
+    quat = np.hstack([np.sin(half) * axis / np.linalg.norm(axis, axis=1, keepdims=True), np.cos(half)])
+    pos = wp.array(rng.uniform(-0.3, 0.3, (npose, 3)).astype(np.float32), dtype=wp.vec3, device=device)
+    rot = wp.array(quat.astype(np.float32), dtype=wp.quat, device=device)
+    com = wp.vec3(*peg.body((ip,))[1].astype(np.float32))
+    pens = []
+    for scene in (peg, peg16):
+        out = [wp.empty((npose, peg.nparts), dtype=float, device=device) for _ in range(2)] + [wp.empty(1, dtype=int, device=device)]
+        pose_penetration(scene.model, state, limit, com, pos, rot, *out, lanes=lanes_for(device), prefix=False)
+        pens.append(out[0].numpy()[:, 1 - ip].astype(np.float64))
+    a, b = pens
+    assert np.count_nonzero(a > 0.05) > npose // 4  # most poses press the peg into the block
+    assert np.all(np.abs(b - a) <= bound(a)), float(np.max(np.abs(b - a) - bound(a)))
+    assert np.count_nonzero(a != b) > 0  # the rounding is real, so the bound is what is tested
+
+
+def test_unknown_grid_precision_is_refused():
+    with pytest.raises(ValueError, match="unknown grid precision 'float64'"):
+        SimConfig(grid_precision="float64")
 
 
 def test_hull_vertices_span_each_part(peg):

@@ -10,7 +10,7 @@ import pytest
 
 from asmwarp import fixtures
 from asmwarp.check import check_plan
-from asmwarp.config import CheckConfig, PlanConfig
+from asmwarp.config import CheckConfig, GridPrecision, PlanConfig, SimConfig
 from asmwarp.disassembly import plan_part_removal, removal_plan
 from asmwarp.io import SCHEMA_FILE
 from asmwarp.search import PlanStatus
@@ -26,7 +26,7 @@ def plan_and_check(asm, part, *, device, rotation=False, planner="bfs", seed=0, 
     scene = scene or Scene.build(asm, device=device)
     result = plan_part_removal(asm, part, rotation=rotation, planner=planner, rng=np.random.default_rng(seed),
                                device=device, scene=scene, max_time=max_time)
-    plan = removal_plan(asm, [result], planner=planner, config=PlanConfig(), seed=seed, device=device,
+    plan = removal_plan(asm, [result], planner=planner, config=PlanConfig(sim=scene.sim), seed=seed, device=device,
                         time_s=result.time_s, scene=scene)
     return result, plan
 
@@ -101,10 +101,12 @@ def test_randomly_rotated_copies(maker, part, device):
     assert_valid(plan, asm)
 
 
-@pytest.fixture(scope="module")
-def bolt(device):
+@pytest.fixture(scope="module", params=GridPrecision.ALL)
+def bolt(request, device):
+    """The bolt and nut, with grids of each storage precision: a thread's clearance is the
+    tightest the fixtures have, so half-precision grids are tried where they matter most."""
     asm = fixtures.bolt_and_nut(turns=1.0)
-    return asm, Scene.build(asm, device=device)
+    return asm, Scene.build(asm, sim=SimConfig(grid_precision=request.param), device=device)
 
 
 def test_threaded_nut_cannot_come_off_with_forces_only(bolt, device):
