@@ -66,7 +66,8 @@ def _plan_config(args):
     threads = getattr(args, "cpu_threads", None)
     if threads is not None and threads < 0:
         raise InputError(f"--cpu-threads {threads}", "must be 0 (every core) or a positive thread count")
-    sim = SimConfig() if threads is None else SimConfig(cpu_threads=threads)
+    sim_changes = {"cpu_threads": threads, "grid_precision": getattr(args, "grid_precision", None)}
+    sim = SimConfig(**{k: v for k, v in sim_changes.items() if v is not None})
     search = SearchConfig()
     changes = {}
     if getattr(args, "max_time", None) is not None:
@@ -386,7 +387,7 @@ def build_parser() -> argparse.ArgumentParser:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--verbose", action="store_true", help="show Warp's messages")
     sub = parser.add_subparsers(dest="command", required=True)
-    from asmwarp.config import SequenceConfig
+    from asmwarp.config import GridPrecision, SequenceConfig
     from asmwarp.search import PLANNERS
 
     planners = sorted(PLANNERS)
@@ -397,9 +398,12 @@ def build_parser() -> argparse.ArgumentParser:
         if device:
             p.add_argument("--device", default=None, help="cpu, cuda or cuda:N (default: cuda when present, else cpu)")
 
-    def threads(p):
+    def sim_options(p):
         p.add_argument("--cpu-threads", type=int, default=None,
                        help="host threads of a CPU planning step and SDF build (default 0: every core this process may use)")
+        p.add_argument("--grid-precision", default=None, choices=GridPrecision.ALL,
+                       help="storage of the SDF grids the planning steps read: float16 halves their memory "
+                            "(default float32)")
 
     p = sub.add_parser("demo", help="run the main job on a built-in example and check the plan")
     p.add_argument("--example", default="peg_in_hole", help="built-in assembly (default peg_in_hole)")
@@ -424,7 +428,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--usd", default=None, help="also write the plan as an animated USD stage (.usda text, "
                    ".usdc binary), both time ranges")
     common(p)
-    threads(p)
+    sim_options(p)
     p.set_defaults(func=cmd_plan_path)
 
     p = sub.add_parser("plan", help="plan a whole assembly: one path search for two parts, the disassembly "
@@ -454,7 +458,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--usd", default=None, help="also write the plan as an animated USD stage (.usda text, "
                    ".usdc binary), both time ranges")
     common(p)
-    threads(p)
+    sim_options(p)
     p.set_defaults(func=cmd_plan)
 
     p = sub.add_parser("check", help="re-check a plan with exact mesh distances (independent of the simulator)")

@@ -154,9 +154,11 @@ def test_readme_demo_plans_and_checks_the_peg(tmp_path, capsys):
 
 
 def test_plan_cli_on_a_multi_part_builtin(tmp_path, capsys):
+    """A sequence plan through the CLI, here on half-precision grids, which the plan records."""
     out = tmp_path / "plan.json"
-    assert main(["plan", "builtin:box_with_lid", "--device", "cpu", "--out", str(out)]) == EXIT_OK
+    assert main(["plan", "builtin:box_with_lid", "--device", "cpu", "--grid-precision", "float16", "--out", str(out)]) == EXIT_OK
     plan = json.loads(out.read_text())
+    assert plan["config"]["sim"]["grid_precision"] == "float16"
     assert plan["sequence"]["order"][0] == "lid" and plan["sequence"]["remaining"] == ["base"]
     assert "order: lid ->" in capsys.readouterr().out
 
