@@ -287,7 +287,9 @@ def sync(device: str) -> None:
     wp.synchronize_device(device)
 
 
-def bench_sim(args, scene, moving: int, rotation: bool, replay: dict) -> dict:
+def bench_sim(args, scene, moving: int, rotation: bool, replay: dict, tag: str = "") -> dict:
+    """Time every world count (and lane count) on ``scene``; ``tag`` is appended to each row's
+    name (a second grid precision), whose rates are also given over the untagged row's."""
     import warp as wp
 
     from asmwarp.kernels.rollout import rollout
@@ -314,7 +316,7 @@ def bench_sim(args, scene, moving: int, rotation: bool, replay: dict) -> dict:
     for w, lanes in itertools.product(wanted, lane_counts):
         spec = table.get(w, {"name": f"sim.w{w}", "worlds": w, "repeats": {"cpu": 3, "cuda": 20}})
         # one lane count keeps the plain names; a sweep tags each row with its lanes
-        name = spec["name"] if len(lane_counts) == 1 else f"{spec['name']}.l{lanes}"
+        name = (spec["name"] if len(lane_counts) == 1 else f"{spec['name']}.l{lanes}") + tag
         reps = (QUICK_REPEATS if args.quick else spec["repeats"])[dev_kind]
         worlds, _ = make_worlds(w, moving)
         sim = BatchSim(scene, w, rotation=rotation, lanes=lanes)
@@ -383,6 +385,10 @@ def bench_sim(args, scene, moving: int, rotation: bool, replay: dict) -> dict:
             base_rate = rate
             base_w = w
         emit(f"{name}.rate_over_w{base_w}", rate / base_rate)
+        if tag:
+            untagged = RESULTS.get(f"{name[:-len(tag)]}.contact_evals_per_s")
+            if untagged:
+                emit(f"{name}.rate_over_untagged", rate / untagged)
         emit(f"{name}.max_excess", val["max_excess"])
         emit(f"{name}.contacts_last_substep_mean", float(np.mean(res.contact_count)))
         out[name] = {"worlds": w, "lanes": sim.lanes, "repeats": reps, "step_s": step_t, "kernel_s": kern_t,
@@ -479,6 +485,9 @@ def main(argv=None) -> int:
     ap.add_argument("--cpu-threads", type=int, default=0,
                     help="host threads of a CPU step (SimConfig.cpu_threads; default 0: every core)")
     ap.add_argument("--no-rotation", action="store_true", help="translation-only bodies (3-DoF solve)")
+    ap.add_argument("--grid-precision", default="float32",
+                    help="comma-separated SimConfig.grid_precision values, timed one after the other in this run; "
+                         "rows of the second and later are tagged with it (default float32)")
     ap.add_argument("--skip-sdf", action="store_true", help="only the simulator benchmark")
     args = ap.parse_args(argv)
     if args.quick and args.worlds == ap.get_default("worlds"):
@@ -499,24 +508,30 @@ def main(argv=None) -> int:
     t_all = time.perf_counter()
 
     asm = peg_assembly()
-    t0 = time.perf_counter()
-    scene = Scene.build(asm, sim=SimConfig(cpu_threads=args.cpu_threads), device=args.device)
-    emit("scene.build_s", time.perf_counter() - t0)
-    emit("scene.sdf_cache_hits", int(scene.timings["sdf_cache_hits"]))
     moving = asm.index("peg")
-    for b in scene.bodies:
-        emit(f"scene.{b.id}.points", int(len(b.points)))
-        emit(f"scene.{b.id}.faces", int(len(b.faces)))
-        emit(f"scene.{b.id}.grid_nodes", int(b.sdf.values.size))
-    emit("scene.initial_penetration_max", float(np.max(scene.initial_penetration)))
-    check(scene.scale == 1.0 or abs(scene.scale - 1.0) < 1e-9, f"unexpected normalisation {scene.scale}")
+    precisions = [p.strip() for p in args.grid_precision.split(",") if p.strip()]
+    sims, replays = {}, {}
+    for k, precision in enumerate(precisions):
+        tag = f".{precision}" if k else ""
+        t0 = time.perf_counter()
+        scene = Scene.build(asm, sim=SimConfig(cpu_threads=args.cpu_threads, grid_precision=precision), device=args.device)
+        emit(f"scene{tag}.build_s", time.perf_counter() - t0)
+        emit(f"scene{tag}.sdf_cache_hits", int(scene.timings["sdf_cache_hits"]))
+        emit(f"scene{tag}.grid_bytes", int(scene.model.sdf_data.capacity))
+        for b in scene.bodies:
+            emit(f"scene.{b.id}.points", int(len(b.points)))
+            emit(f"scene.{b.id}.faces", int(len(b.faces)))
+            emit(f"scene.{b.id}.grid_nodes", int(b.sdf.values.size))
+        emit(f"scene{tag}.initial_penetration_max", float(np.max(scene.initial_penetration)))
+        check(scene.scale == 1.0 or abs(scene.scale - 1.0) < 1e-9, f"unexpected normalisation {scene.scale}")
 
-    replay = replay_first_step(scene, moving, rotation)
-    for lab, s, r8, vis in zip(replay["labels"], replay["sampled_per_step"], replay["read_per_step"],
-                               replay["visited_per_step"]):
-        emit(f"sim.action{lab}.sampled_fraction", s / vis)
-        emit(f"sim.action{lab}.read_fraction", r8 / vis)
-    sims = bench_sim(args, scene, moving, rotation, replay)
+        replay = replay_first_step(scene, moving, rotation)
+        for lab, s, r8, vis in zip(replay["labels"], replay["sampled_per_step"], replay["read_per_step"],
+                                   replay["visited_per_step"]):
+            emit(f"sim.action{lab}{tag}.sampled_fraction", s / vis)
+            emit(f"sim.action{lab}{tag}.read_fraction", r8 / vis)
+        sims[precision] = bench_sim(args, scene, moving, rotation, replay, tag)
+        replays[precision] = replay
     sdf = None if args.skip_sdf else bench_sdf(args)
     emit("total_s", time.perf_counter() - t_all)
 
@@ -533,8 +548,11 @@ def main(argv=None) -> int:
         "sim_config": dataclasses.asdict(scene.sim),
         "sdf_config": dataclasses.asdict(scene.sdf_config),
         "action_order": replay["labels"],
+        "grid_precisions": precisions,
     }
-    path = write_doc(args.out, {"meta": meta, "metrics": RESULTS, "sim": sims, "replay": replay, "sdf": sdf})
+    one = len(precisions) == 1  # a single precision keeps the documents' earlier layout
+    path = write_doc(args.out, {"meta": meta, "metrics": RESULTS, "sim": sims[precisions[0]] if one else sims,
+                                "replay": replay if one else replays, "sdf": sdf})
     print(f"# wrote {path}", flush=True)
     return 0
 
