@@ -3,7 +3,7 @@
 #   OUT=DIR bash benchmarks/gpu_session.sh [STAGE ...]     (repository root, after the device README's install)
 # Stages (default: all, in this order):
 #   tests       the CUDA tests
-#   sim         bench_sim on CUDA and on the host's CPU (one thread, then every core)
+#   sim         bench_sim on CUDA (float32 grids, then float16) and on the host's CPU (one thread, then every core)
 #   lanes       bench_sim on CUDA at 12, 96 and 1024 worlds with 128-1024 threads per world (a
 #               new block size compiles the rollout module again, so this stage is slow to start)
 #   plan        bench_plan plan times on both
@@ -36,7 +36,7 @@ for stage in $stages; do
           | tee "$OUT/pytest_cuda.log" ;;
     sim)
       timeout 150 python3 benchmarks/bench_sim.py --device cuda --worlds 12,96,1024,8192 --skip-sdf \
-          --out "$OUT/bench_sim_cuda.json" 2>&1 | grep -v "^Module" | tee "$OUT/bench_sim_cuda.log"
+          --grid-precision float32,float16 --out "$OUT/bench_sim_cuda.json" 2>&1 | grep -v "^Module" | tee "$OUT/bench_sim_cuda.log"
       timeout 60 python3 benchmarks/bench_sim.py --device cpu --worlds 12,96 --skip-sdf --cpu-threads 1 \
           --out "$OUT/bench_sim_cpu.json" 2>&1 | grep -v "^Module" | tee "$OUT/bench_sim_cpu.log"
       timeout 60 python3 benchmarks/bench_sim.py --device cpu --worlds 12,96 --skip-sdf \
