@@ -35,7 +35,7 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
-from asmwarp.config import BenchConfig, SequencePlanner
+from asmwarp.config import BenchConfig, GridPrecision, SequencePlanner
 from asmwarp.config import cpu_threads as resolve_threads
 
 RESULT_SCHEMA = "asmwarp.bench-result/1"
@@ -85,6 +85,8 @@ class Task:
     cpu_threads: int = 0
     """Host threads of the task's CPU planning steps and SDF builds (``SimConfig.cpu_threads``): a local run
     gives each of its worker processes an equal share of the cores, a Ray task the one CPU it asks for."""
+    grid_precision: str = GridPrecision.FLOAT32
+    """Storage of the task's SDF grids in its planning steps (``SimConfig.grid_precision``)."""
 
 
 def run_name(planner: str, seq_planner: str, rotation: bool) -> str:
@@ -225,7 +227,7 @@ def run_task(task: Task) -> dict:
     try:
         assembly = load_assembly(task.item.path, allow_open=task.allow_open)
         two_part = len(assembly.parts) == 2
-        config = PlanConfig(sim=SimConfig(cpu_threads=task.cpu_threads),
+        config = PlanConfig(sim=SimConfig(cpu_threads=task.cpu_threads, grid_precision=task.grid_precision),
                             search=SearchConfig(max_time=task.max_time if two_part else task.path_time))
         seq = SequenceConfig(path_time=task.path_time, sequence_time=task.max_time)
         plan = plan_assembly(assembly, planner=task.planner, seq_planner=task.seq_planner, rotation=task.rotation,
@@ -397,7 +399,7 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
               max_time: float | None = None, device: str = "cpu",
               workers: int = 1, executor: str = "local", ray_address: str | None = None,
               progress: bool = True, allow_open: bool = False, config: BenchConfig = BenchConfig(),
-              cpu_threads: int | None = None) -> BenchSummary:
+              cpu_threads: int | None = None, grid_precision: str = GridPrecision.FLOAT32) -> BenchSummary:
     """Plan every assembly of a dataset with one planner and several seeds; resumable.
 
     Args:
@@ -417,6 +419,8 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
         config: budgets per kind (the paper's by default), size classes, Ray resources.
         cpu_threads: host threads of each CPU plan (``SimConfig.cpu_threads``); None shares the
             cores out: ``workers`` local processes get cores // workers each, a Ray task 1.
+        grid_precision: storage of every plan's SDF grids (``SimConfig.grid_precision``). Like
+            the thread count it is not part of a result's key: a resumed log keeps what it holds.
 
     Returns:
         A BenchSummary. Results are in the log folder; ``asmwarp.report`` tabulates them.
@@ -431,6 +435,8 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
         raise InputError(f"--seq-planner {seq_planner}", f"is not a sequence planner (have: {have})")
     if executor not in ("local", "ray"):
         raise InputError(f"--executor {executor}", "must be 'local' or 'ray'")
+    if grid_precision not in GridPrecision.ALL:
+        raise InputError(f"--grid-precision {grid_precision}", f"is not a grid precision (have: {', '.join(GridPrecision.ALL)})")
     t0 = time.perf_counter()
     log = Path(log_dir)
     items = discover(dataset)
@@ -446,7 +452,7 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
     # share the cores out: W local workers get cores // W threads each, a Ray task its one CPU
     threads = cpu_threads if cpu_threads is not None else (
         1 if executor == "ray" else max(1, resolve_threads(0) // max(1, workers)))
-    todo = [replace(t, cpu_threads=threads) for t in todo]
+    todo = [replace(t, cpu_threads=threads, grid_precision=grid_precision) for t in todo]
     try:
         if executor == "ray":
             new = _run_ray(todo, bar, address=ray_address, config=config) if todo else []

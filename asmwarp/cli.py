@@ -169,7 +169,8 @@ def cmd_bench(args) -> int:
     summary = run_bench(args.dataset, args.log_dir, planner=args.planner, seq_planner=args.seq_planner,
                         rotation=args.rotation, seeds=seeds, max_time=args.max_time, device=device,
                         workers=args.workers, executor=args.executor, ray_address=args.ray_address,
-                        progress=not args.no_progress, allow_open=args.allow_open, config=config)
+                        progress=not args.no_progress, allow_open=args.allow_open, config=config,
+                        grid_precision=args.grid_precision)
     print(f"{summary.total} task(s): {summary.ran} run now, {summary.skipped} already done; "
           f"{summary.succeeded} succeeded (plan checked), {summary.errors} raised; {summary.time_s:.1f} s "
           f"-> {args.log_dir}")
@@ -516,6 +517,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--allow-open", action="store_true", help="accept meshes that are not watertight")
     p.add_argument("--device", default=None, help="cpu, cuda or cuda:N for every task (default: local, cuda "
                    "when present, else cpu; ray, cpu)")
+    p.add_argument("--grid-precision", default=GridPrecision.FLOAT32, choices=GridPrecision.ALL,
+                   help="storage of every plan's SDF grids in its planning steps (default float32)")
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("report", help="tables (paper Tables 2-4, Markdown and CSV) and plots of 'asmwarp bench' logs")

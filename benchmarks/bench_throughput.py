@@ -8,10 +8,12 @@ Usage:
 A config ``DEVICE:WORKERS`` runs every assembly with ``WORKERS`` processes at once on ``DEVICE``
 (several plans share one GPU that way); ``cpu:WORKERSxTHREADS`` fixes each CPU plan's host threads
 (``SimConfig.cpu_threads``; default the cores shared out over the workers), so ``cpu:1x1,cpu:1x16``
-compares one plan at a time on one core and on sixteen. Every config gets its own log folder, so each plans
-everything from scratch. SDF grids come from the shared cache, filled by a priming pass over the
-dataset (on a GPU when a config uses one) before any timing (``--no-prime`` to skip), and Warp's kernels are compiled by a one-item
-warm-up run per device, so no config pays for either.
+compares one plan at a time on one core and on sixteen; a suffix ``@float16`` plans on
+half-precision grids (``SimConfig.grid_precision``), so ``cpu:2,cpu:2@float16`` compares the
+grids' storage. Every config gets its own log folder, so each plans everything from scratch. SDF
+grids come from the shared cache, filled by a priming pass over the dataset (on a GPU when a
+config uses one) before any timing (``--no-prime`` to skip), and Warp's kernels are compiled by a
+one-item warm-up run per device, so no config pays for either.
 
 Validation before a config is reported: it planned every assembly, no task raised,
 and every plan that claims success passed ``asmwarp check`` (``bench`` counts a plan that fails
@@ -36,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from asmwarp.bench import discover, read_results, run_bench
-from asmwarp.config import BenchConfig
+from asmwarp.config import BenchConfig, GridPrecision
 
 from report import emit, machine_meta, write_doc
 
@@ -44,18 +46,24 @@ P90 = 90
 """Percentile reported beside the median and the mean [%]."""
 
 
-def parse_configs(text: str) -> list[tuple[str, int, int | None]]:
-    """``DEVICE:WORKERS[xTHREADS],...`` -> (device, workers, threads or None)."""
+Config = tuple[str, int, "int | None", str]
+"""(device, workers, threads or None, grid precision) of one run over the dataset."""
+
+
+def parse_configs(text: str) -> list[Config]:
+    """``DEVICE:WORKERS[xTHREADS][@PRECISION],...`` -> ``Config`` each (precision default float32)."""
     out = []
     for item in text.split(","):
-        device, _, spec = item.strip().partition(":")
+        item, _, precision = item.strip().partition("@")
+        device, _, spec = item.partition(":")
         workers, _, threads = spec.partition("x")
-        out.append((device, int(workers or 1), int(threads) if threads else None))
+        out.append((device, int(workers or 1), int(threads) if threads else None, precision or GridPrecision.FLOAT32))
     return out
 
 
-def config_name(device: str, workers: int, threads: int | None) -> str:
-    return f"{device.replace(':', '')}_w{workers}" + ("" if threads is None else f"_t{threads}")
+def config_name(device: str, workers: int, threads: int | None, precision: str) -> str:
+    return (f"{device.replace(':', '')}_w{workers}" + ("" if threads is None else f"_t{threads}")
+            + ("" if precision == GridPrecision.FLOAT32 else f"_{precision}"))
 
 
 def prime(dataset: Path, device: str) -> float:
@@ -70,22 +78,25 @@ def prime(dataset: Path, device: str) -> float:
     return time.perf_counter() - t0
 
 
-def warm_up(dataset: Path, device: str, work: Path, max_time: float) -> None:
-    """Plan the first assembly once on the device, so its kernels are compiled and cached."""
+def warm_up(dataset: Path, device: str, precision: str, work: Path, max_time: float) -> None:
+    """Plan the first assembly once on the device with grids of ``precision``, so the kernels of
+    that variant are compiled and cached."""
     first = Path(discover(dataset)[0].path)
     one = work / "warmup_data"
     shutil.rmtree(one, ignore_errors=True)
     one.mkdir(parents=True)
     (one / first.name).symlink_to(first.resolve())
-    run_bench(one, work / f"warmup_{device.replace(':', '_')}", device=device, max_time=max_time, progress=False)
+    run_bench(one, work / f"warmup_{device.replace(':', '_')}_{precision}", device=device, max_time=max_time, progress=False,
+              grid_precision=precision)
 
 
-def run_config(dataset: Path, work: Path, device: str, workers: int, threads: int | None, max_time: float) -> dict:
-    name = config_name(device, workers, threads)
+def run_config(dataset: Path, work: Path, config: Config, max_time: float) -> dict:
+    device, workers, threads, precision = config
+    name = config_name(*config)
     log = work / f"logs_{name}"
     shutil.rmtree(log, ignore_errors=True)
     summary = run_bench(dataset, log, device=device, workers=workers, max_time=max_time, progress=False,
-                        config=BenchConfig(), cpu_threads=threads)
+                        config=BenchConfig(), cpu_threads=threads, grid_precision=precision)
     records = read_results(log)
     return {"name": name, "device": device, "workers": workers, "threads": threads, "wall_s": summary.time_s,
             "records": records}
@@ -111,7 +122,7 @@ def main() -> int:
     ap.add_argument("--dataset", type=Path, help="folder of assemblies (see asmwarp bench)")
     ap.add_argument("--generate", type=int, default=0, help="generate this many two-part assemblies first")
     ap.add_argument("--seed", type=int, default=0, help="seed of --generate")
-    ap.add_argument("--configs", default="cpu:1", help="DEVICE:WORKERS[xTHREADS],... (default cpu:1)")
+    ap.add_argument("--configs", default="cpu:1", help="DEVICE:WORKERS[xTHREADS][@PRECISION],... (default cpu:1)")
     ap.add_argument("--max-time", type=float, default=BenchConfig().two_part_time, help="budget per assembly [s]")
     ap.add_argument("--work", type=Path, default=None, help="folder for logs (default: a temporary one)")
     ap.add_argument("--no-prime", action="store_true", help="do not fill the SDF cache before timing")
@@ -133,15 +144,15 @@ def main() -> int:
     results: dict = {}
     if not args.no_prime:
         # grids build fastest on a GPU; the cache serves every device alike
-        gpus = [d for d, _, _ in configs if d.startswith("cuda")]
+        gpus = [c[0] for c in configs if c[0].startswith("cuda")]
         emit(results, "prime.sdf_s", prime(dataset, gpus[0] if gpus else "cpu"))
-    for device in dict.fromkeys(d for d, _, _ in configs):
-        warm_up(dataset, device, work, args.max_time)
+    for device, precision in dict.fromkeys((c[0], c[3]) for c in configs):
+        warm_up(dataset, device, precision, work, args.max_time)
     emit(results, "dataset.assemblies", count)
     runs: list[dict] = []
     base = None
-    for device, workers, threads in configs:  # each config is validated, reported and saved as it ends
-        run = run_config(dataset, work, device, workers, threads, args.max_time)
+    for config in configs:  # each config is validated, reported and saved as it ends
+        run = run_config(dataset, work, config, args.max_time)
         problems = validate([run], count)
         if problems:
             for p in problems:

@@ -28,6 +28,7 @@ from asmwarp.bench import (
     size_class,
 )
 from asmwarp.check import check_plan
+from asmwarp.config import GridPrecision
 from asmwarp.fixtures import peg_in_hole
 from asmwarp.io import read_plan
 from asmwarp.report import method_name, tables, write_report
@@ -130,10 +131,13 @@ def test_killed_run_resumes_without_redoing_or_losing_results(tmp_path):
 
 
 def test_ray_executor_runs_the_same_tasks(tmp_path):
+    """Ray tasks plan and check like local ones, with the run's settings (here half-precision
+    grids) carried to the worker processes."""
     pytest.importorskip("ray")
     root = _dataset(tmp_path / "data", 1)
     logs = tmp_path / "logs"
-    summary = run_bench(root, logs, seeds=[0, 1], max_time=BUDGET_S, executor="ray", progress=False)
+    summary = run_bench(root, logs, seeds=[0, 1], max_time=BUDGET_S, executor="ray", progress=False,
+                        grid_precision=GridPrecision.FLOAT16)
     import ray
 
     ray.shutdown()
@@ -142,6 +146,7 @@ def test_ray_executor_runs_the_same_tasks(tmp_path):
     assert [r["seed"] for r in records] == [0, 1]
     for r in records:
         plan = read_plan(logs / run_name("bfs", "prog-queue", False) / r["assembly"] / r["plan"])
+        assert plan["config"]["sim"]["grid_precision"] == GridPrecision.FLOAT16
         assert check_plan(plan, load_assembly(r["path"])).valid
 
 
