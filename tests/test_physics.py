@@ -157,16 +157,41 @@ def test_peg_pushed_along_its_axis_comes_out(request, device, grids):
     assert max(r.part_pen[0].max() for r in results) <= peg.threshold(ip, ib)
 
 
+def pose_test_at_random_poses(scenes, part: str, device, *, seed: int, npose: int, spread: float, tilt: float):
+    """The geometric planners' pose test (``kernels/collide.py``) of ``part`` moving against
+    the rest, at ``npose`` random poses (displacements uniform in [-spread, spread]^3 [unit],
+    rotations by up to 2 * tilt [rad]), in each of ``scenes`` (the same assembly): (npose,
+    nparts) penetrations per scene."""
+    from asmwarp.kernels.collide import pose_penetration
+    from asmwarp.kernels.types import PART_FIXED, PART_MOVING
+    from asmwarp.simulation import lanes_for
+
+    first = scenes[0]
+    ip = first.part_ids.index(part)
+    n = first.nparts
+    rng = np.random.default_rng(seed)
+    state = wp.array([int(PART_MOVING) if i == ip else int(PART_FIXED) for i in range(n)], dtype=int, device=device)
+    limit = wp.zeros((n, n), dtype=float, device=device)
+    axis = rng.normal(size=(npose, 3))
+    half = rng.uniform(0.0, tilt, npose)[:, None]
+    quat = np.hstack([np.sin(half) * axis / np.linalg.norm(axis, axis=1, keepdims=True), np.cos(half)])
+    pos = wp.array(rng.uniform(-spread, spread, (npose, 3)).astype(np.float32), dtype=wp.vec3, device=device)
+    rot = wp.array(quat.astype(np.float32), dtype=wp.quat, device=device)
+    com = wp.vec3(*first.body((ip,))[1].astype(np.float32))
+    pens = []
+    for scene in scenes:
+        out = [wp.empty((npose, n), dtype=float, device=device) for _ in range(2)] + [wp.empty(1, dtype=int, device=device)]
+        pose_penetration(scene.model, state, limit, com, pos, rot, *out, lanes=lanes_for(device), prefix=False)
+        pens.append(out[0].numpy())
+    return pens
+
+
 def test_float16_grids_err_by_at_most_their_rounding(device, peg, peg16):
     """Half-precision grids hold half the bytes, and the penetrations they give (the initial
     pair penetrations, and the pose test at random poses around the assembled one) are the
     float32 grids' within the rounding bound: each node's value is rounded by at most 2^-11 of
     itself, so a sample (a convex combination of its cell's corners) by at most 2^-11 of the
     largest |corner|, which is at most |value| plus one cell diagonal (an SDF is 1-Lipschitz)."""
-    from asmwarp.kernels.collide import pose_penetration
-    from asmwarp.kernels.types import PART_FIXED, PART_MOVING
-    from asmwarp.simulation import lanes_for
-
     assert peg16.model.sdf_data.dtype == wp.float16
     assert 2 * peg16.model.sdf_data.capacity == peg.model.sdf_data.capacity
     diag = max(float(np.linalg.norm(b.sdf.h)) for b in peg.bodies)
@@ -179,22 +204,9 @@ def test_float16_grids_err_by_at_most_their_rounding(device, peg, peg16):
     pen32, pen16 = peg.initial_penetration, peg16.initial_penetration
     assert np.all(np.abs(pen16 - pen32) <= bound(pen32))
     ip = peg.part_ids.index("peg")
-    rng = np.random.default_rng(5)
-    npose = 128
-    state = wp.array([int(PART_MOVING) if i == ip else int(PART_FIXED) for i in range(peg.nparts)], dtype=int, device=device)
-    limit = wp.zeros((peg.nparts, peg.nparts), dtype=float, device=device)
-    axis = rng.normal(size=(npose, 3))
-    half = rng.uniform(0.0, 0.05, npose)[:, None]
-    quat = np.hstack([np.sin(half) * axis / np.linalg.norm(axis, axis=1, keepdims=True), np.cos(half)])
-    pos = wp.array(rng.uniform(-0.3, 0.3, (npose, 3)).astype(np.float32), dtype=wp.vec3, device=device)
-    rot = wp.array(quat.astype(np.float32), dtype=wp.quat, device=device)
-    com = wp.vec3(*peg.body((ip,))[1].astype(np.float32))
-    pens = []
-    for scene in (peg, peg16):
-        out = [wp.empty((npose, peg.nparts), dtype=float, device=device) for _ in range(2)] + [wp.empty(1, dtype=int, device=device)]
-        pose_penetration(scene.model, state, limit, com, pos, rot, *out, lanes=lanes_for(device), prefix=False)
-        pens.append(out[0].numpy()[:, 1 - ip].astype(np.float64))
-    a, b = pens
+    pens = pose_test_at_random_poses([peg, peg16], "peg", device, seed=5, npose=128, spread=0.3, tilt=0.05)
+    a, b = (x[:, 1 - ip].astype(np.float64) for x in pens)
+    npose = len(a)
     assert np.count_nonzero(a > 0.05) > npose // 4  # most poses press the peg into the block
     assert np.all(np.abs(b - a) <= bound(a)), float(np.max(np.abs(b - a) - bound(a)))
     assert np.count_nonzero(a != b) > 0  # the rounding is real, so the bound is what is tested
@@ -313,25 +325,8 @@ def test_cluster_cull_skips_no_contact(device, peg):
             for field in ("pos", "rot", "part_pen", "part_excess", "contact_count"):
                 np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
     # the geometric planners' pose test (kernels/collide.py) culls the same way
-    from asmwarp.kernels.collide import pose_penetration
-    from asmwarp.kernels.types import PART_FIXED, PART_MOVING
-    from asmwarp.simulation import lanes_for
-
-    rng = np.random.default_rng(3)
     npose = 64
-    state = wp.array([int(PART_MOVING) if i == ip else int(PART_FIXED) for i in range(peg.nparts)], dtype=int, device=device)
-    limit = wp.zeros((peg.nparts, peg.nparts), dtype=float, device=device)
-    axis = rng.normal(size=(npose, 3))
-    half = rng.uniform(0.0, 0.2, npose)[:, None]
-    quat = np.hstack([np.sin(half) * axis / np.linalg.norm(axis, axis=1, keepdims=True), np.cos(half)])
-    pos = wp.array(rng.uniform(-8.0, 8.0, (npose, 3)).astype(np.float32), dtype=wp.vec3, device=device)
-    rot = wp.array(quat.astype(np.float32), dtype=wp.quat, device=device)
-    com = wp.vec3(*peg.body((ip,))[1].astype(np.float32))
-    pens = []
-    for scene in (peg, no_cull):
-        out = [wp.empty((npose, peg.nparts), dtype=float, device=device) for _ in range(2)] + [wp.empty(1, dtype=int, device=device)]
-        pose_penetration(scene.model, state, limit, com, pos, rot, *out, lanes=lanes_for(device), prefix=False)
-        pens.append(out[0].numpy())
+    pens = pose_test_at_random_poses([peg, no_cull], "peg", device, seed=3, npose=npose, spread=8.0, tilt=0.2)
     np.testing.assert_array_equal(pens[0], pens[1])
     assert 0 < np.count_nonzero(pens[0][:, 1 - ip]) < npose
     ih = 1 - ip
