@@ -99,9 +99,9 @@ class SimConfig:
     grid_precision: str = GridPrecision.FLOAT32
     """Storage of the SDF grids the planning steps read (``GridPrecision``): ``float16`` halves
     their memory (``Model.sdf_data``; the host keeps each part's float32 grid) and the bytes each
-    sample reads, rounding every node's value to 11 significant
-    bits (relative error <= 2^-11; <= 3.1e-5 unit where |d| < 0.125 unit, the nodes around a
-    contact). Builds and caches stay float32, and all arithmetic is float32."""
+    sample reads, rounding every node's value to 11 significant bits (relative error <= 2^-11;
+    <= 3.1e-5 unit where |d| < 0.125 unit, the nodes around a contact). Builds and caches stay
+    float32, and all arithmetic is float32."""
 
     def __post_init__(self):
         if self.grid_precision not in GridPrecision.ALL:
