@@ -299,7 +299,7 @@ def cmd_simulate(args) -> int:
     if args.part not in asm.part_ids:
         raise InputError(args.assembly, f"has no part {args.part!r} (parts: {', '.join(asm.part_ids)})")
     device = _device(args.device)
-    scene = Scene.build(asm, device=device)
+    scene = Scene.build(asm, sim=_plan_config(args).sim, device=device)
     _print_scene(scene)
     moving = (asm.index(args.part),)
     rotation = any(abs(t) > 0 for t in args.torque)
@@ -318,7 +318,8 @@ def cmd_simulate(args) -> int:
 def _print_scene(scene) -> None:
     t = scene.timings
     print(f"assembly {scene.assembly.name!r}: {scene.nparts} parts, scale {scene.scale:.4g} sim units per "
-          f"input unit, setup {t['build_s']:.2f} s (SDF {t['sdf_s']:.2f} s, {t['sdf_cache_hits']} cached)")
+          f"input unit, setup {t['build_s']:.2f} s (SDF {t['sdf_s']:.2f} s, {t['sdf_cache_hits']} cached), "
+          f"grids {scene.model.sdf_data.capacity / 2**20:.1f} MiB ({scene.sim.grid_precision})")
     for i, b in enumerate(scene.bodies):
         pen = max((scene.initial_penetration[i, j] for j in range(scene.nparts) if j != i), default=0.0)
         print(f"  {b.id:>12}: {len(b.points):6d} contact points, SDF {'x'.join(map(str, b.sdf.dims))}, "
@@ -573,6 +574,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="torque about the centre of mass [simulation units]")
     p.add_argument("--steps", type=int, default=5, help="planning steps of 0.1 s")
     common(p)
+    sim_options(p)
     p.set_defaults(func=cmd_simulate)
     return parser
 

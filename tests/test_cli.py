@@ -113,10 +113,17 @@ def test_prepare_cli_reports_parts(tmp_path, capsys):
 
 
 def test_simulate_prints_motion(capsys):
+    """Two steps of the peg pushed up, each printed; the grids' size is stated for the precision
+    asked for (float16: 2 bytes per node of the two grids)."""
     assert main(["simulate", "builtin:peg_in_hole", "--part", "peg", "--force", "0", "0", "100", "--steps", "2",
-                 "--device", "cpu"]) == EXIT_OK
+                 "--device", "cpu", "--grid-precision", "float16"]) == EXIT_OK
     out = capsys.readouterr().out
     assert out.count("step ") >= 2 and "contacts" in out
+    from asmwarp.fixtures import peg_in_hole
+    from asmwarp.simulation import Scene
+
+    nodes = sum(b.sdf.values.size for b in Scene.build(peg_in_hole(), device="cpu").bodies)
+    assert f"grids {2 * nodes / 2**20:.1f} MiB (float16)" in out
 
 
 def test_help_states_units():
