@@ -31,7 +31,7 @@ def _pose_penetration_kernel(grid) -> wp.Kernel:
     def pose_penetration_kernel(
         # Model:
         nparts: int,
-        sdf_data: wp.array,
+        sdf_data: wp.array,  # of `grid` nodes: typed by grid_kernel
         sdf_offset: wp.array(dtype=int),
         sdf_dims: wp.array(dtype=wp.vec3i),
         sdf_origin: wp.array(dtype=wp.vec3),

@@ -43,7 +43,6 @@ from .types import (
     Data,
     Model,
     grid_kernel,
-    grid_variants,
     mat_bodies,
     vec_acc,
     vec_bodies,
@@ -198,7 +197,7 @@ def _rollout_kernel(tiled: bool, grid) -> wp.Kernel:
     def rollout_kernel(
         # Model:
         nparts: int,
-        sdf_data: wp.array,
+        sdf_data: wp.array,  # of `grid` nodes: typed by grid_kernel
         sdf_offset: wp.array(dtype=int),
         sdf_dims: wp.array(dtype=wp.vec3i),
         sdf_origin: wp.array(dtype=wp.vec3),
@@ -493,7 +492,7 @@ def _rollout_bodies_kernel(tiled: bool, grid) -> wp.Kernel:
     def rollout_bodies_kernel(
         # Model:
         nparts: int,
-        sdf_data: wp.array,
+        sdf_data: wp.array,  # of `grid` nodes: typed by grid_kernel
         sdf_offset: wp.array(dtype=int),
         sdf_dims: wp.array(dtype=wp.vec3i),
         sdf_origin: wp.array(dtype=wp.vec3),
@@ -669,8 +668,8 @@ def _rollout_bodies_kernel(tiled: bool, grid) -> wp.Kernel:
     return grid_kernel(rollout_bodies_kernel, f"rollout_bodies_kernel_{'tiled' if tiled else 'thread'}", grid)
 
 
-ROLLOUT_KERNELS = grid_variants(lambda bodies, tiled, grid: (_rollout_kernel if bodies == 1 else _rollout_bodies_kernel)(tiled, grid),
-                                (1, MAX_BODIES), (True, False))
+ROLLOUT_KERNELS = {(bodies, tiled, grid): (_rollout_kernel if bodies == 1 else _rollout_bodies_kernel)(tiled, grid)
+                   for bodies in (1, MAX_BODIES) for tiled in (True, False) for grid in GRID_DTYPES.values()}
 """The rollout kernels by (moving bodies per world, tiled, grid storage type). Each is its own
 module, so a device compiles only the variants it launches: the tiled ones on a GPU, the
 one-thread ones on the CPU, each for the grids' storage type."""
@@ -681,7 +680,7 @@ def _pair_penetration_kernel(grid) -> wp.Kernel:
 
     def pair_penetration_kernel(
         # Model:
-        sdf_data: wp.array,
+        sdf_data: wp.array,  # of `grid` nodes: typed by grid_kernel
         sdf_offset: wp.array(dtype=int),
         sdf_dims: wp.array(dtype=wp.vec3i),
         sdf_origin: wp.array(dtype=wp.vec3),

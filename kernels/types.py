@@ -7,7 +7,6 @@ Every per-world array has a leading ``nworld`` dimension.
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass, field
 
 import warp as wp
@@ -49,12 +48,6 @@ def grid_kernel(func, name: str, grid) -> wp.Kernel:
     package's ``from __future__ import annotations``) cannot name a factory's local."""
     func.__annotations__["sdf_data"] = wp.array(dtype=grid)
     return wp.kernel(func, name=f"{name}_{grid.__name__}", module="unique", enable_backward=False)
-
-
-def grid_variants(factory, *flags) -> dict:
-    """``factory(*flag, grid)`` for every combination of ``flags`` (each an iterable) and every
-    ``GRID_DTYPES`` value, keyed ``(*flag, grid)``."""
-    return {(*combo, grid): factory(*combo, grid) for combo in itertools.product(*flags) for grid in GRID_DTYPES.values()}
 
 
 @dataclass
