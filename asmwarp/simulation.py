@@ -179,9 +179,9 @@ class Scene:
         cluster_starts[1:] = np.cumsum([len(r) for _, r in clusters])
         cluster_points = np.concatenate([np.arange(starts[i], starts[i + 1], sim.cluster_points) for i in range(n)] + [starts[-1:]])
         grid = GRID_DTYPES[sim.grid_precision]
-        nodes = np.concatenate([b.sdf.values.ravel() for b in bodies]).astype(wp.dtype_to_numpy(grid))
+        nodes = np.concatenate([b.sdf.values.ravel() for b in bodies]).astype(wp.dtype_to_numpy(grid), copy=False)
         # the cull grids bound the values as stored, so that a cull still never hides a contact
-        culls = [cull_grid(nodes[o:o + size].astype(np.float32).reshape(b.sdf.values.shape))
+        culls = [cull_grid(nodes[o:o + size].astype(np.float32, copy=False).reshape(b.sdf.values.shape))
                  for b, o, size in zip(bodies, offsets, sizes, strict=True)]
         cull_offsets = np.zeros(n, np.int32)
         cull_offsets[1:] = np.cumsum([c.size for c in culls])[:-1]
