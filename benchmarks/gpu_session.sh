@@ -13,6 +13,8 @@
 #   cpu1        the same assemblies one at a time on the CPU: on one core, and with each plan's
 #               worlds shared out over all 16 cores (SimConfig.cpu_threads; run on the same warm machine)
 #   worlds      bench_sequence's peg boards of 20 and 50 parts, prog-queue, at world caps 1024 (the GPU default), 12 and 96
+# THROUGHPUT_CONFIGS overrides the throughput stage's configs (bench_throughput's syntax; for
+# example cpu:16,cuda:8,cuda:8@float16 adds 8 plans at once on half-precision grids).
 # TP_DATASET=DIR makes throughput and cpu1 plan that folder of assemblies instead of generating 100
 # two-part ones on the device (about a minute): pack it here with
 # `mkdir -p .tp && tar czf .tp/two-part.tgz -C DATASET two-part` (17 MB for seed 0; add .tp to
