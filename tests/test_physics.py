@@ -188,8 +188,8 @@ def pose_test_at_random_poses(scenes, part: str, device, *, seed: int, npose: in
 
 def test_float16_grids_err_by_at_most_their_rounding(device, peg, peg16):
     """Half-precision grids hold half the bytes, and the penetrations they give (the initial
-    pair penetrations, and the pose test at random poses around the assembled one) are the
-    float32 grids' within the rounding bound: each node's value is rounded by at most 2^-11 of
+    pair penetrations, the pose test at random poses around the assembled one, and a step of
+    each rollout kernel) are the float32 grids' within the rounding bound: each node's value is rounded by at most 2^-11 of
     itself, so a sample (a convex combination of its cell's corners) by at most 2^-11 of the
     largest |corner|, which is at most |value| plus one cell diagonal (an SDF is 1-Lipschitz)."""
     assert peg16.model.sdf_data.dtype == wp.float16
@@ -210,6 +210,18 @@ def test_float16_grids_err_by_at_most_their_rounding(device, peg, peg16):
     assert np.count_nonzero(a > 0.05) > npose // 4  # most poses press the peg into the block
     assert np.all(np.abs(b - a) <= bound(a)), float(np.max(np.abs(b - a) - bound(a)))
     assert np.count_nonzero(a != b) > 0  # the rounding is real, so the bound is what is tested
+    # a planning step of both rollout kernels from poses pressed into the block, at rest and with
+    # no action: the contact only pushes the peg back out, so the step's deepest penetration is
+    # its first substep's, where both precisions start from the same state
+    specs = [WorldSpec(moving=(ip,), pos=d) for d in [(0.15, 0.0, 0.0), (0.0, -0.15, 0.0), (0.1, 0.1, -0.1), (0.0, 0.0, -0.2)]]
+    for bodies in (1, 2):
+        steps = []
+        for scene in (peg, peg16):
+            sim = BatchSim(scene, len(specs), rotation=True, bodies=bodies)
+            sim.load(specs)
+            steps.append(sim.step().part_pen[:, 1 - ip].astype(np.float64))
+        assert np.all(steps[0] > 0.05)
+        assert np.all(np.abs(steps[1] - steps[0]) <= bound(steps[0]))
 
 
 def test_unknown_grid_precision_is_refused():
