@@ -37,6 +37,7 @@ from pathlib import Path
 
 from asmwarp.config import BenchConfig, GridPrecision, SequencePlanner
 from asmwarp.config import cpu_threads as resolve_threads
+from asmwarp.io import TEMP_SUFFIX
 
 RESULT_SCHEMA = "asmwarp.bench-result/1"
 ROTATION_CATEGORIES = {"screw": "screw", "puzzle": "puzzle", "others": "others", "general": "others"}
@@ -305,7 +306,7 @@ class BenchSummary:
 
 def _clean_temporaries(log_dir: Path) -> None:
     """Remove temporary files a killed run left behind (``atomic_write_bytes``'s '.NAME.*.tmp')."""
-    for tmp in log_dir.rglob(".*.tmp"):
+    for tmp in log_dir.rglob(f".*{TEMP_SUFFIX}"):
         tmp.unlink(missing_ok=True)
 
 

@@ -329,18 +329,30 @@ def _print_scene(scene) -> None:
 def cmd_cache(args) -> int:
     """Where the SDF cache is, what it holds and its limit, after ``prune`` (to the limit) or
     ``clear`` (every grid) when asked."""
-    from asmwarp.sdf import CACHE_LIMIT_ENV, cache_dir, cache_entries, cache_limit, clear_cache, prune_cache
+    from asmwarp.sdf import (
+        CACHE_LIMIT_ENV,
+        abandoned_writes,
+        cache_dir,
+        cache_entries,
+        cache_limit,
+        clear_cache,
+        prune_cache,
+    )
 
     folder = cache_dir()
     limit = cache_limit()
     if args.action in ("prune", "clear"):
         removed, freed = prune_cache(limit, folder) if args.action == "prune" else clear_cache(folder)
-        print(f"removed {removed} grid(s), {freed / 2**20:.1f} MiB, from {folder}")
+        print(f"removed {removed} file(s), {freed / 2**20:.1f} MiB, from {folder}")
     entries = cache_entries(folder)
     total = sum(size for _, size, _ in entries)
     print(f"SDF cache: {folder}")
     print(f"  {len(entries)} grid(s), {total / 2**20:.1f} MiB; limit "
           + (f"{limit / 2**20:.1f} MiB" if limit else "none") + f" (${CACHE_LIMIT_ENV} or CacheConfig.max_bytes)")
+    stale = abandoned_writes(folder)
+    if stale:
+        print(f"  {len(stale)} abandoned write(s), {sum(size for _, size in stale) / 2**20:.1f} MiB "
+              "(a process killed midway; the next prune or clear removes them)")
     return EXIT_OK
 
 

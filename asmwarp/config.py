@@ -40,6 +40,9 @@ class CacheConfig:
     """Largest total size of the cached grids [bytes]; after each new entry the least recently
     used ones are removed until the rest fit (the newest always stays). 0: no limit. The
     environment variable ASMWARP_CACHE_MAX_BYTES overrides it."""
+    abandoned_write_s: float = 3600.0
+    """A write's temporary file untouched for this long [s] is abandoned (its process was killed
+    midway; a grid is written in well under a minute) and goes with the next prune or clear."""
 
 
 class GridPrecision:

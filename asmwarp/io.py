@@ -17,6 +17,8 @@ import numpy as np
 
 PLAN_SCHEMA = "asmwarp.plan/1"
 FILE_MODE = 0o644
+TEMP_SUFFIX = ".tmp"
+"""Suffix of ``atomic_write_bytes``'s temporary file, '.NAME.RANDOM.tmp' beside its target."""
 """Mode of every file written (mkstemp's own 0600 would hide plans from other users)."""
 SCHEMA_FILE = Path(__file__).with_name("schemas") / "plan.schema.json"
 
@@ -25,7 +27,7 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     """Write ``data`` to ``path`` through a temporary file and a rename."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=TEMP_SUFFIX, dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import time
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,7 +19,7 @@ import numpy as np
 
 from asmwarp.assembly import InputError
 from asmwarp.config import CacheConfig, SdfConfig
-from asmwarp.io import atomic_write_bytes
+from asmwarp.io import TEMP_SUFFIX, atomic_write_bytes
 
 CACHE_FORMAT = 2
 """Bumped whenever the grid layout or the build changes, to invalidate old cache entries."""
@@ -27,7 +28,7 @@ CACHE_ENV = "ASMWARP_CACHE_DIR"
 CACHE_LIMIT_ENV = "ASMWARP_CACHE_MAX_BYTES"
 """Environment variable that overrides ``CacheConfig.max_bytes``."""
 CACHE_SUFFIX = ".npz"
-"""File suffix of a cache entry (a temporary file being written ends in .tmp)."""
+"""File suffix of a cache entry (a write in progress is a hidden file ending in ``TEMP_SUFFIX``)."""
 
 
 @dataclass(frozen=True)
@@ -91,26 +92,43 @@ def cache_entries(folder: Path | None = None) -> list[tuple[Path, int, float]]:
     return entries
 
 
+def abandoned_writes(folder: Path | None = None, config: CacheConfig = CacheConfig()) -> list[tuple[Path, int]]:
+    """(path, size [bytes]) of every temporary file of a cache write (``atomic_write_bytes``)
+    untouched for ``config.abandoned_write_s``: what a process killed midway left behind. A
+    write in progress is younger, so it is never listed."""
+    folder = cache_dir() if folder is None else Path(folder)
+    oldest = time.time() - config.abandoned_write_s
+    found = []
+    for path in folder.glob(f".*{CACHE_SUFFIX}.*{TEMP_SUFFIX}"):
+        try:
+            st = path.stat()
+        except FileNotFoundError:  # renamed into place or removed meanwhile
+            continue
+        if st.st_mtime < oldest:
+            found.append((path, st.st_size))
+    return found
+
+
 def prune_cache(max_bytes: int, folder: Path | None = None, keep: Path | None = None) -> tuple[int, int]:
     """Remove the least recently used grids until the rest take at most ``max_bytes``
-    (0: no limit); ``keep`` (the entry just written) always stays. Returns (files, bytes)
-    removed. Safe beside other processes: an entry already gone is skipped, and one being read
-    stays readable to that reader."""
-    if max_bytes <= 0:
-        return 0, 0
-    total = 0
-    drop = []
-    for path, size, _ in cache_entries(folder):
-        if total + size <= max_bytes or path == keep:
-            total += size
-        else:
-            drop.append((path, size))
+    (0: no limit), and every abandoned write; ``keep`` (the entry just written) always stays.
+    Returns (files, bytes) removed. Safe beside other processes: an entry already gone is
+    skipped, and one being read stays readable to that reader."""
+    drop = abandoned_writes(folder)
+    if max_bytes > 0:
+        total = 0
+        for path, size, _ in cache_entries(folder):
+            if total + size <= max_bytes or path == keep:
+                total += size
+            else:
+                drop.append((path, size))
     return _remove(drop)
 
 
 def clear_cache(folder: Path | None = None) -> tuple[int, int]:
-    """Remove every grid of the cache folder (not a write in progress). Returns (files, bytes)."""
-    return _remove([(path, size) for path, size, _ in cache_entries(folder)])
+    """Remove every grid of the cache folder and every abandoned write (not a write in
+    progress). Returns (files, bytes)."""
+    return _remove([(path, size) for path, size, _ in cache_entries(folder)] + abandoned_writes(folder))
 
 
 def _remove(entries: list[tuple[Path, int]]) -> tuple[int, int]:

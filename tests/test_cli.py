@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 import zipfile
 from pathlib import Path
 
@@ -13,6 +14,7 @@ import pytest
 import trimesh
 
 from asmwarp.cli import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, main
+from asmwarp.config import CacheConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -172,7 +174,8 @@ def test_plan_cli_on_a_multi_part_builtin(tmp_path, capsys):
 
 def test_cache_command_reports_prunes_and_clears(tmp_path, monkeypatch, capsys):
     """``asmwarp cache``: the folder, entry count and limit; ``prune`` to the limit, least recently
-    used first; ``clear``; a limit that is no byte count is bad input (exit 2)."""
+    used first, and the abandoned writes; ``clear``, which spares a write in progress; a limit
+    that is no byte count is bad input (exit 2)."""
     import os
 
     cache = tmp_path / "cache"
@@ -182,16 +185,20 @@ def test_cache_command_reports_prunes_and_clears(tmp_path, monkeypatch, capsys):
         (cache / f"entry{k}.npz").write_bytes(b"x" * size)
         os.utime(cache / f"entry{k}.npz", (2000.0 - k, 2000.0 - k))
     (cache / ".entry9.npz.abc.tmp").write_bytes(b"x" * 50)  # a write in progress is no entry
+    killed = cache / ".entry8.npz.def.tmp"  # a write whose process was killed two hours ago
+    killed.write_bytes(b"x" * 70)
+    os.utime(killed, (time.time() - 2 * CacheConfig().abandoned_write_s,) * 2)
     monkeypatch.setenv("ASMWARP_CACHE_MAX_BYTES", "0")
     assert main(["cache"]) == EXIT_OK
     out = capsys.readouterr().out
-    assert str(cache) in out and "3 grid(s)" in out and "limit none" in out
+    assert str(cache) in out and "3 grid(s)" in out and "limit none" in out and "1 abandoned write(s)" in out
     monkeypatch.setenv("ASMWARP_CACHE_MAX_BYTES", "500")
     assert main(["cache", "prune"]) == EXIT_OK
-    assert "removed 1 grid(s)" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "removed 2 file(s)" in out and "abandoned" not in out  # entry2 and the killed write
     assert sorted(p.name for p in cache.glob("*.npz")) == ["entry0.npz", "entry1.npz"]
     assert main(["cache", "clear"]) == EXIT_OK
-    assert "removed 2 grid(s)" in capsys.readouterr().out
+    assert "removed 2 file(s)" in capsys.readouterr().out
     assert sorted(p.name for p in cache.iterdir()) == [".entry9.npz.abc.tmp"]
     monkeypatch.setenv("ASMWARP_CACHE_MAX_BYTES", "-1")
     assert main(["cache"]) == EXIT_BAD_INPUT
