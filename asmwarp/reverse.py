@@ -137,9 +137,7 @@ class Obstacles:
         dz = max(lo[2] - z, 0.0, z - hi[2])
         if dx * dx + dy * dy + dz * dz > radius * radius:
             return True
-        r = state.rotation()
-        n = math.sqrt(r.w * r.w + r.x * r.x + r.y * r.y + r.z * r.z)
-        return self._free(body, self._fcl.Transform((r.w / n, r.x / n, r.y / n, r.z / n), (x, y, z)))
+        return self._free(body, self._fcl.Transform(_unit_quat(state), (x, y, z)))
 
     def _free(self, body, transform) -> bool:
         body.setTransform(transform)
@@ -148,11 +146,16 @@ class Obstacles:
         return not data.result.is_collision
 
 
-def _pose_of(state) -> np.ndarray:
-    """4x4 pose of an OMPL SE(3) state (the unit quaternion's rotation matrix, written out)."""
+def _unit_quat(state) -> tuple[float, float, float, float]:
+    """The rotation of an OMPL SE(3) state as a unit quaternion (w, x, y, z), in plain floats."""
     r = state.rotation()
     n = math.sqrt(r.w * r.w + r.x * r.x + r.y * r.y + r.z * r.z)
-    w, x, y, z = r.w / n, r.x / n, r.y / n, r.z / n
+    return r.w / n, r.x / n, r.y / n, r.z / n
+
+
+def _pose_of(state) -> np.ndarray:
+    """4x4 pose of an OMPL SE(3) state (the unit quaternion's rotation matrix, written out)."""
+    w, x, y, z = _unit_quat(state)
     return np.array([
         [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y), state.getX()],
         [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x), state.getY()],

@@ -46,7 +46,7 @@ P90 = 90
 """Percentile reported beside the median and the mean [%]."""
 
 
-Config = tuple[str, int, "int | None", str]
+Config = tuple[str, int, int | None, str]
 """(device, workers, threads or None, grid precision) of one run over the dataset."""
 
 
