@@ -16,7 +16,9 @@ or ``rrt+rot``), and ``<assembly id>`` is the assembly's folder relative to the 
 result record is written last, after the plan has been re-checked by the independent checker,
 so it marks a finished task: a run that is killed and started again on the same log folder
 skips every task that has one and redoes the rest. A task that raises is recorded with its
-error (``status: error``) and the run goes on.
+error (``status: error``) and the run goes on. A record also holds the settings that shape its
+result (``RESUME_SETTINGS``: budgets, device, open meshes, grid precision); resuming a log with
+other settings is refused, so one run's table never mixes two configurations.
 
 Executors: ``local`` runs tasks on a pool of spawned processes (a worker that dies takes only
 its own task with it: the pool is rebuilt and the task recorded as an error); ``ray`` submits
@@ -46,6 +48,10 @@ for the paper's 'others'."""
 NOT_PART_FORMATS = frozenset({"zip", "bz2", "tar.gz", "tar.bz2", "xyz", "dxf"})
 """trimesh formats that are archives, point clouds or drawings, never a part's solid."""
 TWO_PART, ROTATIONAL, MULTI_PART = "two-part", "rotational", "multi-part"
+RESUME_SETTINGS = ("max_time", "path_time", "device", "allow_open", "grid_precision")
+"""Task fields that shape a result: a resumed record must match the run in each (see ``run_bench``)."""
+RESUME_DEFAULTS = {"grid_precision": GridPrecision.FLOAT32}
+"""What a record written before the field existed was made with."""
 
 
 @dataclass(frozen=True)
@@ -203,7 +209,7 @@ def _record(task: Task, **fields) -> dict:
     return {
         "schema": RESULT_SCHEMA, "assembly": item.id, "path": item.path, "kind": item.kind,
         "category": item.category, "parts": item.parts, "planner": task.planner, "seq_planner": task.seq_planner,
-        "rotation": task.rotation, "seed": task.seed, "max_time": task.max_time, "device": task.device,
+        "rotation": task.rotation, "seed": task.seed, **{key: getattr(task, key) for key in RESUME_SETTINGS},
         "plan": Path(task.plan_path).name, **fields,
     }
 
@@ -420,8 +426,12 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
         config: budgets per kind (the paper's by default), size classes, Ray resources.
         cpu_threads: host threads of each CPU plan (``SimConfig.cpu_threads``); None shares the
             cores out: ``workers`` local processes get cores // workers each, a Ray task 1.
-        grid_precision: storage of every plan's SDF grids (``SimConfig.grid_precision``). Like
-            the thread count it is not part of a result's key: a resumed log keeps what it holds.
+        grid_precision: storage of every plan's SDF grids (``SimConfig.grid_precision``).
+
+    Raises:
+        InputError: a bad planner, executor or precision, or a log folder holding results made
+            with other ``RESUME_SETTINGS`` (nothing is run or written then). The thread count is
+            not one of them: it changes a plan's time, never the plan.
 
     Returns:
         A BenchSummary. Results are in the log folder; ``asmwarp.report`` tabulates them.
@@ -444,16 +454,17 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
     tasks = make_tasks(items, log, planner=planner, seq_planner=seq_planner, rotation=rotation, seeds=list(seeds),
                        max_time=max_time, path_time=config.path_time, device=device, allow_open=allow_open,
                        config=config)
-    log.mkdir(parents=True, exist_ok=True)
-    _clean_temporaries(log)
-    old = {t.result_path: read_result(t.result_path) for t in tasks}
-    todo = [t for t in tasks if old[t.result_path] is None]
-    done = [r for r in old.values() if r is not None]
-    bar = Progress(len(tasks), len(done), sum(not r["success"] for r in done), enabled=progress)
     # share the cores out: W local workers get cores // W threads each, a Ray task its one CPU
     threads = cpu_threads if cpu_threads is not None else (
         1 if executor == "ray" else max(1, resolve_threads(0) // max(1, workers)))
-    todo = [replace(t, cpu_threads=threads, grid_precision=grid_precision) for t in todo]
+    tasks = [replace(t, cpu_threads=threads, grid_precision=grid_precision) for t in tasks]
+    old = {t.result_path: read_result(t.result_path) for t in tasks}
+    _refuse_other_settings(log, tasks, old)
+    log.mkdir(parents=True, exist_ok=True)
+    _clean_temporaries(log)
+    todo = [t for t in tasks if old[t.result_path] is None]
+    done = [r for r in old.values() if r is not None]
+    bar = Progress(len(tasks), len(done), sum(not r["success"] for r in done), enabled=progress)
     try:
         if executor == "ray":
             new = _run_ray(todo, bar, address=ray_address, config=config) if todo else []
@@ -464,6 +475,31 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
     every = done + new
     return BenchSummary(total=len(tasks), skipped=len(done), ran=len(new), succeeded=sum(r["success"] for r in every),
                         errors=sum(r["status"] == "error" for r in every), time_s=time.perf_counter() - t0)
+
+
+def settings_differ(task: Task, record: dict) -> list[str]:
+    """The ``RESUME_SETTINGS`` in which a result record differs from its task, as 'name: record vs run'.
+
+    A setting the record lacks counts as ``RESUME_DEFAULTS`` says, else as matching (a record of
+    an older version that did not write it).
+    """
+    out = []
+    for key in RESUME_SETTINGS:
+        want = getattr(task, key)
+        have = record.get(key, RESUME_DEFAULTS.get(key, want))
+        if have != want:
+            out.append(f"{key}: {have} in the log vs {want} now")
+    return out
+
+
+def _refuse_other_settings(log: Path, tasks: list[Task], old: dict[str, dict | None]) -> None:
+    from asmwarp.assembly import InputError
+
+    clash = [(t, diff) for t in tasks if (r := old[t.result_path]) is not None and (diff := settings_differ(t, r))]
+    if clash:
+        task, diff = clash[0]
+        raise InputError(log, f"holds {len(clash)} result(s) made with other settings (first {task.item.id} seed "
+                              f"{task.seed}: {'; '.join(diff)}); resume with those settings or use a new --log-dir")
 
 
 def read_results(log_dir: str | os.PathLike) -> list[dict]:

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from asmwarp.bench import MULTI_PART, ROTATIONAL, TWO_PART, read_results, run_name, size_class
+from asmwarp.bench import MULTI_PART, RESUME_DEFAULTS, ROTATIONAL, TWO_PART, read_results, run_name, size_class
 from asmwarp.config import BenchConfig
 from asmwarp.io import atomic_write_bytes
 
@@ -177,13 +177,14 @@ def _png(fig) -> bytes:
 
 def _records_csv(records: list[dict]) -> bytes:
     fields = ["run", "method", "assembly", "kind", "category", "parts", "seed", "status", "valid", "success",
-              "removed", "time_s", "check_s", "max_time", "device", "error"]
+              "removed", "time_s", "check_s", "max_time", "device", "grid_precision", "error"]
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=fields, extrasaction="ignore")
     writer.writeheader()
     for r in records:
         writer.writerow({**r, "run": run_name(r["planner"], r["seq_planner"], r["rotation"]),
-                         "method": method_name(r), "error": r.get("error") or ""})
+                         "method": method_name(r), "error": r.get("error") or "",
+                         "grid_precision": r.get("grid_precision", RESUME_DEFAULTS["grid_precision"])})
     return buf.getvalue().encode()
 
 

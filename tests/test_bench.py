@@ -12,6 +12,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -21,14 +22,16 @@ from asmwarp.assembly import InputError, load_assembly
 from asmwarp.bench import (
     RESULT_SCHEMA,
     discover,
+    make_tasks,
     read_result,
     read_results,
     run_bench,
     run_name,
+    settings_differ,
     size_class,
 )
 from asmwarp.check import check_plan
-from asmwarp.config import GridPrecision
+from asmwarp.config import BenchConfig, GridPrecision
 from asmwarp.fixtures import peg_in_hole
 from asmwarp.io import read_plan
 from asmwarp.report import method_name, tables, write_report
@@ -103,6 +106,26 @@ def test_rerun_on_the_same_logs_redoes_nothing(bench_run):
     again = run_bench(root, logs, seeds=[0], max_time=BUDGET_S, workers=2, progress=False)
     assert (again.total, again.ran, again.skipped, again.succeeded, again.errors) == (3, 0, 3, 2, 1)
     assert {p: p.stat().st_mtime_ns for p in logs.rglob("*.json")} == before
+
+
+def test_resuming_with_other_settings_is_refused_and_writes_nothing(bench_run):
+    _, logs, root = bench_run
+    before = {p: p.stat().st_mtime_ns for p in logs.rglob("*")}
+    with pytest.raises(InputError, match=r"holds 3 result\(s\) made with other settings .*grid_precision: float32 in the log vs float16"):
+        run_bench(root, logs, seeds=[0], max_time=BUDGET_S, progress=False, grid_precision=GridPrecision.FLOAT16)
+    with pytest.raises(InputError, match=rf"max_time: {BUDGET_S} in the log vs {2 * BUDGET_S}"):
+        run_bench(root, logs, seeds=[0], max_time=2 * BUDGET_S, progress=False)
+    assert {p: p.stat().st_mtime_ns for p in logs.rglob("*")} == before
+    # a record of a version before the precision was written counts as float32; the thread count is free
+    task = next(t for t in make_tasks(discover(root), logs, planner="bfs", seq_planner="prog-queue", rotation=False,
+                                      seeds=[0], max_time=BUDGET_S, path_time=BenchConfig().path_time, device="cpu")
+                if t.item.id == "two/peg0")
+    record = read_result(task.result_path)
+    assert settings_differ(task, record) == []
+    assert settings_differ(task, {k: v for k, v in record.items() if k != "grid_precision"}) == []
+    assert settings_differ(replace(task, cpu_threads=7), record) == []
+    assert settings_differ(replace(task, grid_precision=GridPrecision.FLOAT16), record) == [
+        "grid_precision: float32 in the log vs float16 now"]
 
 
 def test_killed_run_resumes_without_redoing_or_losing_results(tmp_path):
