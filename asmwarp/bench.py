@@ -196,12 +196,17 @@ def make_tasks(items: list[Item], log_dir: str | os.PathLike, *, planner: str, s
 
 
 def read_result(path: str | os.PathLike) -> dict | None:
-    """A task's result record, or None when it is missing or unreadable (the task is redone)."""
+    """A task's result record, or None when it is missing or unreadable (the task is redone).
+
+    A record written before a setting of ``RESUME_DEFAULTS`` existed gets that default.
+    """
     try:
         record = json.loads(Path(path).read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError):
         return None
-    return record if isinstance(record, dict) and record.get("schema") == RESULT_SCHEMA else None
+    if not isinstance(record, dict) or record.get("schema") != RESULT_SCHEMA:
+        return None
+    return {**RESUME_DEFAULTS, **record}  # a record older than a setting says what it was made with
 
 
 def _record(task: Task, **fields) -> dict:
@@ -480,16 +485,11 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
 def settings_differ(task: Task, record: dict) -> list[str]:
     """The ``RESUME_SETTINGS`` in which a result record differs from its task, as 'name: record vs run'.
 
-    A setting the record lacks counts as ``RESUME_DEFAULTS`` says, else as matching (a record of
-    an older version that did not write it).
+    A setting the record lacks (one written by an older version, and not in ``RESUME_DEFAULTS``,
+    which ``read_result`` fills in) counts as matching.
     """
-    out = []
-    for key in RESUME_SETTINGS:
-        want = getattr(task, key)
-        have = record.get(key, RESUME_DEFAULTS.get(key, want))
-        if have != want:
-            out.append(f"{key}: {have} in the log vs {want} now")
-    return out
+    return [f"{key}: {record[key]} in the log vs {getattr(task, key)} now" for key in RESUME_SETTINGS
+            if record.get(key, getattr(task, key)) != getattr(task, key)]
 
 
 def _refuse_other_settings(log: Path, tasks: list[Task], old: dict[str, dict | None]) -> None:

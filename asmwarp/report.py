@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from asmwarp.bench import MULTI_PART, RESUME_DEFAULTS, ROTATIONAL, TWO_PART, read_results, run_name, size_class
+from asmwarp.bench import MULTI_PART, ROTATIONAL, TWO_PART, read_results, run_name, size_class
 from asmwarp.config import BenchConfig
 from asmwarp.io import atomic_write_bytes
 
@@ -183,8 +183,7 @@ def _records_csv(records: list[dict]) -> bytes:
     writer.writeheader()
     for r in records:
         writer.writerow({**r, "run": run_name(r["planner"], r["seq_planner"], r["rotation"]),
-                         "method": method_name(r), "error": r.get("error") or "",
-                         "grid_precision": r.get("grid_precision", RESUME_DEFAULTS["grid_precision"])})
+                         "method": method_name(r), "error": r.get("error") or ""})
     return buf.getvalue().encode()
 
 

@@ -108,7 +108,7 @@ def test_rerun_on_the_same_logs_redoes_nothing(bench_run):
     assert {p: p.stat().st_mtime_ns for p in logs.rglob("*.json")} == before
 
 
-def test_resuming_with_other_settings_is_refused_and_writes_nothing(bench_run):
+def test_resuming_with_other_settings_is_refused_and_writes_nothing(bench_run, tmp_path):
     _, logs, root = bench_run
     before = {p: p.stat().st_mtime_ns for p in logs.rglob("*")}
     with pytest.raises(InputError, match=r"holds 3 result\(s\) made with other settings .*grid_precision: float32 in the log vs float16"):
@@ -122,7 +122,10 @@ def test_resuming_with_other_settings_is_refused_and_writes_nothing(bench_run):
                 if t.item.id == "two/peg0")
     record = read_result(task.result_path)
     assert settings_differ(task, record) == []
-    assert settings_differ(task, {k: v for k, v in record.items() if k != "grid_precision"}) == []
+    older = tmp_path / "older.result.json"
+    older.write_text(json.dumps({k: v for k, v in record.items() if k not in ("grid_precision", "path_time")}))
+    assert read_result(older)["grid_precision"] == GridPrecision.FLOAT32
+    assert settings_differ(task, read_result(older)) == []
     assert settings_differ(replace(task, cpu_threads=7), record) == []
     assert settings_differ(replace(task, grid_precision=GridPrecision.FLOAT16), record) == [
         "grid_precision: float32 in the log vs float16 now"]
