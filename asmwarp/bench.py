@@ -16,7 +16,8 @@ or ``rrt+rot``), and ``<assembly id>`` is the assembly's folder relative to the 
 result record is written last, after the plan has been re-checked by the independent checker,
 so it marks a finished task: a run that is killed and started again on the same log folder
 skips every task that has one and redoes the rest. A task that raises is recorded with its
-error (``status: error``) and the run goes on. A record also holds the settings that shape its
+error (``status: error``) and the run goes on; a resume with ``redo_errors`` runs such tasks again
+(after the input was repaired, say) and keeps every other record. A record also holds the settings that shape its
 result (``RESUME_SETTINGS``: budgets, device, open meshes, grid precision); resuming a log with
 other settings is refused, so one run's table never mixes two configurations.
 
@@ -411,7 +412,8 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
               max_time: float | None = None, device: str = "cpu",
               workers: int = 1, executor: str = "local", ray_address: str | None = None,
               progress: bool = True, allow_open: bool = False, config: BenchConfig = BenchConfig(),
-              cpu_threads: int | None = None, grid_precision: str = GridPrecision.FLOAT32) -> BenchSummary:
+              cpu_threads: int | None = None, grid_precision: str = GridPrecision.FLOAT32,
+              redo_errors: bool = False) -> BenchSummary:
     """Plan every assembly of a dataset with one planner and several seeds; resumable.
 
     Args:
@@ -432,10 +434,12 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
         cpu_threads: host threads of each CPU plan (``SimConfig.cpu_threads``); None shares the
             cores out: ``workers`` local processes get cores // workers each, a Ray task 1.
         grid_precision: storage of every plan's SDF grids (``SimConfig.grid_precision``).
+        redo_errors: run the tasks whose record is an error again, replacing those records.
 
     Raises:
         InputError: a bad planner, executor or precision, or a log folder holding results made
-            with other ``RESUME_SETTINGS`` (nothing is run or written then). The thread count is
+            with other ``RESUME_SETTINGS`` (nothing is run or written then; with ``redo_errors``
+            an error record, which is replaced anyway, is not held to them). The thread count is
             not one of them: it changes a plan's time, never the plan.
 
     Returns:
@@ -464,6 +468,8 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
         1 if executor == "ray" else max(1, resolve_threads(0) // max(1, workers)))
     tasks = [replace(t, cpu_threads=threads, grid_precision=grid_precision) for t in tasks]
     old = {t.result_path: read_result(t.result_path) for t in tasks}
+    if redo_errors:  # a record to replace is as good as none
+        old = {path: None if r is not None and r["status"] == "error" else r for path, r in old.items()}
     _refuse_other_settings(log, tasks, old)
     log.mkdir(parents=True, exist_ok=True)
     _clean_temporaries(log)

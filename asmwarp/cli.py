@@ -170,7 +170,7 @@ def cmd_bench(args) -> int:
                         rotation=args.rotation, seeds=seeds, max_time=args.max_time, device=device,
                         workers=args.workers, executor=args.executor, ray_address=args.ray_address,
                         progress=not args.no_progress, allow_open=args.allow_open, config=config,
-                        grid_precision=args.grid_precision)
+                        grid_precision=args.grid_precision, redo_errors=args.redo_errors)
     print(f"{summary.total} task(s): {summary.ran} run now, {summary.skipped} already done; "
           f"{summary.succeeded} succeeded (plan checked), {summary.errors} raised; {summary.time_s:.1f} s "
           f"-> {args.log_dir}")
@@ -532,6 +532,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "when present, else cpu; ray, cpu)")
     p.add_argument("--grid-precision", default=GridPrecision.FLOAT32, choices=GridPrecision.ALL,
                    help="storage of every plan's SDF grids in its planning steps (default float32)")
+    p.add_argument("--redo-errors", action="store_true", help="on resume, run the tasks recorded as errors again "
+                   "(after fixing their input) and keep the rest")
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("report", help="tables (paper Tables 2-4, Markdown and CSV) and plots of 'asmwarp bench' logs")

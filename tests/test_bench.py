@@ -131,6 +131,27 @@ def test_resuming_with_other_settings_is_refused_and_writes_nothing(bench_run, t
         "grid_precision: float32 in the log vs float16 now"]
 
 
+def test_redo_errors_reruns_only_the_failed_tasks(tmp_path):
+    root = _dataset(tmp_path / "data", 1, corrupt=True)
+    logs = tmp_path / "logs"
+    first = run_bench(root, logs, seeds=[0], max_time=BUDGET_S, progress=False)
+    assert (first.ran, first.errors, first.succeeded) == (2, 1, 1)
+    peg_in_hole().save(root / "two" / "broken")  # the user repairs the corrupt part file
+    records = {r["assembly"]: r for r in read_results(logs)}
+    kept = logs / run_name("bfs", "prog-queue", False) / "two" / "peg0" / records["two/peg0"]["plan"]
+    stamps = {p: p.stat().st_mtime_ns for p in kept.parent.iterdir()}
+    plain = run_bench(root, logs, seeds=[0], max_time=BUDGET_S, progress=False)
+    assert (plain.ran, plain.skipped, plain.errors) == (0, 2, 1)  # a plain resume keeps the error
+    again = run_bench(root, logs, seeds=[0], max_time=BUDGET_S, progress=False, redo_errors=True)
+    assert (again.ran, again.skipped, again.errors, again.succeeded) == (1, 1, 0, 2)
+    assert {p: p.stat().st_mtime_ns for p in kept.parent.iterdir()} == stamps  # the finished task was not redone
+    repaired = {r["assembly"]: r for r in read_results(logs)}["two/broken"]
+    assert repaired["success"] and repaired["error"] is None
+    plan = read_plan(logs / run_name("bfs", "prog-queue", False) / "two" / "broken" / repaired["plan"])
+    assert check_plan(plan, load_assembly(repaired["path"])).valid
+    assert not list(logs.rglob("*.tmp"))
+
+
 def test_killed_run_resumes_without_redoing_or_losing_results(tmp_path):
     root = _dataset(tmp_path / "data", 3)
     logs = tmp_path / "logs"
