@@ -16,10 +16,11 @@ or ``rrt+rot``), and ``<assembly id>`` is the assembly's folder relative to the 
 result record is written last, after the plan has been re-checked by the independent checker,
 so it marks a finished task: a run that is killed and started again on the same log folder
 skips every task that has one and redoes the rest. A task that raises is recorded with its
-error (``status: error``) and the run goes on; a resume with ``redo_errors`` runs such tasks again
-(after the input was repaired, say) and keeps every other record. A record also holds the settings that shape its
-result (``RESUME_SETTINGS``: budgets, device, open meshes, grid precision); resuming a log with
-other settings is refused, so one run's table never mixes two configurations.
+error (``status: error``) and the run goes on; a resume with ``redo_errors`` runs such tasks
+again (after the input was repaired, say) and keeps every other record. A record also holds the
+settings that shape its result (``RESUME_SETTINGS``: budgets, device, open meshes, grid
+precision); resuming a log with other settings is refused, so one run's table never mixes two
+configurations.
 
 Executors: ``local`` runs tasks on a pool of spawned processes (a worker that dies takes only
 its own task with it: the pool is rebuilt and the task recorded as an error); ``ray`` submits

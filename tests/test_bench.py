@@ -137,14 +137,13 @@ def test_redo_errors_reruns_only_the_failed_tasks(tmp_path):
     first = run_bench(root, logs, seeds=[0], max_time=BUDGET_S, progress=False)
     assert (first.ran, first.errors, first.succeeded) == (2, 1, 1)
     peg_in_hole().save(root / "two" / "broken")  # the user repairs the corrupt part file
-    records = {r["assembly"]: r for r in read_results(logs)}
-    kept = logs / run_name("bfs", "prog-queue", False) / "two" / "peg0" / records["two/peg0"]["plan"]
-    stamps = {p: p.stat().st_mtime_ns for p in kept.parent.iterdir()}
+    kept = logs / run_name("bfs", "prog-queue", False) / "two" / "peg0"
+    stamps = {p: p.stat().st_mtime_ns for p in kept.iterdir()}
     plain = run_bench(root, logs, seeds=[0], max_time=BUDGET_S, progress=False)
     assert (plain.ran, plain.skipped, plain.errors) == (0, 2, 1)  # a plain resume keeps the error
     again = run_bench(root, logs, seeds=[0], max_time=BUDGET_S, progress=False, redo_errors=True)
     assert (again.ran, again.skipped, again.errors, again.succeeded) == (1, 1, 0, 2)
-    assert {p: p.stat().st_mtime_ns for p in kept.parent.iterdir()} == stamps  # the finished task was not redone
+    assert {p: p.stat().st_mtime_ns for p in kept.iterdir()} == stamps  # the finished task was not redone
     repaired = {r["assembly"]: r for r in read_results(logs)}["two/broken"]
     assert repaired["success"] and repaired["error"] is None
     plan = read_plan(logs / run_name("bfs", "prog-queue", False) / "two" / "broken" / repaired["plan"])
