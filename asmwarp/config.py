@@ -101,10 +101,11 @@ class SimConfig:
     of the cores. Ignored on a GPU."""
     grid_precision: str = GridPrecision.FLOAT32
     """Storage of the SDF grids the planning steps read (``GridPrecision``): ``float16`` halves
-    their memory (``Model.sdf_data``; the host keeps each part's float32 grid) and the bytes each
-    sample reads, rounding every node's value to 11 significant bits (relative error <= 2^-11;
-    <= 3.1e-5 unit where |d| < 0.125 unit, the nodes around a contact). Builds and caches stay
-    float32, and all arithmetic is float32."""
+    their memory (``Model.sdf_data``; the host keeps each part's float32 grid, which on the CPU
+    is the float32 model's own memory) and the bytes each sample reads, rounding every node's
+    value to 11 significant bits (relative error <= 2^-11; <= 3.1e-5 unit where |d| < 0.125
+    unit, the nodes around a contact). Builds and caches stay float32, and all arithmetic is
+    float32."""
 
     def __post_init__(self):
         if self.grid_precision not in GridPrecision.ALL:

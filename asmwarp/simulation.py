@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import functools
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import trimesh
@@ -183,12 +183,20 @@ class Scene:
         # the cull grids bound the values as stored, so that a cull still never hides a contact
         culls = [cull_grid(nodes[o:o + size].astype(np.float32, copy=False).reshape(b.sdf.values.shape))
                  for b, o, size in zip(bodies, offsets, sizes, strict=True)]
+        on_cpu = wp.get_device(device).is_cpu
+        if on_cpu and nodes.dtype == np.float32:
+            # the CPU model aliases `nodes` (copy=False below), so each host grid becomes a read-only
+            # view of it rather than a second copy of every grid
+            for b, o, size in zip(bodies, offsets, sizes, strict=True):
+                view = nodes[o:o + size].reshape(b.sdf.values.shape)
+                view.flags.writeable = False
+                b.sdf = replace(b.sdf, values=view)
         cull_offsets = np.zeros(n, np.int32)
         cull_offsets[1:] = np.cumsum([c.size for c in culls])[:-1]
         vec3 = lambda a: wp.array(np.asarray(a, np.float32), dtype=wp.vec3, device=device)  # noqa: E731
         model = Model(
             nparts=n,
-            sdf_data=wp.array(nodes, dtype=grid, device=device),
+            sdf_data=wp.array(nodes, dtype=grid, device=device, copy=not on_cpu),
             sdf_offset=wp.array(offsets, dtype=int, device=device),
             sdf_dims=wp.array(np.array([b.sdf.dims for b in bodies], np.int32), dtype=wp.vec3i, device=device),
             sdf_origin=vec3([b.sdf.origin for b in bodies]),

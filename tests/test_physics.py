@@ -17,6 +17,7 @@ import warp as wp
 from asmwarp import fixtures
 from asmwarp.assembly import assembly_from_meshes
 from asmwarp.config import GridPrecision, SimConfig, cpu_threads
+from asmwarp.sdf import part_sdf
 from asmwarp.simulation import BatchSim, Scene, WorldSpec, cluster_bounds, cluster_order
 
 FORCE = 100.0
@@ -222,6 +223,25 @@ def test_float16_grids_err_by_at_most_their_rounding(device, peg, peg16):
             steps.append(sim.step().part_pen[:, 1 - ip].astype(np.float64))
         assert np.all(steps[0] > 0.05)
         assert np.all(np.abs(steps[1] - steps[0]) <= bound(steps[0]))
+
+
+def test_host_grids_are_the_built_grids_and_on_the_cpu_the_models_memory(device, peg, peg16):
+    """Each body's host grid holds its part's SDF as ``part_sdf`` builds it (the reference, read
+    back from the cache), at the model's offset. On the CPU a float32 model keeps no second copy:
+    the host grid is a read-only view of the memory the kernels sample. Float16 models keep the
+    float32 host grid beside their own rounded copy."""
+    is_cpu = wp.get_device(device).is_cpu
+    data = peg.model.sdf_data.numpy()
+    offsets = peg.model.sdf_offset.numpy()
+    for b, b16, o in zip(peg.bodies, peg16.bodies, offsets, strict=True):
+        ref, hit = part_sdf(b.vertices, b.faces, peg.sdf_config, device=device)
+        assert hit
+        np.testing.assert_array_equal(b.sdf.values, ref.values)
+        np.testing.assert_array_equal(data[o:o + ref.values.size], ref.values.ravel())
+        np.testing.assert_array_equal(b16.sdf.values, ref.values)
+        assert b16.sdf.values.dtype == np.float32
+        assert np.shares_memory(b.sdf.values, data) == is_cpu
+        assert b.sdf.values.flags.writeable != is_cpu
 
 
 def test_unknown_grid_precision_is_refused():
