@@ -180,15 +180,14 @@ class Scene:
         cluster_points = np.concatenate([np.arange(starts[i], starts[i + 1], sim.cluster_points) for i in range(n)] + [starts[-1:]])
         grid = GRID_DTYPES[sim.grid_precision]
         nodes = np.concatenate([b.sdf.values.ravel() for b in bodies]).astype(wp.dtype_to_numpy(grid), copy=False)
+        stored = [nodes[o:o + size].reshape(b.sdf.values.shape) for b, o, size in zip(bodies, offsets, sizes, strict=True)]
         # the cull grids bound the values as stored, so that a cull still never hides a contact
-        culls = [cull_grid(nodes[o:o + size].astype(np.float32, copy=False).reshape(b.sdf.values.shape))
-                 for b, o, size in zip(bodies, offsets, sizes, strict=True)]
+        culls = [cull_grid(g.astype(np.float32, copy=False)) for g in stored]
         on_cpu = wp.get_device(device).is_cpu
         if on_cpu and nodes.dtype == np.float32:
             # the CPU model aliases `nodes` (copy=False below), so each host grid becomes a read-only
             # view of it rather than a second copy of every grid
-            for b, o, size in zip(bodies, offsets, sizes, strict=True):
-                view = nodes[o:o + size].reshape(b.sdf.values.shape)
+            for b, view in zip(bodies, stored, strict=True):
                 view.flags.writeable = False
                 b.sdf = replace(b.sdf, values=view)
         cull_offsets = np.zeros(n, np.int32)
