@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Every GPU measurement of benchmarks/RESULTS.md, for one warm device machine, in stages:
-#   OUT=DIR bash benchmarks/gpu_session.sh [STAGE ...]     (repository root, after the device README's install)
+#   OUT=DIR bash benchmarks/gpu_session.sh [STAGE ...]     (repository root, after the device README's install,
+#   or after benchmarks/device_pack.sh's two calls, which install the same packages)
 # Stages (default: all, in this order):
 #   tests       the CUDA tests
 #   sim         bench_sim on CUDA (float32 grids, then float16) and on the host's CPU (one thread, then every core)
