@@ -6,9 +6,9 @@
 # Why not ../shared/tools/device/prepare-wheels.sh alone: it carries warp-lang, usd-core and trimesh
 # only, but `import asmwarp` also needs python-fcl, manifold3d, rtree and the rest of
 # pyproject.toml's dependencies; and its four calls lose the machine whenever it is taken back
-# between them. Here the wheels are extracted and sent as one xz stream, about a third smaller
-# than the wheels' zip, in pieces of PIECE_BYTES (default 62,000,000: the 64 MiB a call carries,
-# less the project's own files).
+# between them. Here the wheels are extracted and sent as one xz stream (143 MB for warp-lang
+# 1.20.1 and 24 other wheels, against 180 MB of wheels), in pieces of PIECE_BYTES (default
+# 62,000,000: the 64 MiB a call carries, less the project's own files): three calls.
 # WARP_VERSION (default: the warp-lang installed here) picks warp-lang; DEVICE_PACKAGES overrides
 # the other packages; DEVICE_SKIP names the wheels left out because the image has them.
 # On the device machine, one warm machine, calls back to back with nothing in between:
