@@ -35,7 +35,6 @@ python3 -m pip download -q --only-binary=:all: --python-version 3.12 --implement
   --platform manylinux2014_x86_64 -d "$tmp/wheels" "warp-lang==$warp" $packages
 for name in $skip; do rm -f "$tmp/wheels/${name}"-*.whl; done
 python3 -c 'import sys, zipfile; [zipfile.ZipFile(w).extractall(sys.argv[1]) for w in sys.argv[2:]]' "$tmp/site" "$tmp"/wheels/*.whl
-ls "$tmp/wheels" > "$tmp/site/DEVICE_PACK_WHEELS"
 tar cf - -C "$tmp" site | xz -T0 -9 | split -b "$piece" -d - "$tmp/site.tar.xz."
 rm -rf .devpk[0-9]*
 n=0
