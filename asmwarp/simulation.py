@@ -44,6 +44,51 @@ def lanes_for(device: str) -> int:
     return 1 if wp.get_device(device).is_cpu else TILE_LANES_CUDA
 
 
+def cuda_modules() -> dict[str, tuple[wp.context.Module, int]]:
+    """Every Warp module of ``asmwarp.kernels``, by name, with the block size a GPU launches it
+    at: the tiled rollout kernels at their lane counts, every other kernel at Warp's default. A
+    kernel is a module attribute, or a value of a module's dict of variants (one per grid
+    storage type)."""
+    import importlib
+    import pkgutil
+
+    import asmwarp.kernels
+    from asmwarp.kernels.rollout import ROLLOUT_KERNELS
+
+    modules = {}
+    for info in pkgutil.iter_modules(asmwarp.kernels.__path__):
+        source = importlib.import_module(f"asmwarp.kernels.{info.name}")
+        for value in vars(source).values():
+            for kernel in value.values() if isinstance(value, dict) else [value]:
+                if isinstance(kernel, wp.Kernel):
+                    modules[kernel.module.name] = (kernel.module, kernel.module.options["block_dim"])
+    for (bodies, tiled, _grid), kernel in ROLLOUT_KERNELS.items():
+        lanes = (TILE_LANES_CUDA if bodies == 1 else TILE_LANES_BODIES) if tiled else kernel.module.options["block_dim"]
+        modules[kernel.module.name] = (kernel.module, lanes)
+    return modules
+
+
+def compile_cuda(arch: int, use_ptx: bool, module_dir=None) -> list[str]:
+    """Compile every module of ``cuda_modules()`` ahead of time for CUDA architecture ``arch``
+    (for example 90: sm_90), as PTX or as CUBIN, with Warp's NVRTC: no GPU or driver needed.
+    ``module_dir=None`` writes into Warp's kernel cache (``WARP_CACHE_PATH``) under the names a
+    launch looks up, so a GPU that later runs the same source loads instead of compiling (a
+    driver at least as new as Warp's CUDA toolkit loads the PTX of min(arch, 75), an older one the
+    CUBIN); a folder puts each module in its own subfolder. Returns the module names."""
+    from pathlib import Path
+
+    modules = cuda_modules()
+    for name, (module, lanes) in modules.items():
+        saved = module.options["block_dim"]
+        module.options["block_dim"] = lanes
+        try:
+            wp.compile_aot_module(module, arch=arch, use_ptx=use_ptx,
+                                  module_dir=None if module_dir is None else Path(module_dir) / name)
+        finally:
+            module.options["block_dim"] = saved
+    return list(modules)
+
+
 @dataclass
 class PartBody:
     """One part in simulation units."""
