@@ -6,27 +6,33 @@
 # Why not ../shared/tools/device/prepare-wheels.sh alone: it carries warp-lang, usd-core and trimesh
 # only, but `import asmwarp` also needs python-fcl, manifold3d, rtree and the rest of
 # pyproject.toml's dependencies; and its four calls lose the machine whenever it is taken back
-# between them. Here the wheels are extracted and sent as one xz stream (143 MB for warp-lang
-# 1.20.1 and 24 other wheels, against 180 MB of wheels), in pieces of PIECE_BYTES (default
-# 62,000,000: the 64 MiB a call carries, less the project's own files): three calls.
+# between them. Here the wheels are extracted and sent as one xz stream (119 MB for warp-lang
+# 1.20.1 and 13 other wheels, against 150 MB of wheels), in pieces of PIECE_BYTES (default
+# 65,000,000: the 64 MiB a call carries, less the project's own 1.3 MB): two calls. The last
+# piece also holds a Warp kernel cache with every asmwarp CUDA kernel compiled for sm_90 (H100,
+# H200) by benchmarks/precompile_cuda.py, so the GPU loads them instead of compiling.
 # WARP_VERSION (default: the warp-lang installed here) picks warp-lang; DEVICE_PACKAGES overrides
-# the other packages; DEVICE_SKIP names the wheels left out because the image has them.
+# the other packages; DEVICE_SKIP names the wheels left out because the device image has them
+# (KINDS.md's package list).
 # On the device machine, one warm machine, calls back to back with nothing in between:
 #   calls 1..N-1:  mkdir -p /tmp/dw && cp .devpkK/* /tmp/dw/                      carry [".devpkK"]
-#   call N:        bash .devpkN/unpack.sh && export PYTHONPATH=/tmp/site && ...   carry [".devpkN"]
-# unpack.sh extracts into /tmp/site with Python's own lzma (no xz binary needed there) and installs
-# the project into it, as the device README's install.sh does.
+#   call N:        bash .devpkN/unpack.sh && export PYTHONPATH=/tmp/site WARP_CACHE_PATH=/tmp/wc && ...
+#                  carry [".devpkN"]
+# unpack.sh extracts into /tmp/site with Python's own lzma (no xz binary needed there), installs
+# the project into it, as the device README's install.sh does, and puts the kernel cache in /tmp/wc.
 set -euo pipefail
 root=$(git rev-parse --show-toplevel)
 cd "$root"
-piece=${PIECE_BYTES:-62000000}
+piece=${PIECE_BYTES:-65000000}
 warp=${WARP_VERSION:-$(python3 -c 'import importlib.metadata as m; print(m.version("warp-lang"))' 2>/dev/null || true)}
 [ -n "$warp" ] || { echo "no warp-lang installed for python3 here: set WARP_VERSION (for example 1.20.1)" >&2; exit 2; }
-# pyproject.toml's runtime dependencies (matplotlib, for `asmwarp report`'s plots, left out: no
-# benchmark draws one), pytest and jsonschema for the CUDA tests, and the build backend that
-# installs the project (its PEP 639 license field needs setuptools >= 77, newer than some images').
-packages=${DEVICE_PACKAGES:-"usd-core trimesh rtree python-fcl charset-normalizer ompl manifold3d pillow embreex tqdm pytest jsonschema setuptools>=77 wheel"}
-skip=${DEVICE_SKIP:-"numpy scipy"}
+# pyproject.toml's runtime dependencies, less those the device image has (numpy, scipy, pillow,
+# tqdm, charset-normalizer; pytest for the CUDA tests too), usd-core (imported only by USD export
+# and import, which no GPU stage runs) and matplotlib (`asmwarp report`'s plots); jsonschema for
+# the CUDA tests; and the build backend that installs the project (its PEP 639 license field
+# needs setuptools >= 77, newer than some images').
+packages=${DEVICE_PACKAGES:-"trimesh rtree python-fcl ompl manifold3d embreex jsonschema setuptools>=77 wheel"}
+skip=${DEVICE_SKIP:-"numpy scipy pillow pytest tqdm charset-normalizer"}
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 # shellcheck disable=SC2086  # word splitting of the package list is intended
@@ -45,6 +51,14 @@ for p in "$tmp"/site.tar.xz.*; do
   grep -qx "/.devpk$n/" .git/info/exclude 2>/dev/null || echo "/.devpk$n/" >> .git/info/exclude
 done
 echo "$n" > ".devpk$n/piece-count"
+# the kernel cache, when the warp-lang here is the one sent (a cache serves only its own version)
+here=$(python3 -c 'import importlib.metadata as m; print(m.version("warp-lang"))' 2>/dev/null || true)
+if [ "$here" = "$warp" ]; then
+  WARP_CACHE_PATH="$tmp/wc" python3 benchmarks/precompile_cuda.py | tail -1
+  tar czf ".devpk$n/kernels.tgz" -C "$tmp/wc" .
+else
+  echo "no kernel cache: warp-lang here is '${here:-none}', not $warp; the GPU compiles the kernels"
+fi
 cat > ".devpk$n/unpack.sh" <<'EOF'
 #!/usr/bin/env bash
 # Runs ON the device machine in the last call, from the project root (see benchmarks/device_pack.sh).
@@ -55,6 +69,7 @@ want=$(cat /tmp/dw/piece-count)
 have=$(ls /tmp/dw/site.tar.xz.* | wc -l)
 [ "$have" = "$want" ] || { echo "only $have of $want pieces in /tmp/dw: the machine went cold between calls; start again from call 1" >&2; exit 3; }
 cat /tmp/dw/site.tar.xz.* | python3 -c 'import sys, tarfile; tarfile.open(fileobj=sys.stdin.buffer, mode="r|xz").extractall("/tmp", filter="data")'
+if [ -f /tmp/dw/kernels.tgz ]; then mkdir -p /tmp/wc && tar xzf /tmp/dw/kernels.tgz -C /tmp/wc; fi
 PYTHONPATH=/tmp/site python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --no-build-isolation --upgrade --target /tmp/site . \
   && echo "installed $(basename "$PWD") into /tmp/site"
 EOF

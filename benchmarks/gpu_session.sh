@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Every GPU measurement of benchmarks/RESULTS.md, for one warm device machine, in stages:
 #   OUT=DIR bash benchmarks/gpu_session.sh [STAGE ...]     (repository root, after benchmarks/device_pack.sh's
-#   three calls, which install asmwarp and all its dependencies into /tmp/site)
+#   two calls, which install asmwarp and all its dependencies into /tmp/site and its precompiled
+#   CUDA kernels into /tmp/wc: run with WARP_CACHE_PATH=/tmp/wc)
 # Stages (default: all, in this order):
 #   tests       the CUDA tests
 #   sim         bench_sim on CUDA (float32 grids, then float16) and on the host's CPU (one thread, then every core)
@@ -19,7 +20,8 @@
 # TP_DATASET=DIR makes throughput and cpu1 plan that folder of assemblies instead of generating 100
 # two-part ones on the device (about a minute): pack it here with
 # `mkdir -p .tp && tar czf .tp/two-part.tgz -C DATASET two-part` (17 MB for seed 0; add .tp to
-# .git/info/exclude), carry .tp beside the last .devpkN in the last call and `tar xzf .tp/two-part.tgz -C /tmp`.
+# .git/info/exclude), carry .tp in the call that runs those stages and `tar xzf .tp/two-part.tgz -C /tmp`
+# (it does not fit beside the last .devpkN).
 # Each stage has its own time limit, so a slow one cannot starve the rest.
 set -uo pipefail
 OUT=${OUT:-bench_out}
