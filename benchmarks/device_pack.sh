@@ -7,7 +7,7 @@
 # only, but `import asmwarp` also needs python-fcl, manifold3d, rtree and the rest of
 # pyproject.toml's dependencies; and its four calls lose the machine whenever it is taken back
 # between them. Here the wheels are extracted and sent as one xz stream (119 MB for warp-lang
-# 1.20.1 and 16 other wheels, against 150 MB of wheels), in pieces of PIECE_BYTES (default
+# 1.20.1 and 16 other wheels, against 182 MB of wheels), in pieces of PIECE_BYTES (default
 # 65,000,000: the 64 MiB a call carries, less the project's own 1.3 MB): two calls. The last
 # piece also holds a Warp kernel cache with every asmwarp CUDA kernel compiled for sm_90 (H100,
 # H200) by benchmarks/precompile_cuda.py, so the GPU loads them instead of compiling.
