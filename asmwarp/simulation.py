@@ -9,8 +9,11 @@ step at a time through ``asmwarp.kernels.rollout``.
 from __future__ import annotations
 
 import functools
+import importlib
+import pkgutil
 import time
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 import trimesh
@@ -49,9 +52,6 @@ def cuda_modules() -> dict[str, tuple[wp.context.Module, int]]:
     at: the tiled rollout kernels at their lane counts, every other kernel at Warp's default. A
     kernel is a module attribute, or a value of a module's dict of variants (one per grid
     storage type)."""
-    import importlib
-    import pkgutil
-
     import asmwarp.kernels
     from asmwarp.kernels.rollout import ROLLOUT_KERNELS
 
@@ -72,11 +72,9 @@ def compile_cuda(arch: int, use_ptx: bool, module_dir=None) -> list[str]:
     """Compile every module of ``cuda_modules()`` ahead of time for CUDA architecture ``arch``
     (for example 90: sm_90), as PTX or as CUBIN, with Warp's NVRTC: no GPU or driver needed.
     ``module_dir=None`` writes into Warp's kernel cache (``WARP_CACHE_PATH``) under the names a
-    launch looks up, so a GPU that later runs the same source loads instead of compiling (a
-    driver at least as new as Warp's CUDA toolkit loads the PTX of min(arch, 75), an older one the
-    CUBIN); a folder puts each module in its own subfolder. Returns the module names."""
-    from pathlib import Path
-
+    launch looks up, so a GPU that later runs the same source loads instead of compiling (which
+    form it looks for depends on its driver: ``benchmarks/precompile_cuda.py`` writes both); a
+    folder puts each module in its own subfolder. Returns the module names."""
     modules = cuda_modules()
     for name, (module, lanes) in modules.items():
         saved = module.options["block_dim"]
