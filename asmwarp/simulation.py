@@ -68,7 +68,7 @@ def cuda_modules() -> dict[str, tuple[wp.context.Module, int]]:
     return modules
 
 
-def compile_cuda(arch: int, use_ptx: bool, module_dir=None) -> list[str]:
+def compile_cuda(arch: int, use_ptx: bool, module_dir: str | Path | None = None) -> list[str]:
     """Compile every module of ``cuda_modules()`` ahead of time for CUDA architecture ``arch``
     (for example 90: sm_90), as PTX or as CUBIN, with Warp's NVRTC: no GPU or driver needed.
     ``module_dir=None`` writes into Warp's kernel cache (``WARP_CACHE_PATH``) under the names a

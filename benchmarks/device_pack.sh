@@ -24,7 +24,8 @@ set -euo pipefail
 root=$(git rev-parse --show-toplevel)
 cd "$root"
 piece=${PIECE_BYTES:-65000000}
-warp=${WARP_VERSION:-$(python3 -c 'import importlib.metadata as m; print(m.version("warp-lang"))' 2>/dev/null || true)}
+here=$(python3 -c 'import importlib.metadata as m; print(m.version("warp-lang"))' 2>/dev/null || true)
+warp=${WARP_VERSION:-$here}
 [ -n "$warp" ] || { echo "no warp-lang installed for python3 here: set WARP_VERSION (for example 1.20.1)" >&2; exit 2; }
 # pyproject.toml's runtime dependencies, less those the device image has (numpy, scipy, pillow,
 # tqdm, charset-normalizer; pytest for the CUDA tests too), usd-core (imported only by USD export
@@ -52,7 +53,6 @@ for p in "$tmp"/site.tar.xz.*; do
 done
 echo "$n" > ".devpk$n/piece-count"
 # the kernel cache, when the warp-lang here is the one sent (a cache serves only its own version)
-here=$(python3 -c 'import importlib.metadata as m; print(m.version("warp-lang"))' 2>/dev/null || true)
 if [ "$here" = "$warp" ]; then
   WARP_CACHE_PATH="$tmp/wc" python3 benchmarks/precompile_cuda.py | tail -1
   tar czf ".devpk$n/kernels.tgz" -C "$tmp/wc" .
