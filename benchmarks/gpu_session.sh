@@ -5,6 +5,9 @@
 #   CUDA kernels into /tmp/wc: run with WARP_CACHE_PATH=/tmp/wc)
 # Stages (default: all, in this order):
 #   tests       the CUDA tests
+#   brief       for a session with 5-6 device minutes left: sim's CUDA sweep, its one-thread CPU
+#               baseline at 12 and 96 worlds, and the CUDA tests of test_physics and test_interlock
+#               (the coupled two-body kernel), in that order, about 220 s in all
 #   sim         bench_sim on CUDA (float32 grids, then float16) and on the host's CPU (one thread, then every core)
 #   lanes       bench_sim on CUDA at 12, 96 and 1024 worlds with 128-1024 threads per world (a
 #               new block size compiles the rollout module again, so this stage is slow to start)
@@ -39,6 +42,13 @@ for stage in $stages; do
       (cd /tmp && timeout 300 python3 -m pytest -q -p no:cacheprovider "$R/tests/test_physics.py" \
           "$R/tests/test_sdf.py" "$R/tests/test_plan.py" "$R/tests/test_interlock.py" -k "${TEST_FILTER:-cuda}") 2>&1 | tail -25 \
           | tee "$OUT/pytest_cuda.log" ;;
+    brief)
+      timeout 110 python3 benchmarks/bench_sim.py --device cuda --worlds 12,96,1024,8192 --skip-sdf \
+          --grid-precision float32,float16 --out "$OUT/bench_sim_cuda.json" 2>&1 | tee "$OUT/bench_sim_cuda.log" | grep -v "^Module"
+      timeout 45 python3 benchmarks/bench_sim.py --device cpu --worlds 12,96 --skip-sdf --cpu-threads 1 \
+          --out "$OUT/bench_sim_cpu.json" 2>&1 | grep -v "^Module" | tee "$OUT/bench_sim_cpu.log"
+      (cd /tmp && timeout 50 python3 -m pytest -q -p no:cacheprovider "$R/tests/test_physics.py" "$R/tests/test_interlock.py" \
+          -k "cuda and not three_part") 2>&1 | tail -12 | tee "$OUT/pytest_cuda.log" ;;
     sim)
       timeout 150 python3 benchmarks/bench_sim.py --device cuda --worlds 12,96,1024,8192 --skip-sdf \
           --grid-precision float32,float16 --out "$OUT/bench_sim_cuda.json" 2>&1 | grep -v "^Module" | tee "$OUT/bench_sim_cuda.log"
