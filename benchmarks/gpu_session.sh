@@ -36,26 +36,39 @@ stages=${*:-"tests sim lanes plan scaling throughput cpu1 worlds"}
 tp_input="--generate 100 --seed 0"
 [ -n "${TP_DATASET:-}" ] && tp_input="--dataset $TP_DATASET"
 command -v nvidia-smi >/dev/null && nvidia-smi --query-gpu=name,memory.total,clocks.max.sm --format=csv | tee -a "$OUT/gpu.txt"
+# sim_cuda LIMIT: the CUDA sweep; its log keeps Warp's "Module ... (cached|compiled)" lines, which
+# tell whether the precompiled kernels of /tmp/wc were loaded
+sim_cuda() {
+  timeout "$1" python3 benchmarks/bench_sim.py --device cuda --worlds 12,96,1024,8192 --skip-sdf \
+      --grid-precision float32,float16 --out "$OUT/bench_sim_cuda.json" 2>&1 | tee "$OUT/bench_sim_cuda.log" | grep -v "^Module"
+}
+# sim_cpu LIMIT NAME [ARGS]: the same kernel on this host's CPU at 12 and 96 worlds
+sim_cpu() {
+  local limit=$1 name=$2
+  shift 2
+  timeout "$limit" python3 benchmarks/bench_sim.py --device cpu --worlds 12,96 --skip-sdf "$@" \
+      --out "$OUT/$name.json" 2>&1 | grep -v "^Module" | tee "$OUT/$name.log"
+}
+# cuda_tests LIMIT FILTER FILE...: the CUDA tests, from /tmp so the source folder does not shadow
+# the installed package
+cuda_tests() {
+  local limit=$1 filter=$2
+  shift 2
+  (cd /tmp && timeout "$limit" python3 -m pytest -q -p no:cacheprovider "${@/#/$R/tests/}" -k "$filter") 2>&1 | tail -25 \
+      | tee "$OUT/pytest_cuda.log"
+}
 for stage in $stages; do
   case $stage in
-    tests)  # from /tmp, so the source folder does not shadow the installed package
-      (cd /tmp && timeout 300 python3 -m pytest -q -p no:cacheprovider "$R/tests/test_physics.py" \
-          "$R/tests/test_sdf.py" "$R/tests/test_plan.py" "$R/tests/test_interlock.py" -k "${TEST_FILTER:-cuda}") 2>&1 | tail -25 \
-          | tee "$OUT/pytest_cuda.log" ;;
+    tests)
+      cuda_tests 300 "${TEST_FILTER:-cuda}" test_physics.py test_sdf.py test_plan.py test_interlock.py ;;
     brief)
-      timeout 110 python3 benchmarks/bench_sim.py --device cuda --worlds 12,96,1024,8192 --skip-sdf \
-          --grid-precision float32,float16 --out "$OUT/bench_sim_cuda.json" 2>&1 | tee "$OUT/bench_sim_cuda.log" | grep -v "^Module"
-      timeout 45 python3 benchmarks/bench_sim.py --device cpu --worlds 12,96 --skip-sdf --cpu-threads 1 \
-          --out "$OUT/bench_sim_cpu.json" 2>&1 | grep -v "^Module" | tee "$OUT/bench_sim_cpu.log"
-      (cd /tmp && timeout 50 python3 -m pytest -q -p no:cacheprovider "$R/tests/test_physics.py" "$R/tests/test_interlock.py" \
-          -k "cuda and not three_part") 2>&1 | tail -12 | tee "$OUT/pytest_cuda.log" ;;
+      sim_cuda 110
+      sim_cpu 45 bench_sim_cpu --cpu-threads 1
+      cuda_tests 50 "cuda and not three_part" test_physics.py test_interlock.py ;;
     sim)
-      timeout 150 python3 benchmarks/bench_sim.py --device cuda --worlds 12,96,1024,8192 --skip-sdf \
-          --grid-precision float32,float16 --out "$OUT/bench_sim_cuda.json" 2>&1 | grep -v "^Module" | tee "$OUT/bench_sim_cuda.log"
-      timeout 60 python3 benchmarks/bench_sim.py --device cpu --worlds 12,96 --skip-sdf --cpu-threads 1 \
-          --out "$OUT/bench_sim_cpu.json" 2>&1 | grep -v "^Module" | tee "$OUT/bench_sim_cpu.log"
-      timeout 60 python3 benchmarks/bench_sim.py --device cpu --worlds 12,96 --skip-sdf \
-          --out "$OUT/bench_sim_cpu_all.json" 2>&1 | grep -v "^Module" | tee "$OUT/bench_sim_cpu_all.log" ;;
+      sim_cuda 150
+      sim_cpu 60 bench_sim_cpu --cpu-threads 1
+      sim_cpu 60 bench_sim_cpu_all ;;
     lanes)
       timeout 240 python3 benchmarks/bench_sim.py --device cuda --worlds 12,96,1024 --lanes 128,256,512,1024 \
           --skip-sdf --out "$OUT/bench_sim_lanes.json" 2>&1 | grep -v "^Module" \
