@@ -7,7 +7,8 @@
 #   tests       the CUDA tests
 #   brief       for a session with 5-6 device minutes left: sim's CUDA sweep, its one-thread CPU
 #               baseline at 12 and 96 worlds, and the CUDA tests of test_physics and test_interlock
-#               (the coupled two-body kernel), in that order, within 205 s of time limits
+#               (the coupled two-body kernel; less the three-part test, a whole interlocking search
+#               that does not fit its 50 s), in that order, within 205 s of time limits
 #   sim         bench_sim on CUDA (float32 grids, then float16) and on the host's CPU (one thread, then every core)
 #   lanes       bench_sim on CUDA at 12, 96 and 1024 worlds with 128-1024 threads per world (a
 #               new block size compiles the rollout module again, so this stage is slow to start)
