@@ -3,7 +3,7 @@
 #   OUT=DIR bash benchmarks/gpu_session.sh [STAGE ...]     (repository root, after benchmarks/device_pack.sh's
 #   two calls, which install asmwarp and all its dependencies into /tmp/site and its precompiled
 #   CUDA kernels into /tmp/wc: run with WARP_CACHE_PATH=/tmp/wc)
-# Stages (default: all, in this order):
+# Stages (default: all but brief, which stands in for tests and sim, in this order):
 #   tests       the CUDA tests
 #   brief       for a session with 5-6 device minutes left: sim's CUDA sweep, its one-thread CPU
 #               baseline at 12 and 96 worlds, and the CUDA tests of test_physics and test_interlock
