@@ -319,18 +319,18 @@ def bench_sim(args, scene, moving: int, rotation: bool, replay: dict, tag: str =
         name = (spec["name"] if len(lane_counts) == 1 else f"{spec['name']}.l{lanes}") + tag
         reps = (QUICK_REPEATS if args.quick else spec["repeats"])[dev_kind]
         worlds, _ = make_worlds(w, moving)
-        sim = BatchSim(scene, w, rotation=rotation, lanes=lanes)
         # warm-up (compiles / loads the module on first use), then validate
-        sim.load(worlds)
-        t0 = time.perf_counter()
         try:
+            sim = BatchSim(scene, w, rotation=rotation, lanes=lanes)
+            sim.load(worlds)
+            t0 = time.perf_counter()
             res = sim.step()
             sync(args.device)
-        except Exception as e:  # a lane count the card cannot launch (registers, shared memory)
+        except Exception as e:  # a lane count refused (check_lanes) or that the card cannot launch
             if len(lane_counts) == 1:
                 raise
             emit(f"{name}.error", f"{type(e).__name__}: {e}".splitlines()[0])
-            out[name] = {"worlds": w, "lanes": sim.lanes, "error": str(e)}
+            out[name] = {"worlds": w, "lanes": lanes, "error": str(e)}
             continue
         warm_s = time.perf_counter() - t0
         val = validate_step(res, acts, w, free_flight, name)

@@ -10,8 +10,9 @@
 #               (the coupled two-body kernel; less the three-part test, a whole interlocking search
 #               that does not fit its 50 s), in that order, within 205 s of time limits
 #   sim         bench_sim on CUDA (float32 grids, then float16) and on the host's CPU (one thread, then every core)
-#   lanes       bench_sim on CUDA at 12, 96 and 1024 worlds with 128-1024 threads per world (a
-#               new block size compiles the rollout module again, so this stage is slow to start)
+#   lanes       bench_sim on CUDA at 96, 1024 and 8192 worlds with 32-256 threads per world (a
+#               new block size compiles the rollout module again, so this stage is slow to start;
+#               more than 256 do not launch: MAX_LANES in kernels/rollout.py)
 #   plan        bench_plan plan times on both
 #   scaling     bench_scaling: step time against contact points and parts, CUDA and CPU in one run
 #   throughput  bench_throughput over 100 generated two-part assemblies: 16 CPU processes (one plan
@@ -71,7 +72,7 @@ for stage in $stages; do
       sim_cpu 60 bench_sim_cpu --cpu-threads 1
       sim_cpu 60 bench_sim_cpu_all ;;
     lanes)
-      timeout 240 python3 benchmarks/bench_sim.py --device cuda --worlds 12,96,1024 --lanes 128,256,512,1024 \
+      timeout 240 python3 benchmarks/bench_sim.py --device cuda --worlds 96,1024,8192 --lanes 32,64,128,256 \
           --skip-sdf --out "$OUT/bench_sim_lanes.json" 2>&1 | grep -v "^Module" \
           | grep -E "(step_s_median|contact_evals_per_s|lanes|error|FAIL)" | tee "$OUT/bench_sim_lanes.log" ;;
     plan)

@@ -62,6 +62,11 @@ rounding of moving its centre and of moving each point (about 1e-6 of coordinate
 MIN_PIVOT = wp.constant(1.0e-30)
 """Floor of a Cholesky pivot: the coupled system is positive definite (mass on its diagonal), so
 this only keeps round-off from taking the square root of a negative number."""
+MAX_LANES = 256
+"""Most threads per world (or pose) of a tiled launch. Measured on an H100 (2026-12-21, cuobjdump
+of the sm_90 cubins): the tiled one-body rollout kernel takes 222 registers per thread, so 256
+lanes take 56,832 of a block's 65,536 registers and 512 fail to launch (CUDA error 701, "too many
+resources requested for launch")."""
 
 
 @wp.func
@@ -111,9 +116,12 @@ def cluster_lanes(lane: int, nlane: int, width: int):
 
 def check_lanes(lanes: int, width: int) -> None:
     """Raise ValueError unless ``lanes`` threads per world (or pose) split into whole groups of
-    ``cluster_lanes``: at most ``width`` (one group), or a multiple of it."""
+    ``cluster_lanes`` (at most ``width``, one group, or a multiple of it) and launch (at most
+    ``MAX_LANES``)."""
     if lanes < 1 or (lanes > width and lanes % width != 0):
         raise ValueError(f"lanes must be 1 to {width} or a multiple of {width} (the cluster width), got {lanes}")
+    if lanes > MAX_LANES:
+        raise ValueError(f"lanes must be at most {MAX_LANES} (the registers of a GPU block), got {lanes}")
 
 
 @wp.func

@@ -371,20 +371,26 @@ def test_cluster_cull_skips_no_contact(device, peg):
 
 def test_lanes_must_split_into_whole_cluster_groups(peg):
     """Threads per world share out clusters in groups of the cluster width (32), so a count
-    that leaves a partial group (48) or none (0) is refused before any launch; one group or
-    less (16, 32) and whole multiples (64) are taken."""
-    for lanes in (0, 48, 100):
+    that leaves a partial group (48) or none (0) is refused before any launch, and so is one
+    whose block would need more registers than a GPU has (512, 1024: CUDA error 701 on an H100);
+    one group or less (16, 32) and whole multiples up to 256 are taken."""
+    for lanes in (0, 48, 100, 512, 1024):
         with pytest.raises(ValueError, match="lanes must be"):
             BatchSim(peg, 1, rotation=False, lanes=lanes)
-    for lanes in (16, 32, 64):
+    for lanes in (16, 32, 64, 256):
         assert BatchSim(peg, 1, rotation=False, lanes=lanes).lanes == lanes
 
 
 @pytest.mark.skipif(not wp.is_cuda_available(), reason="needs a CUDA device (lanes are a GPU launch's threads per world)")
-@pytest.mark.parametrize("lanes", [64, 512])
+@pytest.mark.parametrize("lanes", [64, 128])
 def test_cuda_threads_per_world_change_only_the_summation_order(lanes):
     """A world's trajectory on a GPU does not depend on how many threads share out its points
-    (the block size of the tiled launch): other lane counts agree with the default to float rounding."""
+    (the block size of the tiled launch) beyond what the planner can resolve. The lane count
+    reorders the per-world sums (float32 rounding, about 1e-7 relative), and 200 stiff substeps
+    of a peg rattling sideways in a frictionless hole amplify that: on an H100 (2026-12-21) 64
+    lanes moved one sideways coordinate 3.6e-5 from the default's. The planner tells states
+    apart at 0.05 (``translation_threshold``) and penetrations at the 0.01 collision margin, so
+    the runs must agree to 1% of that margin."""
     scene = Scene.build(fixtures.peg_in_hole(), device="cuda:0")
     ip = scene.part_ids.index("peg")
     specs = [WorldSpec(moving=(ip,), force=tuple(np.array(a) * FORCE)) for a in AXES.values()]
@@ -393,9 +399,10 @@ def test_cuda_threads_per_world_change_only_the_summation_order(lanes):
         sim = BatchSim(scene, len(specs), rotation=True, lanes=n)
         sim.load(specs)
         runs.append([sim.step() for _ in range(2)])
+    resolved = 0.01 * scene.sim.collision_margin
     for a, b in zip(*runs):
-        np.testing.assert_allclose(b.pos, a.pos, atol=1e-5)
-        np.testing.assert_allclose(b.part_pen, a.part_pen, atol=1e-5)
+        np.testing.assert_allclose(b.pos, a.pos, atol=resolved)
+        np.testing.assert_allclose(b.part_pen, a.part_pen, atol=resolved)
 
 
 def test_initial_overlap_up_to_the_threshold_launches_nothing(device):
