@@ -64,9 +64,9 @@ MIN_PIVOT = wp.constant(1.0e-30)
 this only keeps round-off from taking the square root of a negative number."""
 MAX_LANES = 256
 """Most threads per world (or pose) of a tiled launch. Measured on an H100 (2026-12-21, cuobjdump
-of the sm_90 cubins): the tiled one-body rollout kernel takes 222 registers per thread, so 256
-lanes take 56,832 of a block's 65,536 registers and 512 fail to launch (CUDA error 701, "too many
-resources requested for launch")."""
+of the sm_90 cubins): the tiled one-body rollout kernel takes 222 registers per thread (allocated
+as 224), so 256 lanes take 57,344 of a block's 65,536 registers and 512 fail to launch (CUDA error
+701, "too many resources requested for launch")."""
 
 
 @wp.func
