@@ -106,6 +106,11 @@ class SimConfig:
     value to 11 significant bits (relative error <= 2^-11; <= 3.1e-5 unit where |d| < 0.125
     unit, the nodes around a contact). Builds and caches stay float32, and all arithmetic is
     float32."""
+    cuda_blocks_per_sm: int = 1
+    """Resident blocks (worlds) per SM the GPU's one-body rollout kernel is built for [-], one of
+    ``asmwarp.kernels.rollout.BLOCKS_PER_SM``: more caps its registers per thread (222 at 1, 128
+    at 2, 80 at 3) so that more worlds share an SM, and spills the rest to local memory. Never
+    changes a result; ignored on the CPU and by the coupled-bodies kernel."""
 
     def __post_init__(self):
         if self.grid_precision not in GridPrecision.ALL:

@@ -62,7 +62,7 @@ def cuda_modules() -> dict[str, tuple[wp.context.Module, int]]:
             for kernel in value.values() if isinstance(value, dict) else [value]:
                 if isinstance(kernel, wp.Kernel):
                     modules[kernel.module.name] = (kernel.module, kernel.module.options["block_dim"])
-    for (bodies, tiled, _grid), kernel in ROLLOUT_KERNELS.items():
+    for (bodies, tiled, _grid, _blocks), kernel in ROLLOUT_KERNELS.items():
         lanes = (TILE_LANES_CUDA if bodies == 1 else TILE_LANES_BODIES) if tiled else kernel.module.options["block_dim"]
         modules[kernel.module.name] = (kernel.module, lanes)
     return modules
@@ -463,7 +463,8 @@ class BatchSim:
             d.lin_vel.zero_()
             d.ang_vel.zero_()
         rollout(self.scene.model, d, kn=cfg.contact_stiffness, kd=cfg.contact_damping, dt=cfg.dt,
-                nsubstep=cfg.substeps, rotation=self.rotation, block_dim=self.lanes, threads=self.threads)
+                nsubstep=cfg.substeps, rotation=self.rotation, block_dim=self.lanes, threads=self.threads,
+                blocks_per_sm=cfg.cuda_blocks_per_sm)
         self.steps_run += d.nworld
         w, nb = d.nworld, self.bodies
         shape = (w, 3) if nb == 1 else (w, nb, 3)

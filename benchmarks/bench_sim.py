@@ -289,7 +289,7 @@ def sync(device: str) -> None:
 
 def bench_sim(args, scene, moving: int, rotation: bool, replay: dict, tag: str = "") -> dict:
     """Time every world count (and lane count) on ``scene``; ``tag`` is appended to each row's
-    name (a second grid precision), whose rates are also given over the untagged row's."""
+    name (a second grid precision, or blocks per SM), whose rates are also given over the untagged row's."""
     import warp as wp
 
     from asmwarp.kernels.rollout import rollout
@@ -488,6 +488,9 @@ def main(argv=None) -> int:
     ap.add_argument("--grid-precision", default="float32",
                     help="comma-separated SimConfig.grid_precision values, timed one after the other in this run; "
                          "rows of the second and later are tagged with it (default float32)")
+    ap.add_argument("--blocks-per-sm", default="1",
+                    help="comma-separated SimConfig.cuda_blocks_per_sm values (1, 2, 3: the GPU kernel's register cap), "
+                         "timed one after the other in this run; ignored on the CPU")
     ap.add_argument("--skip-sdf", action="store_true", help="only the simulator benchmark")
     args = ap.parse_args(argv)
     if args.quick and args.worlds == ap.get_default("worlds"):
@@ -510,11 +513,16 @@ def main(argv=None) -> int:
     asm = peg_assembly()
     moving = asm.index("peg")
     precisions = [p.strip() for p in args.grid_precision.split(",") if p.strip()]
+    blocks = [int(b) for b in args.blocks_per_sm.split(",") if b.strip()]
+    configs = [(precision, b) for precision in precisions for b in blocks]
     sims, replays = {}, {}
-    for k, precision in enumerate(precisions):
-        tag = f".{precision}" if k else ""
+    for precision, b in configs:
+        # the first precision and one block per SM keep the plain names
+        key = precision + (f".b{b}" if b != 1 else "")
+        tag = (f".{precision}" if precision != precisions[0] else "") + (f".b{b}" if b != 1 else "")
         t0 = time.perf_counter()
-        scene = Scene.build(asm, sim=SimConfig(cpu_threads=args.cpu_threads, grid_precision=precision), device=args.device)
+        sim_config = SimConfig(cpu_threads=args.cpu_threads, grid_precision=precision, cuda_blocks_per_sm=b)
+        scene = Scene.build(asm, sim=sim_config, device=args.device)
         emit(f"scene{tag}.build_s", time.perf_counter() - t0)
         emit(f"scene{tag}.sdf_cache_hits", int(scene.timings["sdf_cache_hits"]))
         emit(f"scene{tag}.grid_bytes", int(scene.model.sdf_data.capacity))
@@ -530,8 +538,8 @@ def main(argv=None) -> int:
                                    replay["visited_per_step"]):
             emit(f"sim.action{lab}{tag}.sampled_fraction", s / vis)
             emit(f"sim.action{lab}{tag}.read_fraction", r8 / vis)
-        sims[precision] = bench_sim(args, scene, moving, rotation, replay, tag)
-        replays[precision] = replay
+        sims[key] = bench_sim(args, scene, moving, rotation, replay, tag)
+        replays[key] = replay
     sdf = None if args.skip_sdf else bench_sdf(args)
     emit("total_s", time.perf_counter() - t_all)
 
@@ -549,9 +557,10 @@ def main(argv=None) -> int:
         "sdf_config": dataclasses.asdict(scene.sdf_config),
         "action_order": replay["labels"],
         "grid_precisions": precisions,
+        "blocks_per_sm": blocks,
     }
-    one = len(precisions) == 1  # a single precision keeps the documents' earlier layout
-    path = write_doc(args.out, {"meta": meta, "metrics": RESULTS, "sim": sims[precisions[0]] if one else sims,
+    one = len(configs) == 1  # a single configuration keeps the documents' earlier layout
+    path = write_doc(args.out, {"meta": meta, "metrics": RESULTS, "sim": next(iter(sims.values())) if one else sims,
                                 "replay": replay if one else replays, "sdf": sdf})
     print(f"# wrote {path}", flush=True)
     return 0

@@ -12,7 +12,8 @@
 #   sim         bench_sim on CUDA (float32 grids, then float16) and on the host's CPU (one thread, then every core)
 #   lanes       bench_sim on CUDA at 96, 1024 and 8192 worlds with 32-256 threads per world (a
 #               new block size compiles the rollout module again, so this stage is slow to start;
-#               more than 256 do not launch: MAX_LANES in kernels/rollout.py)
+#               more than 256 do not launch: MAX_LANES in kernels/rollout.py), then with the
+#               kernel built for 1, 2 and 3 resident blocks per SM (SimConfig.cuda_blocks_per_sm)
 #   plan        bench_plan plan times on both
 #   scaling     bench_scaling: step time against contact points and parts, CUDA and CPU in one run
 #   throughput  bench_throughput over 100 generated two-part assemblies: 16 CPU processes (one plan
@@ -74,7 +75,10 @@ for stage in $stages; do
     lanes)
       timeout 240 python3 benchmarks/bench_sim.py --device cuda --worlds 96,1024,8192 --lanes 32,64,128,256 \
           --skip-sdf --out "$OUT/bench_sim_lanes.json" 2>&1 | grep -v "^Module" \
-          | grep -E "(step_s_median|contact_evals_per_s|lanes|error|FAIL)" | tee "$OUT/bench_sim_lanes.log" ;;
+          | grep -E "(step_s_median|contact_evals_per_s|lanes|error|FAIL)" | tee "$OUT/bench_sim_lanes.log"
+      timeout 120 python3 benchmarks/bench_sim.py --device cuda --worlds 96,1024,8192 --blocks-per-sm 1,2,3 \
+          --skip-sdf --out "$OUT/bench_sim_blocks.json" 2>&1 | grep -v "^Module" \
+          | grep -E "(step_s_median|contact_evals_per_s|untagged|max_excess|error|FAIL)" | tee "$OUT/bench_sim_blocks.log" ;;
     plan)
       timeout 90 python3 benchmarks/bench_plan.py --device cuda --no-data --caches warm \
           --out "$OUT/bench_plan_cuda.json" 2>&1 | grep -v "^Module" | tail -30 | tee "$OUT/bench_plan_cuda.log"

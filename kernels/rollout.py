@@ -67,6 +67,11 @@ MAX_LANES = 256
 of the sm_90 cubins): the tiled one-body rollout kernel takes 222 registers per thread (allocated
 as 224), so 256 lanes take 57,344 of a block's 65,536 registers and 512 fail to launch (CUDA error
 701, "too many resources requested for launch")."""
+BLOCKS_PER_SM = (1, 2, 3)
+"""Resident blocks per SM the tiled one-body rollout kernel is built for (``launch_bounds``
+(MAX_LANES, k)): 1 leaves its 222 registers per thread (one 256-lane world per H100 SM); 2 caps
+them at 128 and 3 at 80 (sm_90 cubins: 280 and 472 bytes more stack per thread, spilled to
+local memory). The same arithmetic in every variant; which is fastest is measured on the GPU."""
 
 
 @wp.func
@@ -102,6 +107,12 @@ def cluster_misses(center: wp.vec3, radius: float, com: wp.vec3, pos: wp.vec3, r
     if not near_box(pc, r, wlo, whi):
         return True
     return not near_box(scom + wp.quat_rotate_inv(srot, pc - scom - spos), r, lo, hi)
+
+
+def check_blocks_per_sm(blocks: int) -> None:
+    """Raise ValueError unless the tiled rollout kernel is built for ``blocks`` resident blocks per SM."""
+    if blocks not in BLOCKS_PER_SM:
+        raise ValueError(f"SimConfig.cuda_blocks_per_sm must be one of {BLOCKS_PER_SM}, got {blocks}")
 
 
 @wp.func
@@ -196,11 +207,12 @@ def sym33(a: float, b: float, c: float, xy: float, xz: float, yz: float):
     return wp.mat33(a, xy, xz, xy, b, yz, xz, yz, c)
 
 
-def _rollout_kernel(tiled: bool, grid) -> wp.Kernel:
+def _rollout_kernel(tiled: bool, grid, blocks: int = 1) -> wp.Kernel:
     """The one-body rollout kernel: ``tiled`` for a GPU (a block of lanes per world, launched
     with ``wp.launch_tiled``), else one thread per world with no tile operation (``wp.launch``),
     which several host threads may run at once on the CPU (see ``rollout``); ``grid`` is the
-    storage type of ``sdf_data`` (``grid_kernel``)."""
+    storage type of ``sdf_data`` (``grid_kernel``); ``blocks`` > 1 builds it for that many
+    resident blocks per SM (``BLOCKS_PER_SM``)."""
 
     def rollout_kernel(
         # Model:
@@ -378,7 +390,9 @@ def _rollout_kernel(tiled: bool, grid) -> wp.Kernel:
             ang_vel[worldid] = w
             contact_count_out[worldid] = count
 
-    return grid_kernel(rollout_kernel, f"rollout_kernel_{'tiled' if tiled else 'thread'}", grid)
+    if blocks == 1:
+        return grid_kernel(rollout_kernel, f"rollout_kernel_{'tiled' if tiled else 'thread'}", grid)
+    return grid_kernel(rollout_kernel, f"rollout_kernel_tiled_b{blocks}", grid, launch_bounds=(MAX_LANES, blocks))
 
 
 @wp.func
@@ -676,11 +690,14 @@ def _rollout_bodies_kernel(tiled: bool, grid) -> wp.Kernel:
     return grid_kernel(rollout_bodies_kernel, f"rollout_bodies_kernel_{'tiled' if tiled else 'thread'}", grid)
 
 
-ROLLOUT_KERNELS = {(bodies, tiled, grid): (_rollout_kernel if bodies == 1 else _rollout_bodies_kernel)(tiled, grid)
+ROLLOUT_KERNELS = {(bodies, tiled, grid, 1): (_rollout_kernel if bodies == 1 else _rollout_bodies_kernel)(tiled, grid)
                    for bodies in (1, MAX_BODIES) for tiled in (True, False) for grid in GRID_DTYPES.values()}
-"""The rollout kernels by (moving bodies per world, tiled, grid storage type). Each is its own
-module, so a device compiles only the variants it launches: the tiled ones on a GPU, the
-one-thread ones on the CPU, each for the grids' storage type."""
+ROLLOUT_KERNELS.update({(1, True, grid, blocks): _rollout_kernel(True, grid, blocks)
+                        for grid in GRID_DTYPES.values() for blocks in BLOCKS_PER_SM[1:]})
+"""The rollout kernels by (moving bodies per world, tiled, grid storage type, resident blocks
+per SM). Each is its own module, so a device compiles only the variants it launches: the tiled
+ones on a GPU, the one-thread ones on the CPU, each for the grids' storage type; the one-body
+tiled kernel also for each of ``BLOCKS_PER_SM``."""
 
 
 def _pair_penetration_kernel(grid) -> wp.Kernel:
@@ -741,7 +758,7 @@ def _world_slice(data: Data, a: int, b: int) -> Data:
 
 
 def rollout(model: Model, data: Data, *, kn: float, kd: float, dt: float, nsubstep: int,
-            rotation: bool, block_dim: int, threads: int = 1) -> None:
+            rotation: bool, block_dim: int, threads: int = 1, blocks_per_sm: int = 1) -> None:
     """One planning step of every world: ``nsubstep`` implicit steps of ``dt`` seconds.
 
     Updates ``data.pos/rot/lin_vel/ang_vel`` in place and writes ``data.part_pen``,
@@ -751,6 +768,8 @@ def rollout(model: Model, data: Data, *, kn: float, kd: float, dt: float, nsubst
     On a GPU the launch is tiled with ``block_dim`` lanes per world. On the CPU each world is one
     thread's work, and ``threads`` > 1 shares the worlds out in contiguous runs over that many
     host threads at once, returning when all are done; a world's result does not depend on it.
+    ``blocks_per_sm`` picks the one-body tiled kernel's build (``BLOCKS_PER_SM``); the CPU and
+    the coupled kernel have one build.
     """
     if data.bodies not in (1, MAX_BODIES):
         raise ValueError(f"{data.bodies} moving bodies per world; the kernels take 1 or {MAX_BODIES}")
@@ -760,7 +779,9 @@ def rollout(model: Model, data: Data, *, kn: float, kd: float, dt: float, nsubst
         check_lanes(block_dim, model.cluster_width)
     data.part_pen.zero_()
     data.part_excess.zero_()
-    kernel = ROLLOUT_KERNELS[(data.bodies, tiled, model.sdf_data.dtype)]
+    check_blocks_per_sm(blocks_per_sm)
+    blocks = blocks_per_sm if tiled and data.bodies == 1 else 1
+    kernel = ROLLOUT_KERNELS[(data.bodies, tiled, model.sdf_data.dtype, blocks)]
 
     def launch(d: Data) -> None:
         inputs = [

@@ -41,13 +41,16 @@ GRID_DTYPES = {"float32": wp.float32, "float16": wp.float16}
 """Storage types of ``Model.sdf_data`` by name (the driver's ``SimConfig.grid_precision``)."""
 
 
-def grid_kernel(func, name: str, grid) -> wp.Kernel:
+def grid_kernel(func, name: str, grid, launch_bounds: tuple[int, int] | None = None) -> wp.Kernel:
     """``func`` as a kernel of its own module whose ``sdf_data`` argument holds ``grid`` nodes
     (a ``GRID_DTYPES`` value), named ``{name}_{grid}``: one variant per storage type, compiled
     only where it is launched. The argument is typed here because a string annotation (this
-    package's ``from __future__ import annotations``) cannot name a factory's local."""
+    package's ``from __future__ import annotations``) cannot name a factory's local.
+    ``launch_bounds``: CUDA's (most threads per block, least resident blocks per SM), which caps
+    the registers per thread; None leaves them to the compiler."""
     func.__annotations__["sdf_data"] = wp.array(dtype=grid)
-    return wp.kernel(func, name=f"{name}_{grid.__name__}", module="unique", enable_backward=False)
+    options = {} if launch_bounds is None else {"launch_bounds": launch_bounds}
+    return wp.kernel(func, name=f"{name}_{grid.__name__}", module="unique", enable_backward=False, **options)
 
 
 @dataclass

@@ -6,6 +6,7 @@ reuses the two kernel modules, so nothing here compiles a new kernel.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import os
 
@@ -379,6 +380,36 @@ def test_lanes_must_split_into_whole_cluster_groups(peg):
             BatchSim(peg, 1, rotation=False, lanes=lanes)
     for lanes in (16, 32, 64, 256):
         assert BatchSim(peg, 1, rotation=False, lanes=lanes).lanes == lanes
+
+
+def test_blocks_per_sm_must_be_a_built_variant(peg):
+    """``SimConfig.cuda_blocks_per_sm`` picks a prebuilt kernel variant, so a value with none
+    (0, 4) is refused with the field's name at the first step, on every device."""
+    for blocks in (0, 4):
+        scene = copy.copy(peg)
+        scene.sim = dataclasses.replace(peg.sim, cuda_blocks_per_sm=blocks)
+        sim = BatchSim(scene, 1, rotation=False)
+        sim.load([WorldSpec(moving=(0,), force=(FORCE, 0.0, 0.0))])
+        with pytest.raises(ValueError, match="cuda_blocks_per_sm"):
+            sim.step()
+
+
+@pytest.mark.skipif(not wp.is_cuda_available(), reason="needs a CUDA device (the variants differ in registers only)")
+@pytest.mark.parametrize("blocks", [2, 3])
+def test_cuda_blocks_per_sm_change_no_result(blocks):
+    """The kernel built for more resident blocks per SM (fewer registers, spills to local
+    memory) runs the same instructions on the same values, so its trajectories are bit-identical
+    to the default build's."""
+    runs = []
+    for b in (1, blocks):
+        scene = Scene.build(fixtures.peg_in_hole(), sim=SimConfig(cuda_blocks_per_sm=b), device="cuda:0")
+        ip = scene.part_ids.index("peg")
+        sim = BatchSim(scene, len(AXES), rotation=True)
+        sim.load([WorldSpec(moving=(ip,), force=tuple(np.array(a) * FORCE)) for a in AXES.values()])
+        runs.append([sim.step() for _ in range(2)])
+    for a, b in zip(*runs):
+        np.testing.assert_array_equal(b.pos, a.pos)
+        np.testing.assert_array_equal(b.part_pen, a.part_pen)
 
 
 @pytest.mark.skipif(not wp.is_cuda_available(), reason="needs a CUDA device (lanes are a GPU launch's threads per world)")
