@@ -109,8 +109,10 @@ class SimConfig:
     cuda_blocks_per_sm: int = 1
     """Resident blocks (worlds) per SM the GPU's one-body rollout kernel is built for [-], one of
     ``asmwarp.kernels.rollout.BLOCKS_PER_SM``: more caps its registers per thread (222 at 1, 128
-    at 2, 80 at 3) so that more worlds share an SM, and spills the rest to local memory. Never
-    changes a result; ignored on the CPU and by the coupled-bodies kernel."""
+    at 2, 80 at 3) so that more worlds share an SM, and spills the rest to local memory. The
+    same PTX but for its launch bounds, so no result should change (a CUDA test checks that the
+    trajectories are bit-identical; it has not run on a GPU yet). Ignored on the CPU and by the
+    coupled-bodies kernel."""
 
     def __post_init__(self):
         if self.grid_precision not in GridPrecision.ALL:

@@ -71,7 +71,8 @@ BLOCKS_PER_SM = (1, 2, 3)
 """Resident blocks per SM the tiled one-body rollout kernel is built for (``launch_bounds``
 (MAX_LANES, k)): 1 leaves its 222 registers per thread (one 256-lane world per H100 SM); 2 caps
 them at 128 and 3 at 80 (sm_90 cubins: 280 and 472 bytes more stack per thread, spilled to
-local memory). The same arithmetic in every variant; which is fastest is measured on the GPU."""
+local memory). The same source in every variant; which is fastest is for the GPU to tell
+(``gpu_session.sh lanes``)."""
 
 
 @wp.func
