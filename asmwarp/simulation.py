@@ -367,7 +367,7 @@ class BatchSim:
         order of the per-world sums: rounding, which stiff contact amplifies (3.6e-5 unit over two
         planning steps on an H100, 2026-12-21); it must be at most the cluster width
         (``SimConfig.cluster_points``) or a multiple of it, and at most ``MAX_LANES`` (``check_lanes``)."""
-        from asmwarp.kernels.rollout import check_lanes
+        from asmwarp.kernels.rollout import check_blocks_per_sm, check_lanes
         from asmwarp.kernels.types import MAX_BODIES, PART_ABSENT, PART_FIXED, PART_MOVING, Data
 
         if bodies not in (1, MAX_BODIES):
@@ -381,6 +381,7 @@ class BatchSim:
         if lanes is None:
             lanes = lanes_for(scene.device) if bodies == 1 else min(lanes_for(scene.device), TILE_LANES_BODIES)
         check_lanes(lanes, scene.model.cluster_width)
+        check_blocks_per_sm(scene.sim.cuda_blocks_per_sm)
         self.lanes = int(lanes)
         self.threads = cpu_threads(scene.sim.cpu_threads)
         """Host threads of a CPU step (``SimConfig.cpu_threads`` resolved)."""
@@ -451,21 +452,27 @@ class BatchSim:
         d.force.assign(force)
         d.torque.assign(torque)
 
-    def step(self, *, zero_velocity: bool = True) -> StepResult:
-        """One planning step of the loaded worlds. Velocities are zeroed first (quasi-static
-        pushes, as the paper's code) unless ``zero_velocity`` is False."""
+    def advance(self) -> None:
+        """One planning step of the loaded worlds from their current velocities, left on the
+        device (no host sync on a GPU, nothing read back): ``step`` without its summary."""
         from asmwarp.kernels.rollout import rollout
 
         d, cfg = self.data, self.scene.sim
         if d.nworld == 0:
             raise RuntimeError("no worlds loaded")
-        if zero_velocity:
-            d.lin_vel.zero_()
-            d.ang_vel.zero_()
         rollout(self.scene.model, d, kn=cfg.contact_stiffness, kd=cfg.contact_damping, dt=cfg.dt,
                 nsubstep=cfg.substeps, rotation=self.rotation, block_dim=self.lanes, threads=self.threads,
                 blocks_per_sm=cfg.cuda_blocks_per_sm)
         self.steps_run += d.nworld
+
+    def step(self, *, zero_velocity: bool = True) -> StepResult:
+        """One planning step of the loaded worlds. Velocities are zeroed first (quasi-static
+        pushes, as the paper's code) unless ``zero_velocity`` is False."""
+        d = self.data
+        if zero_velocity:
+            d.lin_vel.zero_()
+            d.ang_vel.zero_()
+        self.advance()
         w, nb = d.nworld, self.bodies
         shape = (w, 3) if nb == 1 else (w, nb, 3)
         return StepResult(

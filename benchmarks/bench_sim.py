@@ -292,7 +292,6 @@ def bench_sim(args, scene, moving: int, rotation: bool, replay: dict, tag: str =
     name (a second grid precision, or blocks per SM), whose rates are also given over the untagged row's."""
     import warp as wp
 
-    from asmwarp.kernels.rollout import rollout
     from asmwarp.simulation import BatchSim
 
     cfg = scene.sim
@@ -336,7 +335,7 @@ def bench_sim(args, scene, moving: int, rotation: bool, replay: dict, tag: str =
         val = validate_step(res, acts, w, free_flight, name)
         # timed, interleaved so that machine noise hits both alike:
         #  - BatchSim.step(), the whole planning step with the readback of the summaries;
-        #  - the hot kernel alone (one rollout launch, synchronised).
+        #  - the hot kernel alone (BatchSim.advance: one rollout launch, synchronised).
         # Each starts from the assembled pose (load is outside the timing), so every timed
         # step is the validated one.
         step_t, kern_t = [], []
@@ -352,8 +351,7 @@ def bench_sim(args, scene, moving: int, rotation: bool, replay: dict, tag: str =
             d.ang_vel.zero_()
             sync(args.device)
             t0 = time.perf_counter()
-            rollout(scene.model, d, kn=cfg.contact_stiffness, kd=cfg.contact_damping, dt=cfg.dt,
-                    nsubstep=cfg.substeps, rotation=rotation, block_dim=sim.lanes, threads=sim.threads)
+            sim.advance()
             sync(args.device)
             kern_t.append(time.perf_counter() - t0)
         t = statistics.median(step_t)

@@ -384,29 +384,30 @@ def test_lanes_must_split_into_whole_cluster_groups(peg):
 
 def test_blocks_per_sm_must_be_a_built_variant(peg):
     """``SimConfig.cuda_blocks_per_sm`` picks a prebuilt kernel variant, so a value with none
-    (0, 4) is refused with the field's name at the first step, on every device."""
+    (0, 4) is refused with the field's name before any launch, on every device."""
     for blocks in (0, 4):
         scene = copy.copy(peg)
         scene.sim = dataclasses.replace(peg.sim, cuda_blocks_per_sm=blocks)
-        sim = BatchSim(scene, 1, rotation=False)
-        sim.load([WorldSpec(moving=(0,), force=(FORCE, 0.0, 0.0))])
         with pytest.raises(ValueError, match="cuda_blocks_per_sm"):
-            sim.step()
+            BatchSim(scene, 1, rotation=False)
+
+
+def two_steps_of_each_push(scene: Scene, lanes: int | None = None) -> list:
+    """Two planning steps of the peg pushed along each of the 6 axes, one world per push."""
+    ip = scene.part_ids.index("peg")
+    sim = BatchSim(scene, len(AXES), rotation=True, lanes=lanes)
+    sim.load([WorldSpec(moving=(ip,), force=tuple(np.array(a) * FORCE)) for a in AXES.values()])
+    return [sim.step() for _ in range(2)]
 
 
 @pytest.mark.skipif(not wp.is_cuda_available(), reason="needs a CUDA device (the variants differ in registers only)")
 @pytest.mark.parametrize("blocks", [2, 3])
 def test_cuda_blocks_per_sm_change_no_result(blocks):
     """The kernel built for more resident blocks per SM (fewer registers, spills to local
-    memory) runs the same instructions on the same values, so its trajectories are bit-identical
-    to the default build's."""
-    runs = []
-    for b in (1, blocks):
-        scene = Scene.build(fixtures.peg_in_hole(), sim=SimConfig(cuda_blocks_per_sm=b), device="cuda:0")
-        ip = scene.part_ids.index("peg")
-        sim = BatchSim(scene, len(AXES), rotation=True)
-        sim.load([WorldSpec(moving=(ip,), force=tuple(np.array(a) * FORCE)) for a in AXES.values()])
-        runs.append([sim.step() for _ in range(2)])
+    memory) is the same PTX but for its launch bounds, so its trajectories are bit-identical to
+    the default build's."""
+    runs = [two_steps_of_each_push(Scene.build(fixtures.peg_in_hole(), sim=SimConfig(cuda_blocks_per_sm=b), device="cuda:0"))
+            for b in (1, blocks)]
     for a, b in zip(*runs):
         np.testing.assert_array_equal(b.pos, a.pos)
         np.testing.assert_array_equal(b.part_pen, a.part_pen)
@@ -423,13 +424,7 @@ def test_cuda_threads_per_world_change_only_the_summation_order(lanes):
     apart at 0.05 (``translation_threshold``) and penetrations at the 0.01 collision margin, so
     the runs must agree to 1% of that margin."""
     scene = Scene.build(fixtures.peg_in_hole(), device="cuda:0")
-    ip = scene.part_ids.index("peg")
-    specs = [WorldSpec(moving=(ip,), force=tuple(np.array(a) * FORCE)) for a in AXES.values()]
-    runs = []
-    for n in (None, lanes):
-        sim = BatchSim(scene, len(specs), rotation=True, lanes=n)
-        sim.load(specs)
-        runs.append([sim.step() for _ in range(2)])
+    runs = [two_steps_of_each_push(scene, lanes=n) for n in (None, lanes)]
     resolved = 0.01 * scene.sim.collision_margin
     for a, b in zip(*runs):
         np.testing.assert_allclose(b.pos, a.pos, atol=resolved)
