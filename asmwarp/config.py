@@ -106,12 +106,14 @@ class SimConfig:
     value to 11 significant bits (relative error <= 2^-11; <= 3.1e-5 unit where |d| < 0.125
     unit, the nodes around a contact). Builds and caches stay float32, and all arithmetic is
     float32."""
-    cuda_blocks_per_sm: int = 1
-    """Resident blocks (worlds) per SM the GPU's one-body rollout kernel is built for [-], one of
-    ``asmwarp.kernels.rollout.BLOCKS_PER_SM``: more caps its registers per thread (222 at 1, 128
-    at 2, 80 at 3) so that more worlds share an SM, and spills the rest to local memory. The
-    same PTX but for its launch bounds, so no result should change (a CUDA test checks that the
-    trajectories are bit-identical; it has not run on a GPU yet). Ignored on the CPU and by the
+    cuda_blocks_per_sm: int = 0
+    """Resident blocks (worlds) per SM the GPU's one-body rollout kernel is built for [-]: one of
+    ``asmwarp.kernels.rollout.BLOCKS_PER_SM``, or 0 (default) to pick it per launch from the
+    batch's worlds, their lanes and the GPU's SMs (``asmwarp.kernels.rollout.resident_blocks``:
+    the fewest that hold the threads the batch puts on each SM). More caps its registers per thread (222 at 1, 128 at 2, 80 at 3) so that
+    more worlds share an SM, and spills the rest to local memory: 1.6-1.7x the contact rate from
+    1024 worlds up, 0.8-0.95x below one world per SM (H100, 2026-12-21). The same source but for
+    its launch bounds, and bit-identical trajectories (a CUDA test). Ignored on the CPU and by the
     coupled-bodies kernel."""
 
     def __post_init__(self):

@@ -292,6 +292,7 @@ def bench_sim(args, scene, moving: int, rotation: bool, replay: dict, tag: str =
     name (a second grid precision, or blocks per SM), whose rates are also given over the untagged row's."""
     import warp as wp
 
+    from asmwarp.kernels.rollout import resident_blocks
     from asmwarp.simulation import BatchSim
 
     cfg = scene.sim
@@ -364,6 +365,9 @@ def bench_sim(args, scene, moving: int, rotation: bool, replay: dict, tag: str =
         emit(f"{name}.lanes", sim.lanes)
         if dev_kind == "cpu":
             emit(f"{name}.cpu_threads", min(sim.threads, w))
+        else:  # the kernel build the launches used
+            sm_count = wp.get_device(args.device).sm_count
+            emit(f"{name}.blocks_per_sm", resident_blocks(cfg.cuda_blocks_per_sm, w, sim.lanes, sm_count))
         emit(f"{name}.repeats", reps)
         emit(f"{name}.warmup_s", warm_s)
         emit(f"{name}.step_s_median", t)
@@ -486,9 +490,10 @@ def main(argv=None) -> int:
     ap.add_argument("--grid-precision", default="float32",
                     help="comma-separated SimConfig.grid_precision values, timed one after the other in this run; "
                          "rows of the second and later are tagged with it (default float32)")
-    ap.add_argument("--blocks-per-sm", default="1",
-                    help="comma-separated SimConfig.cuda_blocks_per_sm values (1, 2, 3: the GPU kernel's register cap), "
-                         "timed one after the other in this run; ignored on the CPU")
+    ap.add_argument("--blocks-per-sm", default="0",
+                    help="comma-separated SimConfig.cuda_blocks_per_sm values (1, 2, 3: the GPU kernel's register cap; "
+                         "0: picked per launch from the world count, the default), timed one after the other in this "
+                         "run; rows of values other than 0 are tagged .bK; ignored on the CPU")
     ap.add_argument("--skip-sdf", action="store_true", help="only the simulator benchmark")
     args = ap.parse_args(argv)
     if args.quick and args.worlds == ap.get_default("worlds"):
@@ -502,6 +507,7 @@ def main(argv=None) -> int:
         wp.config.log_level = wp.LOG_ERROR
     wp.init()
     from asmwarp.config import SimConfig, cpu_threads
+    from asmwarp.kernels.rollout import BLOCKS_PER_SM_AUTO
     from asmwarp.simulation import Scene, lanes_for
 
     device = wp.get_device(args.device)
@@ -515,9 +521,9 @@ def main(argv=None) -> int:
     configs = [(precision, b) for precision in precisions for b in blocks]
     sims, replays = {}, {}
     for precision, b in configs:
-        # the first precision and one block per SM keep the plain names
-        key = precision + (f".b{b}" if b != 1 else "")
-        tag = (f".{precision}" if precision != precisions[0] else "") + (f".b{b}" if b != 1 else "")
+        # the first precision and the per-launch choice of blocks per SM keep the plain names
+        key = precision + (f".b{b}" if b != BLOCKS_PER_SM_AUTO else "")
+        tag = (f".{precision}" if precision != precisions[0] else "") + (f".b{b}" if b != BLOCKS_PER_SM_AUTO else "")
         t0 = time.perf_counter()
         sim_config = SimConfig(cpu_threads=args.cpu_threads, grid_precision=precision, cuda_blocks_per_sm=b)
         scene = Scene.build(asm, sim=sim_config, device=args.device)

@@ -13,7 +13,8 @@
 #   lanes       bench_sim on CUDA at 96, 1024 and 8192 worlds with 32-256 threads per world (a
 #               new block size compiles the rollout module again, so this stage is slow to start;
 #               more than 256 do not launch: MAX_LANES in kernels/rollout.py), then with the
-#               kernel built for 1, 2 and 3 resident blocks per SM (SimConfig.cuda_blocks_per_sm)
+#               kernel built for 1, 2 and 3 resident blocks per SM (SimConfig.cuda_blocks_per_sm) and
+#               the build picked per launch (0, the default), at 96-8192 worlds
 #   plan        bench_plan plan times on both
 #   scaling     bench_scaling: step time against contact points and parts, CUDA and CPU in one run
 #   throughput  bench_throughput over 100 generated two-part assemblies: 16 CPU processes (one plan
@@ -76,9 +77,9 @@ for stage in $stages; do
       timeout 240 python3 benchmarks/bench_sim.py --device cuda --worlds 96,1024,8192 --lanes 32,64,128,256 \
           --skip-sdf --out "$OUT/bench_sim_lanes.json" 2>&1 | grep -v "^Module" \
           | grep -E "(step_s_median|contact_evals_per_s|lanes|error|FAIL)" | tee "$OUT/bench_sim_lanes.log"
-      timeout 120 python3 benchmarks/bench_sim.py --device cuda --worlds 96,1024,8192 --blocks-per-sm 1,2,3 \
+      timeout 150 python3 benchmarks/bench_sim.py --device cuda --worlds 96,264,396,1024,8192 --blocks-per-sm 0,1,2,3 \
           --skip-sdf --out "$OUT/bench_sim_blocks.json" 2>&1 | grep -v "^Module" \
-          | grep -E "(step_s_median|contact_evals_per_s|untagged|max_excess|error|FAIL)" | tee "$OUT/bench_sim_blocks.log" ;;
+          | grep -E "(step_s_median|contact_evals_per_s|untagged|blocks_per_sm|max_excess|error|FAIL)" | tee "$OUT/bench_sim_blocks.log" ;;
     plan)
       timeout 90 python3 benchmarks/bench_plan.py --device cuda --no-data --caches warm \
           --out "$OUT/bench_plan_cuda.json" 2>&1 | grep -v "^Module" | tail -30 | tee "$OUT/bench_plan_cuda.log"

@@ -71,8 +71,12 @@ BLOCKS_PER_SM = (1, 2, 3)
 """Resident blocks per SM the tiled one-body rollout kernel is built for (``launch_bounds``
 (MAX_LANES, k)): 1 leaves its 222 registers per thread (one 256-lane world per H100 SM); 2 caps
 them at 128 and 3 at 80 (sm_90 cubins: 280 and 472 bytes more stack per thread, spilled to
-local memory). The same source in every variant; which is fastest is for the GPU to tell
-(``gpu_session.sh lanes``)."""
+local memory). The same source in every variant, and bit-identical trajectories (CUDA test, H100
+2026-12-21). Measured there (bench_sim, 256 lanes): 2 and 3 take 1.62x and 1.55x the contact rate
+of 1 at 1024 worlds, 1.64x and 1.70x at 8192, but 0.95x and 0.81x at 96 worlds, fewer than the
+132 SMs, where the extra blocks find no world to run and only the spills remain."""
+BLOCKS_PER_SM_AUTO = 0
+"""``SimConfig.cuda_blocks_per_sm`` value that picks the build per launch (``resident_blocks``)."""
 
 
 @wp.func
@@ -111,9 +115,25 @@ def cluster_misses(center: wp.vec3, radius: float, com: wp.vec3, pos: wp.vec3, r
 
 
 def check_blocks_per_sm(blocks: int) -> None:
-    """Raise ValueError unless the tiled rollout kernel is built for ``blocks`` resident blocks per SM."""
-    if blocks not in BLOCKS_PER_SM:
-        raise ValueError(f"SimConfig.cuda_blocks_per_sm must be one of {BLOCKS_PER_SM}, got {blocks}")
+    """Raise ValueError unless the tiled rollout kernel is built for ``blocks`` resident blocks
+    per SM, or ``blocks`` is ``BLOCKS_PER_SM_AUTO``."""
+    if blocks != BLOCKS_PER_SM_AUTO and blocks not in BLOCKS_PER_SM:
+        raise ValueError(f"SimConfig.cuda_blocks_per_sm must be {BLOCKS_PER_SM_AUTO} (per launch) or one of "
+                         f"{BLOCKS_PER_SM}, got {blocks}")
+
+
+def resident_blocks(blocks_per_sm: int, nworld: int, lanes: int, sm_count: int) -> int:
+    """The build (``BLOCKS_PER_SM``) a launch of ``nworld`` worlds of ``lanes`` threads each, one
+    block a world, on a GPU of ``sm_count`` SMs uses for ``SimConfig.cuda_blocks_per_sm =
+    blocks_per_sm``. Auto: the build for k blocks of MAX_LANES holds k * MAX_LANES threads per SM
+    within its register cap, and the batch fills ``nworld // sm_count`` worlds of ``lanes``
+    threads on each SM, so the fewest k that holds them. A batch that fills no more than one
+    256-lane world's threads per SM keeps the unspilled kernel: sharing an SM gains it nothing."""
+    check_blocks_per_sm(blocks_per_sm)
+    if blocks_per_sm != BLOCKS_PER_SM_AUTO:
+        return blocks_per_sm
+    threads_per_sm = (nworld // max(sm_count, 1)) * lanes
+    return min(max(-(-threads_per_sm // MAX_LANES), BLOCKS_PER_SM[0]), BLOCKS_PER_SM[-1])
 
 
 @wp.func
@@ -759,7 +779,7 @@ def _world_slice(data: Data, a: int, b: int) -> Data:
 
 
 def rollout(model: Model, data: Data, *, kn: float, kd: float, dt: float, nsubstep: int,
-            rotation: bool, block_dim: int, threads: int = 1, blocks_per_sm: int = 1) -> None:
+            rotation: bool, block_dim: int, threads: int = 1, blocks_per_sm: int = BLOCKS_PER_SM_AUTO) -> None:
     """One planning step of every world: ``nsubstep`` implicit steps of ``dt`` seconds.
 
     Updates ``data.pos/rot/lin_vel/ang_vel`` in place and writes ``data.part_pen``,
@@ -769,7 +789,7 @@ def rollout(model: Model, data: Data, *, kn: float, kd: float, dt: float, nsubst
     On a GPU the launch is tiled with ``block_dim`` lanes per world. On the CPU each world is one
     thread's work, and ``threads`` > 1 shares the worlds out in contiguous runs over that many
     host threads at once, returning when all are done; a world's result does not depend on it.
-    ``blocks_per_sm`` picks the one-body tiled kernel's build (``BLOCKS_PER_SM``); the CPU and
+    ``blocks_per_sm`` picks the one-body tiled kernel's build (``resident_blocks``); the CPU and
     the coupled kernel have one build.
     """
     if data.bodies not in (1, MAX_BODIES):
@@ -780,8 +800,7 @@ def rollout(model: Model, data: Data, *, kn: float, kd: float, dt: float, nsubst
         check_lanes(block_dim, model.cluster_width)
     data.part_pen.zero_()
     data.part_excess.zero_()
-    check_blocks_per_sm(blocks_per_sm)
-    blocks = blocks_per_sm if tiled and data.bodies == 1 else 1
+    blocks = resident_blocks(blocks_per_sm, data.nworld, block_dim, device.sm_count) if tiled and data.bodies == 1 else 1
     kernel = ROLLOUT_KERNELS[(data.bodies, tiled, model.sdf_data.dtype, blocks)]
 
     def launch(d: Data) -> None:

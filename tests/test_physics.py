@@ -383,13 +383,30 @@ def test_lanes_must_split_into_whole_cluster_groups(peg):
 
 
 def test_blocks_per_sm_must_be_a_built_variant(peg):
-    """``SimConfig.cuda_blocks_per_sm`` picks a prebuilt kernel variant, so a value with none
-    (0, 4) is refused with the field's name before any launch, on every device."""
-    for blocks in (0, 4):
+    """``SimConfig.cuda_blocks_per_sm`` picks a prebuilt kernel variant or 0 (per launch), so a
+    value with none (-1, 4) is refused with the field's name before any launch, on every device."""
+    for blocks in (-1, 4):
         scene = copy.copy(peg)
         scene.sim = dataclasses.replace(peg.sim, cuda_blocks_per_sm=blocks)
         with pytest.raises(ValueError, match="cuda_blocks_per_sm"):
             BatchSim(scene, 1, rotation=False)
+
+
+@pytest.mark.parametrize(("nworld", "lanes", "build"), [
+    (96, 256, 1), (131, 256, 1), (263, 256, 1),  # at most one 256-lane world per SM: no register cap
+    (264, 256, 2), (395, 256, 2), (396, 256, 3), (8192, 256, 3),  # k worlds per SM, up to the last build
+    (1024, 32, 1), (1024, 64, 2), (1024, 128, 3),  # 7 worlds per SM of 224, 448, 896 threads
+])
+def test_blocks_per_sm_per_launch_holds_the_threads_each_sm_gets(nworld, lanes, build):
+    """Auto (0) picks the fewest-register-capped build whose k * 256 threads per SM hold the
+    ``nworld // SMs`` worlds of ``lanes`` threads each SM gets (132 SMs, an H100); an explicit
+    build is used as given."""
+    from asmwarp.kernels.rollout import BLOCKS_PER_SM, BLOCKS_PER_SM_AUTO, resident_blocks
+
+    assert resident_blocks(BLOCKS_PER_SM_AUTO, nworld, lanes, 132) == build
+    assert SimConfig().cuda_blocks_per_sm == BLOCKS_PER_SM_AUTO
+    for fixed in BLOCKS_PER_SM:
+        assert resident_blocks(fixed, nworld, lanes, 132) == fixed
 
 
 def two_steps_of_each_push(scene: Scene, lanes: int | None = None) -> list:
