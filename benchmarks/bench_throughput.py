@@ -13,7 +13,8 @@ half-precision grids (``SimConfig.grid_precision``), so ``cpu:2,cpu:2@float16`` 
 grids' storage. Every config gets its own log folder, so each plans everything from scratch. SDF
 grids come from the shared cache, filled by a priming pass over the dataset (on a GPU when a
 config uses one) before any timing (``--no-prime`` to skip), and Warp's kernels are compiled by a
-one-item warm-up run per device, so no config pays for either.
+one-item warm-up run per device, so no config pays for either (``--prime-device cuda`` primes
+a CPU-only run on the GPU).
 
 Validation before a config is reported: it planned every assembly, no task raised,
 and every plan that claims success passed ``asmwarp check`` (``bench`` counts a plan that fails
@@ -126,6 +127,8 @@ def main() -> int:
     ap.add_argument("--max-time", type=float, default=BenchConfig().two_part_time, help="budget per assembly [s]")
     ap.add_argument("--work", type=Path, default=None, help="folder for logs (default: a temporary one)")
     ap.add_argument("--no-prime", action="store_true", help="do not fill the SDF cache before timing")
+    ap.add_argument("--prime-device", default=None,
+                    help="device that fills the SDF cache (default: the first config's GPU, else the CPU)")
     ap.add_argument("--out", type=Path, default=Path("bench_out/bench_throughput.json"))
     args = ap.parse_args()
     work = args.work or Path(tempfile.mkdtemp(prefix="asmwarp_tp_"))
@@ -145,7 +148,7 @@ def main() -> int:
     if not args.no_prime:
         # grids build fastest on a GPU; the cache serves every device alike
         gpus = [c[0] for c in configs if c[0].startswith("cuda")]
-        emit(results, "prime.sdf_s", prime(dataset, gpus[0] if gpus else "cpu"))
+        emit(results, "prime.sdf_s", prime(dataset, args.prime_device or (gpus[0] if gpus else "cpu")))
     for device, precision in dict.fromkeys((c[0], c[3]) for c in configs):
         warm_up(dataset, device, precision, work, args.max_time)
     emit(results, "dataset.assemblies", count)

@@ -20,7 +20,9 @@
 #   throughput  bench_throughput over 100 generated two-part assemblies: 16 CPU processes (one plan
 #               per core: the per-assembly CPU baseline), 8 plans at once on the GPU, one at a time
 #   cpu1        the same assemblies one at a time on the CPU: on one core, and with each plan's
-#               worlds shared out over all 16 cores (SimConfig.cpu_threads; run on the same warm machine)
+#               worlds shared out over all 16 cores (SimConfig.cpu_threads). The GPU fills the SDF
+#               cache first (a pass of cache hits after throughput): on 2026-12-21 a run that
+#               skipped it built every grid inside the one-core plans and ran out of its 560 s
 #   worlds      bench_sequence's peg boards of 20 and 50 parts, prog-queue, at world caps 1024 (the GPU default), 12 and 96
 # THROUGHPUT_CONFIGS overrides the throughput stage's configs (bench_throughput's syntax; for
 # example cpu:16,cuda:8,cuda:8@float16 adds 8 plans at once on half-precision grids).
@@ -93,7 +95,7 @@ for stage in $stages; do
           --configs "${THROUGHPUT_CONFIGS:-cpu:16,cuda:8,cuda:1}" --out "$OUT/bench_throughput.json") 2>&1 | grep -v "^Module" \
           | tee "$OUT/bench_throughput.log" ;;
     cpu1)
-      (cd benchmarks && timeout 560 python3 bench_throughput.py $tp_input --work "$TP" --no-prime \
+      (cd benchmarks && timeout 560 python3 bench_throughput.py $tp_input --work "$TP" --prime-device cuda \
           --configs cpu:1x1,cpu:1x16 --out "$OUT/bench_throughput_cpu1.json") 2>&1 | grep -v "^Module" \
           | tee "$OUT/bench_throughput_cpu1.log" ;;
     worlds)
