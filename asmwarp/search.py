@@ -365,7 +365,10 @@ class PlannerBfs:
 class PlannerBkRrt:
     """BK-RRT (Zickler and Veloso 2009; paper App. C.1): sample a state in the bounds, extend the
     nearest tree node by one planning step under a random action. Batches of ``max_worlds``
-    extensions are simulated together."""
+    extensions are simulated together; by default one per action of the action set on every
+    device, not a GPU's wide default: each batch extends the tree as it stood before the batch,
+    so a wider one mostly adds nodes for the host to check (on an H100 batches of 1024 ran 45-72x
+    the steps of the CPU's 12 for the same plans, and took 5-15x as long)."""
 
     name = "bk-rrt"
 
@@ -381,7 +384,7 @@ class PlannerBkRrt:
         segs: list[Segment | None] = [None]
         pens = [0.0]
         result = PathResult(PlanStatus.TIMEOUT, [], directions_tried=["random"])
-        batch = cfg.max_worlds or default_worlds(problem.scene.device, len(action_set(cfg, rotation=problem.rotation)))
+        batch = cfg.max_worlds or len(action_set(cfg, rotation=problem.rotation))
         sim = BatchSim(problem.scene, batch, rotation=problem.rotation)
         while not budget.out_of_time() and not budget.out_of_expansions(result.nodes_expanded):
             P, Q = np.array(pos), np.array(rot)
