@@ -110,10 +110,12 @@ class SimConfig:
     """Resident blocks (worlds) per SM the GPU's one-body rollout kernel is built for [-]: one of
     ``asmwarp.kernels.rollout.BLOCKS_PER_SM``, or 0 (default) to pick it per launch from the
     batch's worlds, their lanes and the GPU's SMs (``asmwarp.kernels.rollout.resident_blocks``:
-    the fewest that hold the threads the batch puts on each SM). More caps its registers per thread (222 at 1, 128 at 2, 80 at 3) so that
-    more worlds share an SM, and spills the rest to local memory: 1.6-1.7x the contact rate from
-    1024 worlds up, 0.8-0.95x below one world per SM (H100, 2026-12-21). The same source but for
-    its launch bounds, and bit-identical trajectories (a CUDA test). Ignored on the CPU and by the
+    the fewest that hold the threads the batch puts on each SM). More caps its registers per
+    thread (222 at 1, 128 at 2, 80 at 3) so that more worlds share an SM, and spills the rest to
+    local memory: 1.56-1.71x the contact rate of 1 from 264 worlds up, 0.81-0.95x below one
+    world per SM (H100, 2026-12-21), where the per-launch choice keeps 1. The same source but for
+    its launch bounds, and bit-identical trajectories (a CUDA test). A build a GPU has not run
+    before compiles on first use, as every kernel does. Ignored on the CPU and by the
     coupled-bodies kernel."""
 
     def __post_init__(self):

@@ -398,7 +398,7 @@ def test_blocks_per_sm_must_be_a_built_variant(peg):
     (1024, 32, 1), (1024, 64, 2), (1024, 128, 3),  # 7 worlds per SM of 224, 448, 896 threads
 ])
 def test_blocks_per_sm_per_launch_holds_the_threads_each_sm_gets(nworld, lanes, build):
-    """Auto (0) picks the fewest-register-capped build whose k * 256 threads per SM hold the
+    """Auto (0) picks the least register-capped build whose k * 256 threads per SM hold the
     ``nworld // SMs`` worlds of ``lanes`` threads each SM gets (132 SMs, an H100); an explicit
     build is used as given."""
     from asmwarp.kernels.rollout import BLOCKS_PER_SM, BLOCKS_PER_SM_AUTO, resident_blocks
