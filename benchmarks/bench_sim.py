@@ -522,8 +522,9 @@ def main(argv=None) -> int:
     sims, replays = {}, {}
     for precision, b in configs:
         # the first precision and the per-launch choice of blocks per SM keep the plain names
-        key = precision + (f".b{b}" if b != BLOCKS_PER_SM_AUTO else "")
-        tag = (f".{precision}" if precision != precisions[0] else "") + (f".b{b}" if b != BLOCKS_PER_SM_AUTO else "")
+        btag = f".b{b}" if b != BLOCKS_PER_SM_AUTO else ""
+        key = precision + btag
+        tag = (f".{precision}" if precision != precisions[0] else "") + btag
         t0 = time.perf_counter()
         sim_config = SimConfig(cpu_threads=args.cpu_threads, grid_precision=precision, cuda_blocks_per_sm=b)
         scene = Scene.build(asm, sim=sim_config, device=args.device)
