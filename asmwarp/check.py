@@ -1,24 +1,30 @@
-"""Independent plan checker: re-checks every saved frame of a plan with exact mesh distances.
+"""Independent plan checker: re-checks every saved frame of a plan, and the motion between
+frames, with exact mesh distances.
 
 The simulator measures contact on Warp SDF grids; this module shares no code with it. It works on
-the original triangle meshes, in the input assembly's own frame and units, through trimesh
-(closest points, signed distance, convex hulls) and python-fcl (GJK on convex hulls through
-``trimesh.collision.CollisionManager``).
+the original triangle meshes, in the input assembly's own frame and units, through trimesh (inside
+tests, convex hulls), libigl (exact point-to-triangle distances on an AABB tree) and python-fcl
+(exact mesh-to-mesh distances, GJK on convex hulls).
 
-For every frame of every step, each moving part is placed by its 4x4 frame and its penetration into
-each fixed part is measured in both directions:
+Each part's surface is sampled deterministically: the vertices of its mesh subdivided to
+``CheckConfig.sample_edge``. At a pose, the depth of every sample of the moving part inside each
+other part is its exact distance to that part's surface, and the same for the other part's samples
+inside the moving one. A point may not go deeper than its own depth in the assembled state plus
+the allowance ``(collision_margin + CheckConfig.tolerance) x units``, where the units (input units
+per simulation unit) come from the assembly's size and the margin from the ``SimConfig``, never
+from the plan. So a pair never penetrates beyond the paper's adaptive threshold max(initial, 0) +
+margin (plus the sampling tolerance), and an overlap at rest is never deepened by more than that.
 
-* surface points of the moving part (a fixed-seed sample plus its vertices) are mapped into the
-  world and their depth inside the fixed mesh is its signed distance (positive inside);
-* surface points of the fixed part are mapped by the inverse frame into the moving part's
-  assembled coordinates and measured against the moving mesh.
+Between two saved frames a part moves with its centre of mass on a straight line and its rotation
+by slerp (a group that shares its frames about their common centre of mass). Along that motion
+poses are checked so that no point can cross its limit unseen: from each checked pose the part
+advances by the smallest margin of any point to its limit plus the exact distance between the
+two surfaces, and at least ``CheckConfig.motion_step``, so that nothing between two checked poses
+exceeds them by more than half of it (an SDF is 1-Lipschitz): that is ``CheckConfig.tolerance``.
 
-Points outside the other mesh's (padded) bounding box are culled before the exact query.
-A pair's penetration must stay within ``max(initial, 0) + (collision_margin + tolerance) *
-units_per_sim_unit`` (the simulator's adaptive threshold plus an allowance for its SDF error),
-where *initial* is the penetration in the assembled state. A successful disassembly step must end
-in a disassembled state (paper §3): the moving parts' convex hull misses the convex hull of the
-remaining parts, and neither axis-aligned bounding box contains the other.
+A successful disassembly step must end in a disassembled state (paper §3): the moving parts'
+convex hull misses the convex hull of the remaining parts, and neither axis-aligned bounding box
+contains the other. A successful sequence must have removed every part but its base.
 """
 
 from __future__ import annotations
@@ -30,8 +36,12 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+import fcl
+import igl
 import numpy as np
 import trimesh
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
 
 from asmwarp.assembly import Assembly, InputError, load_assembly
 from asmwarp.config import CheckConfig, SimConfig
@@ -40,14 +50,26 @@ RIGID_TOLERANCE = 1e-5
 """Largest entry of |R^T R - I|, |det R - 1| and |last row - (0 0 0 1)| of a rigid frame [-]; the
 identity test of frame 0 uses it for R, and times the assembly's bounding-box diagonal for t."""
 
-SAMPLE_SEED = 0
-"""Seed of the surface sampling, so that a check is reproducible [-]."""
+ROUND_OFF = 1e-9
+"""Depth beyond a point's limit that is still round-off, not a violation [simulation unit]: a
+point that starts on the other part's surface and slides along it measures 1e-18 deep."""
 
 OK_STATUSES = ("success", "already_free")
 """Step statuses that claim the parts came out, so they must end separated."""
 
 FAILED_STATUSES = ("failure", "timeout", "exhausted", "error")
 """Step statuses of a step that did not remove its parts."""
+
+UNPLANNED = "unplanned"
+"""Status of an assembly step whose path from its start pose was not found: its frames (the
+reversed removal) are still checked, and the plan can still be ``DISASSEMBLED``."""
+
+DISASSEMBLED = "disassembled"
+"""Plan status of a sequence that was taken apart completely while some assembly step is
+``UNPLANNED``."""
+
+PLAN_OK_STATUSES = ("success", DISASSEMBLED)
+"""Plan statuses that claim the disassembly succeeded."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -73,6 +95,8 @@ class StepCheck:
     """Number of frames in the step."""
     frames_checked: int = 0
     """Frames whose penetration was measured (malformed frames are skipped)."""
+    poses_checked: int = 0
+    """Poses between frames whose penetration was measured, summed over pairs."""
     max_penetration: float = 0.0
     """Largest penetration depth over all frames and pairs [input units]."""
     max_frame: int | None = None
@@ -129,11 +153,11 @@ class CheckReport:
     notes: list[str] = field(default_factory=list)
     """Remarks that do not invalidate the plan."""
     units_per_sim_unit: float = 1.0
-    """Input units per simulation unit, as the plan states [input unit / sim unit]."""
+    """Input units per simulation unit, from the assembly's size [input unit / sim unit]."""
     collision_margin: float = SimConfig().collision_margin
     """The simulator's margin the thresholds use [sim unit]."""
     tolerance: float = CheckConfig().tolerance
-    """The checker's allowance for SDF error [sim unit]."""
+    """The checker's sampling allowance beyond the paper's threshold [sim unit]."""
     points_per_part: dict[str, int] = field(default_factory=dict)
     """Surface points used for each part [-]."""
     time_s: float = 0.0
@@ -149,16 +173,17 @@ class CheckReport:
     def format(self) -> str:
         """A readable multi-line summary."""
         frames = sum(s.frames_checked for s in self.steps)
+        poses = sum(s.poses_checked for s in self.steps)
         head = "VALID" if self.valid else "INVALID"
         lines = [
             f"plan check: {head}  assembly {self.assembly!r}, plan status {self.plan_status}, "
-            f"{len(self.steps)} step(s), {frames} frame(s) checked, "
+            f"{len(self.steps)} step(s), {frames} frame(s) and {poses} pose(s) between them checked, "
             f"max penetration {self.max_penetration:.6g} ({self.time_s:.2f} s)"
         ]
         u = self.units_per_sim_unit
         lines.append(
-            f"  threshold per pair = max(initial, 0) + ({self.collision_margin:g} + {self.tolerance:g}) x {u:g}"
-            f" = max(initial, 0) + {(self.collision_margin + self.tolerance) * u:.6g}"
+            f"  limit per point = max(its depth at rest, 0) + ({self.collision_margin:g} + {self.tolerance:g}) x {u:g}"
+            f" = max(depth at rest, 0) + {(self.collision_margin + self.tolerance) * u:.6g}"
         )
         for s in self.steps:
             mark = "ok " if s.valid else "BAD"
@@ -194,25 +219,36 @@ class CheckReport:
 
 
 class _PartGeometry:
-    """Cached per-part data: surface points, proximity query, bounds and convex hull.
+    """Cached per-part data, all in the part's assembled coordinates [input units]: surface
+    points, an inside test, an exact distance query, bounds, convex hull and an FCL mesh."""
 
-    All in the part's assembled coordinates [input units].
-    """
-
-    def __init__(self, mesh: trimesh.Trimesh, samples: int, seed: int):
+    def __init__(self, mesh: trimesh.Trimesh, edge: float):
         self.mesh = mesh
-        rng = np.random.default_rng(seed)
-        sampled, _ = trimesh.sample.sample_surface(mesh, samples, seed=rng)
         verts = np.asarray(mesh.vertices, dtype=np.float64)
-        if len(verts) > samples:
-            verts = verts[np.sort(rng.choice(len(verts), size=samples, replace=False))]
-        self.points = np.vstack([np.asarray(sampled, dtype=np.float64), verts])
-        """(N, 3) surface points [input units]."""
-        self.query = trimesh.proximity.ProximityQuery(mesh)
+        faces = np.asarray(mesh.faces, dtype=np.int64)
+        sub, _ = trimesh.remesh.subdivide_to_size(verts, faces, max_edge=edge)
+        self.points = np.unique(np.round(np.asarray(sub, dtype=np.float64), 12), axis=0)
+        """(N, 3) surface points: the vertices of the mesh subdivided to ``edge`` [input units]."""
+        self.kdtree = cKDTree(self.points)
+        self._verts, self._faces = verts, faces
+        self._tree = igl.AABB()
+        self._tree.init(verts, faces)
         self.bounds = np.asarray(mesh.bounds, dtype=np.float64)
         """(2, 3) axis-aligned bounds [input units]."""
         self.corners = trimesh.bounds.corners(self.bounds)
         """(8, 3) corners of the bounds [input units]."""
+        self.center = self.bounds.mean(axis=0)
+        self.half_diagonal = 0.5 * float(np.linalg.norm(self.bounds[1] - self.bounds[0]))
+        body = mesh if mesh.is_volume else mesh.convex_hull
+        self.com = np.asarray(body.center_mass, dtype=np.float64)
+        """(3,) centre of mass at uniform density (of the hull for an open mesh) [input units]."""
+        self.mass = float(abs(body.volume))
+        """Volume, the mass at unit density [input units^3]: weights a group's centre of mass."""
+        model = fcl.BVHModel()
+        model.beginModel(len(verts), len(faces))
+        model.addSubModel(verts, faces)
+        model.endModel()
+        self.fcl = fcl.CollisionObject(model, fcl.Transform())
         self._hull: np.ndarray | None = None
 
     @property
@@ -222,29 +258,25 @@ class _PartGeometry:
             self._hull = np.asarray(self.mesh.convex_hull.vertices, dtype=np.float64)
         return self._hull
 
-    def depth(self, points: np.ndarray, pad: float) -> float:
-        """Largest depth inside this mesh of ``points`` (this part's coordinates), 0 if none inside.
+    def near(self, center: np.ndarray, radius: float) -> np.ndarray:
+        """Indices of the surface points within ``radius`` of ``center`` (this part's coordinates)."""
+        return np.asarray(self.kdtree.query_ball_point(center, radius), dtype=np.int64)
 
-        Args:
-            points: (N, 3) query points in this part's assembled coordinates [input units].
-            pad: the bounding box is grown by this before culling [input units].
-
-        Returns:
-            max(0, max signed distance) over the points [input units]; signed distance is positive
-            inside the mesh.
-        """
+    def depths(self, points: np.ndarray, pad: float) -> np.ndarray:
+        """(N,) depth inside this mesh of ``points`` (N, 3), this part's coordinates [input
+        units]: the exact distance to the surface for points inside, 0 for points outside or
+        beyond the bounding box grown by ``pad``."""
+        out = np.zeros(len(points))
         lo, hi = self.bounds[0] - pad, self.bounds[1] + pad
-        candidates = points[np.all((points >= lo) & (points <= hi), axis=1)]
-        if not len(candidates):
-            return 0.0
-        # a point outside has signed distance <= 0 and cannot raise the maximum, so only the points
-        # inside need the (costly) closest-point query; trimesh's signed_distance takes the same
-        # sign from the same ray test
-        inside = candidates[self.mesh.contains(candidates)]
-        if not len(inside):
-            return 0.0
-        _, distance, _ = self.query.on_surface(inside)
-        return float(np.max(distance))
+        near = np.flatnonzero(np.all((points >= lo) & (points <= hi), axis=1))
+        if not len(near):
+            return out
+        # a point outside has depth 0, so only the points inside need the distance query
+        inside = near[self.mesh.contains(points[near])]
+        if len(inside):
+            sq = self._tree.squared_distance(self._verts, self._faces, np.ascontiguousarray(points[inside]))[0]
+            out[inside] = np.sqrt(np.maximum(sq, 0.0))
+        return out
 
 
 def _apply(T: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -273,39 +305,137 @@ def _contains_box(outer: np.ndarray, inner: np.ndarray) -> bool:
     return bool(np.all(outer[0] <= inner[0]) and np.all(inner[1] <= outer[1]))
 
 
+@dataclass
+class _Motion:
+    """One part's motion between two saved frames: its pivot (centre of mass) on a straight line,
+    its rotation by slerp (``CheckConfig.motion_step``)."""
+
+    T0: np.ndarray
+    """(4, 4) pose at the first frame."""
+    pivot: np.ndarray
+    """(3,) the point that moves on a straight line, assembled coordinates [input units]."""
+    start: np.ndarray
+    """(3,) the pivot's world position at the first frame."""
+    shift: np.ndarray
+    """(3,) the pivot's world displacement to the second frame."""
+    rotvec: np.ndarray
+    """(3,) world-frame rotation vector from the first frame's rotation to the second's [rad]."""
+    reach: float
+    """Largest distance of a surface point from the rotation axis through the pivot [input
+    units]; constant along the motion, as a rotation about an axis keeps it."""
+    radius: float
+    """Largest distance of a surface point from the pivot [input units]."""
+
+    @classmethod
+    def between(cls, T0: np.ndarray, T1: np.ndarray, pivot: np.ndarray, points: np.ndarray) -> "_Motion":
+        start = T0[:3, :3] @ pivot + T0[:3, 3]
+        shift = T1[:3, :3] @ pivot + T1[:3, 3] - start
+        rotvec = Rotation.from_matrix(T1[:3, :3] @ T0[:3, :3].T).as_rotvec()
+        arm = (points - pivot) @ T0[:3, :3].T
+        angle = float(np.linalg.norm(rotvec))
+        axis = rotvec / angle if angle > 0.0 else np.zeros(3)
+        reach = float(np.max(np.linalg.norm(np.cross(arm, axis), axis=1))) if angle > 0.0 else 0.0
+        radius = float(np.max(np.linalg.norm(arm, axis=1)))
+        return cls(T0, pivot, start, shift, rotvec, reach, radius)
+
+    @property
+    def length(self) -> float:
+        """Bound on the path length of any surface point over the whole motion [input units]."""
+        return float(np.linalg.norm(self.shift)) + float(np.linalg.norm(self.rotvec)) * self.reach
+
+    def at(self, s: float) -> np.ndarray:
+        """(4, 4) pose at parameter s in [0, 1]."""
+        R = Rotation.from_rotvec(s * self.rotvec).as_matrix() @ self.T0[:3, :3]
+        T = np.eye(4)
+        T[:3, :3] = R
+        T[:3, 3] = self.start + s * self.shift - R @ self.pivot
+        return T
+
+    def box(self) -> np.ndarray:
+        """(2, 3) world box holding every point of the part along the whole motion."""
+        ends = np.array([self.start, self.start + self.shift])
+        return np.array([ends.min(axis=0) - self.radius, ends.max(axis=0) + self.radius])
+
+
+class _PairState:
+    """The penetration limits of one (moving, other) pair of a step, per surface point."""
+
+    def __init__(self, checker: "_Checker", a: str, b: str):
+        self.a, self.b = a, b
+        ga, gb = checker.geom(a), checker.geom(b)
+        pad = checker.pad
+        self.init_ab = gb.depths(ga.points, pad)
+        """(Na,) depth of a's points inside b in the assembled state [input units]."""
+        self.init_ba = ga.depths(gb.points, pad)
+        """(Nb,) depth of b's points inside a in the assembled state [input units]."""
+        self.initial = float(max(self.init_ab.max(initial=0.0), self.init_ba.max(initial=0.0)))
+        """The pair's penetration in the assembled state [input units]."""
+        self.threshold = self.initial + checker.allowance
+        """The paper's adaptive threshold plus the sampling allowance [input units]."""
+        self.limit_ab = self.init_ab + checker.allowance
+        self.limit_ba = self.init_ba + checker.allowance
+
+
 class _Checker:
-    def __init__(self, assembly: Assembly, config: CheckConfig, pad: float, trans_tol: float):
+    def __init__(self, assembly: Assembly, config: CheckConfig, units: float, allowance: float, trans_tol: float):
         self.assembly = assembly
         self.config = config
-        self.pad = pad
+        self.units = units
+        self.allowance = allowance
+        """Penetration allowed beyond each point's own in the assembled state [input units]."""
+        self.pad = allowance
+        self.motion_step = config.motion_step * units
+        """[input units]."""
         self.trans_tol = trans_tol
+        self.round_off = ROUND_OFF * units
+        """Excess over a limit that counts as a violation [input units]: more than round-off."""
         self._geom: dict[str, _PartGeometry] = {}
 
     def geom(self, pid: str) -> _PartGeometry:
         if pid not in self._geom:
             mesh = self.assembly.parts[self.assembly.index(pid)].mesh
-            self._geom[pid] = _PartGeometry(mesh, self.config.surface_samples, SAMPLE_SEED)
+            self._geom[pid] = _PartGeometry(mesh, self.config.sample_edge * self.units)
         return self._geom[pid]
 
-    def penetration(self, a: str, b: str, T: np.ndarray) -> float:
-        """Penetration between part ``a`` placed by ``T`` in part ``b``'s assembled coordinates.
+    def measure(self, pair: _PairState, T: np.ndarray, contained: bool) -> tuple[float, float, float]:
+        """Part ``pair.a`` placed by ``T`` in part ``pair.b``'s assembled coordinates.
 
         Args:
-            a: the moved part.
-            b: the other part (``T`` maps ``a``'s assembled coordinates into ``b``'s).
-            T: (4, 4) rigid transform.
+            contained: whether one part may lie wholly inside the other (the first pose of a run
+                of frames); elsewhere the motion is continuous from a pose that was measured, so
+                surfaces that do not meet mean that no point is inside.
 
         Returns:
-            Largest depth of a's points inside b, or of b's points inside a [input units].
+            (penetration, excess, advance) [input units]: the deepest point of either part inside
+            the other; the largest amount by which a point exceeds its limit (its depth in the
+            assembled state plus the allowance; > 0 is a violation); and how far every point may
+            move before one could reach its limit (its margin to it plus the exact distance
+            between the two surfaces).
         """
-        ga, gb = self.geom(a), self.geom(b)
+        ga, gb = self.geom(pair.a), self.geom(pair.b)
         box_a = _apply(T, ga.corners)
         box_a = np.array([box_a.min(axis=0), box_a.max(axis=0)])
         if not _boxes_overlap(box_a, gb.bounds, self.pad):
-            return 0.0
-        d_ab = gb.depth(_apply(T, ga.points), self.pad)
-        d_ba = ga.depth(_apply_inverse(T, gb.points), self.pad)
-        return max(d_ab, d_ba)
+            return 0.0, -self.allowance, self.allowance
+        gap = self.distance(pair.a, pair.b, T)
+        if gap > 0.0 and not contained:
+            return 0.0, -self.allowance, self.allowance + gap
+        # only the points within the ball around the other part's box can be inside it
+        ia = ga.near(_apply_inverse(T, gb.center[None])[0], gb.half_diagonal + self.pad)
+        ib = gb.near(_apply(T, ga.center[None])[0], ga.half_diagonal + self.pad)
+        d_ab = gb.depths(_apply(T, ga.points[ia]), self.pad)
+        d_ba = ga.depths(_apply_inverse(T, gb.points[ib]), self.pad)
+        over = np.concatenate([d_ab - pair.limit_ab[ia], d_ba - pair.limit_ba[ib], [-self.allowance]])
+        excess = float(over.max())
+        return float(max(d_ab.max(initial=0.0), d_ba.max(initial=0.0))), excess, max(-excess, 0.0) + gap
+
+    def distance(self, a: str, b: str, T: np.ndarray) -> float:
+        """Exact distance between the surfaces of ``a`` placed by ``T`` in ``b``'s assembled
+        coordinates and ``b`` (FCL on the triangle meshes); 0 when they touch or cross."""
+        ga, gb = self.geom(a), self.geom(b)
+        ga.fcl.setTransform(fcl.Transform(T[:3, :3], T[:3, 3]))
+        gb.fcl.setTransform(fcl.Transform())
+        return max(float(fcl.distance(ga.fcl, gb.fcl, fcl.DistanceRequest(), fcl.DistanceResult())), 0.0)
 
     def is_identity(self, T: np.ndarray) -> bool:
         return bool(
@@ -341,12 +471,23 @@ class _Checker:
             return False, "bounding box of the moving part(s) contains that of the rest"
         return True, ""
 
+    def pivots(self, moving: list[str], poses: list[dict[str, np.ndarray] | None]) -> tuple[dict[str, np.ndarray], bool]:
+        """Part id -> the point of it that moves on a straight line between frames, and whether the
+        moving parts share every frame (one rigid body): then the centre of mass of them all,
+        else each part's own."""
+        shared = len(moving) > 1 and all(p is None or all(np.array_equal(p[m], p[moving[0]]) for m in moving) for p in poses)
+        if shared:
+            gs = [self.geom(m) for m in moving]
+            com = sum(g.mass * g.com for g in gs) / sum(g.mass for g in gs)
+            return {m: com for m in moving}, True
+        return {m: self.geom(m).com for m in moving}, False
+
 
 # --------------------------------------------------------------------------------------------
 # structure
 
 
-def _parse_matrix(value: Any) -> tuple[np.ndarray | None, str]:
+def parse_matrix(value: Any) -> tuple[np.ndarray | None, str]:
     """A (4, 4) float matrix from JSON, or (None, reason)."""
     try:
         T = np.asarray(value, dtype=np.float64)
@@ -373,12 +514,61 @@ def _fmt(x: float) -> str:
     return f"{x:.6g}"
 
 
+
 # --------------------------------------------------------------------------------------------
 # public API
 
 
-def check_plan(plan: dict, assembly: Assembly, config: CheckConfig = CheckConfig()) -> CheckReport:
-    """Re-check every frame of a plan against the assembly's meshes with exact distances.
+def plan_units(assembly: Assembly, sim: SimConfig = SimConfig()) -> float:
+    """Input units per simulation unit of an assembly [input unit / sim unit]: the longest edge of
+    its bounding box over ``SimConfig.box_size``, the normalisation every planner applies."""
+    lo, hi = assembly.bounds()
+    return float(np.max(hi - lo)) / sim.box_size
+
+
+class StepVerifier:
+    """The checker of one assembly, with its geometry caches: ``check_plan`` uses it for every
+    step, and the planners re-check a candidate step with it before they report it.
+
+    Its tolerances come from the assembly (its size sets the units) and the configurations,
+    never from the plan it judges: a pair may penetrate by max(initial, 0) + collision_margin +
+    ``CheckConfig.tolerance`` simulation units, and no surface point deeper than its own depth
+    in the assembled state plus the same allowance.
+    """
+
+    def __init__(self, assembly: Assembly, config: CheckConfig = CheckConfig(), sim: SimConfig = SimConfig()):
+        self.assembly = assembly
+        self.config = config
+        self.units = plan_units(assembly, sim)
+        """Input units per simulation unit."""
+        self.margin = sim.collision_margin
+        """[sim unit]."""
+        self.allowance = (sim.collision_margin + config.tolerance) * self.units
+        """Penetration allowed beyond the assembled state's [input units]."""
+        diag = float(np.linalg.norm(np.ptp(assembly.bounds(), axis=0)))
+        self.checker = _Checker(assembly, config, self.units, self.allowance,
+                                trans_tol=RIGID_TOLERANCE * max(diag, self.units))
+        self.known = set(assembly.part_ids)
+
+    def check_step(self, step: dict, present: list[str], kind: str = "disassembly", index: int = 0,
+                   seen_at: dict[str, int] | None = None) -> StepCheck:
+        """Check one step against the parts around it.
+
+        Args:
+            step: a step dict of the plan schema.
+            present: for a disassembly step, the parts still present (its moving ones
+                included); for an assembly step, the parts already placed.
+            kind: ``"disassembly"`` or ``"assembly"``.
+            index: the step's position in its list (for messages).
+            seen_at: part id -> index of the step that already removed (placed) it; updated.
+        """
+        return _check_step(self.checker, step, index, kind, present, {} if seen_at is None else seen_at, self.known)
+
+
+def check_plan(plan: dict, assembly: Assembly, config: CheckConfig = CheckConfig(),
+               sim: SimConfig = SimConfig()) -> CheckReport:
+    """Re-check every step of a plan, its frames and the motion between them, against the
+    assembly's meshes with exact distances.
 
     Args:
         plan: a plan dict (schema ``asmwarp.plan/1``, see ``asmwarp/schemas/plan.schema.json``);
@@ -386,12 +576,15 @@ def check_plan(plan: dict, assembly: Assembly, config: CheckConfig = CheckConfig
             to world coordinates, in the input assembly's units.
         assembly: the assembly the plan was made for, in the same frame and units (see
             ``load_plan_assembly``).
-        config: sampling density and SDF-error allowance.
+        config: the checker's sampling.
+        sim: the simulation parameters whose ``collision_margin`` and ``box_size`` set the
+            threshold; the plan's own copies are never read.
 
     Returns:
-        A ``CheckReport``; ``valid`` is False when any frame is malformed, any pair penetrates
-        beyond its threshold, a successful disassembly step does not end separated, a part id is
-        unknown or removed twice, or the plan claims success while a step failed.
+        A ``CheckReport``; ``valid`` is False when any frame is malformed, any point penetrates
+        beyond its limit at a frame or between two, a successful disassembly step does not end
+        separated, a part id is unknown or removed twice, the plan claims success while a step
+        failed, or a successful sequence leaves more than its base in place.
     """
     t_start = time.perf_counter()
     problems: list[str] = []
@@ -403,16 +596,20 @@ def check_plan(plan: dict, assembly: Assembly, config: CheckConfig = CheckConfig
     if plan.get("schema") not in (None, "asmwarp.plan/1"):
         problems.append(f"schema is {plan.get('schema')!r}, not 'asmwarp.plan/1'")
 
+    verifier = StepVerifier(assembly, config, sim)
+    units, checker, known = verifier.units, verifier.checker, verifier.known
     asm_info = plan.get("assembly") if isinstance(plan.get("assembly"), dict) else {}
-    units = float(asm_info.get("units_per_sim_unit", 1.0))
+    stated = asm_info.get("units_per_sim_unit")
+    if isinstance(stated, (int, float)) and not math.isclose(float(stated), units, rel_tol=1e-6):
+        notes.append(f"the plan states {float(stated):.6g} input units per simulation unit; the assembly's size gives "
+                     f"{units:.6g}, which the check uses")
     cfg = plan.get("config") if isinstance(plan.get("config"), dict) else {}
     sim_cfg = cfg.get("sim") if isinstance(cfg.get("sim"), dict) else {}
-    margin = float(sim_cfg.get("collision_margin", SimConfig().collision_margin))
-    allowance = (margin + config.tolerance) * units
-    """Penetration allowed beyond the initial one [input units]."""
+    stated_margin = sim_cfg.get("collision_margin")
+    if isinstance(stated_margin, (int, float)) and float(stated_margin) != sim.collision_margin:
+        notes.append(f"the plan's own collision_margin {float(stated_margin):g} is not used; the check's is {sim.collision_margin:g}")
 
     # the parts the plan is about
-    known = set(assembly.part_ids)
     plan_parts = plan.get("parts")
     if isinstance(plan_parts, list) and plan_parts:
         missing = [p for p in plan_parts if p not in known]
@@ -424,9 +621,6 @@ def check_plan(plan: dict, assembly: Assembly, config: CheckConfig = CheckConfig
             notes.append(f"assembly parts not in the plan's part list are ignored: {', '.join(extra)}")
     else:
         universe = list(assembly.part_ids)
-
-    diag = float(np.linalg.norm(np.ptp(assembly.bounds(), axis=0)))
-    checker = _Checker(assembly, config, pad=allowance, trans_tol=RIGID_TOLERANCE * max(diag, units))
 
     steps_out: list[StepCheck] = []
 
@@ -443,7 +637,7 @@ def check_plan(plan: dict, assembly: Assembly, config: CheckConfig = CheckConfig
     removed_at: dict[str, int] = {}
     present = list(universe)
     for i, step in enumerate(disassembly):
-        sc = _check_step(checker, step, i, "disassembly", present, removed_at, allowance, known)
+        sc = verifier.check_step(step, present, "disassembly", i, removed_at)
         steps_out.append(sc)
         if sc.status in OK_STATUSES:
             for p in sc.parts:
@@ -456,17 +650,27 @@ def check_plan(plan: dict, assembly: Assembly, config: CheckConfig = CheckConfig
     stepped = {p for step in assembly_steps if isinstance(step, dict) for p in step.get("parts", []) or []}
     placed: list[str] = [p for p in universe if p not in stepped] if assembly_steps else []
     for i, step in enumerate(assembly_steps):
-        sc = _check_step(checker, step, i, "assembly", placed, placed_at, allowance, known)
+        sc = verifier.check_step(step, placed, "assembly", i, placed_at)
         steps_out.append(sc)
-        if sc.status in OK_STATUSES:
+        if sc.status in OK_STATUSES + (UNPLANNED,):
             for p in sc.parts:
                 if p in known and p not in placed:
                     placed.append(p)
 
-    if plan_status == "success":
+    if plan_status in PLAN_OK_STATUSES:
         for sc in steps_out:
-            if sc.status not in OK_STATUSES:
-                problems.append(f"plan status is success but {sc.label} has status {sc.status}")
+            allowed = OK_STATUSES + ((UNPLANNED,) if plan_status == DISASSEMBLED and sc.kind == "assembly" else ())
+            if sc.status not in allowed:
+                problems.append(f"plan status is {plan_status} but {sc.label} has status {sc.status}")
+        if "sequence" in plan and len(present) > 1:
+            problems.append(f"plan status is {plan_status} but {len(present)} parts were never removed "
+                            f"({', '.join(present)}); a sequence leaves only its base")
+        if assembly_steps:
+            unplaced = [p for p in universe if p in removed_at and p not in placed_at]
+            if unplaced:
+                problems.append(f"plan status is {plan_status} but no assembly step places {', '.join(unplaced)}")
+        if plan_status == DISASSEMBLED and not any(sc.status == UNPLANNED for sc in steps_out):
+            notes.append("plan status is disassembled although every assembly step is planned")
 
     for sc in steps_out:
         problems.extend(f"{sc.label}: {p}" for p in sc.problems)
@@ -481,11 +685,62 @@ def check_plan(plan: dict, assembly: Assembly, config: CheckConfig = CheckConfig
         problems=problems,
         notes=notes,
         units_per_sim_unit=units,
-        collision_margin=margin,
+        collision_margin=verifier.margin,
         tolerance=config.tolerance,
         points_per_part={p: len(g.points) for p, g in checker._geom.items()},
         time_s=time.perf_counter() - t_start,
     )
+
+
+def _walk_pair(checker: _Checker, pair: _PairState, run: list[dict[str, np.ndarray]],
+               motions: dict[str, list[_Motion]], first_frame: int, sc: StepCheck, budget: list[int]) -> dict[str, Any] | None:
+    """Check one pair along a run of well-formed frames: at every frame, and between frames at
+    poses spaced so that no point can reach its limit unseen (each advance is the points' least
+    margin to their limits plus the exact surface distance, at least ``motion_step``). Updates ``sc``'s maxima and
+    counts; returns the pair's first violation, or None.
+
+    Args:
+        run: the frames, part id -> (4, 4) pose of each moving part.
+        motions: moving part id -> its motion over each interval of ``run`` (len(run) - 1).
+        first_frame: the index of ``run[0]`` among the step's frames.
+        budget: [poses checked so far in the step]; updated.
+    """
+    a, b = pair.a, pair.b
+    first = None
+    for f in range(len(run)):
+        last = f == len(run) - 1
+        ma = None if last else motions[a][f]
+        mb = None if (last or b not in motions) else motions[b][f]
+        length = 0.0
+        if ma is not None:
+            length = ma.length
+            if mb is not None:
+                span = float(np.linalg.norm(ma.start - mb.start)) + ma.radius + mb.radius
+                length += float(np.linalg.norm(mb.shift)) + float(np.linalg.norm(mb.rotvec)) * span
+            elif not _boxes_overlap(ma.box(), checker.geom(b).bounds, checker.pad):
+                length = 0.0  # the whole motion stays clear of b's box: only the frame is measured
+        s = 0.0
+        while True:
+            Ta = run[f][a] if s == 0.0 else ma.at(s)
+            Tb = None if b not in run[f] else (run[f][b] if s == 0.0 else mb.at(s))
+            T = Ta if Tb is None else _rigid_inverse(Tb) @ Ta
+            pen, excess, advance = checker.measure(pair, T, contained=f == 0 and s == 0.0)
+            budget[0] += 1
+            if s > 0.0:
+                sc.poses_checked += 1
+            if pen > sc.max_penetration:
+                sc.max_penetration, sc.max_frame, sc.max_part, sc.max_moving_part = pen, first_frame + f, b, a
+            if excess > checker.round_off:
+                sc.violations += 1
+                if first is None:
+                    first = {"frame": first_frame + f, "s": s, "moving": a, "other": b, "penetration": pen,
+                             "threshold": pair.threshold, "excess": excess}
+            if length <= 0.0 or first is not None or budget[0] > checker.config.max_poses:
+                break  # after a pair's first violation only its frames are measured
+            s += max(advance, checker.motion_step) / length
+            if s >= 1.0:
+                break  # the next frame starts the next interval
+    return first
 
 
 def _check_step(
@@ -495,20 +750,18 @@ def _check_step(
     kind: str,
     context: list[str],
     seen_at: dict[str, int],
-    allowance: float,
     known: set[str],
 ) -> StepCheck:
     """Check one step.
 
     Args:
-        checker: geometry caches.
+        checker: geometry caches and tolerances.
         step: the step dict.
         index: its position in its list.
         kind: ``"disassembly"`` or ``"assembly"``.
         context: for disassembly, the parts still present (moving ones included); for assembly,
             the parts already placed. Not modified.
         seen_at: part id -> index of the step that already removed (placed) it; updated.
-        allowance: penetration allowed beyond the initial one [input units].
         known: the assembly's part ids.
     """
     t0 = time.perf_counter()
@@ -535,7 +788,7 @@ def _check_step(
             geometry_ok = False
     if len(set(sc.parts)) != len(sc.parts):
         sc.problems.append("lists a part more than once")
-    if status in OK_STATUSES:
+    if status in OK_STATUSES + (UNPLANNED,):
         for p in sc.parts:
             if p in known and p not in seen_at:
                 seen_at[p] = index
@@ -569,7 +822,7 @@ def _check_step(
                 sc.problems.append(f"frame {f}: no matrix for moving part {p!r}")
                 bad = True
                 continue
-            T, why = _parse_matrix(frame[p])
+            T, why = parse_matrix(frame[p])
             if T is None:
                 sc.problems.append(f"frame {f}: matrix for {p!r} {why}")
                 bad = True
@@ -581,7 +834,7 @@ def _check_step(
             if p not in known:
                 sc.problems.append(f"frame {f}: matrix for unknown part id {p!r}")
                 continue
-            T, why = _parse_matrix(val)
+            T, why = parse_matrix(val)
             if T is None or not checker.is_identity(T):
                 sc.problems.append(f"frame {f}: moves {p!r}, which is not a moving part of this step")
         parsed.append(None if bad else poses)
@@ -601,40 +854,46 @@ def _check_step(
                 which = "frame 0" if kind == "disassembly" else f"last frame ({end_index})"
                 sc.problems.append(f"{which} is not the identity (assembled state) for {p!r}")
 
-    # thresholds from the assembled state (identity poses)
-    eye = np.eye(4)
+    # the motion is checked along each run of well-formed frames: a malformed frame breaks the
+    # run (it is reported above), and the runs on either side are checked on their own
+    pivots, rigid = checker.pivots(moving, parsed)
     pairs: list[tuple[str, str]] = [(m, f) for m in moving for f in fixed]
-    pairs += [(a, b) for i, a in enumerate(moving) for b in moving[i + 1 :]]
-    init: dict[tuple[str, str], float] = {pr: checker.penetration(pr[0], pr[1], eye) for pr in pairs}
-    thr: dict[tuple[str, str], float] = {pr: max(v, 0.0) + allowance for pr, v in init.items()}
-    for (a, b), v in init.items():
-        sc.initial_penetration[b] = max(sc.initial_penetration.get(b, 0.0), v)
-        sc.threshold[b] = min(sc.threshold.get(b, math.inf), thr[(a, b)])
+    if not rigid:  # moving parts that share every frame keep their relative pose
+        pairs += [(a, b) for i, a in enumerate(moving) for b in moving[i + 1 :]]
+    states = {pr: _PairState(checker, *pr) for pr in pairs}
+    for (_, b), st in states.items():
+        sc.initial_penetration[b] = max(sc.initial_penetration.get(b, 0.0), st.initial)
+        sc.threshold[b] = min(sc.threshold.get(b, math.inf), st.threshold)
 
-    # penetration of every frame
-    first_violation = None
+    runs: list[tuple[int, list[dict[str, np.ndarray]]]] = []
     for f, poses in enumerate(parsed):
         if poses is None:
             continue
-        sc.frames_checked += 1
-        for a, b in pairs:
-            if b in poses:  # moving vs moving: relative pose
-                rel = _rigid_inverse(poses[b]) @ poses[a]
-                pen = init[(a, b)] if checker.is_identity(rel) else checker.penetration(a, b, rel)
-            else:
-                pen = checker.penetration(a, b, poses[a])
-            if pen > sc.max_penetration:
-                sc.max_penetration, sc.max_frame, sc.max_part, sc.max_moving_part = pen, f, b, a
-            if pen > thr[(a, b)]:
-                sc.violations += 1
-                if first_violation is None:
-                    first_violation = {"frame": f, "moving": a, "other": b, "penetration": pen, "threshold": thr[(a, b)]}
+        if runs and runs[-1][0] + len(runs[-1][1]) == f:
+            runs[-1][1].append(poses)
+        else:
+            runs.append((f, [poses]))
+    sc.frames_checked = sum(len(r) for _, r in runs)
+
+    budget = [0]
+    first_violation = None
+    for start, run in runs:
+        motions = {m: [_Motion.between(run[k][m], run[k + 1][m], pivots[m], checker.geom(m).points)
+                       for k in range(len(run) - 1)] for m in moving}
+        for st in states.values():
+            fv = _walk_pair(checker, st, run, {p: motions[p] for p in (st.a, st.b) if p in motions}, start, sc, budget)
+            if fv is not None and (first_violation is None or (fv["frame"], fv["s"]) < (first_violation["frame"], first_violation["s"])):
+                first_violation = fv
+    if budget[0] > checker.config.max_poses:
+        sc.problems.append(f"needs more than {checker.config.max_poses} checked poses (CheckConfig.max_poses): not checked")
     if first_violation is not None:
         fv = first_violation
         sc.first_violation = fv
+        where = f"frame {fv['frame']}" if fv["s"] == 0.0 else f"between frames {fv['frame']} and {fv['frame'] + 1} (s = {fv['s']:.3f})"
         sc.problems.append(
-            f"frame {fv['frame']}: {fv['moving']!r} penetrates {fv['other']!r} by {_fmt(fv['penetration'])} "
-            f"> threshold {_fmt(fv['threshold'])} ({sc.violations} violation(s); worst {_fmt(sc.max_penetration)} "
+            f"{where}: {fv['moving']!r} penetrates {fv['other']!r} by {_fmt(fv['penetration'])}, a point "
+            f"{_fmt(fv['excess'])} beyond its limit (its depth at rest + {_fmt(checker.allowance)}; pair threshold "
+            f"{_fmt(fv['threshold'])}) ({sc.violations} violation(s); worst {_fmt(sc.max_penetration)} "
             f"at frame {sc.max_frame}, {sc.max_moving_part!r} vs {sc.max_part!r})"
         )
 

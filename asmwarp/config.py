@@ -249,11 +249,26 @@ class PrepareConfig:
 class CheckConfig:
     """The independent plan checker (exact mesh distances, no SDF)."""
 
-    surface_samples: int = 3000
-    """Points sampled on each part's surface (plus its vertices, capped at this) [-]."""
-    tolerance: float = 0.0125
-    """Allowance for the simulator's SDF interpolation error [simulation unit]: about h/4 at the
-    default cell h = 0.05 (warp-notes: trilinear error up to 0.013 near edges)."""
+    sample_edge: float = 0.1
+    """Surface points of each part: its mesh's vertices after subdividing every triangle until
+    no edge is longer than this [simulation unit]. Deterministic, and every point of the surface
+    lies within sample_edge / sqrt(3) of a sample: twice the SDF cell (``SdfConfig.max_cell``),
+    a fifth of the simulator's contact-point spacing (``SimConfig.max_edge``)."""
+    motion_step: float = 0.005
+    """Between two saved frames a moving part follows the straight line of its centre of mass
+    and the slerp of its rotation; poses along it are checked so that no point moves more than
+    this between two checked poses where a sample could reach its limit [simulation unit]. An
+    SDF is 1-Lipschitz, so nothing between two checked poses exceeds them by more than half of
+    it: the check's only allowance beyond the paper's threshold (``tolerance``)."""
+    max_poses: int = 200_000
+    """Poses checked along one step at most [-]; a step that needs more is reported as not
+    checked (invalid), never passed unchecked."""
+
+    @property
+    def tolerance(self) -> float:
+        """The sampling allowance added to the paper's threshold [simulation unit]: half of
+        ``motion_step``."""
+        return 0.5 * self.motion_step
 
 
 @dataclass(frozen=True, kw_only=True)

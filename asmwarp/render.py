@@ -24,7 +24,7 @@ import warp as wp
 from PIL import Image, ImageDraw, ImageFont
 
 from asmwarp.assembly import Assembly, InputError
-from asmwarp.check import OK_STATUSES, _parse_matrix, load_plan_assembly
+from asmwarp.check import OK_STATUSES, load_plan_assembly, parse_matrix
 from asmwarp.io import atomic_write_bytes, read_plan
 from asmwarp.kernels.render import Camera, render
 
@@ -310,7 +310,7 @@ def _plan_steps(plan: dict, assembly: Assembly, phase: str, source: str) -> list
             for pid, value in frame.items():
                 if pid not in index:
                     raise InputError(source, f"{where} frame {f} poses {pid!r}, not in assembly {assembly.name!r}")
-                matrix, reason = _parse_matrix(value)
+                matrix, reason = parse_matrix(value)
                 if matrix is None:
                     raise InputError(source, f"{where} frame {f} part {pid!r}: the pose {reason}")
                 poses[f, index[pid]] = matrix

@@ -7,7 +7,7 @@ case is validated: its scene is built, its assembled state must be valid for the
 kernel (``kernels/collide.py``), with a penetration equal to the scene's initial one, and not
 already disassembled; a failure prints ``VALIDATION FAILED: ...`` and exits with status 2.
 Then every planner plans every case once per seed, on one prebuilt scene, and every plan that
-reports success is re-checked by the independent checker (``CheckConfig(surface_samples=1000)``,
+reports success is re-checked by the independent checker (``CheckConfig()``, the strict defaults,
 exact mesh distances); it counts as a success only when the check is valid.
 
 Timings (wall clock, seconds): ``search_s``, plan_part_removal with the built scene (problem
@@ -25,11 +25,14 @@ Output: flat ``name.metric value`` lines on stdout, a Markdown table, and one JS
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+
+from asmwarp.config import CheckConfig
 
 import report
 from report import machine_meta, warm_up, write_doc
@@ -41,8 +44,6 @@ CASES = [
     {"name": "washer_on_shaft", "part": "washer", "rotation": False},
 ]
 PLANNERS = ["rrt", "rrt-connect", "birrt", "trrt", "matevec-trrt"]
-CHECK_SAMPLES = 1000
-"""Surface samples per part for the validation check (CheckConfig default is 3000)."""
 KERNEL_STATES = 1000
 """States in the kernel-rate launch [-]."""
 KERNEL_REPEATS = 5
@@ -121,7 +122,7 @@ def run(case: dict, asm, scene, planner: str, seed: int, args) -> dict:
         plan = removal_plan(asm, [result], planner=planner, config=PlanConfig(), seed=seed, device=args.device,
                             time_s=result.time_s, scene=scene)
         t0 = time.perf_counter()
-        rec["check_valid"] = check_plan(plan, asm, CheckConfig(surface_samples=CHECK_SAMPLES)).valid
+        rec["check_valid"] = check_plan(plan, asm, CheckConfig()).valid
         rec["check_s"] = time.perf_counter() - t0
     rec["success"] = bool(result.success and rec["check_valid"])
     key = f"{case['name']}.{planner}.seed{seed}"
@@ -148,7 +149,7 @@ def write_json(args, records: list[dict], table: str | None, *, partial: bool) -
         "partial": partial,
         "argv": sys.argv[1:],
         "max_time": args.max_time,
-        "check_surface_samples": CHECK_SAMPLES,
+        "check_config": dataclasses.asdict(CheckConfig()),
         "kernel_states": KERNEL_STATES,
     }
     return write_doc(args.out, {"meta": meta, "metrics": RESULTS, "records": records, "table": table})

@@ -6,7 +6,7 @@ Every case is declared as data (``BUILTIN_CASES``, ``DATA_GROUPS``). A case is p
 cold SDF cache (``ASMWARP_CACHE_DIR`` pointed at a fresh, empty temporary folder) and then again
 with that cache warm; the assembly is re-loaded for every run so that no mesh property cached by
 trimesh carries over. Every plan that reports success is re-checked with the independent checker
-(``asmwarp.check.check_plan`` with ``CheckConfig(surface_samples=1000)``, exact mesh distances)
+(``asmwarp.check.check_plan`` with the strict defaults ``CheckConfig()``, exact mesh distances)
 and only counts as a success when the check is valid. The search is deterministic, so the warm
 run usually returns the cold run's plan frame for frame; when the plans' sha256 digests agree
 the cold run's check applies unchanged and is not repeated (``check_reused_from``: "cold").
@@ -28,6 +28,7 @@ Output: flat ``name.metric value`` lines on stdout, a Markdown table, and one JS
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import fnmatch
 import json
 import os
@@ -39,6 +40,8 @@ import traceback
 from pathlib import Path
 
 import numpy as np
+
+from asmwarp.config import CheckConfig
 
 import report
 from report import git_commit, machine_meta, warm_up, write_doc
@@ -52,8 +55,6 @@ OFFICIAL_S = {"peg_in_hole": 33.0, "washer_on_shaft": 13.0, "l_channel": 67.0}
 """The official code's plan time per two-part case [s], as quoted in the issue."""
 TARGET_SPEEDUP = 10.0
 """The issue's target: at least this many times faster end to end, warm and cold."""
-CHECK_SAMPLES = 1000
-"""Surface samples per part for the validation check (CheckConfig default is 3000)."""
 SEED = 0
 """Planner seed (BK-RRT's samples; BFS uses none)."""
 ROTATED_SEED = 7
@@ -234,7 +235,7 @@ def run_case(case: dict, planner: str, cache: str, cache_dir: Path, args, reuse:
                     rec[k] = reuse[k]
             else:
                 t3 = time.perf_counter()
-                report = check_plan(plan, asm, CheckConfig(surface_samples=CHECK_SAMPLES))
+                report = check_plan(plan, asm, CheckConfig())
                 rec["check_s"] = time.perf_counter() - t3
                 rec["check_valid"] = bool(report.valid)
                 rec["check_max_penetration"] = float(report.max_penetration)
@@ -353,7 +354,7 @@ def write_json(args, records: list[dict], *, partial: bool, summ: dict | None = 
         "git": GIT,
         "argv": sys.argv[1:],
         "max_time": args.max_time,
-        "check_surface_samples": CHECK_SAMPLES,
+        "check_config": dataclasses.asdict(CheckConfig()),
         "official_s": OFFICIAL_S,
         "target_speedup": TARGET_SPEEDUP,
         "seed": SEED,
@@ -438,8 +439,8 @@ def main(argv=None) -> int:
     summ = summary(records)
     table = markdown_table(records)
     print()
-    print(f"Checked with check_plan(CheckConfig(surface_samples={CHECK_SAMPLES})); max pen = the planner's "
-          f"deepest SDF penetration along the path, simulation units (10-unit box).")
+    print("Checked with check_plan(CheckConfig()); max pen = the planner's "
+          "deepest SDF penetration along the path, simulation units (10-unit box).")
     print(table)
     fails = [r for r in records if not r["success"]]
     if fails:

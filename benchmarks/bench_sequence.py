@@ -32,7 +32,6 @@ from report import machine_meta, warm_up, write_doc
 RESULTS: dict = {}
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 PLANNERS = ("prog-queue", "prog-queue/part-by-part", "queue", "random")
-CHECK_SAMPLES = 500
 PEG_RADIUS = 0.35
 PEG_PITCH = 1.2
 CLEARANCE = 0.05
@@ -120,7 +119,7 @@ def run(asm, planner: str, cap: int, args) -> dict:
     t_assembly = plan["time_s"] - result.time_s
     valid = None
     if result.steps:
-        valid = check_plan(plan, asm, CheckConfig(surface_samples=CHECK_SAMPLES)).valid
+        valid = check_plan(plan, asm, CheckConfig()).valid
     removed = len(result.steps)
     return {
         "planner": planner, "world_cap": cap, "status": result.status, "valid": valid,

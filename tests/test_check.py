@@ -11,12 +11,18 @@ import trimesh
 
 from asmwarp.assembly import InputError, assembly_from_meshes
 from asmwarp.check import check_plan, load_plan_assembly
-from asmwarp.config import CheckConfig
+from asmwarp.config import CheckConfig, SimConfig
 
-MARGIN = 0.01
+MARGIN = SimConfig().collision_margin
 TOL = CheckConfig().tolerance
-FAST = CheckConfig(surface_samples=1500)
-"""Fewer samples keep the peg tests quick; the cube tests use the defaults."""
+FAST = CheckConfig(sample_edge=0.25)
+"""Coarser samples keep the peg tests quick; the cube tests use the defaults."""
+
+
+def _units(assembly) -> float:
+    """Input units per simulation unit: the longest edge of the assembly's box over 10."""
+    lo, hi = assembly.bounds()
+    return float(np.max(hi - lo)) / SimConfig().box_size
 
 
 def _subdivided(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
@@ -94,8 +100,9 @@ def test_lift_out_is_valid(peg_assembly):
     (s,) = rep.steps
     assert s.separated and s.separation_required
     assert s.frames_checked == 12
+    assert s.poses_checked > 0  # the motion between frames was checked too
     assert rep.max_penetration < 1e-6
-    assert s.threshold["block"] == pytest.approx(MARGIN + TOL, abs=1e-6)
+    assert s.threshold["block"] == pytest.approx((MARGIN + TOL) * _units(peg_assembly), abs=1e-6)
     json.dumps(rep.to_dict())
     assert "VALID" in rep.format()
 
@@ -129,10 +136,14 @@ def test_sideways_through_wall_is_invalid(peg_assembly):
     rep = check_plan(plan, peg_assembly, FAST)
     assert not rep.valid
     (s,) = rep.steps
-    assert s.first_violation["frame"] == 1 and s.first_violation["other"] == "block"
-    assert s.first_violation["penetration"] == pytest.approx(0.15, abs=0.02)
+    # the peg's 0.05 clearance is used up a quarter of the way to frame 1, and the motion is
+    # checked closely enough there that the first violation is within one motion step of its limit
+    allowance = (MARGIN + TOL) * _units(peg_assembly)
+    fv = s.first_violation
+    assert fv["frame"] == 0 and 0.25 < fv["s"] < 0.3 and fv["other"] == "block"
+    assert allowance < fv["penetration"] < allowance + CheckConfig().motion_step * _units(peg_assembly) + 1e-4
     assert s.max_frame == 5 and s.max_part == "block"
-    assert any("frame 1" in p and "'block'" in p and "penetrates" in p for p in s.problems), s.problems
+    assert any("between frames 0 and 1" in p and "'block'" in p and "penetrates" in p for p in s.problems), s.problems
 
 
 def _one_frame_problem(assembly, frames, part="peg", parts=("block", "peg")):
@@ -187,33 +198,73 @@ def cubes():
     return assembly_from_meshes("cubes", {"big": _box([-1, -1, -1], [1, 1, 1]), "unit": _box([1.5, -0.5, -0.5], [2.5, 0.5, 0.5])})
 
 
+def _rz180_about(c) -> np.ndarray:
+    """(3, 3) half turn about z, and the translation that makes it one about the point c."""
+    R = np.diag([-1.0, -1.0, 1.0])
+    return R, np.asarray(c, float) - R @ np.asarray(c, float)
+
+
 def test_cube_penetration_depth(cubes):
+    """Exact depths: a face moved d into the big cube penetrates by d, also after a half turn."""
     d1, d2 = 0.1, 0.25
-    rz180 = np.diag([-1.0, -1.0, 1.0])
+    R, t = _rz180_about((2, 0, 0))  # the unit cube's centre: a half turn sweeps it within 0.71 of it
     frames = [
         _T(),
-        _T((-0.5 - d1, 0, 0)),  # unit cube on [1 - d1, 2 - d1] x ...: face d1 deep into big
-        _T((0.5 + d2, 0, 0), R=rz180),  # rotated to [-2.5, -1.5], then moved in by d2 from -x
-        _T((-0.5 + 0.3, 0, 0)),  # 0.3 clear of the big cube
+        _T(t, R=R),  # turned in place, 0.5 clear of the big cube throughout
+        _T(t + np.array([-0.5 - d2, 0, 0]), R=R),  # then its face d2 deep into the big cube
+        _T((0.3, 0, 0)),  # and back out, turned back, 0.8 clear
     ]
     plan = _plan(["big", "unit"], [_step("unit", frames, status="failure")], status="failure")
     rep = check_plan(plan, cubes)
     s = rep.steps[0]
     assert s.max_penetration == pytest.approx(d2, abs=1e-4)
     assert s.max_frame == 2 and s.max_part == "big"
-    assert s.first_violation["frame"] == 1
-    assert s.first_violation["penetration"] == pytest.approx(d1, abs=1e-4)
-    assert s.violations == 2
-    assert rep.points_per_part["unit"] > CheckConfig().surface_samples
+    assert s.first_violation["frame"] == 1 and 0.0 < s.first_violation["s"] < 1.0
+    plan = _plan(["big", "unit"], [_step("unit", [_T(), _T((-0.5 - d1, 0, 0))], status="failure")], status="failure")
+    s = check_plan(plan, cubes).steps[0]
+    assert s.max_penetration == pytest.approx(d1, abs=1e-4) and s.max_frame == 1
+    assert s.first_violation["frame"] == 0  # reached on the way in
+    assert rep.points_per_part["unit"] > len(cubes.parts[1].mesh.vertices)
+
+
+def test_jump_through_a_wall_between_frames(cubes):
+    """Both saved frames are clear of the big cube; the straight line between them runs through it."""
+    plan = _plan(["big", "unit"], [_step("unit", [_T(), _T((-4.0, 0, 0)), _T((-4.0, 0, 3.0))])])
+    rep = check_plan(plan, cubes)
+    s = rep.steps[0]
+    assert not rep.valid
+    assert s.first_violation["frame"] == 0 and 0.0 < s.first_violation["s"] < 0.5
+    assert any("between frames 0 and 1" in p for p in s.problems), s.problems
+    # the same motion saved densely, so that it goes round the cube, is valid
+    around = [_T(), _T((0, 0, 1.5)), _T((-4.0, 0, 1.5)), _T((-4.0, 0, 3.0))]
+    assert check_plan(_plan(["big", "unit"], [_step("unit", around)]), cubes).valid
+
+
+def test_plan_cannot_loosen_its_own_check(cubes):
+    """A plan that states a large margin and scale is judged by the assembly and the config."""
+    frames = [_T(), _T((-0.5 - 0.1, 0, 0))]
+    plan = _plan(["big", "unit"], [_step("unit", frames, status="failure")], status="failure", units=100.0)
+    plan["config"]["sim"]["collision_margin"] = 1.0
+    rep = check_plan(plan, cubes)
+    assert not rep.valid
+    assert rep.units_per_sim_unit == pytest.approx(_units(cubes)) and rep.collision_margin == MARGIN
+    assert any("collision_margin 1 is not used" in n for n in rep.notes), rep.notes
+    assert any("states 100 input units" in n for n in rep.notes), rep.notes
+    # the check's own configuration is what may change it
+    assert check_plan(plan, cubes, sim=SimConfig(collision_margin=0.5)).valid
 
 
 def test_units_scale_threshold(cubes):
-    """The allowance scales with units_per_sim_unit: 0.1 deep is fine at 10 input units per sim unit."""
-    frames = [_T(), _T((-0.5 - 0.1, 0, 0))]
-    plan = _plan(["big", "unit"], [_step("unit", frames, status="failure")], status="failure", units=10.0)
-    rep = check_plan(plan, cubes)
-    assert rep.valid, rep.format()
-    assert rep.steps[0].threshold["big"] == pytest.approx(10 * (MARGIN + TOL))
+    """The allowance is in simulation units: the same motion of an assembly scaled 10x is judged alike."""
+    big = assembly_from_meshes("cubes10", {p.id: p.mesh.copy().apply_scale(10.0) for p in cubes.parts})
+    for asm, scale in ((cubes, 1.0), (big, 10.0)):
+        allowance = (MARGIN + TOL) * _units(asm)
+        ok = [_T(), _T((scale * -0.5 - 0.9 * allowance, 0, 0))]
+        bad = [_T(), _T((scale * -0.5 - 1.2 * allowance, 0, 0))]
+        rep = check_plan(_plan(["big", "unit"], [_step("unit", ok, status="failure")], status="failure"), asm)
+        assert rep.valid, rep.format()
+        assert rep.steps[0].threshold["big"] == pytest.approx(allowance)
+        assert not check_plan(_plan(["big", "unit"], [_step("unit", bad, status="failure")], status="failure"), asm).valid
 
 
 # --- adaptive threshold ----------------------------------------------------------------------
@@ -228,25 +279,67 @@ def overlapping():
 
 
 def test_initial_overlap_not_deepened_is_valid(overlapping):
-    # slide along the face (same depth), then pull out along +x
-    frames = [_T((0, 0.05 * i, 0)) for i in range(4)] + [_T((0.1 * i, 0.15, 0)) for i in range(1, 6)]
+    # pull straight out along +x: every point of the overlap gets shallower
+    frames = [_T((0.1 * i, 0, 0)) for i in range(6)]
     plan = _plan(["base", "slider"], [_step("slider", frames)])
     rep = check_plan(plan, overlapping)
     s = rep.steps[0]
     assert s.initial_penetration["base"] == pytest.approx(0.02, abs=1e-4)
-    assert s.threshold["base"] == pytest.approx(0.02 + MARGIN + TOL, abs=1e-4)
+    assert s.threshold["base"] == pytest.approx(0.02 + (MARGIN + TOL) * _units(overlapping), abs=1e-4)
     assert rep.valid, rep.format()
     assert s.separated
+    # sliding along the face keeps the pair's depth, but the base's points that the slider's
+    # overlapping layer moves onto sink from 0 to 0.02: not within their own limits
+    slide = [_T((0, 0.05 * i, 0)) for i in range(4)] + [_T((0.1 * i, 0.15, 0)) for i in range(1, 6)]
+    rep = check_plan(_plan(["base", "slider"], [_step("slider", slide)]), overlapping)
+    assert not rep.valid and rep.steps[0].max_penetration == pytest.approx(0.02, abs=1e-3)
+    assert rep.steps[0].first_violation["frame"] == 0
 
 
 def test_initial_overlap_deepened_is_invalid(overlapping):
-    frames = [_T(), _T((-0.02, 0, 0)), _T((-0.05, 0, 0))]  # 0.04 is within 0.02 + 0.0225
+    frames = [_T(), _T((-0.02, 0, 0)), _T((-0.05, 0, 0))]
     plan = _plan(["base", "slider"], [_step("slider", frames, status="failure")], status="failure")
     rep = check_plan(plan, overlapping)
     s = rep.steps[0]
     assert not rep.valid
     assert s.max_penetration == pytest.approx(0.07, abs=1e-3)
-    assert s.first_violation["frame"] == 2 and s.first_violation["other"] == "base"
+    # deeper than 0.02 + the allowance an eighth of the way to frame 1
+    allowance = (MARGIN + TOL) * _units(overlapping)
+    assert s.first_violation["frame"] == 0 and s.first_violation["other"] == "base"
+    assert s.first_violation["s"] == pytest.approx(allowance / 0.02, abs=0.15)
+
+
+def test_overlap_at_rest_spreads_to_no_other_point():
+    """A slider whose -x face overlaps the base by 0.02 only where it hangs over the base's edge:
+    sliding it along y keeps the pair's deepest point at 0.02 (the paper's pair threshold holds),
+    but points that started outside sink 0.02 deep, which the per-point limit refuses."""
+    base = _box([0, 0, 0], [1, 1, 1])
+    slider = _box([0.98, 0.9, 0.2], [1.98, 1.9, 0.8])  # overlaps base on y in [0.9, 1]
+    asm = assembly_from_meshes("overhang", {"base": base, "slider": slider})
+    plan = _plan(["base", "slider"], [_step("slider", [_T(), _T((0, -0.3, 0))], status="failure")], status="failure")
+    rep = check_plan(plan, asm)
+    s = rep.steps[0]
+    assert s.initial_penetration["base"] == pytest.approx(0.02, abs=1e-3)
+    assert s.max_penetration == pytest.approx(0.02, abs=1e-3)  # within the pair's threshold ...
+    assert s.max_penetration < s.threshold["base"]
+    assert not rep.valid and s.first_violation["frame"] == 0  # ... but not within each point's
+    # sliding the other way, out over the edge, deepens nothing
+    plan = _plan(["base", "slider"], [_step("slider", [_T(), _T((0, 0.3, 0))], status="failure")], status="failure")
+    assert check_plan(plan, asm).valid
+
+
+def test_successful_sequence_must_remove_all_but_the_base(cubes):
+    base = _box([-1, -1, -1], [1, 1, 1])
+    parts = {"base": base, "a": _box([1.5, -0.5, -0.5], [2.5, 0.5, 0.5]), "b": _box([-2.5, -0.5, -0.5], [-1.5, 0.5, 0.5])}
+    asm = assembly_from_meshes("three", parts)
+    away = [_T((0.0, 0.0, 3.0 * i)) for i in range(3)]
+    plan = _plan(list(parts), [_step("a", away)])
+    plan["sequence"] = {"planner": "prog-queue", "status": "success"}
+    rep = check_plan(plan, asm)
+    assert not rep.valid
+    assert any("2 parts were never removed (b, base)" in p for p in rep.problems), rep.problems
+    plan["disassembly"].append(_step("b", away))
+    assert check_plan(plan, asm).valid
 
 
 # --- assembly steps and loading ----------------------------------------------------------------

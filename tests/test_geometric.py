@@ -19,7 +19,7 @@ from asmwarp.geometric import Collider
 from asmwarp.search import PlanStatus, RemovalProblem
 from asmwarp.simulation import Scene
 
-CHECK = CheckConfig(surface_samples=1000)
+CHECK = CheckConfig()
 """Fewer surface samples than the default keep the exact checks quick; still every frame."""
 GEOMETRIC = ["rrt", "rrt-connect", "birrt", "trrt", "matevec-trrt"]
 OWN = ["trrt", "matevec-trrt"]

@@ -27,7 +27,7 @@ STEP = 0.3
 """Translation of the blocking checks [unit]; six times the default clearance."""
 ANGLE_DEG = 10.0
 """Rotation of the blocking checks [degree]."""
-FAST = CheckConfig(surface_samples=1500)
+FAST = CheckConfig()
 """Fewer surface samples for the many blocking motions (every one penetrates by 0.05 or more)."""
 MOVING_SETS = [("base",), ("turner",), ("lifter",), ("turner", "lifter"), ("base", "turner"), ("base", "lifter")]
 """Every single part and every rigid pair (the third part fixed)."""

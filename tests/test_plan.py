@@ -18,7 +18,7 @@ from asmwarp.simulation import Scene
 
 from test_fixtures import rotation_angle
 
-CHECK = CheckConfig(surface_samples=1000)
+CHECK = CheckConfig()
 """Fewer surface samples than the default keep the exact checks quick; still every frame."""
 
 

@@ -34,7 +34,7 @@ def test_plug_comes_out_of_its_socket(case, device):
     assert lift >= 0.5 * truth["lift_z_m"]
     plan = removal_plan(asm, [result], planner="bfs", config=PlanConfig(), seed=0, device=device,
                         time_s=result.time_s, scene=scene)
-    report = check_plan(plan, asm, CheckConfig(surface_samples=1000))
+    report = check_plan(plan, asm, CheckConfig())
     assert report.valid, report.format()
 
 

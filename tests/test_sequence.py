@@ -15,7 +15,7 @@ from asmwarp.search import Budget, PlannerBfs, PlanStatus, RemovalProblem
 from asmwarp.sequence import plan_assembly, plan_sequence, sequence_plan
 from asmwarp.simulation import Scene
 
-CHECK = CheckConfig(surface_samples=500)
+CHECK = CheckConfig()
 SEQ = SequenceConfig(path_time=60.0, sequence_time=600.0)
 
 
