@@ -20,11 +20,15 @@ Conventions:
   frame 0 ``UsdExportConfig.step_gap`` time codes after step k's last frame; the assembly range
   starts ``UsdExportConfig.phase_gap`` time codes after the disassembly range ends. The first
   time code is 0, and ``timeCodesPerSecond`` is ``UsdExportConfig.time_codes_per_second``.
-* **Poses** are time samples of ``xformOp:translate`` (double3) and ``xformOp:orient`` (quatd),
-  in that ``xformOpOrder``: world = T * R * local (column vectors). ``Gf.Quatd`` is real-first
-  (w, x, y, z); Warp's and scipy's quaternions are (x, y, z, w). Consecutive samples of a part
-  are sign-aligned, so USD's linear interpolation (lerp of translations, slerp of orientations)
-  takes the short way between saved frames.
+* **Poses** are time samples of ``xformOp:translate`` (double3) and ``xformOp:orient`` (quatd)
+  about a constant pivot at the part's centre of mass, ``xformOpOrder`` = translate,
+  translate:pivot, orient, !invert!translate:pivot: world = T * P * R * P^-1 * local (column
+  vectors), with T the centre's displacement. ``Gf.Quatd`` is real-first (w, x, y, z); Warp's
+  and scipy's quaternions are (x, y, z, w). Consecutive samples of a part are sign-aligned, so
+  USD's linear interpolation (lerp of translations, slerp of orientations) takes the short way
+  between saved frames, with the centre of mass on a straight line: the motion ``asmwarp check``
+  judges between two frames (for a group moved as one body the checker pivots about the group's
+  centre, each prim here about its own).
 * **Holds**: in each phase a part sits at the first frame of its first step in that phase until
   that step starts (the identity for a removal, its start pose for an assembly step) and keeps
   its last pose after its last step; a part that does not move in a phase stays at the identity.
@@ -158,6 +162,9 @@ class _Span:
     def key(self) -> str:
         return f"{self.phase}_{self.index:03d}"
 
+
+PIVOT_SUFFIX = "pivot"
+"""Suffix of the translate op pair that puts a part's rotation about its centre of mass."""
 
 def check_usd_path(path: str | os.PathLike) -> Path:
     """``path`` as a Path when its extension is one ``export_usd`` writes; raises InputError."""
@@ -333,12 +340,17 @@ def _define_part(stage, path, part, color, keys: dict[int, np.ndarray]) -> None:
     xform = UsdGeom.Xform.Define(stage, path)
     xform.GetPrim().CreateAttribute(PART_ID_ATTR, Sdf.ValueTypeNames.String, custom=True,
                                     variability=Sdf.VariabilityUniform).Set(part.id)
+    body = part.mesh if part.mesh.is_volume else part.mesh.convex_hull
+    com = np.asarray(body.center_mass, dtype=np.float64)
     translate = xform.AddTranslateOp(UsdGeom.XformOp.PrecisionDouble)
+    xform.AddTranslateOp(UsdGeom.XformOp.PrecisionDouble, PIVOT_SUFFIX).Set(Gf.Vec3d(*com))
     orient = xform.AddOrientOp(UsdGeom.XformOp.PrecisionDouble)
+    xform.AddTranslateOp(UsdGeom.XformOp.PrecisionDouble, PIVOT_SUFFIX, isInverseOp=True)
     previous = None
     for time, pose in keys.items():
         previous = _orient(pose[:3, :3], previous)
-        translate.Set(Gf.Vec3d(*pose[:3, 3]), Usd.TimeCode(time))
+        # pose x = R x + t = (R com + t - com) + com + R (x - com)
+        translate.Set(Gf.Vec3d(*(pose[:3, :3] @ com + pose[:3, 3] - com)), Usd.TimeCode(time))
         orient.Set(Gf.Quatd(float(previous[0]), Gf.Vec3d(*previous[1:])), Usd.TimeCode(time))
 
     mesh = UsdGeom.Mesh.Define(stage, path.AppendChild("Mesh"))

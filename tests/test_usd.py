@@ -157,7 +157,8 @@ def test_stage_metadata_and_part_prims(box, box_usd):
         assert set(mesh.GetFaceVertexCountsAttr().Get()) == {3}
         assert len(mesh.GetNormalsAttr().Get()) == 3 * len(part.mesh.faces)
         assert mesh.GetNormalsInterpolation() == UsdGeom.Tokens.faceVarying
-        assert UsdGeom.Xformable(prims[part.id]).GetXformOpOrderAttr().Get() == ["xformOp:translate", "xformOp:orient"]
+        assert UsdGeom.Xformable(prims[part.id]).GetXformOpOrderAttr().Get() == [
+            "xformOp:translate", "xformOp:translate:pivot", "xformOp:orient", "!invert!xformOp:translate:pivot"]
         colors.add(tuple(mesh.GetDisplayColorAttr().Get()[0]))
     assert len(colors) == len(asm.parts)
 
@@ -196,8 +197,9 @@ def test_sampled_poses_are_the_plan_frames(box, box_usd):
 
 
 def test_between_samples_usd_interpolates_linearly(box, box_usd):
-    """At a fractional time code the pose is the lerp of the translations and the slerp of the
-    rotations of the two frames around it (inside a step and across the gap between ranges)."""
+    """At a fractional time code the pose is the slerp of the rotations of the two frames around
+    it, and the part's centre of mass is on the straight line between its two places (inside a
+    step and across the gap between ranges): the motion ``asmwarp check`` judges."""
     asm, plan = box
     stage = _stage(box_usd)
     meta, prims = _meta(stage), _part_prims(stage)
@@ -211,11 +213,14 @@ def test_between_samples_usd_interpolates_linearly(box, box_usd):
     # (time code a, time code b, pose at a, pose at b, fraction of the way from a to b)
     cases = [(info["start"] + i, info["start"] + i + 1, frames[i], frames[i + 1], 0.3),
              (gap_start, gap_end, plan_pose(plan, meta, pid, gap_start), plan_pose(plan, meta, pid, gap_end), 0.5)]
+    part = asm.parts[asm.index(pid)]
+    com = np.asarray(part.mesh.center_mass if part.mesh.is_volume else part.mesh.convex_hull.center_mass)
     for ta, tb, a, b, s in cases:
         t = ta + s * (tb - ta)
         expected = np.eye(4)
         expected[:3, :3] = Slerp([0, 1], Rotation.from_matrix([a[:3, :3], b[:3, :3]]))([s]).as_matrix()[0]
-        expected[:3, 3] = (1 - s) * a[:3, 3] + s * b[:3, 3]
+        centre = (1 - s) * (a[:3, :3] @ com + a[:3, 3]) + s * (b[:3, :3] @ com + b[:3, 3])
+        expected[:3, 3] = centre - expected[:3, :3] @ com
         np.testing.assert_allclose(_world(prims[pid], t), expected, atol=ATOL, err_msg=f"time code {t}")
 
 
