@@ -32,6 +32,7 @@ from __future__ import annotations
 import math
 import os
 import time
+from collections import OrderedDict
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -49,6 +50,9 @@ from asmwarp.config import CheckConfig, SimConfig
 RIGID_TOLERANCE = 1e-5
 """Largest entry of |R^T R - I|, |det R - 1| and |last row - (0 0 0 1)| of a rigid frame [-]; the
 identity test of frame 0 uses it for R, and times the assembly's bounding-box diagonal for t."""
+
+GEOMETRY_CACHE = 32
+"""Parts whose checker geometry (samples, distance trees) a process keeps for later checks [-]."""
 
 ROUND_OFF = 1e-9
 """Depth beyond a point's limit that is still round-off, not a violation [simulation unit]: a
@@ -279,6 +283,24 @@ class _PartGeometry:
         return out
 
 
+_GEOMETRY: OrderedDict[tuple[int, float], _PartGeometry] = OrderedDict()
+
+
+def part_geometry(mesh: trimesh.Trimesh, edge: float) -> _PartGeometry:
+    """The checker's geometry of a mesh sampled at ``edge`` [its units], shared by every check in
+    this process (the ``GEOMETRY_CACHE`` most recently used): a planner's own re-check and the
+    checks after it build each part's samples and trees once. Keyed by the mesh's content hash,
+    so a moved or edited copy is a new entry."""
+    key = (hash(mesh), float(edge))
+    if key in _GEOMETRY:
+        _GEOMETRY.move_to_end(key)
+        return _GEOMETRY[key]
+    geometry = _GEOMETRY[key] = _PartGeometry(mesh, edge)
+    while len(_GEOMETRY) > GEOMETRY_CACHE:
+        _GEOMETRY.popitem(last=False)
+    return geometry
+
+
 def _apply(T: np.ndarray, points: np.ndarray) -> np.ndarray:
     """(N, 3) points mapped by the (4, 4) transform ``T``."""
     return points @ T[:3, :3].T + T[:3, 3]
@@ -394,7 +416,7 @@ class _Checker:
     def geom(self, pid: str) -> _PartGeometry:
         if pid not in self._geom:
             mesh = self.assembly.parts[self.assembly.index(pid)].mesh
-            self._geom[pid] = _PartGeometry(mesh, self.config.sample_edge * self.units)
+            self._geom[pid] = part_geometry(mesh, self.config.sample_edge * self.units)
         return self._geom[pid]
 
     def measure(self, pair: _PairState, T: np.ndarray, contained: bool) -> tuple[float, float, float]:
