@@ -14,7 +14,8 @@ AXES = (("z", 2), ("y", 1), ("x", 0))
 
 @dataclass(frozen=True)
 class Action:
-    """A constant wrench applied to the moving body for a whole push."""
+    """A constant acceleration given to the moving body for a whole push (the official code's
+    action: the simulator applies it times the body's mass matrix)."""
 
     label: str
     """For example '+z' or 'torque -x'."""
@@ -23,7 +24,7 @@ class Action:
     axis: tuple[float, float, float]
     """Unit direction, world frame (simulation frame = input frame up to scale)."""
     magnitude: float
-    """[force] or [force unit]."""
+    """Linear acceleration [unit/s^2] for a force, angular acceleration [rad/s^2] for a torque."""
 
     @property
     def force(self) -> tuple[float, float, float]:
@@ -65,7 +66,8 @@ def random_action(config: SearchConfig, rng: np.random.Generator, *, rotation: b
 
 
 def wrench(action: Action, config: SearchConfig) -> tuple[tuple, tuple]:
-    """(force, torque) vectors of an action, world frame."""
+    """(force, torque) vectors of an action, world frame: the linear [unit/s^2] and angular
+    [rad/s^2] accelerations it gives the body (``WorldSpec.force/torque``)."""
     if action.kind == "wrench":
         v = np.asarray(action.axis)
         return tuple(v[:3] * config.force), tuple(v[3:] * config.torque)

@@ -583,9 +583,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("assembly")
     p.add_argument("--part", required=True)
     p.add_argument("--force", type=float, nargs=3, default=[0.0, 0.0, 100.0], metavar=("FX", "FY", "FZ"),
-                   help="force [simulation units] (default 0 0 100)")
+                   help="the push as a linear acceleration of the part [simulation unit/s^2], whatever its "
+                   "mass (as the official code; default 0 0 100)")
     p.add_argument("--torque", type=float, nargs=3, default=[0.0, 0.0, 0.0], metavar=("TX", "TY", "TZ"),
-                   help="torque about the centre of mass [simulation units]")
+                   help="the turn as an angular acceleration about the centre of mass [rad/s^2], whatever "
+                   "the part's inertia (the search's torque is 300)")
     p.add_argument("--steps", type=int, default=5, help="planning steps of 0.1 s")
     common(p)
     sim_options(p)

@@ -118,7 +118,14 @@ class SimConfig:
     before compiles on first use, as every kernel does. Ignored on the CPU and by the
     coupled-bodies kernel."""
 
+    saved_states: int = 10
+    """States saved per planning step [-] (``StepResult.traj_pos/traj_rot``): every
+    substeps // saved_states substeps; must divide ``substeps``; the last is the step's end state."""
+
     def __post_init__(self):
+        if self.saved_states < 1 or self.substeps % self.saved_states != 0:
+            raise ValueError(f"SimConfig.saved_states must be at least 1 and divide substeps ({self.substeps}), "
+                             f"got {self.saved_states}")
         if self.grid_precision not in GridPrecision.ALL:
             raise ValueError(f"unknown grid precision {self.grid_precision!r}; use one of {', '.join(GridPrecision.ALL)}")
 
@@ -145,9 +152,11 @@ class SearchConfig:
     """Physics-guided search (paper §4.2, Algorithm 1, and Table 6)."""
 
     force: float = 100.0
-    """Magnitude of each force action [force]; paper Table 6."""
+    """Magnitude of each force action, a linear acceleration [unit/s^2] of any body (the official
+    code multiplies the action by the mass matrix); paper Table 6."""
     torque: float = 300.0
-    """Magnitude of each torque action [force unit]; the official code applies 3x the force."""
+    """Magnitude of each torque action, an angular acceleration [rad/s^2] of any body; the
+    official code applies 3x the force."""
     translation_threshold: float = 0.05
     """States closer than this in translation are similar [unit]; paper Table 6 (delta_t)."""
     rotation_threshold: float = 0.5

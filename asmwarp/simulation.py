@@ -28,6 +28,10 @@ TILE_LANES_CUDA = 256
 TILE_LANES_BODIES = 64
 """Lanes per world of the coupled (several-body) kernel on a GPU: its per-lane accumulator is
 ``BODIES_ACC_LEN`` floats, and 64 lanes of it fit a block's 48 KB of shared memory."""
+POSE_ROUND_OFF = 1.0e-5
+"""Added to every pair's dead zone [unit]: a contact point re-posed in float32 (rotated about the
+centre of mass and moved back) lands about 1e-6 from where the assembled state measured it, and
+must not find itself deeper than the pair's initial penetration at rest."""
 GPU_WORLDS = 1024
 """Default world cap of a search on a GPU: warp-notes' probe peaked at 1024-8192 worlds."""
 
@@ -260,7 +264,7 @@ class Scene:
         pair_penetration(model, pen)
         one_sided = pen.numpy().astype(np.float64)
         initial = np.maximum(one_sided, one_sided.T)
-        dead_zone = np.maximum(initial, 0.0) + sim.dead_zone_fraction * sim.collision_margin
+        dead_zone = np.maximum(initial, 0.0) + sim.dead_zone_fraction * sim.collision_margin + POSE_ROUND_OFF
         model.pair_deadzone.assign(dead_zone.astype(np.float32))
         timings = {"build_s": time.perf_counter() - t0, "sdf_s": t_sdf, "sdf_cache_hits": hits}
         return cls(assembly, sim, sdf, device, center, scale, bodies, model, initial, timings)
@@ -314,6 +318,12 @@ class StepResult:
     """(W, nparts) deepest penetration beyond the pair's dead zone [unit]; > 0 means touching."""
     contact_count: np.ndarray
     """(W,) contacts exerting force at the last substep."""
+    traj_pos: np.ndarray
+    """(W, K, 3) centre-of-mass displacement [unit] after substeps k * substeps / K, k = 1..K
+    (K = ``SimConfig.saved_states``); (W, B, K, 3) with B > 1 bodies per world. The last state
+    is ``pos``."""
+    traj_rot: np.ndarray
+    """(W, K, 4) rotation quaternion, xyzw, at the same substeps; (W, B, K, 4) with B > 1."""
 
 
 @dataclass(frozen=True)
@@ -326,9 +336,11 @@ class BodySpec:
     rot: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
     """Quaternion xyzw."""
     force: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    """[force], world frame."""
+    """Linear acceleration the action gives the centre of mass [unit/s^2], world frame (the
+    official code's semantics: the kernel applies mass x this, so it moves any body alike)."""
     torque: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    """[force unit], world frame, about the centre of mass."""
+    """Angular acceleration the action gives the body [rad/s^2], world frame (the kernel applies
+    the torque I_world x this about the centre of mass)."""
 
 
 @dataclass(frozen=True)
@@ -342,9 +354,11 @@ class WorldSpec:
     rot: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
     """Quaternion xyzw."""
     force: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    """[force], world frame."""
+    """Linear acceleration the action gives the centre of mass [unit/s^2], world frame (the
+    official code's semantics: the kernel applies mass x this, so it moves any body alike)."""
     torque: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    """[force unit], world frame, about the centre of mass."""
+    """Angular acceleration the action gives the body [rad/s^2], world frame (the kernel applies
+    the torque I_world x this about the centre of mass)."""
     others: tuple[BodySpec, ...] = ()
     """Further moving bodies, each pushed by its own action and in contact with the first; the
     world needs a ``BatchSim`` with ``bodies`` > ``len(others)``."""
@@ -358,7 +372,7 @@ class BatchSim:
     """Up to ``capacity`` worlds of one scene, advanced together one planning step at a time.
 
     Device arrays are allocated once; ``load`` uploads the worlds' specs and ``step`` runs one
-    fused launch and reads back only per-world summaries.
+    fused launch and reads back only per-world summaries and the saved states of the step.
     """
 
     def __init__(self, scene: Scene, capacity: int, *, rotation: bool, bodies: int = 1, lanes: int | None = None):
@@ -402,6 +416,8 @@ class BatchSim:
             part_pen=wp.zeros((w, n), dtype=float, device=d),
             part_excess=wp.zeros((w, n), dtype=float, device=d),
             contact_count=wp.zeros(w, dtype=int, device=d),
+            traj_pos=wp.zeros((wb, scene.sim.saved_states), dtype=wp.vec3, device=d),
+            traj_rot=wp.zeros((wb, scene.sim.saved_states), dtype=wp.quat, device=d),
             bodies=self.bodies,
         )
         self._body_cache: dict[tuple[int, ...], tuple[float, np.ndarray, np.ndarray]] = {}
@@ -474,13 +490,16 @@ class BatchSim:
             d.ang_vel.zero_()
         self.advance()
         w, nb = d.nworld, self.bodies
-        shape = (w, 3) if nb == 1 else (w, nb, 3)
+        lead = (w,) if nb == 1 else (w, nb)
+        k = d.traj_pos.shape[1]
         return StepResult(
-            pos=d.pos.numpy()[: w * nb].astype(np.float64).reshape(shape),
-            rot=d.rot.numpy()[: w * nb].astype(np.float64).reshape(shape[:-1] + (4,)),
+            pos=d.pos.numpy()[: w * nb].astype(np.float64).reshape(lead + (3,)),
+            rot=d.rot.numpy()[: w * nb].astype(np.float64).reshape(lead + (4,)),
             part_pen=d.part_pen.numpy()[:w].astype(np.float64),
             part_excess=d.part_excess.numpy()[:w].astype(np.float64),
             contact_count=d.contact_count.numpy()[:w].copy(),
+            traj_pos=d.traj_pos.numpy()[: w * nb].astype(np.float64).reshape(lead + (k, 3)),
+            traj_rot=d.traj_rot.numpy()[: w * nb].astype(np.float64).reshape(lead + (k, 4)),
         )
 
 

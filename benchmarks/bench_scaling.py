@@ -144,10 +144,10 @@ def post_board(parts: int, b: dict = BOARD):
 
 def free_flight(scene, moving: int) -> float:
     """Distance one planning step from rest carries the moving body in free flight [unit]:
-    a h^2 n (n + 1) / 2 under backward Euler (search.RemovalProblem.free_factor), a = F / m."""
+    a h^2 n (n + 1) / 2 under backward Euler (search.RemovalProblem.free_factor), a = the action
+    itself (an acceleration, whatever the body's mass)."""
     cfg = scene.sim
-    mass = scene.body((moving,))[0]
-    return ACTION_FORCE / mass * cfg.dt * cfg.dt * cfg.substeps * (cfg.substeps + 1) / 2
+    return ACTION_FORCE * cfg.dt * cfg.dt * cfg.substeps * (cfg.substeps + 1) / 2
 
 
 def overlapping_pairs(scene, moving: int) -> list[int]:

@@ -72,7 +72,7 @@ SDF_BENCHMARKS = {
 }
 
 ACTION_FORCE = 100.0
-"""Magnitude of each world's push [force] (SearchConfig.force, paper Table 6)."""
+"""Magnitude of each world's push, an acceleration [unit/s^2] (SearchConfig.force, paper Table 6)."""
 MAX_EXCESS = 1.0e-2
 """Validation: deepest penetration beyond the pair threshold after the warm-up step [unit]."""
 FREE_FRACTION_UP = 0.8
@@ -299,9 +299,9 @@ def bench_sim(args, scene, moving: int, rotation: bool, replay: dict, tag: str =
     dev_kind = "cpu" if wp.get_device(args.device).is_cpu else "cuda"
     acts = action_forces()
     n_act = len(acts)
-    mass = BatchSim(scene, 1, rotation=rotation).body((moving,))[0]
     h, n = cfg.dt, cfg.substeps
-    free_flight = ACTION_FORCE / mass * h * h * n * (n + 1) / 2  # backward Euler from rest
+    # backward Euler from rest; the action is an acceleration, so no mass enters
+    free_flight = ACTION_FORCE * h * h * n * (n + 1) / 2
     points_per_world = int(replay["visited_per_step"][0] / n)
     evals_world = n * points_per_world
     emit("sim.substeps", n)

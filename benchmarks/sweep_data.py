@@ -42,7 +42,7 @@ T_START = time.perf_counter()
 
 DATA_ROOT = Path(os.environ.get("ASMWARP_DATA", "/work/shared/data"))
 FORCE = 100.0
-"""Push magnitude [force] (SearchConfig.force, paper Table 6)."""
+"""Push magnitude, an acceleration [unit/s^2] (SearchConfig.force, paper Table 6)."""
 MAX_EXCESS = 0.01
 """Validation: max part_excess after the step < this (SimConfig.collision_margin) [unit]."""
 AXIS_FORCES = [("+z", (0, 0, 1)), ("-z", (0, 0, -1)), ("+y", (0, 1, 0)), ("-y", (0, -1, 0)),

@@ -4,22 +4,27 @@ Physics (paper §4.1): the vertices of each shape are contact points tested agai
 shape's SDF, in both directions, between the world's moving rigid body and its fixed parts.
 A point that penetrates deeper than the pair's dead zone gets the normal force
 ``f = (k_n - k_d * ddot) * e * n`` (e: excess penetration, n: the SDF's unit gradient).
-Frictionless, no gravity.
+Frictionless, no gravity. The action (``Data.force/torque``) is an acceleration, as in the
+official code (RedMax multiplies the external wrench by the body's mass matrix): the applied
+wrench is ``m a`` and ``I_world alpha`` with ``I_world = R I_body R^T`` at each substep's
+rotation, so an action moves every free body alike, whatever its mass or inertia.
 
 Integration is backward Euler with the contact stiffness linearised, as the paper's BDF1:
 ``(M + h^2 k_n sum a a^T + h k_d sum e a a^T) v' = M v + h F``, with ``a = [n; r x n]`` per
-contact, then ``x' = x + h v'``. It is stable at k_n = 1e6, h = 1e-3 with thousands of
-contacts, where an explicit step blows up. The 6x6 solve uses the 3x3 Schur complement.
+contact and F the contact wrench plus the applied one, then ``x' = x + h v'``. It is stable at
+k_n = 1e6, h = 1e-3 with thousands of contacts, where an explicit step blows up. The 6x6 solve
+uses the 3x3 Schur complement.
 
 Each part's points come in spatially compact clusters (``Model.cluster_*``); a cluster whose
 bounding ball misses the other part's box is skipped with one test. On a GPU the kernel is
 tiled: a block of ``block_dim`` lanes per world shares out the clusters, a group of 32 lanes (a
 warp) per cluster (``cluster_lanes``), and ``tile_sum`` reduces the per-lane sums. All lanes
 integrate the body redundantly from the reduced sums, so there is no host sync and no second
-launch inside a planning step. The same source, built with ``tiled`` off, is one thread per
-world with no tile operation: the CPU's form, which host threads can run at once over disjoint
-worlds (Warp's CPU tile storage is one static pointer per module, so concurrent tiled CPU
-launches would corrupt each other).
+launch inside a planning step. Every ``nsubstep / K`` substeps, lane 0 writes the body's pose
+into ``Data.traj_pos/traj_rot`` (K saved states, the last the step's end). The same source,
+built with ``tiled`` off, is one thread per world with no tile operation: the CPU's form, which
+host threads can run at once over disjoint worlds (Warp's CPU tile storage is one static pointer
+per module, so concurrent tiled CPU launches would corrupt each other).
 """
 
 from __future__ import annotations
@@ -275,6 +280,8 @@ def _rollout_kernel(tiled: bool, grid, blocks: int = 1) -> wp.Kernel:
         part_pen_out: wp.array2d(dtype=float),
         part_excess_out: wp.array2d(dtype=float),
         contact_count_out: wp.array(dtype=int),
+        traj_pos_out: wp.array2d(dtype=wp.vec3),
+        traj_rot_out: wp.array2d(dtype=wp.quat),
     ):
         """Advance each world by ``nsubstep`` steps of ``dt``. Launch with dim = nworld (the tiled form with ``wp.launch_tiled``)."""
         if wp.static(tiled):
@@ -290,7 +297,7 @@ def _rollout_kernel(tiled: bool, grid, blocks: int = 1) -> wp.Kernel:
         c = com_in[worldid]
         m = mass_in[worldid]
         ib = inertia_in[worldid]
-        fa = force_in[worldid]
+        fm = force_in[worldid] * m  # the action is an acceleration: F = m a
         ta = torque_in[worldid]
         x = pos[worldid]
         q = rot[worldid]
@@ -300,7 +307,8 @@ def _rollout_kernel(tiled: bool, grid, blocks: int = 1) -> wp.Kernel:
             ta = wp.vec3(0.0)
             w = wp.vec3(0.0)
         count = int(0)
-        for _step in range(nsubstep):
+        every = nsubstep // traj_pos_out.shape[1]  # substeps between saved states (rollout checks it divides)
+        for step in range(nsubstep):
             acc = vec_acc()
             cw = c + x  # current centre of mass, world
             for mp in range(nparts):
@@ -381,7 +389,7 @@ def _rollout_kernel(tiled: bool, grid, blocks: int = 1) -> wp.Kernel:
             else:
                 tot = acc
             count = int(tot[27])
-            f = wp.vec3(tot[0], tot[1], tot[2]) + fa
+            f = wp.vec3(tot[0], tot[1], tot[2]) + fm
             sff = sym33(tot[6], tot[7], tot[8], tot[9], tot[10], tot[11])
             # A v' = M v + h F with A = M + h^2 kn S; damping (k_d, zero by default) acts through ddot
             kh2 = kn * dt * dt
@@ -390,9 +398,9 @@ def _rollout_kernel(tiled: bool, grid, blocks: int = 1) -> wp.Kernel:
             if rotation == 0:
                 v = wp.inverse(a11) * b1
             else:
-                tq = wp.vec3(tot[3], tot[4], tot[5]) + ta
                 rm = wp.quat_to_matrix(q)
                 iw = rm * ib * wp.transpose(rm)
+                tq = wp.vec3(tot[3], tot[4], tot[5]) + iw * ta  # the action is an angular acceleration
                 stt = sym33(tot[12], tot[13], tot[14], tot[15], tot[16], tot[17])
                 sft = wp.mat33(tot[18], tot[19], tot[20], tot[21], tot[22], tot[23], tot[24], tot[25], tot[26])
                 a12 = sft * kh2
@@ -404,6 +412,9 @@ def _rollout_kernel(tiled: bool, grid, blocks: int = 1) -> wp.Kernel:
                 v = a11i * (b1 - a12 * w)
                 q = integrate_rotation(q, w, dt)
             x = x + v * dt
+            if lane == 0 and (step + 1) % every == 0:  # every lane holds the same state
+                traj_pos_out[worldid, (step + 1) // every - 1] = x
+                traj_rot_out[worldid, (step + 1) // every - 1] = q
         if lane == 0:
             pos[worldid] = x
             rot[worldid] = q
@@ -572,8 +583,10 @@ def _rollout_bodies_kernel(tiled: bool, grid) -> wp.Kernel:
         part_pen_out: wp.array2d(dtype=float),
         part_excess_out: wp.array2d(dtype=float),
         contact_count_out: wp.array(dtype=int),
+        traj_pos_out: wp.array2d(dtype=wp.vec3),
+        traj_rot_out: wp.array2d(dtype=wp.quat),
     ):
-        """``rollout_kernel`` for worlds of up to MAX_BODIES moving bodies, each with its own wrench.
+        """``rollout_kernel`` for worlds of up to MAX_BODIES moving bodies, each with its own action.
         Contacts between two moving bodies act on both, so the backward-Euler system couples them:
         ``(M + h^2 k_n sum J^T J) V' = M V + h F`` over all bodies' velocities V, solved by Cholesky.
         Launch with dim = nworld (the tiled form with ``wp.launch_tiled``)."""
@@ -600,7 +613,8 @@ def _rollout_bodies_kernel(tiled: bool, grid) -> wp.Kernel:
         w0 = ang_vel[k0] * turn
         w1 = ang_vel[k1] * turn
         count = int(0)
-        for _step in range(nsubstep):
+        every = nsubstep // traj_pos_out.shape[1]  # substeps between saved states (rollout checks it divides)
+        for step in range(nsubstep):
             vel = set_body_row(vel, 0, v0, w0)
             vel = set_body_row(vel, 1, v1, w1)
             acc = vec_bodies_acc()
@@ -681,10 +695,11 @@ def _rollout_bodies_kernel(tiled: bool, grid) -> wp.Kernel:
                 vb = body_select(b, v0, v1)
                 wb = body_select(b, w0, w1)
                 lb = iw * wb
-                ta = torque_in[k] * turn
+                # the action is an acceleration: F = m a, T = I_world alpha (zero without rotation)
+                ta = iw * torque_in[k] * turn
                 for i in range(3):
                     a[6 * b + i, 6 * b + i] = a[6 * b + i, 6 * b + i] + m
-                    rhs[6 * b + i] += m * vb[i] + dt * fa[i]
+                    rhs[6 * b + i] += m * (vb[i] + dt * fa[i])
                     rhs[6 * b + 3 + i] += lb[i] + dt * ta[i]
                     for j in range(3):
                         a[6 * b + 3 + i, 6 * b + 3 + j] = a[6 * b + 3 + i, 6 * b + 3 + j] + iw[i, j]
@@ -697,6 +712,12 @@ def _rollout_bodies_kernel(tiled: bool, grid) -> wp.Kernel:
             x1 = x1 + v1 * dt
             q0 = integrate_rotation(q0, w0, dt)
             q1 = integrate_rotation(q1, w1, dt)
+            if lane == 0 and (step + 1) % every == 0:  # every lane holds the same state
+                saved = (step + 1) // every - 1
+                traj_pos_out[k0, saved] = x0
+                traj_pos_out[k1, saved] = x1
+                traj_rot_out[k0, saved] = q0
+                traj_rot_out[k1, saved] = q1
         if lane == 0:
             pos[k0] = x0
             pos[k1] = x1
@@ -783,8 +804,10 @@ def rollout(model: Model, data: Data, *, kn: float, kd: float, dt: float, nsubst
     """One planning step of every world: ``nsubstep`` implicit steps of ``dt`` seconds.
 
     Updates ``data.pos/rot/lin_vel/ang_vel`` in place and writes ``data.part_pen``,
-    ``data.part_excess`` (both zeroed here first) and ``data.contact_count``. No host sync on a
-    GPU. ``data.bodies`` picks the kernel: one moving body per world, or MAX_BODIES coupled ones.
+    ``data.part_excess`` (both zeroed here first), ``data.contact_count`` and the K saved states
+    ``data.traj_pos/traj_rot`` (after substeps k * nsubstep / K, k = 1..K; K must divide
+    ``nsubstep``). No host sync on a GPU. ``data.bodies`` picks the kernel: one moving body per
+    world, or MAX_BODIES coupled ones.
 
     On a GPU the launch is tiled with ``block_dim`` lanes per world. On the CPU each world is one
     thread's work, and ``threads`` > 1 shares the worlds out in contiguous runs over that many
@@ -794,6 +817,10 @@ def rollout(model: Model, data: Data, *, kn: float, kd: float, dt: float, nsubst
     """
     if data.bodies not in (1, MAX_BODIES):
         raise ValueError(f"{data.bodies} moving bodies per world; the kernels take 1 or {MAX_BODIES}")
+    nsave = data.traj_pos.shape[1] if data.traj_pos.ndim == 2 else 0
+    if nsave < 1 or nsubstep % nsave != 0 or data.traj_rot.shape != data.traj_pos.shape:
+        raise ValueError(f"saved states per step ({nsave}, Data.traj_pos {data.traj_pos.shape}, traj_rot "
+                         f"{data.traj_rot.shape}) must be at least 1, divide the {nsubstep} substeps and agree")
     device = data.pos.device
     tiled = not device.is_cpu
     if tiled:
@@ -812,7 +839,7 @@ def rollout(model: Model, data: Data, *, kn: float, kd: float, dt: float, nsubst
             d.part_state, d.com, d.mass, d.inertia, d.force, d.torque,
             d.pos, d.rot, d.lin_vel, d.ang_vel,
         ]
-        outputs = [d.part_pen, d.part_excess, d.contact_count]
+        outputs = [d.part_pen, d.part_excess, d.contact_count, d.traj_pos, d.traj_rot]
         if tiled:
             wp.launch_tiled(kernel, dim=[d.nworld], inputs=inputs, outputs=outputs, block_dim=block_dim, device=device)
         else:

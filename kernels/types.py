@@ -110,8 +110,9 @@ class Data:
     """Per-world state. Poses are relative to the assembled state, about the body's centre of mass:
     a point x0 of the moving body is at  com + pos + rot * (x0 - com).
 
-    With ``bodies`` > 1 (the coupled kernel) every per-body array (com to torque) holds
-    ``nworld * bodies`` entries, body b of world w at ``w * bodies + b``."""
+    With ``bodies`` > 1 (the coupled kernel) every per-body array (com to torque, and the rows of
+    traj_pos and traj_rot) holds ``nworld * bodies`` entries, body b of world w at
+    ``w * bodies + b``."""
 
     nworld: int
     part_state: wp.array
@@ -131,9 +132,11 @@ class Data:
     ang_vel: wp.array
     """(nworld,) vec3: angular velocity, world frame [rad/s]."""
     force: wp.array
-    """(nworld,) vec3: applied force, world frame [force]."""
+    """(nworld,) vec3: the action's linear acceleration of the centre of mass, world frame
+    [unit/s^2]; the kernel applies the force mass x this (the official code's mass-matrix wrench)."""
     torque: wp.array
-    """(nworld,) vec3: applied torque about the centre of mass, world frame [force unit]."""
+    """(nworld,) vec3: the action's angular acceleration, world frame [rad/s^2]; the kernel applies
+    the torque I_world x this about the centre of mass, I_world = R I R^T at each substep."""
     part_pen: wp.array
     """(nworld, nparts) float out: deepest penetration involving each non-moving part during the
     last planning step [unit], >= 0."""
@@ -142,6 +145,12 @@ class Data:
     > 0 means that part pushed the moving body (it is blocking)."""
     contact_count: wp.array
     """(nworld,) int out: contacts exerting force at the last substep."""
+    traj_pos: wp.array
+    """(nworld, K) vec3 out: ``pos`` after substeps k * nsubstep / K, k = 1..K, of the last
+    planning step [unit]; the last is the step's end state. K (``SimConfig.saved_states``) must
+    divide the substeps."""
+    traj_rot: wp.array
+    """(nworld, K) quat out: ``rot`` at the same substeps as ``traj_pos``, xyzw."""
     bodies: int = 1
     """Moving bodies per world: 1 (``rollout``) or ``MAX_BODIES`` (``rollout_bodies``)."""
     views: dict = field(default_factory=dict, repr=False, compare=False)

@@ -68,8 +68,7 @@ def test_two_free_bodies_each_move_in_free_flight(blocks):
     d = free_flight(cfg.substeps, FORCE / cfg.body_mass, cfg.dt)
     np.testing.assert_allclose(r.pos[0], [[-d, 0.0, 0.0], [d, 0.0, 0.0]], atol=1e-5)
     np.testing.assert_allclose(r.rot[0], [[0.0, 0.0, 0.0, 1.0]] * 2, atol=1e-6)
-    inertia = sim.body((c,))[2]
-    theta = free_flight(cfg.substeps, TORQUE / inertia[2, 2], cfg.dt)
+    theta = free_flight(cfg.substeps, TORQUE, cfg.dt)  # the action is an angular acceleration
     np.testing.assert_allclose(r.rot[1, 0], [0.0, 0.0, np.sin(theta / 2), np.cos(theta / 2)], atol=1e-5)
     np.testing.assert_allclose(r.pos[1], [[0.0, 0.0, 0.0], [0.0, d, 0.0]], atol=1e-5)
     assert np.all(r.contact_count == 0)

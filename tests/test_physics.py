@@ -14,12 +14,13 @@ import numpy as np
 import pytest
 import trimesh
 import warp as wp
+from scipy.spatial.transform import Rotation
 
 from asmwarp import fixtures
 from asmwarp.assembly import assembly_from_meshes
 from asmwarp.config import GridPrecision, SimConfig, cpu_threads
 from asmwarp.sdf import part_sdf
-from asmwarp.simulation import BatchSim, Scene, WorldSpec, cluster_bounds, cluster_order
+from asmwarp.simulation import BatchSim, BodySpec, Scene, WorldSpec, cluster_bounds, cluster_order
 
 FORCE = 100.0
 AXES = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0), "+z": (0, 0, 1), "-z": (0, 0, -1)}
@@ -87,16 +88,116 @@ def test_free_flight_translation_matches_closed_form(apart):
 
 
 def test_free_flight_rotation_matches_closed_form(apart):
-    """A torque about a principal axis of a box: theta_n = (tau / I) dt^2 n (n + 1) / 2."""
+    """A torque (an angular acceleration alpha) about a principal axis of a box:
+    theta_n = alpha dt^2 n (n + 1) / 2."""
     bs = BatchSim(apart, 1, rotation=True)
-    mass, com, inertia = bs.body((0,))
     torque = 300.0
     bs.load([WorldSpec(moving=(0,), torque=(0.0, 0.0, torque))])
     r = bs.step()
-    theta = free_flight(apart.sim.substeps, torque / inertia[2, 2], apart.sim.dt)
+    theta = free_flight(apart.sim.substeps, torque, apart.sim.dt)
     expected = np.array([0.0, 0.0, np.sin(theta / 2), np.cos(theta / 2)])
     np.testing.assert_allclose(r.rot[0], expected, atol=1e-5)
     np.testing.assert_allclose(r.pos[0], 0.0, atol=1e-6)
+
+
+TORQUE = 300.0
+
+
+def _unit(v) -> np.ndarray:
+    v = np.asarray(v, float)
+    return v / np.linalg.norm(v)
+
+
+@pytest.fixture(scope="module", params=[1.0, None], ids=["unit-mass", "density-mass"])
+def small_and_large(request, device):
+    """A small cube and a large box far apart, with unit mass (``SimConfig.body_mass``) or density
+    x volume: their inertias, and in the second case their masses, are many times apart."""
+    small = trimesh.creation.box((1.0, 1.0, 1.0))
+    large = trimesh.creation.box((2.0, 3.0, 4.0))
+    large.apply_translation((6.0, 0.0, 0.0))
+    return Scene.build(assembly_from_meshes("small-large", {"small": small, "large": large}),
+                       sim=SimConfig(body_mass=request.param), device=device)
+
+
+def test_actions_are_accelerations_whatever_the_mass_and_inertia(small_and_large):
+    """As in the official code (RedMax multiplies the action by the mass matrix), force 100 is
+    100 unit/s^2 and torque 300 is 300 rad/s^2 for every body: one planning step from rest
+    carries either free body a h^2 n (n + 1) / 2 = 0.505 unit along the push and turns it
+    1.515 rad about a skew axis (the torque is I_world alpha at every substep's rotation)."""
+    scene = small_and_large
+    cfg = scene.sim
+    direction, axis = _unit((0.3, -0.5, 0.8)), _unit((1.0, 2.0, 3.0))
+    small, large = scene.part_ids.index("small"), scene.part_ids.index("large")
+    worlds = []
+    for part, other in ((small, large), (large, small)):  # the other part absent: free flight
+        worlds += [WorldSpec(moving=(part,), absent=(other,), force=tuple(FORCE * direction)),
+                   WorldSpec(moving=(part,), absent=(other,), torque=tuple(TORQUE * axis))]
+    sim = BatchSim(scene, len(worlds), rotation=True)
+    sim.load(worlds)
+    r = sim.step()
+    (ms, _, i_small), (ml, _, i_large) = sim.body((small,)), sim.body((large,))
+    assert np.linalg.eigvalsh(i_large).min() > 5.0 * np.linalg.eigvalsh(i_small).max()
+    if cfg.body_mass is None:
+        assert ml > 10.0 * ms
+    distance = free_flight(cfg.substeps, FORCE, cfg.dt)
+    angle = free_flight(cfg.substeps, TORQUE, cfg.dt)
+    assert distance == pytest.approx(0.505) and angle == pytest.approx(1.515)
+    for k in (0, 1):
+        pushed, turned = 2 * k, 2 * k + 1
+        np.testing.assert_allclose(r.pos[pushed], distance * direction, rtol=1e-4, atol=1e-4 * distance)
+        np.testing.assert_allclose(r.rot[pushed], [0.0, 0.0, 0.0, 1.0], atol=1e-6)
+        np.testing.assert_allclose(Rotation.from_quat(r.rot[turned]).as_rotvec(), angle * axis, rtol=1e-4,
+                                   atol=1e-4 * angle)
+        np.testing.assert_allclose(r.pos[turned], 0.0, atol=1e-6)
+    assert np.all(r.contact_count == 0)
+
+
+def test_saved_states_follow_free_flight_and_end_at_the_step(small_and_large):
+    """The K saved states of a planning step (``SimConfig.saved_states``) lie on the closed form
+    at substeps n = k * substeps / K, k = 1..K (n = 10, 20, ..., 100 by default), and the last is
+    the step's end state; a second step saves its own states, from where the first ended. Both
+    the one-body kernel (K = 10, 1 and 100) and the coupled one, a body pushed and one turned."""
+    cfg = small_and_large.sim
+    direction, axis = _unit((0.3, -0.5, 0.8)), _unit((1.0, 2.0, 3.0))
+    distance, angle = free_flight(cfg.substeps, FORCE, cfg.dt), free_flight(cfg.substeps, TORQUE, cfg.dt)
+    assert cfg.saved_states == 10
+    for bodies, saved in ((1, 10), (1, 1), (1, 100), (2, 10)):
+        scene = copy.copy(small_and_large)
+        scene.sim = dataclasses.replace(cfg, saved_states=saved)
+        n = np.arange(1, saved + 1) * (cfg.substeps // saved)
+        small, large = scene.part_ids.index("small"), scene.part_ids.index("large")
+        if bodies == 1:
+            worlds = [WorldSpec(moving=(small,), absent=(large,), force=tuple(FORCE * direction)),
+                      WorldSpec(moving=(large,), absent=(small,), torque=tuple(TORQUE * axis))]
+        else:  # both present, far apart
+            worlds = [WorldSpec(moving=(small,), force=tuple(FORCE * direction),
+                                others=(BodySpec((large,), torque=tuple(TORQUE * axis)),))]
+        sim = BatchSim(scene, len(worlds), rotation=True, bodies=bodies)
+        sim.load(worlds)
+        for step in range(2):  # each from rest, the second from the first's end pose
+            r = sim.step()
+            # (pushed body's, turned body's) saved displacements and rotations
+            if bodies == 1:
+                assert r.traj_pos.shape == (2, saved, 3) and r.traj_rot.shape == (2, saved, 4)
+                pushed_pos, turned_pos, turned_rot = r.traj_pos[0], r.traj_pos[1], r.traj_rot[1]
+            else:
+                assert r.traj_pos.shape == (1, 2, saved, 3) and r.traj_rot.shape == (1, 2, saved, 4)
+                pushed_pos, turned_pos, turned_rot = r.traj_pos[0, 0], r.traj_pos[0, 1], r.traj_rot[0, 1]
+            np.testing.assert_array_equal(r.traj_pos[..., -1, :], r.pos)
+            np.testing.assert_array_equal(r.traj_rot[..., -1, :], r.rot)
+            expected = (step * distance + free_flight(n, FORCE, cfg.dt))[:, None] * direction
+            np.testing.assert_allclose(pushed_pos, expected, rtol=1e-4, atol=1e-4 * distance)
+            turned = (step * angle + free_flight(n, TORQUE, cfg.dt))[:, None] * axis
+            np.testing.assert_allclose(Rotation.from_quat(turned_rot).as_rotvec(), turned, rtol=1e-4, atol=1e-4 * angle)
+            np.testing.assert_allclose(turned_pos, 0.0, atol=1e-6)
+            assert np.all(r.contact_count == 0)
+
+
+@pytest.mark.parametrize("saved", [7, 0, -10, 200])
+def test_saved_states_must_divide_the_substeps(saved):
+    with pytest.raises(ValueError, match=r"SimConfig.saved_states must be at least 1 and divide substeps \(100\)"):
+        SimConfig(saved_states=saved)
+    assert SimConfig(substeps=20, saved_states=5).saved_states == 5
 
 
 def test_washer_on_tilted_shaft_slides_off_under_a_vertical_force(washer):
