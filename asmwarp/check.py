@@ -51,6 +51,9 @@ RIGID_TOLERANCE = 1e-5
 """Largest entry of |R^T R - I|, |det R - 1| and |last row - (0 0 0 1)| of a rigid frame [-]; the
 identity test of frame 0 uses it for R, and times the assembly's bounding-box diagonal for t."""
 
+HORIZON_STEPS = 20
+"""How many motion steps ahead the checker looks for points that could reach their limits [-]."""
+
 GEOMETRY_CACHE = 32
 """Parts whose checker geometry (samples, distance trees) a process keeps for later checks [-]."""
 
@@ -266,6 +269,15 @@ class _PartGeometry:
         """Indices of the surface points within ``radius`` of ``center`` (this part's coordinates)."""
         return np.asarray(self.kdtree.query_ball_point(center, radius), dtype=np.int64)
 
+    def signed(self, points: np.ndarray) -> np.ndarray:
+        """(N,) exact signed distance of ``points`` (N, 3), this part's coordinates, to its surface
+        [input units]: positive inside (the depth), negative outside."""
+        if not len(points):
+            return np.zeros(0)
+        sq = self._tree.squared_distance(self._verts, self._faces, np.ascontiguousarray(points))[0]
+        distance = np.sqrt(np.maximum(sq, 0.0))
+        return np.where(self.mesh.contains(points), distance, -distance)
+
     def depths(self, points: np.ndarray, pad: float) -> np.ndarray:
         """(N,) depth inside this mesh of ``points`` (N, 3), this part's coordinates [input
         units]: the exact distance to the surface for points inside, 0 for points outside or
@@ -396,6 +408,16 @@ class _PairState:
         """The paper's adaptive threshold plus the sampling allowance [input units]."""
         self.limit_ab = self.init_ab + checker.allowance
         self.limit_ba = self.init_ba + checker.allowance
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every point's clearance: the next pose measures them all."""
+        self.travel = 0.0
+        """How far any point may have moved since the run began [input units]."""
+        self.clear_ab = np.zeros(len(self.limit_ab))
+        """(Na,) ``travel`` at which each of a's points could first reach its limit."""
+        self.clear_ba = np.zeros(len(self.limit_ba))
+        """(Nb,) the same for b's points."""
 
 
 class _Checker:
@@ -408,6 +430,9 @@ class _Checker:
         self.pad = allowance
         self.motion_step = config.motion_step * units
         """[input units]."""
+        self.horizon = HORIZON_STEPS * self.motion_step
+        """Points farther than this from the ball around the other part's box are not looked at
+        [input units]; so a pose advances at most this plus the allowance."""
         self.trans_tol = trans_tol
         self.round_off = ROUND_OFF * units
         """Excess over a limit that counts as a violation [input units]: more than round-off."""
@@ -422,17 +447,20 @@ class _Checker:
     def measure(self, pair: _PairState, T: np.ndarray, contained: bool) -> tuple[float, float, float]:
         """Part ``pair.a`` placed by ``T`` in part ``pair.b``'s assembled coordinates.
 
+        Only the points that may have reached their limits since they were last measured (their
+        clearance ``pair.clear_*`` is used up by ``pair.travel``) are measured again, with exact
+        signed distances, and get a new clearance: the distance they may move before they could.
+
         Args:
             contained: whether one part may lie wholly inside the other (the first pose of a run
                 of frames); elsewhere the motion is continuous from a pose that was measured, so
                 surfaces that do not meet mean that no point is inside.
 
         Returns:
-            (penetration, excess, advance) [input units]: the deepest point of either part inside
-            the other; the largest amount by which a point exceeds its limit (its depth in the
-            assembled state plus the allowance; > 0 is a violation); and how far every point may
-            move before one could reach its limit (its margin to it plus the exact distance
-            between the two surfaces).
+            (penetration, excess, advance) [input units]: the deepest measured point of either
+            part inside the other; the largest amount by which a measured point exceeds its limit
+            (its depth in the assembled state plus the allowance; > 0 is a violation); and how far
+            every point may move before one could reach its limit.
         """
         ga, gb = self.geom(pair.a), self.geom(pair.b)
         box_a = _apply(T, ga.corners)
@@ -441,15 +469,30 @@ class _Checker:
             return 0.0, -self.allowance, self.allowance
         gap = self.distance(pair.a, pair.b, T)
         if gap > 0.0 and not contained:
+            # no surface point is inside: each may move the gap plus its own limit
+            np.maximum(pair.clear_ab, pair.travel + gap + pair.limit_ab, out=pair.clear_ab)
+            np.maximum(pair.clear_ba, pair.travel + gap + pair.limit_ba, out=pair.clear_ba)
             return 0.0, -self.allowance, self.allowance + gap
-        # only the points within the ball around the other part's box can be inside it
-        ia = ga.near(_apply_inverse(T, gb.center[None])[0], gb.half_diagonal + self.pad)
-        ib = gb.near(_apply(T, ga.center[None])[0], ga.half_diagonal + self.pad)
-        d_ab = gb.depths(_apply(T, ga.points[ia]), self.pad)
-        d_ba = ga.depths(_apply_inverse(T, gb.points[ib]), self.pad)
-        over = np.concatenate([d_ab - pair.limit_ab[ia], d_ba - pair.limit_ba[ib], [-self.allowance]])
-        excess = float(over.max())
-        return float(max(d_ab.max(initial=0.0), d_ba.max(initial=0.0))), excess, max(-excess, 0.0) + gap
+        # the points beyond the ball around the other part's box, grown by the horizon, are at
+        # least that far from it; of those within, only the ones whose clearance is used up
+        reach = self.horizon + self.pad
+        ia = ga.near(_apply_inverse(T, gb.center[None])[0], gb.half_diagonal + reach)
+        ib = gb.near(_apply(T, ga.center[None])[0], ga.half_diagonal + reach)
+        pen, excess, advance = 0.0, -self.allowance, self.horizon + self.allowance
+        for idx, clear, limit, place, other in (
+            (ia, pair.clear_ab, pair.limit_ab, lambda p: _apply(T, p), gb),
+            (ib, pair.clear_ba, pair.limit_ba, lambda p: _apply_inverse(T, p), ga),
+        ):
+            due = idx[clear[idx] <= pair.travel]
+            mine = ga if other is gb else gb
+            sd = other.signed(place(mine.points[due]))
+            clear[due] = pair.travel + limit[due] - sd
+            if len(due):
+                pen = max(pen, float(sd.max(initial=0.0)))
+                excess = max(excess, float(np.max(sd - limit[due])))
+            if len(idx):
+                advance = min(advance, float(clear[idx].min()) - pair.travel)
+        return pen, excess, max(advance, 0.0)
 
     def distance(self, a: str, b: str, T: np.ndarray) -> float:
         """Exact distance between the surfaces of ``a`` placed by ``T`` in ``b``'s assembled
@@ -729,18 +772,22 @@ def _walk_pair(checker: _Checker, pair: _PairState, run: list[dict[str, np.ndarr
     """
     a, b = pair.a, pair.b
     first = None
+    pair.reset()
     for f in range(len(run)):
         last = f == len(run) - 1
         ma = None if last else motions[a][f]
         mb = None if (last or b not in motions) else motions[b][f]
         length = 0.0
+        walk = True
         if ma is not None:
             length = ma.length
             if mb is not None:
                 span = float(np.linalg.norm(ma.start - mb.start)) + ma.radius + mb.radius
                 length += float(np.linalg.norm(mb.shift)) + float(np.linalg.norm(mb.rotvec)) * span
             elif not _boxes_overlap(ma.box(), checker.geom(b).bounds, checker.pad):
-                length = 0.0  # the whole motion stays clear of b's box: only the frame is measured
+                walk = False  # the whole motion stays clear of b's box: only the frame is measured
+        if first is not None:
+            pair.reset()  # after a pair's first violation only its frames are measured, in full
         s = 0.0
         while True:
             Ta = run[f][a] if s == 0.0 else ma.at(s)
@@ -757,9 +804,12 @@ def _walk_pair(checker: _Checker, pair: _PairState, run: list[dict[str, np.ndarr
                 if first is None:
                     first = {"frame": first_frame + f, "s": s, "moving": a, "other": b, "penetration": pen,
                              "threshold": pair.threshold, "excess": excess}
-            if length <= 0.0 or first is not None or budget[0] > checker.config.max_poses:
-                break  # after a pair's first violation only its frames are measured
-            s += max(advance, checker.motion_step) / length
+            if not walk or length <= 0.0 or first is not None or budget[0] > checker.config.max_poses:
+                pair.travel += length * (1.0 - s)
+                break
+            ds = min(max(advance, checker.motion_step) / length, 1.0 - s)
+            s += ds
+            pair.travel += ds * length
             if s >= 1.0:
                 break  # the next frame starts the next interval
     return first
