@@ -29,11 +29,13 @@ contains the other. A successful sequence must have removed every part but its b
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import os
 import time
 from collections import OrderedDict
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -53,6 +55,11 @@ identity test of frame 0 uses it for R, and times the assembly's bounding-box di
 
 HORIZON_STEPS = 20
 """How many motion steps ahead the checker looks for points that could reach their limits [-]."""
+
+STEP_CACHE = 256
+"""Step checks a process keeps [-]: a step checked again with the same frames against the same
+parts and tolerances (a planner's own re-check, then ``asmwarp check`` in the same process) gets
+the same deterministic verdict without the work."""
 
 GEOMETRY_CACHE = 32
 """Parts whose checker geometry (samples, distance trees) a process keeps for later checks [-]."""
@@ -627,7 +634,40 @@ class StepVerifier:
             index: the step's position in its list (for messages).
             seen_at: part id -> index of the step that already removed (placed) it; updated.
         """
-        return _check_step(self.checker, step, index, kind, present, {} if seen_at is None else seen_at, self.known)
+        seen_at = {} if seen_at is None else seen_at
+        key = None
+        if isinstance(step, dict) and not any(p in seen_at for p in step.get("parts", []) or []):
+            key = _step_key(self, step, present, kind)
+            if key in _STEPS:
+                _STEPS.move_to_end(key)
+                done = replace(_STEPS[key], index=index, problems=list(_STEPS[key].problems))
+                if done.status in OK_STATUSES + (UNPLANNED,):
+                    for p in done.parts:
+                        seen_at.setdefault(p, index)
+                return done
+        done = _check_step(self.checker, step, index, kind, present, seen_at, self.known)
+        if key is not None:
+            _STEPS[key] = replace(done, problems=list(done.problems))
+            while len(_STEPS) > STEP_CACHE:
+                _STEPS.popitem(last=False)
+        return done
+
+
+_STEPS: OrderedDict[str, StepCheck] = OrderedDict()
+
+
+def _step_key(verifier: StepVerifier, step: dict, present: list[str], kind: str) -> str | None:
+    """A digest of everything a step's check depends on: the assembly's parts, the tolerances, the
+    parts around it, and the step's parts, status and frames; None when the step is not JSON."""
+    try:
+        payload = json.dumps([verifier.assembly.name, [hash(verifier.assembly.parts[verifier.assembly.index(p)].mesh)
+                                                        for p in present if p in verifier.known],
+                              verifier.units, verifier.allowance, asdict(verifier.config), kind, list(present),
+                              step.get("parts"), step.get("status"), step.get("frames"), step.get("times")],
+                             default=lambda a: np.asarray(a).tolist())
+    except (TypeError, ValueError):
+        return None
+    return hashlib.sha256(payload.encode()).hexdigest()
 
 
 def check_plan(plan: dict, assembly: Assembly, config: CheckConfig = CheckConfig(),

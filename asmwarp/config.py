@@ -72,18 +72,25 @@ class SimConfig:
     distribution (centre of mass, inertia), and for the mass itself when ``body_mass`` is None."""
     body_mass: float | None = 1.0
     """Mass every moving body is scaled to [mass], inertia scaled alike; None keeps density x
-    volume. In a frictionless push from rest, scaling mass and inertia together only rescales
-    time, so this changes no path; it makes one planning step move any free part the same
-    F / (2 m) * (0.1 s)^2 = 0.5 unit, so that search cost does not grow with part size (a
-    10-unit part of density 1 would creep 0.005 unit per step)."""
+    volume. Actions are accelerations (``SearchConfig.force``/``torque``, as the official code),
+    so free motion does not depend on mass: this only sets how stiff contact is relative to the
+    body's inertia. It is kept at 1, a deviation from the official code (density x volume),
+    because k_n = 1e6 with h = 1e-3 gives h^2 k_n / m = 1 per contact for unit mass, so the
+    implicit step stops an impact within about one substep; a 100-unit^3 part of density 1
+    (m = 100, h^2 k_n / m = 0.01) would sink about v * h on impact: 0.01 unit at the 10 unit/s
+    that one planning step of force 100 reaches, the whole collision margin."""
     collision_margin: float = 0.01
     """Penetration allowed beyond each pair's initial penetration [unit]; paper Table 6 and
     App. B.1: the adaptive threshold is max(initial penetration, 0) + this."""
-    dead_zone_fraction: float = 0.5
+    dead_zone_fraction: float = 0.0
     """Contact force acts on penetration beyond max(initial penetration, 0) + this fraction of
-    ``collision_margin`` [-], so CAD overlap at rest launches nothing (the official code's col_th
-    offsets the SDF the same way) and the rest of the margin absorbs the overshoot of an impact
-    (about velocity x dt) without crossing the threshold."""
+    ``collision_margin`` [-]. At 0 (the paper's penalty, which acts from first contact) CAD
+    overlap at rest still launches nothing, since no point starts deeper than its pair's initial
+    penetration (the official code's col_th offsets the SDF the same way), and the whole margin
+    is left for what the SDF cannot see: the overshoot of an impact (about velocity x dt) and
+    the grid's interpolation error, which the strict check (``asmwarp.check``) does not forgive.
+    A larger fraction lets contacts rest that much deeper, where they cost the strict check its
+    exact-distance queries at every pose."""
     box_size: float = 10.0
     """Edge of the cube an assembly is normalised into [unit]; paper App. B.1."""
     max_edge: float = 0.5
@@ -200,6 +207,12 @@ class SearchConfig:
     [unit]; paper Table 7 (step size of tree extension). An SDF is 1-Lipschitz, so between two
     valid states nothing penetrates more than half of this beyond the threshold, within the
     checker's allowance (``CheckConfig.tolerance``)."""
+    frame_tolerance: float = 0.001
+    """A state saved within a planning step (``SimConfig.saved_states``) becomes a frame of the
+    plan where the motion the checker and a viewer read between the frames around it (the centre
+    of mass on a straight line, the rotation by slerp) would pass more than this from where the
+    simulator had the body [unit]: a tenth of ``SimConfig.collision_margin``, so that the plan
+    is the motion that was simulated, well within what the checker allows."""
     path_frame_step: float = 0.25
     """Largest motion of any point of the moving body between two frames of a geometric path
     in the plan file [unit]: half of a push's planning step in free flight (0.5 unit), so the

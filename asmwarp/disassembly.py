@@ -4,6 +4,13 @@
 ``asmwarp.search`` and returns a ``RemovalResult`` whose frames are already in the input
 assembly's own units and frame. ``removal_plan`` wraps results into a plan file (schema
 ``asmwarp.plan/1``).
+
+Every path a planner would report as a success is first re-checked by the independent checker
+(``StrictGate``, ``asmwarp.check.StepVerifier``) exactly as ``asmwarp check`` will judge it; a
+path that fails is not a success, and the search goes on (``RemovalResult.rejected`` counts them).
+The frames are the simulated states: each planning step's end, and the states saved within it
+(``SimConfig.saved_states``) wherever interpolating between frames would stray from them by more
+than ``SearchConfig.frame_tolerance``.
 """
 
 from __future__ import annotations
@@ -12,12 +19,14 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
 
 from asmwarp.assembly import Assembly
-from asmwarp.config import PlanConfig
+from asmwarp.check import StepVerifier
+from asmwarp.config import CheckConfig, PlanConfig, SimConfig
 from asmwarp.io import PLAN_SCHEMA
 from asmwarp.prepare import refuse_overlaps
-from asmwarp.search import PLANNERS, Budget, PathResult, PlanStatus, RemovalProblem
+from asmwarp.search import PLANNERS, Budget, PathResult, PlanStatus, RemovalProblem, Segment, run_planner
 from asmwarp.simulation import Scene
 
 
@@ -43,6 +52,8 @@ class RemovalResult:
     depth_reached: int = 0
     directions_tried: list[str] = field(default_factory=list)
     blocking: dict[str, list[str]] = field(default_factory=dict)
+    rejected: int = 0
+    """Candidate paths that reached a disassembled state and failed the strict check."""
 
     @property
     def success(self) -> bool:
@@ -60,6 +71,7 @@ class RemovalResult:
             "sim_steps": self.sim_steps,
             "max_penetration": self.max_penetration,
             "penetration_threshold": self.thresholds,
+            "rejected_candidates": self.rejected,
             "time_s": self.time_s,
         }
         if not self.success:
@@ -68,41 +80,148 @@ class RemovalResult:
         return d
 
 
-def removal_result(scene: Scene, problem: RemovalProblem, path: PathResult) -> RemovalResult:
+def _states(scene: Scene, path: PathResult) -> tuple[list, list, list[float], list[int], list[bool]]:
+    """Every simulated state of a path from the assembled state: positions, quaternions, times
+    [s], the segment each belongs to (-1 for the start) and whether it ends a planning step."""
+    sim = scene.sim
     pos, rot = path.states()
+    shape = np.shape(pos[0])
+    P, Q, T, S, E = [pos[0]], [rot[0]], [0.0], [-1], [True]
+    t = 0.0
+    for k, seg in enumerate(path.segments):
+        for j in range(len(seg.pos)):
+            if seg.sub_pos is not None and len(shape) == 1:
+                n = len(seg.sub_pos[j])
+                for i in range(n):
+                    P.append(np.asarray(seg.sub_pos[j][i], float))
+                    Q.append(np.asarray(seg.sub_rot[j][i], float))
+                    T.append(t + sim.planning_dt * (i + 1) / n)
+                    S.append(k)
+                    E.append(i == n - 1)
+                P[-1], Q[-1] = np.asarray(seg.pos[j], float), np.asarray(seg.rot[j], float)
+            else:
+                P.append(np.asarray(seg.pos[j], float))
+                Q.append(np.asarray(seg.rot[j], float))
+                T.append(t + sim.planning_dt)
+                S.append(k)
+                E.append(True)
+            t += sim.planning_dt
+    return P, Q, T, S, E
+
+
+def frame_indices(P: list, Q: list, T: list[float], ends: list[bool], radius: float, tolerance: float) -> list[int]:
+    """Indices of the states that become frames: every planning step's end, and the saved states
+    between two of them wherever the checker's motion between the frames kept (the centre of
+    mass on a straight line, the rotation by slerp) would pass farther than ``tolerance`` [unit]
+    from a state (distance of the centre plus angle x ``radius``)."""
+    if len(np.shape(P[0])) != 1:
+        return [i for i, e in enumerate(ends) if e]
+    P = np.asarray(P)
+    rots = Rotation.from_quat(np.asarray(Q))
+    kept: set[int] = {i for i, e in enumerate(ends) if e}
+
+    def split(a: int, b: int) -> None:
+        if b - a < 2:
+            return
+        inner = np.arange(a + 1, b)
+        # each state's place along the motion: its share of the way from a to b, by the distance
+        # its centre and its rotation (times the radius) have covered, so that a push that speeds
+        # up along a straight line or a screw turn matches its chord exactly
+        way = np.linalg.norm(P[inner] - P[a], axis=1) + radius * (rots[a].inv() * rots[inner]).magnitude()
+        total = float(np.linalg.norm(P[b] - P[a]) + radius * (rots[a].inv() * rots[b]).magnitude())
+        s = np.clip(way / total, 0.0, 1.0) if total > 0.0 else (np.asarray(T)[inner] - T[a]) / (T[b] - T[a])
+        line = P[a] + s[:, None] * (P[b] - P[a])
+        turn = Slerp([0.0, 1.0], rots[[a, b]])(s)
+        off = np.linalg.norm(line - P[inner], axis=1) + radius * (turn.inv() * rots[inner]).magnitude()
+        worst = int(np.argmax(off))
+        if off[worst] > tolerance:
+            kept.add(int(inner[worst]))
+            split(a, int(inner[worst]))
+            split(int(inner[worst]), b)
+
+    order = sorted(kept)
+    for a, b in zip(order[:-1], order[1:]):
+        split(a, b)
+    return sorted(kept)
+
+
+def removal_result(scene: Scene, problem: RemovalProblem, path: PathResult) -> RemovalResult:
+    """A path in simulation units as a removal step in the input's units and frame."""
+    P, Q, T, S, E = _states(scene, path)
+    verts = np.concatenate([scene.bodies[i].hull_vertices for i in problem.moving])
+    radius = float(np.max(np.linalg.norm(verts - problem.com, axis=1)))
+    keep = frame_indices(P, Q, T, E, radius, problem.config.frame_tolerance)
     ids = [scene.part_ids[i] for i in problem.moving]
-    frames = []
-    for p, q in zip(pos, rot):
-        frames.append({scene.part_ids[i]: scene.to_input(m) for i, m in problem.part_poses(p, q).items()})
+    frames = [{scene.part_ids[i]: scene.to_input(m) for i, m in problem.part_poses(P[k], Q[k]).items()} for k in keep]
     frames[0] = {pid: np.eye(4) for pid in ids}  # exact identity, free of round-off
-    planning_dt = scene.sim.planning_dt
-    actions, start = [], 0
-    for seg in path.segments:
+    seg_of = [S[k] for k in keep]
+    actions = []
+    for n, seg in enumerate(path.segments):
         entry = seg.action.to_dict()  # an interlocking move's JointAction lists one action per part
         if seg.action.kind == "wrench":  # BK-RRT: report the force and torque parts separately
             v = np.asarray(seg.action.axis)
             entry = {"kind": "force", "axis": list(v[:3]), "magnitude": problem.config.force,
                      "label": "random", "torque_axis": list(v[3:]), "torque_magnitude": problem.config.torque}
-        entry.update(start_frame=start, end_frame=start + len(seg.pos))
+        mine = [f for f, k in enumerate(seg_of) if k == n]
+        entry.update(start_frame=mine[0] - 1, end_frame=mine[-1])
         actions.append(entry)
-        start += len(seg.pos)
     units = 1.0 / scene.scale
     thresholds = {scene.part_ids[f]: max(scene.threshold(m, f) for m in problem.moving) * units
                   for f in problem.fixed}
     return RemovalResult(
         parts=ids, status=path.status, frames=frames,
-        times=[k * planning_dt for k in range(len(frames))], actions=actions, depth=path.depth,
+        times=[T[k] for k in keep], actions=actions, depth=path.depth,
         nodes_expanded=path.nodes_expanded, sim_steps=path.sim_steps,
         max_penetration=path.max_penetration * units, thresholds=thresholds, time_s=path.time_s,
         depth_reached=path.depth_reached, directions_tried=path.directions_tried,
         blocking={label: [scene.part_ids[i] for i in parts] for label, parts in path.blocking.items()},
+        rejected=path.rejected,
     )
+
+
+class StrictGate:
+    """The independent checker held to every candidate path of one scene before a planner reports
+    it: ``problem`` builds removal problems whose ``accept`` re-checks a path's step (frames as
+    ``removal_result`` writes them, and the motion between them) against the parts present."""
+
+    def __init__(self, scene: Scene, config: CheckConfig = CheckConfig(), sim: SimConfig = SimConfig()):
+        """``config`` and ``sim`` are the judge's, as ``asmwarp check`` uses them (the paper's
+        margin by default), not the planner's: a planner run with a looser margin is still held
+        to the paper's."""
+        self.scene = scene
+        self.verifier = StepVerifier(scene.assembly, config, sim)
+        self.checks = 0
+        """Candidate paths checked."""
+        self.check_s = 0.0
+        """Seconds spent checking them."""
+
+    def problem(self, moving: tuple[int, ...], absent: tuple[int, ...], config, *, rotation: bool) -> RemovalProblem:
+        """A ``RemovalProblem`` whose candidate paths this gate re-checks."""
+        problem = RemovalProblem(self.scene, moving, absent, config, rotation=rotation)
+        problem.accept = lambda segments: self.accept(problem, segments)
+        return problem
+
+    def accept(self, problem: RemovalProblem, segments: list[Segment]) -> tuple[bool, int | None]:
+        """Whether the path ``segments`` passes the strict check, and the segment of its first
+        violation (None when it passes or the violation is not one of penetration)."""
+        t0 = time.perf_counter()
+        step = removal_result(self.scene, problem, PathResult(PlanStatus.SUCCESS, segments))
+        present = [self.scene.part_ids[i] for i in range(self.scene.nparts) if i not in problem.absent]
+        report = self.verifier.check_step(step.to_dict(), present)
+        self.checks += 1
+        self.check_s += time.perf_counter() - t0
+        bad = None
+        if report.first_violation is not None:
+            frame = int(report.first_violation["frame"])
+            bad = next((n for n, a in enumerate(step.actions) if a["start_frame"] <= frame < a["end_frame"]), None)
+        return report.valid, bad
 
 
 def plan_part_removal(assembly: Assembly, part_ids, *, rotation: bool = False, planner: str = "bfs",
                       config: PlanConfig = PlanConfig(), rng: np.random.Generator,
                       device: str | None = None, removed=(), scene: Scene | None = None,
-                      max_depth: int | None = None, max_time: float | None = None) -> RemovalResult:
+                      max_depth: int | None = None, max_time: float | None = None,
+                      gate: StrictGate | None = None) -> RemovalResult:
     """Search for a path that takes ``part_ids`` out of the assembly.
 
     Args:
@@ -118,6 +237,8 @@ def plan_part_removal(assembly: Assembly, part_ids, *, rotation: bool = False, p
         scene: a prebuilt Scene of the same assembly to reuse (SDFs stay resident).
         max_depth: overrides ``config.search.max_depth``.
         max_time: overrides ``config.search.max_time`` [s].
+        gate: the strict re-check of ``scene`` to reuse (its geometry stays cached); default a
+            new one.
 
     Returns:
         A RemovalResult with frames in the input assembly's units and frame.
@@ -131,11 +252,12 @@ def plan_part_removal(assembly: Assembly, part_ids, *, rotation: bool = False, p
     moving = tuple(assembly.index(p) for p in ids)
     absent = tuple(assembly.index(p) for p in removed)
     search = config.search
-    problem = RemovalProblem(scene, moving, absent, search, rotation=rotation)
+    gate = gate if gate is not None and gate.scene is scene else StrictGate(scene)
+    problem = gate.problem(moving, absent, search, rotation=rotation)
     budget = Budget(seconds=search.max_time if max_time is None else max_time,
                     expansions=search.max_expansions)
     depth = search.max_depth if max_depth is None else max_depth
-    path = PLANNERS[planner]().run(problem, rng, budget, max_depth=depth)
+    path = run_planner(planner, problem, rng, budget, max_depth=depth)
     result = removal_result(scene, problem, path)
     result.time_s = time.perf_counter() - t0
     return result

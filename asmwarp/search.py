@@ -28,6 +28,7 @@ import enum
 import time
 from collections import deque
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -51,6 +52,9 @@ class PlanStatus(str, enum.Enum):
     TIMEOUT = "timeout"
     EXHAUSTED = "exhausted"
     """The search space (up to max_depth) was explored without success."""
+    REJECTED = "rejected"
+    """The planner's path failed the independent strict check (``RemovalProblem.accept``) and it
+    had no other to offer (a geometric baseline returns one path)."""
     ERROR = "error"
 
 
@@ -83,6 +87,11 @@ class Segment:
     action: Action
     pos: list[np.ndarray]
     rot: list[np.ndarray]
+    sub_pos: list[np.ndarray] | None = None
+    """Per planning step, the (K, 3) states saved within it (``SimConfig.saved_states``; the last
+    is that step's ``pos``), or None where only the step's end states are known."""
+    sub_rot: list[np.ndarray] | None = None
+    """Per planning step, the (K, 4) quaternions of those states."""
 
 
 @dataclass
@@ -101,6 +110,10 @@ class PathResult:
     directions_tried: list[str] = field(default_factory=list)
     blocking: dict[str, list[int]] = field(default_factory=dict)
     """Action label -> indices of the parts that pushed back during that action's root push."""
+    rejected: int = 0
+    """Candidate paths that reached a disassembled state but failed the strict check."""
+    verified: bool = False
+    """Whether a successful path already passed ``RemovalProblem.accept`` inside the planner."""
     time_s: float = 0.0
 
     @property
@@ -116,11 +129,21 @@ class PathResult:
         return np.array(pos), np.array(rot)
 
 
+Acceptor = Callable[[list[Segment]], "tuple[bool, int | None]"]
+"""A strict re-check of a candidate path from the assembled state: (valid, index of the first
+segment that breaks it, or None when it is the last or unknown)."""
+
+
 class RemovalProblem:
-    """One moving set against the parts still present, with its simulator and tests."""
+    """One moving set against the parts still present, with its simulator and tests.
+
+    ``accept``, when set, re-checks every path that reaches a disassembled state before a planner
+    reports it (``asmwarp.disassembly.StrictGate``); a rejected path is not a success, and BFS
+    and BK-RRT go on searching."""
 
     def __init__(self, scene: Scene, moving: tuple[int, ...], absent: tuple[int, ...], config: SearchConfig,
-                 *, rotation: bool):
+                 *, rotation: bool, accept: Acceptor | None = None):
+        self.accept = accept
         self.scene = scene
         self.moving = tuple(moving)
         self.absent = tuple(absent)
@@ -151,15 +174,11 @@ class RemovalProblem:
         return WorldSpec(moving=self.moving, absent=self.absent, pos=tuple(pos), rot=tuple(rot),
                          force=force, torque=torque)
 
-    def free_motion(self, action: Action, rot) -> float:
+    def free_motion(self, action: Action, rot=None) -> float:
         """How far one planning step from rest carries the body in free flight along the action:
-        a distance [unit] for a force, an angle [rad] for a torque."""
-        axis = np.asarray(action.axis)
-        if action.kind == "torque":
-            r = Rotation.from_quat(rot).as_matrix()
-            inertia = float(axis @ (r @ self.inertia @ r.T) @ axis)
-            return action.magnitude / inertia * self.free_factor
-        return action.magnitude / self.mass * self.free_factor
+        a distance [unit] for a force, an angle [rad] for a torque. Actions are accelerations
+        (``SearchConfig.force``), so it is the same for every body and orientation."""
+        return action.magnitude * self.free_factor
 
     def progress(self, action: Action, pos0, rot0, pos1, rot1) -> float:
         """Motion of one planning step along the action, as a fraction of free flight [-]."""
@@ -210,12 +229,17 @@ class _Push:
     """Index entry -> ``travel`` when this push stored it."""
 
 
-def _path_to(nodes: list[_Node], idx: int, tail: Segment | None = None) -> list[Segment]:
-    segs = [] if tail is None else [tail]
+def _chain(nodes: list[_Node], idx: int | None) -> list[int]:
+    """Indices of the nodes from the root's child down to ``idx``, one per segment of its path."""
+    out = []
     while idx is not None and nodes[idx].segment is not None:
-        segs.append(nodes[idx].segment)
+        out.append(idx)
         idx = nodes[idx].parent
-    return segs[::-1]
+    return out[::-1]
+
+
+def _path_to(nodes: list[_Node], idx: int, tail: Segment | None = None) -> list[Segment]:
+    return [nodes[i].segment for i in _chain(nodes, idx)] + ([] if tail is None else [tail])
 
 
 @dataclass
@@ -231,6 +255,9 @@ class _Search:
     pen_of_node: dict
     best: tuple = (0.0, 0)
     """(distance from the start, node index) of the best partial path."""
+    tainted: set = field(default_factory=set)
+    """Nodes whose segment broke a candidate path under the strict check: none of their
+    descendants is expanded."""
     done: bool = False
 
 
@@ -277,10 +304,12 @@ class PlannerBfs:
                     n = s.queue.popleft()
                     if max_depth is not None and s.nodes[n].depth >= max_depth:
                         continue
+                    if s.tainted and s.tainted.intersection(_chain(s.nodes, n)):
+                        continue
                     s.result.nodes_expanded += 1
                     node = s.nodes[n]
                     for a in s.actions:
-                        active.append((s, _Push(next_pid, n, a, node.pos, node.rot, Segment(a, [], []))))
+                        active.append((s, _Push(next_pid, n, a, node.pos, node.rot, Segment(a, [], [], [], []))))
                         next_pid += 1
             if not active:
                 break
@@ -326,14 +355,25 @@ class PlannerBfs:
         push.pos, push.rot = pos, rot
         push.segment.pos.append(pos)
         push.segment.rot.append(rot)
+        push.segment.sub_pos.append(step.traj_pos[k])
+        push.segment.sub_rot.append(step.traj_rot[k] / np.linalg.norm(step.traj_rot[k], axis=-1, keepdims=True))
         push.max_pen = max(push.max_pen, float(step.part_pen[k].max()))
         push.touched |= problem.touched(step.part_excess[k])
         node = s.nodes[push.node]
         if node.depth == 0:
             result.blocking[push.action.label] = sorted(set(result.blocking.get(push.action.label, ())) | push.touched)
         if problem.separated(problem.pose(pos, rot)):
+            segments = _path_to(s.nodes, push.node, push.segment)
+            valid, bad = problem.accept(segments) if problem.accept is not None else (True, None)
+            if not valid:
+                result.rejected += 1
+                chain = _chain(s.nodes, push.node)
+                if bad is not None and bad < len(chain):
+                    s.tainted.add(chain[bad])
+                return False
             result.status = PlanStatus.SUCCESS
-            result.segments = _path_to(s.nodes, push.node, push.segment)
+            result.segments = segments
+            result.verified = problem.accept is not None
             result.max_penetration = max(s.pen_of_node[push.node], push.max_pen)
             result.depth_reached = max(result.depth_reached, node.depth + 1)
             s.done = True
@@ -403,37 +443,59 @@ class PlannerBkRrt:
             step = sim.step()
             result.sim_steps += len(specs)
             result.nodes_expanded += len(specs)
+            def path_to(j: int) -> list[Segment]:
+                path = []
+                while j > 0:
+                    path.append(segs[j])
+                    j = parent[j]
+                return path[::-1]
+
             for k, (i, a) in enumerate(picks):
                 p, q = step.pos[k], step.rot[k] / np.linalg.norm(step.rot[k])
+                sub_q = step.traj_rot[k] / np.linalg.norm(step.traj_rot[k], axis=-1, keepdims=True)
                 pos.append(p)
                 rot.append(q)
                 parent.append(i)
-                segs.append(Segment(a, [p], [q]))
+                segs.append(Segment(a, [p], [q], [step.traj_pos[k]], [sub_q]))
                 pens.append(max(pens[i], float(step.part_pen[k].max())))
                 if problem.separated(problem.pose(p, q)):
-                    path, j = [], len(pos) - 1
-                    while j > 0:
-                        path.append(segs[j])
-                        j = parent[j]
+                    path = path_to(len(pos) - 1)
+                    valid = problem.accept(path)[0] if problem.accept is not None else True
+                    if not valid:  # a broken path: the node goes, and no extension starts from it
+                        result.rejected += 1
+                        for column in (pos, rot, parent, segs, pens):
+                            column.pop()
+                        continue
                     result.status = PlanStatus.SUCCESS
-                    result.segments = path[::-1]
+                    result.verified = problem.accept is not None
+                    result.segments = path
                     result.max_penetration = pens[-1]
                     result.depth_reached = len(path)
                     result.time_s = budget.elapsed()
                     return result
         far = int(np.argmax(np.linalg.norm(np.array(pos), axis=1)))
-        path, j = [], far
-        while j > 0:
-            path.append(segs[j])
-            j = parent[j]
-        result.segments = path[::-1]
+        result.segments = path_to(far) if far > 0 else []
         result.max_penetration = pens[far]
-        result.depth_reached = len(path)
+        result.depth_reached = len(result.segments)
         result.time_s = budget.elapsed()
         return result
 
 
 PLANNERS = {PlannerBfs.name: PlannerBfs, PlannerBkRrt.name: PlannerBkRrt}
+
+
+def run_planner(name: str, problem: RemovalProblem, rng: np.random.Generator, budget: Budget,
+                max_depth: int | None = None) -> PathResult:
+    """Run the planner ``name`` of ``PLANNERS`` on one problem, and hold a successful path that
+    the planner did not re-check itself to ``problem.accept``: a rejected one ends ``REJECTED``."""
+    result = PLANNERS[name]().run(problem, rng, budget, max_depth=max_depth)
+    if result.status == PlanStatus.SUCCESS and problem.accept is not None and not result.verified:
+        valid, _ = problem.accept(result.segments)
+        result.verified = True
+        if not valid:
+            result.status = PlanStatus.REJECTED
+            result.rejected += 1
+    return result
 
 # The geometric baselines (App. C) build on this module's types and add themselves to PLANNERS;
 # importing them last works whichever of the two modules is imported first.

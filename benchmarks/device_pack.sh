@@ -32,7 +32,7 @@ warp=${WARP_VERSION:-$here}
 # and import, which no GPU stage runs) and matplotlib (`asmwarp report`'s plots); jsonschema for
 # the CUDA tests; and the build backend that installs the project (its PEP 639 license field
 # needs setuptools >= 77, newer than some images').
-packages=${DEVICE_PACKAGES:-"trimesh rtree python-fcl ompl manifold3d embreex jsonschema setuptools>=77 wheel"}
+packages=${DEVICE_PACKAGES:-"trimesh rtree python-fcl libigl ompl manifold3d embreex jsonschema setuptools>=77 wheel"}
 skip=${DEVICE_SKIP:-"numpy scipy pillow pytest tqdm charset-normalizer"}
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT

@@ -202,3 +202,60 @@ def test_twist_lock_turns_into_its_stop_then_lifts_out(device):
     c, tip = asm.meta["params"]["clearance"], asm.meta["params"]["bit_length"] / 2
     assert 0.0 <= turned - abs(back) <= (fixtures.TWIST_LOCK_SLOT_PLAY + 2.0) * c / tip
     assert_valid(plan, asm)
+
+
+def test_a_rejected_candidate_sends_the_search_on(device):
+    """A candidate path that the strict check refuses is no success: BFS counts it, leaves that
+    branch and reports the next path that passes. Here every path whose first push is the one
+    BFS tries first is refused (a real acceptor: that rule, then the independent checker)."""
+    from asmwarp.disassembly import StrictGate, removal_result
+    from asmwarp.search import Budget, run_planner
+
+    asm = fixtures.l_channel()
+    scene = Scene.build(asm, device=device)
+    gate = StrictGate(scene)
+    problem = gate.problem((asm.index("slider"),), (), PlanConfig().search, rotation=False)
+    first = plan_part_removal(asm, "slider", rng=np.random.default_rng(0), device=device, scene=scene)
+    assert first.status == PlanStatus.SUCCESS and first.rejected == 0
+    banned = first.actions[0]["label"]
+    strict = problem.accept
+    problem.accept = lambda segments: (False, 0) if segments[0].action.label == banned else strict(segments)
+    path = run_planner("bfs", problem, np.random.default_rng(0), Budget(seconds=120.0))
+    assert path.status == PlanStatus.SUCCESS and path.verified
+    assert path.rejected >= 1 and path.segments[0].action.label != banned
+    result = removal_result(scene, problem, path)
+    assert result.rejected == path.rejected
+    plan = removal_plan(asm, [result], planner="bfs", config=PlanConfig(), seed=0, device=device,
+                        time_s=0.0, scene=scene)
+    assert plan["disassembly"][0]["rejected_candidates"] == path.rejected
+    assert_valid(plan, asm)
+    assert gate.checks >= 1
+
+
+def test_frames_follow_a_curved_motion():
+    """The saved states of a motion whose centre runs along a circle: the frames kept are the
+    step ends plus enough of the saved states that the straight chords between frames stay
+    within SearchConfig.frame_tolerance of every simulated state (closed form: the sagitta of a
+    chord of angle a on a circle of radius R is R (1 - cos(a / 2)))."""
+    from asmwarp.disassembly import frame_indices
+
+    R, K, steps = 2.0, 10, 3
+    angles = np.linspace(0.0, 0.6 * steps, steps * K + 1)
+    P = [np.array([R * np.cos(a) - R, R * np.sin(a), 0.0]) for a in angles]
+    Q = [np.array([0.0, 0.0, 0.0, 1.0])] * len(P)
+    T = list(np.linspace(0.0, 0.1 * steps, len(P)))
+    ends = [i % K == 0 for i in range(len(P))]
+    tol = PlanConfig().search.frame_tolerance
+    kept = frame_indices(P, Q, T, ends, radius=1.0, tolerance=tol)
+    assert set(range(0, len(P), K)) <= set(kept)
+    # every state within tol of the chord between the frames around it
+    for a, b in zip(kept[:-1], kept[1:]):
+        for j in range(a + 1, b):
+            d = np.cross(P[b] - P[a], P[a] - P[j])
+            assert np.linalg.norm(d) / np.linalg.norm(P[b] - P[a]) <= tol + 1e-12
+    # a step-end chord (angle 0.6) sags R (1 - cos 0.3) = 0.089 > tol, a saved one (0.06) 9e-4 < tol
+    assert R * (1 - np.cos(0.3)) > tol > R * (1 - np.cos(0.03))
+    assert len(kept) == len(P)
+    # a straight push that speeds up needs no saved state between its step ends
+    P = [np.array([0.0, 0.0, 0.5 * (i / K) ** 2]) for i in range(len(P))]
+    assert frame_indices(P, Q, T, ends, radius=1.0, tolerance=tol) == list(range(0, len(P), K))
