@@ -231,7 +231,7 @@ def run_task(task: Task) -> dict:
     import warp as wp
 
     from asmwarp.assembly import load_assembly
-    from asmwarp.check import check_plan
+    from asmwarp.check import PLAN_OK_STATUSES, check_plan
     from asmwarp.config import PlanConfig, SearchConfig, SequenceConfig, SimConfig
     from asmwarp.io import atomic_write_json
     from asmwarp.sequence import plan_assembly
@@ -251,7 +251,7 @@ def run_task(task: Task) -> dict:
         report = check_plan(plan, assembly)
         removed = sum(len(s["parts"]) for s in plan["disassembly"] if s["status"] in ("success", "already_free"))
         record = _record(
-            task, status=plan["status"], valid=report.valid, success=plan["status"] == "success" and report.valid,
+            task, status=plan["status"], valid=report.valid, success=plan["status"] in PLAN_OK_STATUSES and report.valid,
             removed=removed, time_s=plan["time_s"], check_s=report.time_s, wall_s=time.perf_counter() - t0,
             check_problems=report.problems[:5], error=None,
         )

@@ -656,6 +656,13 @@ class StepVerifier:
 _STEPS: OrderedDict[str, StepCheck] = OrderedDict()
 
 
+def clear_caches() -> None:
+    """Forget every kept step verdict and part geometry (``STEP_CACHE``, ``GEOMETRY_CACHE``), so
+    that the next check does all of its work (a benchmark that times it)."""
+    _STEPS.clear()
+    _GEOMETRY.clear()
+
+
 def _step_key(verifier: StepVerifier, step: dict, present: list[str], kind: str) -> str | None:
     """A digest of everything a step's check depends on: the assembly's parts, the tolerances, the
     parts around it, and the step's parts, status and frames; None when the step is not JSON."""

@@ -152,7 +152,10 @@ def cmd_plan(args) -> int:
             print(f"  blocking parts per action: {json.dumps(step['blocking'])}")
     for step in plan.get("assembly_steps", []):
         if step["status"] != "success":
-            print(f"  no collision-free path from the start pose of {'+'.join(step['parts'])}")
+            why = step.get("reason") or "no collision-free path from its start pose"
+            print(f"  assembly step {'+'.join(step['parts'])} {step['status']}: {why}")
+    if plan.get("check") and not plan["check"]["valid"]:
+        print("  the claimed success failed the strict check: " + "; ".join(plan["check"]["problems"]))
     return EXIT_OK if plan["status"] == "success" else EXIT_FAILED
 
 

@@ -148,9 +148,12 @@ def frame_indices(P: list, Q: list, T: list[float], ends: list[bool], radius: fl
 def removal_result(scene: Scene, problem: RemovalProblem, path: PathResult) -> RemovalResult:
     """A path in simulation units as a removal step in the input's units and frame."""
     P, Q, T, S, E = _states(scene, path)
-    verts = np.concatenate([scene.bodies[i].hull_vertices for i in problem.moving])
-    radius = float(np.max(np.linalg.norm(verts - problem.com, axis=1)))
-    keep = frame_indices(P, Q, T, E, radius, problem.config.frame_tolerance)
+    if len(np.shape(P[0])) == 1:
+        verts = np.concatenate([scene.bodies[i].hull_vertices for i in problem.moving])
+        radius = float(np.max(np.linalg.norm(verts - problem.com, axis=1)))
+        keep = frame_indices(P, Q, T, E, radius, problem.config.frame_tolerance)
+    else:  # several bodies (an interlocking move): the step ends only
+        keep = [i for i, end in enumerate(E) if end]
     ids = [scene.part_ids[i] for i in problem.moving]
     frames = [{scene.part_ids[i]: scene.to_input(m) for i, m in problem.part_poses(P[k], Q[k]).items()} for k in keep]
     frames[0] = {pid: np.eye(4) for pid in ids}  # exact identity, free of round-off

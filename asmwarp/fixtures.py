@@ -1175,6 +1175,60 @@ def peg_board(*, pegs: int = 6, cols: int = 3, pitch: float = 1.2, clearance: fl
     return _finish("peg_board", solids, meta)
 
 
+def pinned_cover(*, pins: int = 2, clearance: float = 0.03, cover_gap: float = 0.0) -> Assembly:
+    """A block, a cover plate lying on it and ``pins`` headed pins in a row through the cover into
+    blind holes of the block (issue 30's four-part product, as CAD draws it: the cover's underside
+    on the block's top).
+
+    Args:
+        pins: number of pins (1..4), in a row along x [-].
+        clearance: radial gap of the pins in their holes, between each head and the cover, and
+            below each pin's end [unit] (0 < clearance <= 0.1). The default, below
+            ``SearchConfig.translation_threshold`` (0.05; the assembly spans the 10-unit cube, so
+            these are simulation units), makes every depth-1 push of the cover stall at once while
+            a pin is in: the cover is blocked by the pins (and the block) in every direction.
+        cover_gap: gap between the cover and the block [unit] (0 <= cover_gap <= 0.1); 0: the
+            faces coincide, so once the pins are out the cover is free where it lies, touching
+            the block.
+
+    The block is 10 x 6 x 3 with its top at z = 0; the cover 10 x 6 x 1. Each pin has a shaft of
+    radius 0.5 reaching 1.5 into the block and a head of radius 0.9, 0.6 high, over the cover.
+    Part ids "base", "cover", "pin0", ... Truth: the pins (+z, any order), then the cover (+z);
+    the base stays. The pins are the smallest parts, so a sequence probes them before the cover.
+    """
+    if int(pins) != pins or not 1 <= pins <= 4:
+        raise ValueError("pins must be an integer in 1..4")
+    if not 0 < clearance <= 0.1 or not 0 <= cover_gap <= 0.1:
+        raise ValueError("need 0 < clearance <= 0.1 and 0 <= cover_gap <= 0.1")
+    pins, c, g = int(pins), clearance, cover_gap
+    r_pin, r_head, head_h, hole_depth = 0.5, 0.9, 0.6, 1.5
+    xs = [(i - (pins - 1) / 2) * 10.0 / max(pins, 2) for i in range(pins)]
+    cover_lo, cover_hi = g, g + 1.0
+    head_lo = cover_hi + c
+    holes = [_cylinder(r_pin + c, -hole_depth, 0.5).translate((x, 0.0, 0.0)) for x in xs]
+    bores = [_cylinder(r_pin + c, cover_lo - 0.5, cover_hi + 0.5).translate((x, 0.0, 0.0)) for x in xs]
+    solids: dict[str, mf.Manifold] = {
+        "base": _box((-5.0, -3.0, -3.0), (5.0, 3.0, 0.0)) - mf.Manifold.batch_boolean(holes, mf.OpType.Add),
+        "cover": _box((-5.0, -3.0, cover_lo), (5.0, 3.0, cover_hi)) - mf.Manifold.batch_boolean(bores, mf.OpType.Add),
+    }
+    ids = [f"pin{i}" for i in range(pins)]
+    pin_lo = -hole_depth + c
+    for pid, x in zip(ids, xs):
+        pin = _cylinder(r_pin, pin_lo, head_lo + head_h / 2) + _cylinder(r_head, head_lo, head_lo + head_h)
+        solids[pid] = pin.translate((x, 0.0, 0.0))
+    up = [0.0, 0.0, 1.0]
+    travel = {pid: cover_hi + c - pin_lo for pid in ids}  # the pin's end ends `c` above the cover
+    travel["cover"] = c  # with the pins gone it is clear of the block
+    precedence = {pid: [] for pid in ids}
+    precedence["cover"] = list(ids)
+    meta = {
+        "generator": "pinned_cover",
+        "params": {"pins": pins, "clearance": clearance, "cover_gap": cover_gap},
+        **_sequence_meta(ids + ["cover"], precedence, "base", {p: up for p in ids + ["cover"]}, travel),
+    }
+    return _finish("pinned_cover", solids, meta)
+
+
 FLANGE_WASHER = 2.0
 """``bolted_flange``: outer radius of a washer, and the flanges' reach beyond one, per bolt radius [-]."""
 FLANGE_CIRCLE = 6.0

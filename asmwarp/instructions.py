@@ -42,7 +42,7 @@ from PIL import Image, ImageDraw
 from scipy.spatial.transform import Rotation
 
 from asmwarp.assembly import Assembly, InputError
-from asmwarp.check import OK_STATUSES
+from asmwarp.check import OK_STATUSES, UNPLANNED
 from asmwarp.io import atomic_write_bytes
 from asmwarp.kernels.render import Camera
 from asmwarp.render import (
@@ -483,7 +483,7 @@ def instruction_sheet(plan: dict, assembly: Assembly, *, source: str = "<plan>",
             number=number, parts=parts, items=[item[p] for p in parts], status=str(step.get("status", "?")),
             motions=motions, touches=touching(assembly, parts, placed, tolerance, distances),
             image=f"step_{number:0{digits}d}.png", approach_frame=_approach_frame(step, len(step.get("frames") or [1]))))
-        if step.get("status") in OK_STATUSES:
+        if step.get("status") in OK_STATUSES + (UNPLANNED,):
             placed += parts
     return sheet
 

@@ -24,7 +24,7 @@ import warp as wp
 from PIL import Image, ImageDraw, ImageFont
 
 from asmwarp.assembly import Assembly, InputError
-from asmwarp.check import OK_STATUSES, load_plan_assembly, parse_matrix
+from asmwarp.check import OK_STATUSES, UNPLANNED, load_plan_assembly, parse_matrix
 from asmwarp.io import atomic_write_bytes, read_plan
 from asmwarp.kernels.render import Camera, render
 
@@ -323,7 +323,7 @@ def _plan_steps(plan: dict, assembly: Assembly, phase: str, source: str) -> list
         moving = np.isin(ids, parts)
         steps.append(_Step(number=number, parts=list(parts), status=str(step.get("status", "?")), actions=actions,
                            poses=poses, visible=np.isin(ids, sorted(shown)) | moving, moving=moving))
-        if steps[-1].status in OK_STATUSES:
+        if steps[-1].status in OK_STATUSES + (UNPLANNED,):
             shown = shown - set(parts) if phase == "disassembly" else shown | set(parts)
     return steps
 

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from asmwarp.bench import MULTI_PART, ROTATIONAL, TWO_PART, read_results, run_name, size_class
+from asmwarp.check import PLAN_OK_STATUSES
 from asmwarp.config import BenchConfig
 from asmwarp.io import atomic_write_bytes
 
@@ -209,7 +210,7 @@ def write_report(log_dir: str | os.PathLike, out: str | os.PathLike | None = Non
     out = Path(out or log_dir)
     made = tables(records, config)
     errors = [r for r in records if r["status"] == "error"]
-    invalid = [r for r in records if r["status"] == "success" and not r["valid"]]
+    invalid = [r for r in records if r["status"] in PLAN_OK_STATUSES and not r["valid"]]
     lines = ["# asmwarp benchmark report", "",
              f"{len(records)} runs over {len({r['assembly'] for r in records})} assemblies; "
              f"{len(errors)} raised, {len(invalid)} claimed success but failed the check (counted as failures).",

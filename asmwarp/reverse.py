@@ -5,6 +5,25 @@ the disassembled state where its reversed path begins, along a collision-free pa
 OMPL's RRT-Connect against the parts already placed. Parts are placed in the reverse of the
 removal order, on top of the base.
 
+Start poses: by default (``default_start_poses``) every removed part rests on the base's floor
+level in its assembled orientation, on rings around the assembled bounding box, each a gap
+(``ConnectConfig.layout_gap`` of a part's size) clear of the assembly and of every other start
+pose.
+
+Where a removal ends touching a placed part (a cover lying on its block, free at once once the
+screws are out: CAD faces are coincident), the exact collision test rejects that pose as the
+connection's goal, and where it ends close to one a connection glides in at a small clearance;
+the connection then ends a short straight move away (``approach_pose``), and an ``approach``
+frame joins it to the removal's end. Every motion between two frames that this module plans is
+certified against the placed parts (``certify_motion``), as the checker moves a part between
+frames: its centre of mass on a straight line, its rotation by slerp.
+
+A step whose connection is not found (a start pose inside a placed part, no free pose near the
+removal's end, or no path within ``ConnectConfig.time``) has status ``UNPLANNED`` and a
+``reason``: its frames are the reversed removal alone, from the disassembled pose to the
+assembled one, still a checkable motion, and the later steps are planned with its parts in
+place. The disassembly stays solved (plan status ``disassembled``, ``asmwarp.sequence``).
+
 All poses are 4x4 transforms in the input's units and frame, mapping a part's assembled-state
 coordinates to where it is (the plan file's convention).
 
@@ -26,6 +45,14 @@ from asmwarp.assembly import Assembly, InputError
 _ompl_seeded = False
 """OMPL takes a seed once per process, before its first random number."""
 
+PLANNED = "success"
+"""Status of an assembly step whose connection path was found."""
+UNPLANNED = "unplanned"
+"""Status of an assembly step whose connection from its start pose was not found; its frames are
+the reversed removal alone."""
+STEP_STATUSES = (PLANNED, UNPLANNED)
+"""Every status an assembly step can have."""
+
 
 @dataclass(frozen=True, kw_only=True)
 class ConnectConfig:
@@ -34,8 +61,8 @@ class ConnectConfig:
     time: float = 10.0
     """Planning budget per part [s]."""
     layout_gap: float = 0.25
-    """Gap between parts laid out on the default start grid, as a fraction of the largest part's
-    size [-]."""
+    """Gap between two default start poses, as a fraction of the larger part's size, and between
+    a start pose and the assembly's bounding box, as a fraction of the largest part's size [-]."""
     resolution: float = 0.01
     """OMPL's state validity checking resolution, a fraction of the space's extent [-] (OMPL's
     default); finer where ``frame_step`` needs it."""
@@ -45,25 +72,80 @@ class ConnectConfig:
     margin: float = 0.5
     """The sampling box is the assembly's and the start poses' box grown by this fraction of the
     largest part's size on each side [-]."""
+    graze: float = 0.0004
+    """Deepest contact a connection path may make between two of the poses that certify it, a
+    fraction of the assembly's size [-]: the smallest advance of the certification walk. Below
+    the checker's allowance, (collision_margin + tolerance) x units, about 0.00125 of the
+    assembly's size with the default configs."""
 
 
 def default_start_poses(assembly: Assembly, parts: list[str], config: ConnectConfig = ConnectConfig()) -> dict:
-    """Start poses on a grid beside the assembly (+x side), each part resting at the floor level
-    of the assembly's bounding box, in its assembled orientation."""
+    """Start poses of ``parts``, each resting on the base's floor level in its assembled
+    orientation, on rings around the assembly's bounding box.
+
+    The floor is the lowest point of the parts not in ``parts`` (the base; the assembly's lowest
+    point if every part moves). Parts are laid out in ``parts`` order, each at the free spot
+    nearest the assembly: spots are tried ring by ring outwards, each ring a rectangle around the
+    assembly's footprint, walked from its +x side. A spot is free when the part's bounding box
+    keeps a gap, in x or y, from the assembly's bounding box (``layout_gap`` of the largest
+    part's size) and from the box of every start pose laid out before it (``layout_gap`` of the
+    larger part's size); as every mesh lies in its box, no start pose then touches a part of the
+    assembly or another start pose.
+    """
+    parts = list(dict.fromkeys(parts))
+    if not parts:
+        return {}
     lo, hi = assembly.bounds()
-    sizes = {p: assembly.parts[assembly.index(p)].mesh.extents for p in parts}
-    cell = max(float(np.max(s)) for s in sizes.values()) * (1.0 + config.layout_gap)
-    cols = int(np.ceil(np.sqrt(len(parts))))
+    meshes = {p: assembly.parts[assembly.index(p)].mesh for p in parts}
+    fixed = [p.mesh for p in assembly.parts if p.id not in meshes]
+    floor = min(float(m.bounds[0][2]) for m in fixed) if fixed else float(lo[2])
+    extents = {p: np.asarray(m.extents, float) for p, m in meshes.items()}
+    tiny = 1e-3 * max(float(np.max(hi - lo)), 1e-12)
+    gaps = {p: max(config.layout_gap * float(np.max(e)), tiny) for p, e in extents.items()}
+    taken_lo, taken_hi = [np.asarray(lo[:2], float)], [np.asarray(hi[:2], float)]
+    """xy boxes of the assembly and of the start poses laid out so far."""
+    taken_gap = [max(gaps.values())]
+    """The gap each of them keeps: the largest part's for the assembly, a part's own for its start."""
+
     poses = {}
-    for k, pid in enumerate(parts):
-        mesh = assembly.parts[assembly.index(pid)].mesh
-        row, col = divmod(k, cols)
-        target_min = np.array([hi[0] + cell * (0.5 + col) - sizes[pid][0] / 2 + cell * config.layout_gap,
-                               lo[1] + cell * row, lo[2]])
+    for pid in parts:
+        half = extents[pid][:2] / 2.0
+        gap = np.maximum(np.array(taken_gap), gaps[pid])[:, None]  # of the pair: the larger part's
+        t_lo, t_hi = np.array(taken_lo) - gap, np.array(taken_hi) + gap
+        step = max(gaps[pid], float(np.min(half)))  # spacing of the spots along a ring and between rings
+        centre = None
+        ring = 0
+        while centre is None:
+            # centres whose box keeps the gap + ring x step from the assembly's box
+            reach = float(gap[0, 0]) * (1.0 + 1e-9) + ring * step
+            spots = np.array(_ring_spots(taken_lo[0] - half - reach, taken_hi[0] + half + reach, step))
+            b_lo, b_hi = (spots - half)[:, None, :], (spots + half)[:, None, :]
+            # a spot's box is clear of a taken one when it is beyond it, by the gap, in x or y
+            clear = np.all(np.any((b_lo >= t_hi[None]) | (b_hi <= t_lo[None]), axis=2), axis=1)
+            if clear.any():
+                centre = spots[int(np.argmax(clear))]
+            ring += 1
+        taken_lo.append(centre - half)
+        taken_hi.append(centre + half)
+        taken_gap.append(gaps[pid])
+        target_min = np.array([centre[0] - half[0], centre[1] - half[1], floor])
         pose = np.eye(4)
-        pose[:3, 3] = target_min - mesh.bounds[0]
+        pose[:3, 3] = target_min - meshes[pid].bounds[0]
         poses[pid] = pose
     return poses
+
+
+def _ring_spots(lo: np.ndarray, hi: np.ndarray, step: float) -> list[np.ndarray]:
+    """Points on the rectangle [lo, hi] (x, y), at most ``step`` apart, counter-clockwise from
+    the middle of its +x side."""
+    mid = np.array([hi[0], (lo[1] + hi[1]) / 2.0])
+    path = [mid, np.array([hi[0], hi[1]]), np.array([lo[0], hi[1]]), np.array([lo[0], lo[1]]),
+            np.array([hi[0], lo[1]]), mid]
+    spots = []
+    for a, b in zip(path[:-1], path[1:]):
+        n = max(int(np.ceil(float(np.linalg.norm(b - a)) / step)), 1)
+        spots += [a + (b - a) * (k / n) for k in range(n)]
+    return spots
 
 
 def read_start_poses(path) -> dict:
@@ -102,6 +184,8 @@ class Obstacles:
         self.lo = [np.inf] * 3
         self.hi = [-np.inf] * 3
         """Box around every placed part [input units], as floats for the per-state test."""
+        self.named: list[tuple[str, object]] = []
+        """(name, collision object) of every placed part, for ``colliding``."""
 
     @staticmethod
     def geometry(mesh: trimesh.Trimesh):
@@ -112,11 +196,14 @@ class Obstacles:
         """A collision object of ``geometry`` to move through ``free``."""
         return self._fcl.CollisionObject(geometry, self._fcl.Transform())
 
-    def place(self, mesh: trimesh.Trimesh, pose: np.ndarray, geometry=None) -> None:
-        """Add an obstacle: ``mesh`` at the 4x4 ``pose``; ``geometry``, its hierarchy if built."""
+    def place(self, mesh: trimesh.Trimesh, pose: np.ndarray, geometry=None, name: str = "") -> None:
+        """Add an obstacle: ``mesh`` at the 4x4 ``pose``; ``geometry``, its hierarchy if built;
+        ``name``, what ``colliding`` calls it."""
         geometry = self.geometry(mesh) if geometry is None else geometry
-        self.manager.registerObject(self._fcl.CollisionObject(geometry, self._fcl.Transform(pose[:3, :3], pose[:3, 3])))
+        obj = self._fcl.CollisionObject(geometry, self._fcl.Transform(pose[:3, :3], pose[:3, 3]))
+        self.manager.registerObject(obj)
         self.manager.update()
+        self.named.append((name, obj))
         corners = trimesh.transform_points(trimesh.bounds.corners(mesh.bounds), pose)
         self.lo = [float(v) for v in np.minimum(self.lo, corners.min(axis=0))]
         self.hi = [float(v) for v in np.maximum(self.hi, corners.max(axis=0))]
@@ -138,6 +225,33 @@ class Obstacles:
         if dx * dx + dy * dy + dz * dz > radius * radius:
             return True
         return self._free(body, self._fcl.Transform(_unit_quat(state), (x, y, z)))
+
+    def clearance(self, body, radius: float, pose: np.ndarray) -> float | None:
+        """A lower bound on the distance from the collision object ``body`` (no point farther than
+        ``radius`` from its origin) at ``pose`` to every placed part, None when it touches one:
+        the gap between the ball around it and the placed parts' box where that is positive,
+        else fcl's exact mesh distance."""
+        transform = self._fcl.Transform(pose[:3, :3], pose[:3, 3])
+        if not self._free(body, transform):
+            return None
+        x = pose[:3, 3]
+        outside = np.maximum(np.maximum(np.asarray(self.lo) - x, x - np.asarray(self.hi)), 0.0)
+        gap = float(np.linalg.norm(outside)) - radius
+        if gap > 0.0:
+            return gap
+        data = self._fcl.DistanceData()
+        self.manager.distance(body, data, self._fcl.defaultDistanceCallback)
+        return max(float(data.result.min_distance), 0.0)
+
+    def colliding(self, body, pose: np.ndarray) -> list[str]:
+        """Names of the placed parts that the collision object ``body`` at ``pose`` touches, one
+        exact test per placed part (for messages: ``free`` is the fast test)."""
+        body.setTransform(self._fcl.Transform(pose[:3, :3], pose[:3, 3]))
+        out = []
+        for name, obj in self.named:
+            if self._fcl.collide(body, obj, self._fcl.CollisionRequest(), self._fcl.CollisionResult()) > 0:
+                out.append(name)
+        return list(dict.fromkeys(out))
 
     def _free(self, body, transform) -> bool:
         body.setTransform(transform)
@@ -183,16 +297,24 @@ def seed_ompl_once(seed: int) -> None:
 
 
 def connect(geometry, radius: float, start: np.ndarray, goal: np.ndarray, world: Obstacles, bounds: np.ndarray, *,
-            config: ConnectConfig, seed: int | None, frame_step: float) -> list[np.ndarray] | None:
+            config: ConnectConfig, seed: int | None, frame_step: float, graze: float | None = None,
+            report: dict | None = None) -> list[np.ndarray] | None:
     """A collision-free path of poses from ``start`` to ``goal`` (4x4 each) for the body of
-    ``geometry`` (``Obstacles.geometry``; no point of it farther than ``radius`` from its origin)
-    among the parts placed in ``world``, by OMPL's RRT-Connect in SE(3); None when none was found
-    in time.
+    ``geometry`` (``Obstacles.geometry``; its origin is the point that moves on a straight line
+    between two poses, as the checker's pivot, the centre of mass; no point of it is farther than
+    ``radius`` from there) among the parts placed in ``world``, by OMPL's RRT-Connect in SE(3);
+    None when none was found in ``config.time``.
 
-    Every returned pose is one that the collision test passed: the frames are a subset of the
-    states that OMPL's motion validator checked along the final path, no point of the body moving
-    more than about ``frame_step`` between two of them. Frames interpolated between checked states
-    could graze a placed part that the test never saw."""
+    OMPL checks a path at discrete states only, and between two of them the body can graze a
+    placed part. So each segment of the simplified path is certified (``certify_motion``: no
+    point of the body goes deeper than ``graze`` [input units; default ``config.graze`` of the
+    bounds' largest edge] into a placed part anywhere along it), and a path that fails is planned
+    again while time is left. Every returned pose is one the exact collision test passed, every
+    waypoint of the path among them, and no point of the body moves more than ``frame_step``
+    between two of them. ``report``, if given, receives ``attempts`` (paths planned) and
+    ``grazed`` (how many of them failed the certification)."""
+    import time as _time
+
     from ompl import base as ob
     from ompl import geometric as og
     from ompl import util as ou
@@ -200,6 +322,9 @@ def connect(geometry, radius: float, start: np.ndarray, goal: np.ndarray, world:
     if seed is not None:
         seed_ompl_once(int(seed) + 1)  # OMPL rejects seed 0
     ou.setLogLevel(ou.LOG_ERROR)
+    report = {} if report is None else report
+    report.update(attempts=0, grazed=0)
+    graze = config.graze * float(np.max(bounds[1] - bounds[0])) if graze is None else graze
     body = world.body(geometry)
     if not (world.free(body, start) and world.free(body, goal)):
         return None
@@ -221,18 +346,88 @@ def connect(geometry, radius: float, start: np.ndarray, goal: np.ndarray, world:
     _set_state(s1, goal)
     ss.setStartAndGoalStates(s0, s1)
     ss.setPlanner(og.RRTConnect(ss.getSpaceInformation()))
-    if not ss.solve(config.time) or not ss.haveExactSolutionPath():
-        return None
-    ss.simplifySolution()
-    path = ss.getSolutionPath()
-    path.interpolate()  # the states the motion validator checked along each segment
-    return _thin([_pose_of(path.getState(i)) for i in range(path.getStateCount())], frame_step, radius)
+    deadline = _time.perf_counter() + config.time
+    while True:
+        left = deadline - _time.perf_counter()
+        if left <= 0.0:
+            return None
+        if report["attempts"]:
+            ss.clear()
+        report["attempts"] += 1
+        if not ss.solve(left) or not ss.haveExactSolutionPath():
+            return None
+        ss.simplifySolution()
+        path = ss.getSolutionPath()
+        waypoints = [_pose_of(path.getState(i)) for i in range(path.getStateCount())]
+        waypoints[0], waypoints[-1] = start, goal
+        poses, keep = [waypoints[0]], [0]
+        for a, c in zip(waypoints[:-1], waypoints[1:]):
+            seg = certify_motion(world, body, radius, a, c, step=frame_step, graze=graze)
+            if seg is None:
+                break
+            poses += seg[1:]
+            keep.append(len(poses) - 1)
+        else:
+            return _thin(poses, frame_step, radius, keep=keep)
+        report["grazed"] += 1
 
 
-def _thin(poses: list[np.ndarray], step: float, radius: float) -> list[np.ndarray]:
-    """A subsequence of ``poses`` (first and last kept) in which no point within ``radius`` of
-    the body's origin moves more than ``step`` between neighbours, where the input allows it:
-    a pose is kept only when skipping it would make the next gap longer than ``step``."""
+def _interpolator(a: np.ndarray, b: np.ndarray):
+    """The checker's motion from pose ``a`` to ``b`` (4x4): the origin on a straight line, the
+    rotation by slerp. Returns (the pose at t in [0, 1], the rotation angle [rad])."""
+    rots = Rotation.from_matrix(np.stack([a[:3, :3], b[:3, :3]]))
+    turn = (rots[1] * rots[0].inv()).as_rotvec()
+    angle = float(np.linalg.norm(turn))
+
+    def at(t: float) -> np.ndarray:
+        if t <= 0.0:
+            return a
+        if t >= 1.0:
+            return b
+        pose = np.eye(4)
+        pose[:3, :3] = (Rotation.from_rotvec(t * turn) * rots[0]).as_matrix()
+        pose[:3, 3] = a[:3, 3] + t * (b[:3, 3] - a[:3, 3])
+        return pose
+
+    return at, angle
+
+
+def certify_motion(world: Obstacles, body, radius: float, a: np.ndarray, b: np.ndarray, *, step: float,
+                   graze: float, end_touches: bool = False) -> list[np.ndarray] | None:
+    """Poses along the motion from ``a`` to ``b`` (the body's origin on a straight line, its
+    rotation by slerp: the checker's motion between two frames), no point of the body moving more
+    than ``step`` between two of them, that certify it; None when it cannot be certified.
+
+    The walk measures the clearance (``Obstacles.clearance``) at a pose and advances by it, or by
+    ``graze`` where it is smaller: no point moves farther, so nothing in between goes deeper than
+    ``graze`` into a placed part, and what lies within the clearance is free. The poses measured
+    must be free (``b`` may touch, with ``end_touches``: a removal's end lying on its block); the
+    poses between them, one every ``step``, lie within their clearance."""
+    at, angle = _interpolator(a, b)
+    length = float(np.linalg.norm(b[:3, 3] - a[:3, 3])) + radius * angle  # most travel of any point
+    if length <= 0.0:
+        return [a, b] if end_touches or world.clearance(body, radius, a) is not None else None
+    out, t = [], 0.0
+    while True:
+        pose = at(t)
+        gap = world.clearance(body, radius, pose)
+        if gap is None and not (end_touches and t >= 1.0):
+            return None
+        out.append(pose)
+        if t >= 1.0:
+            return out
+        advance = min(max(gap, graze) / length, 1.0 - t)
+        inside = int(np.ceil(advance * length / step)) - 1  # poses within the clearance, every step
+        out += [at(t + advance * k / (inside + 1)) for k in range(1, inside + 1)]
+        t = 1.0 if advance >= 1.0 - t else t + advance
+
+
+def _thin(poses: list[np.ndarray], step: float, radius: float, keep=()) -> list[np.ndarray]:
+    """A subsequence of ``poses`` (first and last kept, and those at the indices ``keep``) in
+    which no point within ``radius`` of the body's origin moves more than ``step`` between
+    neighbours, where the input allows it: another pose is kept only when skipping it would make
+    the next gap longer than ``step``."""
+    keep = set(keep)
 
     def moved(a: np.ndarray, b: np.ndarray) -> float:
         # translation plus radius x rotation angle: a bound on any body point's displacement
@@ -240,12 +435,78 @@ def _thin(poses: list[np.ndarray], step: float, radius: float) -> list[np.ndarra
         return float(np.linalg.norm(b[:3, 3] - a[:3, 3]) + radius * np.arccos(cos))
 
     out = [poses[0]]
-    for pose, after in zip(poses[1:-1], poses[2:]):
-        if moved(out[-1], after) > step:
+    for k, (pose, after) in enumerate(zip(poses[1:-1], poses[2:]), start=1):
+        if k in keep or moved(out[-1], after) > step:
             out.append(pose)
     if len(poses) > 1:
         out.append(poses[-1])
     return out
+
+
+def approach_pose(world: Obstacles, body, radius: float, goal: np.ndarray, reach: float,
+                  directions: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray | None] | None:
+    """Where the connection path should end, for the collision object ``body`` (no point farther
+    than ``radius`` from its origin) whose reversed removal begins at ``goal`` (4x4).
+
+    A removal can end touching a placed part (a cover lying on its block is free where it lies
+    once the screws are out; CAD faces are coincident), where the exact collision test sees
+    contact, and any removal ends close to the parts it left, where a connection glides in at a
+    small clearance. So the connection ends a straight move away, along the first of
+    ``directions`` (unit vectors, world frame) that clears it: at the smallest move (halvings of
+    ``reach`` from 2^-12 of it) that leaves a clearance of ``reach / 4``, else the freest pose
+    within ``reach``. Returns ``(goal, None)`` when ``goal`` itself has that clearance, else
+    ``(pose, direction)``; None when no pose within ``reach`` is free."""
+    want = reach / 4.0
+    here = world.clearance(body, radius, goal)
+    if here is not None and here >= want:
+        return goal, None
+    best = (here, goal, None) if here is not None else None
+    for d in directions:
+        for k in range(12, -1, -1):
+            pose = goal.copy()
+            pose[:3, 3] = goal[:3, 3] + d * (reach * 2.0 ** -k)
+            gap = world.clearance(body, radius, pose)
+            if gap is None:
+                continue
+            if gap >= want:
+                return pose, d
+            if best is None or gap > best[0]:
+                best = (gap, pose, d)
+    return None if best is None else (best[1], best[2])
+
+
+def approach_grazes(world: Obstacles, body, radius: float, approach: tuple, goal: np.ndarray, step: float,
+                    graze: float) -> bool:
+    """Whether the straight move from ``approach_pose``'s pose back to ``goal`` (where the
+    removal ends, maybe touching) fails ``certify_motion``."""
+    pose, direction = approach
+    if direction is None:
+        return False
+    return certify_motion(world, body, radius, pose, goal, step=step, graze=graze, end_touches=True) is None
+
+
+def _approach_directions(actions: list[dict]) -> list[np.ndarray]:
+    """Directions to try for ``free_approach``: on along the removal's last push (away from what
+    it left), then up, then the other axes."""
+    out = []
+    for a in reversed(actions):
+        axis = np.asarray(a.get("axis", [0.0, 0.0, 0.0]), float)
+        if a.get("kind") == "force" and np.linalg.norm(axis) > 0:
+            out.append(axis / np.linalg.norm(axis))
+            break
+    out += [np.array(v, float) for v in ((0, 0, 1), (1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, -1))]
+    unique = []
+    for d in out:
+        if not any(np.allclose(d, u) for u in unique):
+            unique.append(d)
+    return unique
+
+
+def _axis_label(d: np.ndarray) -> str:
+    k = int(np.argmax(np.abs(d)))
+    if np.isclose(abs(d[k]), 1.0):
+        return ("+" if d[k] > 0 else "-") + "xyz"[k]
+    return "(" + ", ".join(f"{v:.3g}" for v in d) + ")"
 
 
 def assembly_steps(assembly: Assembly, disassembly: list[dict], *, start_poses: dict | None = None,
@@ -260,8 +521,11 @@ def assembly_steps(assembly: Assembly, disassembly: list[dict], *, start_poses: 
         seed: seeds OMPL once per process.
 
     Returns:
-        One step per removal, reversed: its ``frames`` run from the start pose through the
-        connection path and the reversed removal to the identity (the assembled pose).
+        One step per removal, reversed. A planned step (status ``PLANNED``) has ``frames`` from
+        the start pose along the connection path (action ``rrt-connect``; then, where the removal
+        ends touching a placed part, one ``approach`` frame) and the reversed removal to the
+        identity (the assembled pose). An ``UNPLANNED`` step has the reversed removal alone, and
+        a ``reason``. Either way its parts are in place for the later steps.
     """
     removed = [pid for step in disassembly for pid in step["parts"]]
     start_poses = dict(start_poses or default_start_poses(assembly, removed, config))
@@ -270,6 +534,8 @@ def assembly_steps(assembly: Assembly, disassembly: list[dict], *, start_poses: 
         raise InputError("start poses", f"no start pose for part(s) {', '.join(missing)}")
     lo, hi = assembly.bounds()
     size = float(np.max(hi - lo))
+    frame_step = config.frame_step * size
+    graze = config.graze * size
     corners = [lo, hi]
     for pid in removed:
         m = assembly.parts[assembly.index(pid)].mesh
@@ -280,12 +546,12 @@ def assembly_steps(assembly: Assembly, disassembly: list[dict], *, start_poses: 
             corners += list(trimesh.transform_points(trimesh.bounds.corners(m.bounds), np.asarray(step["frames"][-1][pid])))
     pad = config.margin * max(float(np.max(assembly.parts[assembly.index(p)].mesh.extents)) for p in removed)
     # bounds of the moving body's centre [input units]: OMPL bounds the state's translation, so each
-    # body is planned centred on its box centre, whose world position that translation then is
+    # body is planned centred on its centre of mass, whose world position that translation then is
     bounds = np.array([np.min(corners, axis=0) - pad, np.max(corners, axis=0) + pad])
     world = Obstacles()
     for p in assembly.part_ids:
         if p not in removed:
-            world.place(assembly.parts[assembly.index(p)].mesh, np.eye(4))
+            world.place(assembly.parts[assembly.index(p)].mesh, np.eye(4), name=p)
     steps = []
     for k in range(len(disassembly) - 1, -1, -1):
         step = disassembly[k]
@@ -298,42 +564,78 @@ def assembly_steps(assembly: Assembly, disassembly: list[dict], *, start_poses: 
         meshes = [assembly.parts[assembly.index(p)].mesh.copy().apply_transform(rel[p]) for p in parts]
         body = trimesh.util.concatenate(meshes) if len(meshes) > 1 else meshes[0]
         removal = [np.asarray(f[parts[0]]) for f in step["frames"]]
+        # planned about its centre of mass, the point the checker moves on a straight line between
+        # two frames, so that the motion OMPL plans and certifies is the one the checker checks
         centre = np.eye(4)
-        centre[:3, 3] = body.bounds.mean(axis=0)
+        centre[:3, 3] = (body if body.is_volume else body.convex_hull).center_mass
         centred = body.copy()
         centred.apply_translation(-centre[:3, 3])
         # a group keeps its members' relative poses: it starts where its first member's start puts it
         geometry = world.geometry(centred)
         radius = float(np.max(np.linalg.norm(centred.vertices, axis=1)))
-        path = connect(geometry, radius, start_poses[parts[0]] @ centre, removal[-1] @ centre, world, bounds,
-                       config=config, seed=seed, frame_step=config.frame_step * size)
+        probe = world.body(geometry)
+        start_pose, goal = start_poses[parts[0]] @ centre, removal[-1] @ centre
+        path, reason, approach = None, "", None
+        hit = world.colliding(probe, start_pose)
+        if hit:
+            reason = f"its start pose collides with {', '.join(hit)}"
+        else:
+            freed = approach_pose(world, probe, radius, goal, frame_step, _approach_directions(step["actions"]))
+            if freed is None:
+                reason = (f"where its removal ends it touches {', '.join(world.colliding(probe, goal)) or 'a placed part'}, "
+                          f"and no straight move of up to {frame_step:.3g} frees it")
+            elif approach_grazes(world, probe, radius, freed, goal, frame_step, graze):
+                reason = (f"the straight move from a free pose to where its removal ends grazes "
+                          f"{', '.join(world.colliding(probe, goal)) or 'a placed part'}")
+            else:
+                lifted, approach = freed
+                tries: dict = {}
+                path = connect(geometry, radius, start_pose, lifted, world, bounds, config=config, seed=seed,
+                               frame_step=frame_step, graze=graze, report=tries)
+                if not path and tries["attempts"] and tries["grazed"] == tries["attempts"]:
+                    reason = (f"every path RRT-Connect found from its start pose in {config.time:g} s grazes a placed "
+                              f"part (deeper than {graze:.3g} between the states it checked)")
+                elif not path:
+                    reason = f"no collision-free path from its start pose within {config.time:g} s (RRT-Connect)"
         if path:
             uncentre = np.linalg.inv(centre)
             path = [pose @ uncentre for pose in path]
-        # without a connection the step still holds the reversed removal, and is marked failed
+            if approach is not None:
+                path.append(removal[-1])
+        # without a connection the step still holds the reversed removal, from the disassembled pose
         connection = [{p: pose @ rel[p] for p in parts} for pose in (path or [removal[-1]])]
         frames = connection + [{p: np.asarray(f[p]) for p in parts} for f in step["frames"][::-1][1:]]
-        actions = [{"kind": "path", "axis": [0.0, 0.0, 0.0], "magnitude": 0.0, "label": "rrt-connect",
-                    "start_frame": 0, "end_frame": len(path) - 1}] if path else []
+        actions = []
+        if path:
+            rrt_end = len(path) - 1 - (approach is not None)
+            actions.append({"kind": "path", "axis": [0.0, 0.0, 0.0], "magnitude": 0.0, "label": "rrt-connect",
+                            "start_frame": 0, "end_frame": rrt_end})
+            if approach is not None:
+                actions.append({"kind": "path", "axis": [float(v) for v in -approach], "magnitude": 0.0,
+                                "label": f"approach {_axis_label(-approach)}", "start_frame": rrt_end,
+                                "end_frame": rrt_end + 1})
         start = len(connection) - 1
         for a in reversed(step["actions"]):
             length = a["end_frame"] - a["start_frame"]
             actions.append({**a, "label": f"reverse {a.get('label', '')}".strip(), "start_frame": start,
                             "end_frame": start + length, "reversed": True})
             start += length
-        steps.append({
-            "parts": parts, "status": "success" if path else "failure",
+        out = {
+            "parts": parts, "status": PLANNED if path else UNPLANNED,
             "frames": [{p: f[p].tolist() for p in parts} for f in frames],
             "actions": actions, "depth": step["depth"], "nodes_expanded": 0, "sim_steps": 0,
             "max_penetration": step["max_penetration"],
             "penetration_threshold": step.get("penetration_threshold", {}),
-        })
+        }
+        if not path:
+            out["reason"] = reason
+        steps.append(out)
         # the parts stay assembled for the later steps: a single part is its centred body moved back
         # by the centre, and a group's members (an interlocking pair's relative pose differs from
         # the assembled one) are placed one by one
         if len(parts) == 1:
-            world.place(centred, centre, geometry)
+            world.place(centred, centre, geometry, name=parts[0])
         else:
             for p in parts:
-                world.place(assembly.parts[assembly.index(p)].mesh, np.eye(4))
+                world.place(assembly.parts[assembly.index(p)].mesh, np.eye(4), name=p)
     return steps

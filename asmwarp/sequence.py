@@ -9,7 +9,9 @@ end of the queue with depth + 1. Translation is tried first, then rotation when 
 ``batched_probe`` every queued part is probed at depth 1 in one batch of worlds (their first
 pushes are independent), again after each removal, and deeper search is spent only on parts
 that moved: a part whose every first push stalled at once is blocked until another part is
-removed. A part whose search
+removed. Every probe of a batch is made with all its parts present, so once a part has come out,
+the failures after it in the batch are stale (a cover pushed against the screws that just came
+out): they are probed again, with the next batch, not set aside. A part whose search
 tree was exhausted below its depth limit, or that timed out, is likewise set aside until the
 assembly changes. Parts are queued smallest first (by volume). When every remaining part is
 set aside, connected groups of 2..``max_group`` parts are tried as rigid sub-assemblies
@@ -29,11 +31,25 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from asmwarp.assembly import Assembly
+from asmwarp.check import DISASSEMBLED, PLAN_OK_STATUSES, check_plan
 from asmwarp.config import PlanConfig, SequenceConfig, SequencePlanner
-from asmwarp.disassembly import RemovalResult, removal_plan, removal_result
+from asmwarp.disassembly import RemovalResult, StrictGate, removal_plan, removal_result
 from asmwarp.prepare import refuse_overlaps
-from asmwarp.search import PLANNERS, Budget, PathResult, PlannerBfs, PlanStatus, RemovalProblem
+from asmwarp.search import PLANNERS, Budget, PathResult, PlannerBfs, PlanStatus, RemovalProblem, run_planner
 from asmwarp.simulation import Scene
+
+PLAN_SUCCESS = "success"
+"""Plan status: taken apart and, where assembly steps were asked for, every one planned."""
+PLAN_DISASSEMBLED = DISASSEMBLED
+"""Plan status: taken apart completely (every removal checkable), but some assembly step is
+``unplanned`` (no path from its start pose, ``asmwarp.reverse``)."""
+PLAN_FAILURE = "failure"
+"""Plan status: not taken apart, or a claimed success that failed the strict check."""
+PLAN_STATUSES = (PLAN_SUCCESS, PLAN_DISASSEMBLED, PLAN_FAILURE, "timeout", "error")
+"""Every plan-level status (``asmwarp/schemas/plan.schema.json``); the last three as the
+sequence's, or the path search's for two parts, or a job that raised."""
+CHECK_PROBLEMS_KEPT = 5
+"""Problems of a failed final check a plan's ``check`` keeps [-]."""
 
 
 @dataclass
@@ -90,6 +106,8 @@ class _Planner:
         self.scene, self.config, self.seq = scene, config, seq
         self.rotation, self.planner, self.rng = rotation, planner, rng
         self.path_planner = path_planner
+        self.gate = StrictGate(scene)
+        """Every removal is re-checked by the independent checker before it counts."""
         self.budget = Budget(seconds=seq.sequence_time)
         """The whole sequence's budget (``run`` replaces it with the caller's)."""
         self.removed: list[int] = []
@@ -109,7 +127,7 @@ class _Planner:
 
     def _problem(self, moving, rotation: bool) -> RemovalProblem:
         moving = (moving,) if isinstance(moving, int) else tuple(moving)
-        return RemovalProblem(self.scene, moving, tuple(self.removed), self.config.search, rotation=rotation)
+        return self.gate.problem(moving, tuple(self.removed), self.config.search, rotation=rotation)
 
     def _modes(self) -> list[bool]:
         return [False, True] if self.rotation else [False]
@@ -142,8 +160,8 @@ class _Planner:
             seconds = self.seq.path_time * len(problems)
             seconds = seconds if left is None else min(seconds, left)
             return PlannerBfs().run_many(problems, Budget(seconds=seconds), max_depth=max_depth)
-        planner = PLANNERS[self.path_planner]()
-        return [planner.run(p, self.rng, Budget(seconds=self.seq.path_time), max_depth=max_depth) for p in problems]
+        return [run_planner(self.path_planner, p, self.rng, Budget(seconds=self.seq.path_time), max_depth=max_depth)
+                for p in problems]
 
     def _remove(self, moving, problem: RemovalProblem, path: PathResult) -> None:
         self.steps.append(removal_result(self.scene, problem, path))
@@ -246,19 +264,31 @@ class _Planner:
         return False
 
     def _probe(self, parts: list[int]) -> None:
-        """Depth-1 pushes of several parts in one batch; removes every part that came out."""
+        """Depth-1 pushes of several parts in one batch, all made with every part present;
+        removes every part that came out.
+
+        A failure is stale once a part has come out before it in this batch: it was pushed
+        against a part that is gone (a cover against the screws over it), so it is not set
+        aside; it keeps the contacts it saw (they did push back, so they stay its blockers for
+        the precedence graph) and is probed again, with the next batch, in the new state. A
+        success stands: its path was free with every probed part present, so it stays free
+        without them."""
         self.probes += 1
         self.attempts += len(parts)
         found = self._search(parts, 1)
+        removed = False
         for i in parts:
-            self.parts[i].probed = True
             if self._done():
                 break
             problem, path = found[i]
             if path.status in (PlanStatus.SUCCESS, PlanStatus.ALREADY_FREE):
-                # its path was free with every probed part present, so it stays free without them
                 self._remove(i, problem, path)
+                removed = True
+            elif removed:
+                # _remove has reset its flags: the run loop probes it again
+                self.parts[i].blockers |= {b for ps in path.blocking.values() for b in ps}
             else:
+                self.parts[i].probed = True
                 self._fail(i, path, 1)
 
 
@@ -319,15 +349,16 @@ def sequence_plan(assembly: Assembly, result: SequenceResult, *, config: PlanCon
 
 
 def _add_assembly_steps(plan: dict, assembly: Assembly, *, start_poses: dict | None, seed: int | None) -> None:
-    """Algorithm 3 on a plan's removals; a successful plan whose part has no connection path
-    from its start pose becomes a failure."""
-    from asmwarp.reverse import assembly_steps
+    """Algorithm 3 on a plan's removals. A successful plan stays one only if every assembly step
+    is planned; where a step's connection from its start pose was not found (``unplanned``), the
+    disassembly is still solved and the plan's status is ``disassembled``."""
+    from asmwarp.reverse import PLANNED, assembly_steps
 
     t0 = time.perf_counter()
     plan["assembly_steps"] = assembly_steps(assembly, plan["disassembly"], start_poses=start_poses, seed=seed)
     plan["time_s"] += time.perf_counter() - t0
-    if plan["status"] == "success" and any(s["status"] != "success" for s in plan["assembly_steps"]):
-        plan["status"] = "failure"
+    if plan["status"] == PLAN_SUCCESS and any(s["status"] != PLANNED for s in plan["assembly_steps"]):
+        plan["status"] = PLAN_DISASSEMBLED  # every such step is UNPLANNED
 
 
 def plan_assembly(assembly: Assembly, *, planner: str = PlannerBfs.name,
@@ -354,7 +385,11 @@ def plan_assembly(assembly: Assembly, *, planner: str = PlannerBfs.name,
         device: Warp device; default cuda when present, else cpu.
         scene: a prebuilt Scene of this assembly.
         assemble: add ``assembly_steps``.
-        start_poses: part id -> (4, 4) start pose for the assembly steps (default: a grid).
+        start_poses: part id -> (4, 4) start pose for the assembly steps (default: rings around
+            the assembly, ``asmwarp.reverse.default_start_poses``).
+
+    The plan's status is the disassembly's ('success', 'failure' or 'timeout'), except that a
+    successful one with an ``unplanned`` assembly step is 'disassembled' (``PLAN_STATUSES``).
     """
     scene = scene or Scene.build(assembly, sim=config.sim, sdf=config.sdf, device=device)
     if len(assembly.parts) == 2:
@@ -369,8 +404,24 @@ def plan_assembly(assembly: Assembly, *, planner: str = PlannerBfs.name,
                             time_s=time.perf_counter() - t0, scene=scene)
         if assemble and result.success:
             _add_assembly_steps(plan, assembly, start_poses=start_poses, seed=seed)
-        return plan
+        return _held_to_check(plan, assembly)
     result = plan_sequence(assembly, seq_planner=seq_planner, rotation=rotation, config=config, seq=seq, rng=rng,
                            device=scene.device, scene=scene, planner=planner)
-    return sequence_plan(assembly, result, config=config, seed=seed, device=scene.device, scene=scene,
+    plan = sequence_plan(assembly, result, config=config, seed=seed, device=scene.device, scene=scene,
                          assemble=assemble, start_poses=start_poses)
+    return _held_to_check(plan, assembly)
+
+
+def _held_to_check(plan: dict, assembly: Assembly) -> dict:
+    """The plan, re-checked whole by the independent checker when it claims success (the
+    removals are checked one by one as they are found; this also covers interlocking moves and
+    the assembly steps): one that fails becomes a ``failure`` whose ``check`` says why."""
+    if plan["status"] not in PLAN_OK_STATUSES:
+        return plan
+    t0 = time.perf_counter()
+    report = check_plan(plan, assembly)
+    plan["time_s"] += time.perf_counter() - t0
+    plan["check"] = {"valid": report.valid, "problems": report.problems[:CHECK_PROBLEMS_KEPT]}
+    if not report.valid:
+        plan["status"] = PLAN_FAILURE
+    return plan

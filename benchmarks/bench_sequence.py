@@ -99,7 +99,7 @@ def data_cases():
 
 
 def run(asm, planner: str, cap: int, args) -> dict:
-    from asmwarp.check import check_plan
+    from asmwarp.check import PLAN_OK_STATUSES, check_plan
     from asmwarp.config import CheckConfig, PlanConfig, SearchConfig, SequenceConfig
     from asmwarp.sequence import plan_sequence, sequence_plan
     from asmwarp.simulation import Scene
@@ -123,7 +123,7 @@ def run(asm, planner: str, cap: int, args) -> dict:
     removed = len(result.steps)
     return {
         "planner": planner, "world_cap": cap, "status": result.status, "valid": valid,
-        "success": plan["status"] == "success" and bool(valid), "parts": len(asm.parts), "removed": removed,
+        "success": plan["status"] in PLAN_OK_STATUSES and bool(valid), "parts": len(asm.parts), "removed": removed,
         "total_s": t_plan, "setup_s": t_build, "search_s": t_plan - t_build - t_assembly, "sequence_s": result.time_s,
         "assembly_s": t_assembly,
         "per_part_s": t_plan / max(removed, 1), "attempts": result.attempts, "probes": result.probes,

@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from asmwarp.bench import discover, read_results, run_bench
+from asmwarp.check import PLAN_OK_STATUSES
 from asmwarp.config import BenchConfig, GridPrecision
 
 from report import emit, machine_meta, write_doc
@@ -113,7 +114,7 @@ def validate(runs: list[dict], count: int) -> list[str]:
         for r in recs:
             if r["status"] == "error":
                 problems.append(f"{name}: {r['assembly']} raised: {r['error']}")
-            elif r["status"] == "success" and not r["valid"]:
+            elif r["status"] in PLAN_OK_STATUSES and not r["valid"]:
                 problems.append(f"{name}: {r['assembly']} claims success but fails the check: {r['check_problems']}")
     return problems
 

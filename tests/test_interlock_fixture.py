@@ -156,7 +156,9 @@ def test_locally_blocked(moving):
     free = [label for (label, _), sc in zip(motions, report.steps) if sc.violations == 0]
     assert not free, f"{'+'.join(moving)} can move locally: {free}"
     for sc in report.steps:
-        assert sc.first_violation["frame"] == 1  # the assembled state itself is fine
+        # the assembled state itself is fine: the violation comes on the way to frame 1
+        fv = sc.first_violation
+        assert (fv["frame"], fv["s"] > 0.0) in ((0, True), (1, False))
 
 
 # ---------------------------------------------------------------------------------------------

@@ -190,8 +190,8 @@ def test_assembly_by_disassembly_connects_start_poses(scenes, planned, device):
         np.testing.assert_allclose(s["frames"][0][pid], starts[pid], atol=1e-9)
         np.testing.assert_allclose(s["frames"][-1][pid], np.eye(4), atol=1e-9)
         start_box = trimesh.transform_points(asm.parts[asm.index(pid)].mesh.bounds, starts[pid])
-        assert start_box[0][0] > hi[0]  # laid out beside the assembly
-        assert start_box[0][2] == pytest.approx(lo[2])  # on its floor level
+        assert start_box[0][0] > hi[0] or start_box[1][0] < lo[0] or start_box[0][1] > hi[1] or start_box[1][1] < lo[1]
+        assert start_box[0][2] == pytest.approx(lo[2])  # on the base's floor level
     report = check_plan(plan_dict, asm, CHECK)
     assert report.valid, report.format()
     assert sum(1 for st in report.steps if st.kind == "assembly") == len(steps)
@@ -253,3 +253,146 @@ def test_connection_frames_are_checked_states():
                  for a, b in zip(path[:-1], path[1:])]
         assert max(moved) <= step * (1.0 + 1e-9)
         assert any(0.0 < pose[1, 3] < thick for pose in path)  # it went through the slot
+
+
+@pytest.fixture(scope="module")
+def pinned_cover(device):
+    asm = fixtures.pinned_cover()
+    return asm, Scene.build(asm, device=device)
+
+
+SHORT = SequenceConfig(path_time=20.0, sequence_time=120.0)
+
+
+@pytest.fixture(scope="module")
+def pinned_cover_sequence(pinned_cover, device):
+    asm, scene = pinned_cover
+    return plan_sequence(asm, rng=np.random.default_rng(0), device=device, scene=scene, seq=SHORT)
+
+
+def test_batched_probe_retries_the_parts_after_a_removal(pinned_cover, pinned_cover_sequence, device):
+    """Issue 30: the pins come out in the same batch as the cover's depth-1 pushes, and before
+    the cover (they are smaller, so earlier in the part order). The cover's pushes, made with the
+    pins in, all stalled at once; that result is stale once a pin is out, and the cover must be
+    probed again, not set aside as "blocked in every direction" (which ended the sequence)."""
+    asm, scene = pinned_cover
+    ids = scene.part_ids
+    pins = ["pin0", "pin1"]
+    # the precondition: with every part in, the pins come out at depth 1 and the cover is blocked
+    # by them in every direction (no push leaves the assembled state's neighbourhood)
+    movers = [ids.index(p) for p in pins + ["cover"]]
+    problems = [RemovalProblem(scene, (i,), (), PlanConfig().search, rotation=False) for i in movers]
+    first = PlannerBfs().run_many(problems, Budget(seconds=60), max_depth=1)
+    assert [r.status for r in first] == [PlanStatus.SUCCESS, PlanStatus.SUCCESS, PlanStatus.EXHAUSTED]
+    assert first[2].depth_reached == 0
+    assert {ids[b] for parts in first[2].blocking.values() for b in parts} == {"base", *pins}
+
+    batched = pinned_cover_sequence
+    single, _ = plan(asm, scene, device, seq=SequenceConfig(path_time=20.0, sequence_time=120.0, batched_probe=False))
+    assert single.status == "success", single.reasons
+    assert batched.status == "success", batched.reasons
+    assert batched.order == single.order
+    assert sorted(batched.order[:2]) == pins and batched.order[2] == "cover"
+    assert batched.remaining == ["base"] and batched.reasons == {}
+    # the first batch's contacts are kept: the cover's precedence is the fixture's truth
+    assert batched.precedence == asm.meta["sequence"]["precedence"]
+    assert batched.probes == 2  # the pins in the first batch, the cover in the second
+    plan_dict = sequence_plan(asm, batched, config=PlanConfig(), seed=0, device=device, scene=scene)
+    report = check_plan(plan_dict, asm, CHECK)
+    assert report.valid, report.format()
+
+
+def _overlapping_pairs(meshes: dict[str, trimesh.Trimesh], poses: dict[str, np.ndarray]) -> set[frozenset]:
+    """Pairs of meshes at the given poses that touch, by trimesh's collision manager (python-fcl)."""
+    manager = trimesh.collision.CollisionManager()
+    for name, mesh in meshes.items():
+        manager.add_object(name, mesh, transform=poses[name])
+    hit, names = manager.in_collision_internal(return_names=True)
+    return {frozenset(pair) for pair in names} if hit else set()
+
+
+@pytest.mark.parametrize("name", ["pinned_cover", "bolted_flange"])
+def test_default_start_poses_touch_nothing(name):
+    """Every default start pose rests on the base's floor level, clear of every assembled part and
+    of every other start pose (a 13-part flange: bolts, washers and nuts of three sizes)."""
+    from asmwarp.reverse import default_start_poses
+
+    asm = getattr(fixtures, name)()
+    base = asm.meta["sequence"]["base"]
+    moved = [p for p in asm.part_ids if p != base]
+    starts = default_start_poses(asm, moved)
+    assert sorted(starts) == sorted(moved)
+    meshes = {p.id: p.mesh for p in asm.parts}
+    placed = {f"start:{p}": meshes[p] for p in moved} | meshes
+    poses = {f"start:{p}": starts[p] for p in moved} | {p: np.eye(4) for p in asm.part_ids}
+    assert {pair for pair in _overlapping_pairs(placed, poses) if any(n.startswith("start:") for n in pair)} == set()
+    floor = meshes[base].bounds[0][2]
+    for p in moved:
+        np.testing.assert_allclose(starts[p][:3, :3], np.eye(3))  # assembled orientation
+        assert meshes[p].bounds[0][2] + starts[p][2, 3] == pytest.approx(floor)
+
+
+def test_pinned_cover_is_assembled_from_its_start_poses(pinned_cover, pinned_cover_sequence, device):
+    """Issue 30: the cover lies on the block, so once the pins are out it is free where it lies,
+    touching the block; that pose cannot be the connection's goal under the exact collision test
+    (the plan ended 'failure', "no collision-free path from the start pose of cover"). The
+    connection now ends a small straight move above it, and one approach frame joins the two:
+    every assembly step is planned and the checker passes every frame."""
+    asm, scene = pinned_cover
+    result = pinned_cover_sequence
+    plan_dict = sequence_plan(asm, result, config=PlanConfig(), seed=0, device=device, scene=scene, assemble=True)
+    assert plan_dict["status"] == "success"
+    steps = plan_dict["assembly_steps"]
+    assert [s["parts"] for s in steps] == [[p] for p in reversed(result.order)]  # the cover, then the pins
+    assert [s["status"] for s in steps] == ["success"] * 3
+    cover = steps[0]
+    assert result.steps[-1].status == PlanStatus.ALREADY_FREE  # it came out where it lay
+    labels = [a["label"] for a in cover["actions"]]
+    assert labels == ["rrt-connect", "approach -z"]
+    approach = cover["actions"][1]
+    lifted, down = (np.asarray(cover["frames"][f]["cover"]) for f in (approach["start_frame"], approach["end_frame"]))
+    np.testing.assert_allclose(down, np.eye(4), atol=1e-12)
+    assert lifted[2, 3] > 0.0 and np.allclose(lifted[:2, 3], 0.0) and np.allclose(lifted[:3, :3], np.eye(3))
+    report = check_plan(plan_dict, asm, CHECK)
+    assert report.valid, report.format()
+    assert [st.kind for st in report.steps].count("assembly") == 3
+    jsonschema = pytest.importorskip("jsonschema")
+    import json
+
+    from asmwarp.io import SCHEMA_FILE
+
+    jsonschema.validate(json.loads(json.dumps(plan_dict)), json.loads(SCHEMA_FILE.read_text()))
+
+
+def test_a_blocked_start_pose_leaves_the_disassembly_solved(pinned_cover, pinned_cover_sequence, device):
+    """A start pose inside the block: that step is 'unplanned' (its frames the reversed removal
+    alone, from the disassembled pose to the assembled one, and a reason), the others are planned
+    with its part in place, and the plan is 'disassembled', not 'failure'."""
+    from asmwarp.reverse import default_start_poses
+
+    asm, scene = pinned_cover
+    result = pinned_cover_sequence
+    starts = default_start_poses(asm, result.order)
+    blocked = result.order[0]  # the first pin out, so the last one in
+    starts[blocked] = np.eye(4)
+    starts[blocked][2, 3] = -1.0  # its end inside the block, its head inside the cover
+    plan_dict = sequence_plan(asm, result, config=PlanConfig(), seed=0, device=device, scene=scene, assemble=True,
+                              start_poses=starts)
+    assert plan_dict["status"] == "disassembled"
+    steps = plan_dict["assembly_steps"]
+    assert [(s["parts"], s["status"]) for s in steps] == [(["cover"], "success"), ([result.order[1]], "success"),
+                                                         ([blocked], "unplanned")]
+    unplanned = steps[2]
+    assert unplanned["reason"] == "its start pose collides with base, cover"
+    removal = plan_dict["disassembly"][0]
+    assert removal["parts"] == [blocked] and len(removal["frames"]) > 2
+    assert unplanned["frames"] == removal["frames"][::-1]
+    assert [a["label"] for a in unplanned["actions"]] == [f"reverse {a['label']}" for a in removal["actions"][::-1]]
+    report = check_plan(plan_dict, asm, CHECK)
+    assert report.valid, report.format()
+    jsonschema = pytest.importorskip("jsonschema")
+    import json
+
+    from asmwarp.io import SCHEMA_FILE
+
+    jsonschema.validate(json.loads(json.dumps(plan_dict)), json.loads(SCHEMA_FILE.read_text()))
