@@ -271,11 +271,12 @@ class PrepareConfig:
 class CheckConfig:
     """The independent plan checker (exact mesh distances, no SDF)."""
 
-    sample_edge: float = 0.1
+    sample_edge: float = 0.2
     """Surface points of each part: its mesh's vertices after subdividing every triangle until
     no edge is longer than this [simulation unit]. Deterministic, and every point of the surface
-    lies within sample_edge / sqrt(3) of a sample: twice the SDF cell (``SdfConfig.max_cell``),
-    a fifth of the simulator's contact-point spacing (``SimConfig.max_edge``)."""
+    lies within sample_edge / sqrt(3) = 0.115 of a sample: four SDF cells (``SdfConfig.max_cell``),
+    and on a part of 100 square units about 6,000 points where the simulator has about 800 contact
+    points (``SimConfig.max_edge``). Half of it quadruples every check's exact queries."""
     motion_step: float = 0.005
     """Between two saved frames a moving part follows the straight line of its centre of mass
     and the slerp of its rotation; poses along it are checked so that no point moves more than
