@@ -195,6 +195,11 @@ class SearchConfig:
     bounds_margin: float = 0.5
     """BK-RRT and the geometric baselines sample translations within the rest's box grown by the
     moving part's box and this fraction of its size on each side [-] (official code: 0.5)."""
+    geometric_margin_fraction: float = 0.5
+    """Share of ``SimConfig.collision_margin`` the geometric baselines' SDF validity test lets a
+    state penetrate beyond the pair's initial penetration [-]. The rest is left for the SDF's
+    interpolation error (up to about 0.005 unit near edges askew to the grid): with the whole
+    margin, RRT's and BiRRT's peg paths sank past the strict check's limit."""
     goal_bias: float = 0.2
     """Probability that an RRT or T-RRT iteration extends towards its goal instead of a random
     sample [-]; paper Table 7 (goal probability of T-RRT; the official RRT uses the same)."""

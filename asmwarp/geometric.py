@@ -3,8 +3,9 @@
 These planners ignore physics: they search the moving body's configuration space (translation,
 plus rotation with ``rotation=True``) for a collision-free path from the assembled state to a
 disassembled one (``RemovalProblem.separated``). A state is valid when, for every fixed part,
-its SDF penetration in both directions stays within the pair's adaptive threshold
-(``Scene.threshold``, as the BFS); a motion is valid when its states, interpolated so that no
+its SDF penetration in both directions stays within the pair's initial penetration plus
+``SearchConfig.geometric_margin_fraction`` of the collision margin (the rest is left for the
+grid's interpolation error, which the strict check does not forgive); a motion is valid when its states, interpolated so that no
 point of the body moves more than ``SearchConfig.collision_resolution`` between two of them,
 all are. Every edge is checked in one launch of ``kernels/collide.py``.
 
@@ -76,9 +77,10 @@ class Collider:
         state[list(problem.fixed)] = int(PART_FIXED)
         state[list(problem.moving)] = int(PART_MOVING)
         limit = np.zeros((n, n), np.float32)
+        spare = (1.0 - problem.config.geometric_margin_fraction) * scene.sim.collision_margin
         for m in problem.moving:
             for f in problem.fixed:
-                limit[m, f] = scene.threshold(m, f)
+                limit[m, f] = scene.threshold(m, f) - spare
         self.problem = problem
         self.resolution = problem.config.collision_resolution
         self.device = scene.device
