@@ -43,7 +43,6 @@ import fcl
 import igl
 import numpy as np
 import trimesh
-from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from asmwarp.assembly import Assembly, InputError, load_assembly
@@ -52,9 +51,6 @@ from asmwarp.config import CheckConfig, SimConfig
 RIGID_TOLERANCE = 1e-5
 """Largest entry of |R^T R - I|, |det R - 1| and |last row - (0 0 0 1)| of a rigid frame [-]; the
 identity test of frame 0 uses it for R, and times the assembly's bounding-box diagonal for t."""
-
-HORIZON_STEPS = 20
-"""How many motion steps ahead the checker looks for points that could reach their limits [-]."""
 
 STEP_CACHE = 256
 """Step checks a process keeps [-]: a step checked again with the same frames against the same
@@ -243,7 +239,6 @@ class _PartGeometry:
         sub, _ = trimesh.remesh.subdivide_to_size(verts, faces, max_edge=edge)
         self.points = np.unique(np.round(np.asarray(sub, dtype=np.float64), 12), axis=0)
         """(N, 3) surface points: the vertices of the mesh subdivided to ``edge`` [input units]."""
-        self.kdtree = cKDTree(self.points)
         self._verts, self._faces = verts, faces
         self._tree = igl.AABB()
         self._tree.init(verts, faces)
@@ -251,8 +246,6 @@ class _PartGeometry:
         """(2, 3) axis-aligned bounds [input units]."""
         self.corners = trimesh.bounds.corners(self.bounds)
         """(8, 3) corners of the bounds [input units]."""
-        self.center = self.bounds.mean(axis=0)
-        self.half_diagonal = 0.5 * float(np.linalg.norm(self.bounds[1] - self.bounds[0]))
         body = mesh if mesh.is_volume else mesh.convex_hull
         self.com = np.asarray(body.center_mass, dtype=np.float64)
         """(3,) centre of mass at uniform density (of the hull for an open mesh) [input units]."""
@@ -271,10 +264,6 @@ class _PartGeometry:
         if self._hull is None:
             self._hull = np.asarray(self.mesh.convex_hull.vertices, dtype=np.float64)
         return self._hull
-
-    def near(self, center: np.ndarray, radius: float) -> np.ndarray:
-        """Indices of the surface points within ``radius`` of ``center`` (this part's coordinates)."""
-        return np.asarray(self.kdtree.query_ball_point(center, radius), dtype=np.int64)
 
     def signed(self, points: np.ndarray) -> np.ndarray:
         """(N,) exact signed distance of ``points`` (N, 3), this part's coordinates, to its surface
@@ -437,9 +426,6 @@ class _Checker:
         self.pad = allowance
         self.motion_step = config.motion_step * units
         """[input units]."""
-        self.horizon = HORIZON_STEPS * self.motion_step
-        """Points farther than this from the ball around the other part's box are not looked at
-        [input units]; so a pose advances at most this plus the allowance."""
         self.trans_tol = trans_tol
         self.round_off = ROUND_OFF * units
         """Excess over a limit that counts as a violation [input units]: more than round-off."""
@@ -480,25 +466,20 @@ class _Checker:
             np.maximum(pair.clear_ab, pair.travel + gap + pair.limit_ab, out=pair.clear_ab)
             np.maximum(pair.clear_ba, pair.travel + gap + pair.limit_ba, out=pair.clear_ba)
             return 0.0, -self.allowance, self.allowance + gap
-        # the points beyond the ball around the other part's box, grown by the horizon, are at
-        # least that far from it; of those within, only the ones whose clearance is used up
-        reach = self.horizon + self.pad
-        ia = ga.near(_apply_inverse(T, gb.center[None])[0], gb.half_diagonal + reach)
-        ib = gb.near(_apply(T, ga.center[None])[0], ga.half_diagonal + reach)
-        pen, excess, advance = 0.0, -self.allowance, self.horizon + self.allowance
-        for idx, clear, limit, place, other in (
-            (ia, pair.clear_ab, pair.limit_ab, lambda p: _apply(T, p), gb),
-            (ib, pair.clear_ba, pair.limit_ba, lambda p: _apply_inverse(T, p), ga),
+        # only the points whose clearance the motion has used up are measured, each with its exact
+        # signed distance; a point far from the other part gets a clearance as large
+        pen, excess, advance = 0.0, -self.allowance, math.inf
+        for clear, limit, place, mine, other in (
+            (pair.clear_ab, pair.limit_ab, lambda p: _apply(T, p), ga, gb),
+            (pair.clear_ba, pair.limit_ba, lambda p: _apply_inverse(T, p), gb, ga),
         ):
-            due = idx[clear[idx] <= pair.travel]
-            mine = ga if other is gb else gb
-            sd = other.signed(place(mine.points[due]))
-            clear[due] = pair.travel + limit[due] - sd
+            due = np.flatnonzero(clear <= pair.travel)
             if len(due):
+                sd = other.signed(place(mine.points[due]))
+                clear[due] = pair.travel + limit[due] - sd
                 pen = max(pen, float(sd.max(initial=0.0)))
                 excess = max(excess, float(np.max(sd - limit[due])))
-            if len(idx):
-                advance = min(advance, float(clear[idx].min()) - pair.travel)
+            advance = min(advance, float(clear.min(initial=math.inf)) - pair.travel)
         return pen, excess, max(advance, 0.0)
 
     def distance(self, a: str, b: str, T: np.ndarray) -> float:
