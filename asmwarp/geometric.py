@@ -48,7 +48,7 @@ from scipy.spatial.transform import Rotation
 from asmwarp.actions import Action
 from asmwarp.config import DisassembledTest
 from asmwarp.search import IDENTITY_QUAT, PLANNERS, Budget, PathResult, PlanStatus, RemovalProblem, Segment
-from asmwarp.simulation import lanes_for
+from asmwarp.simulation import POSE_ROUND_OFF, lanes_for
 
 STRAIGHT_TOLERANCE = 1e-6
 """A waypoint within this of the straight motion between its neighbours is dropped from a
@@ -76,17 +76,15 @@ class Collider:
         state = np.full(n, int(PART_ABSENT), np.int32)
         state[list(problem.fixed)] = int(PART_FIXED)
         state[list(problem.moving)] = int(PART_MOVING)
-        limit = np.zeros((n, n), np.float32)
-        spare = (1.0 - problem.config.geometric_margin_fraction) * scene.sim.collision_margin
-        for m in problem.moving:
-            for f in problem.fixed:
-                limit[m, f] = scene.threshold(m, f) - spare
+        # a point may sink this far beyond its depth at rest: the part of the margin the SDF's
+        # error does not need, and the round-off of re-posing it
+        allowance = problem.config.geometric_margin_fraction * scene.sim.collision_margin + POSE_ROUND_OFF
         self.problem = problem
         self.resolution = problem.config.collision_resolution
         self.device = scene.device
         self.lanes = lanes_for(scene.device)
         self.part_state = wp.array(state, dtype=int, device=self.device)
-        self.pair_limit = wp.array(limit, dtype=float, device=self.device)
+        self.allowance = float(allowance)
         self.com = wp.vec3(*np.asarray(problem.com, np.float32))
         verts = np.concatenate([scene.bodies[i].vertices for i in problem.moving])
         # the largest distance of a moving vertex from the centre of mass [unit]: how far a turn
@@ -114,7 +112,7 @@ class Collider:
         pen = wp.empty((n, nparts), dtype=float, device=d)
         excess = wp.empty((n, nparts), dtype=float, device=d)
         first_invalid = wp.empty(1, dtype=int, device=d)
-        pose_penetration(self.problem.scene.model, self.part_state, self.pair_limit, self.com,
+        pose_penetration(self.problem.scene.model, self.part_state, self.allowance, self.com,
                          wp.array(np.asarray(pos, np.float32), dtype=wp.vec3, device=d),
                          wp.array(np.asarray(rot, np.float32), dtype=wp.quat, device=d), pen, excess,
                          first_invalid, lanes=self.lanes, prefix=prefix)

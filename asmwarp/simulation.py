@@ -29,9 +29,10 @@ TILE_LANES_BODIES = 64
 """Lanes per world of the coupled (several-body) kernel on a GPU: its per-lane accumulator is
 ``BODIES_ACC_LEN`` floats, and 64 lanes of it fit a block's 48 KB of shared memory."""
 POSE_ROUND_OFF = 1.0e-5
-"""Added to every pair's dead zone [unit]: a contact point re-posed in float32 (rotated about the
-centre of mass and moved back) lands about 1e-6 from where the assembled state measured it, and
-must not find itself deeper than the pair's initial penetration at rest."""
+"""Added to every point's limit [unit] (``Model.contact_allowance``, the pose test's allowance):
+a contact point re-posed in float32 (rotated about the centre of mass and moved back) lands
+about 1e-6 from where the assembled state measured it, and must not find itself deeper than its
+depth at rest."""
 GPU_WORLDS = 1024
 """Default world cap of a search on a GPU: warp-notes' probe peaked at 1024-8192 worlds."""
 
@@ -190,7 +191,7 @@ class Scene:
     def build(cls, assembly: Assembly, *, sim: SimConfig = SimConfig(), sdf: SdfConfig = SdfConfig(),
               device: str | None = None, use_cache: bool = True) -> "Scene":
         """Normalise, subdivide, build SDFs (cached) and measure initial penetrations."""
-        from asmwarp.kernels.rollout import pair_penetration
+        from asmwarp.kernels.contact import rest_depths
         from asmwarp.kernels.sdf import cull_grid
         from asmwarp.kernels.types import GRID_DTYPES, Model
 
@@ -258,14 +259,16 @@ class Scene:
             cluster_start=wp.array(cluster_starts, dtype=int, device=device),
             cluster_point=wp.array(cluster_points.astype(np.int32), dtype=int, device=device),
             cluster_width=sim.cluster_points,
-            pair_deadzone=wp.zeros((n, n), dtype=float, device=device),
+            point_rest_part=wp.zeros(int(starts[-1]), dtype=int, device=device),
+            point_rest_depth=wp.zeros(int(starts[-1]), dtype=float, device=device),
+            pair_rest=wp.zeros((n, n), dtype=float, device=device),
+            contact_allowance=sim.dead_zone_fraction * sim.collision_margin + POSE_ROUND_OFF,
         )
         pen = wp.zeros((n, n), dtype=float, device=device)
-        pair_penetration(model, pen)
+        owner = np.repeat(np.arange(n, dtype=np.int32), np.diff(starts))
+        rest_depths(model, wp.array(owner, dtype=int, device=device), pen)
         one_sided = pen.numpy().astype(np.float64)
         initial = np.maximum(one_sided, one_sided.T)
-        dead_zone = np.maximum(initial, 0.0) + sim.dead_zone_fraction * sim.collision_margin + POSE_ROUND_OFF
-        model.pair_deadzone.assign(dead_zone.astype(np.float32))
         timings = {"build_s": time.perf_counter() - t0, "sdf_s": t_sdf, "sdf_cache_hits": hits}
         return cls(assembly, sim, sdf, device, center, scale, bodies, model, initial, timings)
 

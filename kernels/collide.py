@@ -3,9 +3,9 @@
 For each of N poses of one moving rigid body, the contact points of every moving part are
 tested against each fixed part's SDF, and the fixed part's points against the moving part's
 SDF, as in the rollout (``kernels/rollout.py``) but without dynamics: one pose, no substeps.
-Per pose and fixed part the kernel reports the deepest penetration, and the deepest excess over
-a per-pair limit (the adaptive threshold), so that a pose is valid when its excess row is zero,
-and the index of the first invalid pose. The poses of an edge are its states in order, and only
+Per pose and fixed part the kernel reports the deepest penetration, and the deepest excess of a
+point over its own limit (its depth at rest plus an allowance, ``kernels/contact.py``), so that
+a pose is valid when its excess row is zero, and the index of the first invalid pose. The poses of an edge are its states in order, and only
 its valid prefix matters: with ``prefix`` set, a pose after one already found invalid is skipped
 (its rows stay zero). A CPU launch runs its threads in order, so there the skip is exact and an
 edge costs only up to its first collision; on a GPU poses run together and few are skipped.
@@ -18,9 +18,8 @@ from __future__ import annotations
 
 import warp as wp
 
-from .rollout import box_overlap, check_lanes, cluster_lanes, cluster_misses, in_box, moved_box
-from .sdf import sdf_may_penetrate, sdf_sample
-from .types import GRID_DTYPES, PART_FIXED, PART_MOVING, Model, grid_kernel
+from .contact import box_overlap, check_lanes, cluster_lanes, moved_box, points_in_sdf, vec_none
+from .types import GRID_DTYPES, PART_FIXED, PART_MOVING, Model, grid_kernel, vec_bodies
 
 wp.set_module_options({"enable_backward": False})
 
@@ -46,11 +45,14 @@ def _pose_penetration_kernel(grid) -> wp.Kernel:
         cluster_start: wp.array(dtype=int),
         cluster_point: wp.array(dtype=int),
         cluster_width: int,
+        point_rest_part: wp.array(dtype=int),
+        point_rest_depth: wp.array(dtype=float),
+        pair_rest: wp.array2d(dtype=float),
         # In:
         nlane: int,
         prefix: int,
         part_state_in: wp.array(dtype=int),
-        pair_limit_in: wp.array2d(dtype=float),
+        allowance: float,
         com_in: wp.vec3,
         pos_in: wp.array(dtype=wp.vec3),
         rot_in: wp.array(dtype=wp.quat),
@@ -67,10 +69,11 @@ def _pose_penetration_kernel(grid) -> wp.Kernel:
         c = com_in
         x = pos_in[poseid]
         q = rot_in[poseid]
-        cw = c + x  # centre of mass, world
         gw, sub, grp, ngrp = cluster_lanes(lane, nlane, cluster_width)
         zero = wp.vec3(0.0)  # the pose of a fixed part
         still = wp.quat_identity()
+        acc = vec_none()  # no force: only the penetrations
+        vel = vec_bodies()
         for mp in range(nparts):
             if part_state_in[mp] != PART_MOVING:
                 continue
@@ -85,39 +88,30 @@ def _pose_penetration_kernel(grid) -> wp.Kernel:
                 if not box_overlap(mwlo, mwhi, flo, fhi):
                     continue
                 pen = float(0.0)
+                exc = float(0.0)
                 # moving points in the fixed part's SDF (the fixed part is in the assembled frame)
-                for k in range(cluster_start[mp] + grp, cluster_start[mp + 1], ngrp):
-                    if cluster_misses(cluster_center[k], cluster_radius[k], c, x, q, flo, fhi, zero, zero, still, flo, fhi):
-                        continue
-                    for i in range(cluster_point[k] + sub, cluster_point[k + 1], gw):
-                        p = cw + wp.quat_rotate(q, point_pos[i] - c)
-                        if not in_box(p, flo, fhi):
-                            continue
-                        if not sdf_may_penetrate(sdf_cull, sdf_cull_offset[fp], sdf_dims[fp], sdf_origin[fp], sdf_inv_h[fp], p):
-                            continue
-                        s = sdf_sample(sdf_data, sdf_offset[fp], sdf_dims[fp], sdf_origin[fp], sdf_inv_h[fp], p)
-                        pen = wp.max(pen, -s[0])
+                acc, pen, exc = points_in_sdf(
+                    acc, pen, exc, gw, sub, grp, ngrp, point_pos, cluster_center, cluster_radius, cluster_point,
+                    cluster_start[mp], cluster_start[mp + 1],
+                    point_rest_part, point_rest_depth, pair_rest[mp, fp], allowance,
+                    0, c, x, q, fp, -1, zero, zero, still, flo, fhi,
+                    sdf_data, sdf_offset[fp], sdf_dims[fp], sdf_origin[fp], sdf_inv_h[fp],
+                    sdf_cull, sdf_cull_offset[fp], flo, fhi,
+                    vel, 0.0, 0.0, 0.0)
                 # fixed points in the moving part's SDF (sampled in the moving part's assembled frame)
-                for k in range(cluster_start[fp] + grp, cluster_start[fp + 1], ngrp):
-                    if cluster_misses(cluster_center[k], cluster_radius[k], zero, zero, still, mwlo, mwhi, c, x, q, mlo, mhi):
-                        continue
-                    for i in range(cluster_point[k] + sub, cluster_point[k + 1], gw):
-                        y = point_pos[i]
-                        if not in_box(y, mwlo, mwhi):
-                            continue
-                        yl = c + wp.quat_rotate_inv(q, y - cw)
-                        if not in_box(yl, mlo, mhi):
-                            continue
-                        if not sdf_may_penetrate(sdf_cull, sdf_cull_offset[mp], sdf_dims[mp], sdf_origin[mp], sdf_inv_h[mp], yl):
-                            continue
-                        s = sdf_sample(sdf_data, sdf_offset[mp], sdf_dims[mp], sdf_origin[mp], sdf_inv_h[mp], yl)
-                        pen = wp.max(pen, -s[0])
+                acc, pen, exc = points_in_sdf(
+                    acc, pen, exc, gw, sub, grp, ngrp, point_pos, cluster_center, cluster_radius, cluster_point,
+                    cluster_start[fp], cluster_start[fp + 1],
+                    point_rest_part, point_rest_depth, pair_rest[fp, mp], allowance,
+                    -1, zero, zero, still, mp, 0, c, x, q, mwlo, mwhi,
+                    sdf_data, sdf_offset[mp], sdf_dims[mp], sdf_origin[mp], sdf_inv_h[mp],
+                    sdf_cull, sdf_cull_offset[mp], mlo, mhi,
+                    vel, 0.0, 0.0, 0.0)
                 if pen > 0.0:
                     wp.atomic_max(pen_out, poseid, fp, pen)
-                    excess = pen - pair_limit_in[mp, fp]
-                    if excess > 0.0:
-                        wp.atomic_max(excess_out, poseid, fp, excess)
-                        wp.atomic_min(first_invalid_out, 0, poseid)
+                if exc > 0.0:
+                    wp.atomic_max(excess_out, poseid, fp, exc)
+                    wp.atomic_min(first_invalid_out, 0, poseid)
 
     return grid_kernel(pose_penetration_kernel, "pose_penetration_kernel", grid)
 
@@ -126,22 +120,23 @@ POSE_PENETRATION_KERNELS = {grid: _pose_penetration_kernel(grid) for grid in GRI
 """The pose test's kernel by the grids' storage type."""
 
 
-def pose_penetration(model: Model, part_state: wp.array, pair_limit: wp.array, com: wp.vec3, pos: wp.array,
+def pose_penetration(model: Model, part_state: wp.array, allowance: float, com: wp.vec3, pos: wp.array,
                      rot: wp.array, pen_out: wp.array, excess_out: wp.array, first_invalid_out: wp.array, *,
                      lanes: int, prefix: bool) -> None:
-    """Deepest penetration per pose and fixed part, its excess over the pair's limit, and the
-    first pose that exceeds a limit.
+    """Deepest penetration per pose and fixed part, the deepest excess of a point over its limit,
+    and the first pose where a point exceeds its limit.
 
     Args:
         model: the scene's static data.
         part_state: (nparts,) int, PART_ABSENT / PART_FIXED / PART_MOVING, shared by all poses.
-        pair_limit: (nparts, nparts) float, allowed penetration of (moving, fixed) [unit].
+        allowance: penetration a point may reach beyond its depth at rest [unit]
+            (``kernels.contact.point_limit``).
         com: the moving body's centre of mass in the assembled pose [unit].
         pos: (npose,) vec3, centre-of-mass displacement of each pose [unit].
         rot: (npose,) quat, rotation about the centre of mass, xyzw.
         pen_out: (npose, nparts) float out: deepest penetration into (or of) each fixed part
             [unit], >= 0 (zeroed here first).
-        excess_out: (npose, nparts) float out: deepest penetration beyond the pair's limit
+        excess_out: (npose, nparts) float out: deepest penetration of a point beyond its limit
             [unit], >= 0; > 0 means the pose collides (zeroed here first).
         first_invalid_out: (1,) int out: index of the first pose with an excess, npose if none.
         lanes: threads per pose sharing out its point clusters (``cluster_lanes``; 1 on the CPU,
@@ -162,7 +157,8 @@ def pose_penetration(model: Model, part_state: wp.array, pair_limit: wp.array, c
             model.nparts, model.sdf_data, model.sdf_offset, model.sdf_dims, model.sdf_origin,
             model.sdf_inv_h, model.sdf_cull, model.sdf_cull_offset, model.box_lo, model.box_hi, model.point_pos,
             model.cluster_center, model.cluster_radius, model.cluster_start, model.cluster_point, model.cluster_width,
-            lanes, int(prefix), part_state, pair_limit, com, pos, rot,
+            model.point_rest_part, model.point_rest_depth, model.pair_rest,
+            lanes, int(prefix), part_state, allowance, com, pos, rot,
         ],
         outputs=[pen_out, excess_out, first_invalid_out],
         device=pos.device,

@@ -1,9 +1,10 @@
 """Batched penalty-contact rollout: one planning step (many substeps) of every world in one launch.
 
 Physics (paper §4.1): the vertices of each shape are contact points tested against the other
-shape's SDF, in both directions, between the world's moving rigid body and its fixed parts.
-A point that penetrates deeper than the pair's dead zone gets the normal force
-``f = (k_n - k_d * ddot) * e * n`` (e: excess penetration, n: the SDF's unit gradient).
+shape's SDF, in both directions, between the world's moving rigid body and its fixed parts
+(``kernels/contact.py``). A point that penetrates deeper than its own limit (its depth at rest
+plus ``Model.contact_allowance``) gets the normal force ``f = (k_n - k_d * ddot) * e * n``
+(e: excess penetration, n: the SDF's unit gradient).
 Frictionless, no gravity. The action (``Data.force/torque``) is an acceleration, as in the
 official code (RedMax multiplies the external wrench by the body's mass matrix): the applied
 wrench is ``m a`` and ``I_world alpha`` with ``I_world = R I_body R^T`` at each substep's
@@ -30,11 +31,18 @@ per module, so concurrent tiled CPU launches would corrupt each other).
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
 
 import warp as wp
 
-from .sdf import sdf_may_penetrate, sdf_sample
+from .contact import (
+    MAX_LANES,
+    box_overlap,
+    check_lanes,
+    cluster_lanes,
+    moved_box,
+    points_in_sdf,
+    set_body_row,
+)
 from .threads import run_slabs
 from .types import (
     ACC_LEN,
@@ -56,22 +64,11 @@ from .types import (
 
 wp.set_module_options({"enable_backward": False})
 
-MIN_GRAD = wp.constant(1.0e-8)
-"""Gradients shorter than this give no usable normal (flat SDF plateau); the contact is skipped."""
 MIN_ANGLE = wp.constant(1.0e-12)
 """Rotation angles below this [rad] are treated as no rotation."""
-CLUSTER_SLACK = wp.constant(1.0e-3)
-"""Added to a point cluster's bounding radius [unit] before its box test, so that the float32
-rounding of moving its centre and of moving each point (about 1e-6 of coordinates within the
-10-unit box) cannot cull a cluster one of whose points passes the per-point test."""
 MIN_PIVOT = wp.constant(1.0e-30)
 """Floor of a Cholesky pivot: the coupled system is positive definite (mass on its diagonal), so
 this only keeps round-off from taking the square root of a negative number."""
-MAX_LANES = 256
-"""Most threads per world (or pose) of a tiled launch. Measured on an H100 (2026-12-21, cuobjdump
-of the sm_90 cubins): the tiled one-body rollout kernel takes 222 registers per thread (allocated
-as 224), so 256 lanes take 57,344 of a block's 65,536 registers and 512 fail to launch (CUDA error
-701, "too many resources requested for launch")."""
 BLOCKS_PER_SM = (1, 2, 3)
 """Resident blocks per SM the tiled one-body rollout kernel is built for (``launch_bounds``
 (MAX_LANES, k)): 1 leaves its 222 registers per thread (one 256-lane world per H100 SM); 2 caps
@@ -82,41 +79,6 @@ of 1 at 1024 worlds, 1.64x and 1.70x at 8192, but 0.95x and 0.81x at 96 worlds, 
 132 SMs, where the extra blocks find no world to run and only the spills remain."""
 BLOCKS_PER_SM_AUTO = 0
 """``SimConfig.cuda_blocks_per_sm`` value that picks the build per launch (``resident_blocks``)."""
-
-
-@wp.func
-def box_overlap(alo: wp.vec3, ahi: wp.vec3, blo: wp.vec3, bhi: wp.vec3):
-    return (
-        alo[0] <= bhi[0] and blo[0] <= ahi[0]
-        and alo[1] <= bhi[1] and blo[1] <= ahi[1]
-        and alo[2] <= bhi[2] and blo[2] <= ahi[2]
-    )
-
-
-@wp.func
-def in_box(p: wp.vec3, lo: wp.vec3, hi: wp.vec3):
-    return p[0] >= lo[0] and p[0] <= hi[0] and p[1] >= lo[1] and p[1] <= hi[1] and p[2] >= lo[2] and p[2] <= hi[2]
-
-
-@wp.func
-def near_box(p: wp.vec3, r: float, lo: wp.vec3, hi: wp.vec3):
-    """False where no point within r of p is in the box [lo, hi] (the box grown by r contains
-    the ball, so a True may still miss)."""
-    return in_box(p, lo - wp.vec3(r), hi + wp.vec3(r))
-
-
-@wp.func
-def cluster_misses(center: wp.vec3, radius: float, com: wp.vec3, pos: wp.vec3, rot: wp.quat, wlo: wp.vec3, whi: wp.vec3,
-                   scom: wp.vec3, spos: wp.vec3, srot: wp.quat, lo: wp.vec3, hi: wp.vec3):
-    """True where no point of a cluster can pass the per-point box tests: its ball (centre in the
-    assembled pose, radius grown by CLUSTER_SLACK), moved with its body (com, pos, rot), misses
-    the world box [wlo, whi], or, taken into the assembled frame of the SDF's part (moved by
-    scom, spos, srot), that part's box [lo, hi]."""
-    r = radius + CLUSTER_SLACK
-    pc = com + pos + wp.quat_rotate(rot, center - com)
-    if not near_box(pc, r, wlo, whi):
-        return True
-    return not near_box(scom + wp.quat_rotate_inv(srot, pc - scom - spos), r, lo, hi)
 
 
 def check_blocks_per_sm(blocks: int) -> None:
@@ -139,84 +101,6 @@ def resident_blocks(blocks_per_sm: int, nworld: int, lanes: int, sm_count: int) 
         return blocks_per_sm
     threads_per_sm = (nworld // max(sm_count, 1)) * lanes
     return min(max(-(-threads_per_sm // MAX_LANES), BLOCKS_PER_SM[0]), BLOCKS_PER_SM[-1])
-
-
-@wp.func
-def cluster_lanes(lane: int, nlane: int, width: int):
-    """How a world's lanes share out point clusters of up to ``width`` points: groups of ``gw``
-    lanes, lane ``sub`` of group ``grp`` of ``ngrp``, each group one cluster at a time (on a GPU
-    with width 32, a warp per cluster, so a culled cluster idles no lane of a working one).
-    ``nlane`` must pass ``check_lanes``, so that the groups cover every lane exactly."""
-    gw = wp.min(nlane, width)
-    return gw, lane % gw, lane // gw, nlane // gw
-
-
-def check_lanes(lanes: int, width: int) -> None:
-    """Raise ValueError unless ``lanes`` threads per world (or pose) split into whole groups of
-    ``cluster_lanes`` (at most ``width``, one group, or a multiple of it) and launch (at most
-    ``MAX_LANES``)."""
-    if lanes < 1 or (lanes > width and lanes % width != 0):
-        raise ValueError(f"lanes must be 1 to {width} or a multiple of {width} (the cluster width), got {lanes}")
-    if lanes > MAX_LANES:
-        raise ValueError(f"lanes must be at most {MAX_LANES} (the registers of a GPU block), got {lanes}")
-
-
-@wp.func
-def moved_box(lo: wp.vec3, hi: wp.vec3, com: wp.vec3, pos: wp.vec3, rot: wp.quat):
-    """World AABB (lo, hi) of a local box moved by (pos, rot) about com."""
-    blo = wp.vec3(1.0e30)
-    bhi = wp.vec3(-1.0e30)
-    for c in range(8):
-        corner = wp.vec3(
-            wp.where((c & 1) != 0, hi[0], lo[0]),
-            wp.where((c & 2) != 0, hi[1], lo[1]),
-            wp.where((c & 4) != 0, hi[2], lo[2]),
-        )
-        w = com + pos + wp.quat_rotate(rot, corner - com)
-        blo = wp.min(blo, w)
-        bhi = wp.max(bhi, w)
-    return blo, bhi
-
-
-@wp.func
-def acc_contact(acc: vec_acc, nb: wp.vec3, r: wp.vec3, e: float, ddot: float, kn: float, kd: float):
-    """Add one contact (body normal nb, lever r from the centre of mass, excess e) to acc."""
-    fmag = (kn - kd * ddot) * e
-    f = nb * fmag
-    rn = wp.cross(r, nb)
-    tq = rn * fmag
-    acc[0] += f[0]
-    acc[1] += f[1]
-    acc[2] += f[2]
-    acc[3] += tq[0]
-    acc[4] += tq[1]
-    acc[5] += tq[2]
-    # S_ff (xx, yy, zz, xy, xz, yz)
-    acc[6] += nb[0] * nb[0]
-    acc[7] += nb[1] * nb[1]
-    acc[8] += nb[2] * nb[2]
-    acc[9] += nb[0] * nb[1]
-    acc[10] += nb[0] * nb[2]
-    acc[11] += nb[1] * nb[2]
-    # S_tt
-    acc[12] += rn[0] * rn[0]
-    acc[13] += rn[1] * rn[1]
-    acc[14] += rn[2] * rn[2]
-    acc[15] += rn[0] * rn[1]
-    acc[16] += rn[0] * rn[2]
-    acc[17] += rn[1] * rn[2]
-    # S_ft = nb rn^T (row-major)
-    acc[18] += nb[0] * rn[0]
-    acc[19] += nb[0] * rn[1]
-    acc[20] += nb[0] * rn[2]
-    acc[21] += nb[1] * rn[0]
-    acc[22] += nb[1] * rn[1]
-    acc[23] += nb[1] * rn[2]
-    acc[24] += nb[2] * rn[0]
-    acc[25] += nb[2] * rn[1]
-    acc[26] += nb[2] * rn[2]
-    acc[27] += 1.0
-    return acc
 
 
 @wp.func
@@ -258,7 +142,10 @@ def _rollout_kernel(tiled: bool, grid, blocks: int = 1) -> wp.Kernel:
         cluster_start: wp.array(dtype=int),
         cluster_point: wp.array(dtype=int),
         cluster_width: int,
-        pair_deadzone: wp.array2d(dtype=float),
+        point_rest_part: wp.array(dtype=int),
+        point_rest_depth: wp.array(dtype=float),
+        pair_rest: wp.array2d(dtype=float),
+        allowance: float,
         kn: float,
         kd: float,
         dt: float,
@@ -310,7 +197,7 @@ def _rollout_kernel(tiled: bool, grid, blocks: int = 1) -> wp.Kernel:
         every = nsubstep // traj_pos_out.shape[1]  # substeps between saved states (rollout checks it divides)
         for step in range(nsubstep):
             acc = vec_acc()
-            cw = c + x  # current centre of mass, world
+            vel = set_body_row(vec_bodies(), 0, v, w)
             for mp in range(nparts):
                 if part_state[worldid, mp] != PART_MOVING:
                     continue
@@ -324,62 +211,26 @@ def _rollout_kernel(tiled: bool, grid, blocks: int = 1) -> wp.Kernel:
                     fhi = box_hi[fp]
                     if not box_overlap(mwlo, mwhi, flo, fhi):
                         continue
-                    dz = pair_deadzone[mp, fp]
                     pen = float(0.0)
                     exc = float(0.0)
-                    # moving points in the fixed part's SDF (fixed part is in the assembled frame)
-                    for k in range(cluster_start[mp] + grp, cluster_start[mp + 1], ngrp):
-                        if cluster_misses(cluster_center[k], cluster_radius[k], c, x, q, flo, fhi, zero, zero, still, flo, fhi):
-                            continue
-                        for i in range(cluster_point[k] + sub, cluster_point[k + 1], gw):
-                            r = wp.quat_rotate(q, point_pos[i] - c)
-                            p = cw + r
-                            if not in_box(p, flo, fhi):
-                                continue
-                            if not sdf_may_penetrate(sdf_cull, sdf_cull_offset[fp], sdf_dims[fp], sdf_origin[fp], sdf_inv_h[fp], p):
-                                continue
-                            s = sdf_sample(sdf_data, sdf_offset[fp], sdf_dims[fp], sdf_origin[fp], sdf_inv_h[fp], p)
-                            depth = -s[0]
-                            if depth <= 0.0:
-                                continue
-                            pen = wp.max(pen, depth)
-                            e = depth - dz
-                            g = wp.vec3(s[1], s[2], s[3])
-                            gl = wp.length(g)
-                            if e <= 0.0 or gl < MIN_GRAD:
-                                continue
-                            exc = wp.max(exc, e)
-                            nb = g / gl
-                            ddot = wp.dot(nb, v + wp.cross(w, r))
-                            acc = acc_contact(acc, nb, r, e, ddot, kn, kd)
-                    # fixed points in the moving part's SDF (sampled in the assembled frame)
-                    for k in range(cluster_start[fp] + grp, cluster_start[fp + 1], ngrp):
-                        if cluster_misses(cluster_center[k], cluster_radius[k], zero, zero, still, mwlo, mwhi, c, x, q, mlo, mhi):
-                            continue
-                        for i in range(cluster_point[k] + sub, cluster_point[k + 1], gw):
-                            y = point_pos[i]
-                            if not in_box(y, mwlo, mwhi):
-                                continue
-                            yl = c + wp.quat_rotate_inv(q, y - cw)
-                            if not in_box(yl, mlo, mhi):
-                                continue
-                            if not sdf_may_penetrate(sdf_cull, sdf_cull_offset[mp], sdf_dims[mp], sdf_origin[mp], sdf_inv_h[mp], yl):
-                                continue
-                            s = sdf_sample(sdf_data, sdf_offset[mp], sdf_dims[mp], sdf_origin[mp], sdf_inv_h[mp], yl)
-                            depth = -s[0]
-                            if depth <= 0.0:
-                                continue
-                            pen = wp.max(pen, depth)
-                            e = depth - dz
-                            g = wp.quat_rotate(q, wp.vec3(s[1], s[2], s[3]))
-                            gl = wp.length(g)
-                            if e <= 0.0 or gl < MIN_GRAD:
-                                continue
-                            exc = wp.max(exc, e)
-                            nb = -g / gl  # the fixed point is pushed out along +n, the body along -n
-                            r = y - cw
-                            ddot = wp.dot(nb, v + wp.cross(w, r))
-                            acc = acc_contact(acc, nb, r, e, ddot, kn, kd)
+                    # moving points in the fixed part's SDF (the fixed part is in the assembled frame)
+                    acc, pen, exc = points_in_sdf(
+                        acc, pen, exc, gw, sub, grp, ngrp, point_pos, cluster_center, cluster_radius, cluster_point,
+                        cluster_start[mp], cluster_start[mp + 1],
+                        point_rest_part, point_rest_depth, pair_rest[mp, fp], allowance,
+                        0, c, x, q, fp, -1, zero, zero, still, flo, fhi,
+                        sdf_data, sdf_offset[fp], sdf_dims[fp], sdf_origin[fp], sdf_inv_h[fp],
+                        sdf_cull, sdf_cull_offset[fp], flo, fhi,
+                        vel, kn, kd, 1.0)
+                    # fixed points in the moving part's SDF (sampled in the moving part's assembled frame)
+                    acc, pen, exc = points_in_sdf(
+                        acc, pen, exc, gw, sub, grp, ngrp, point_pos, cluster_center, cluster_radius, cluster_point,
+                        cluster_start[fp], cluster_start[fp + 1],
+                        point_rest_part, point_rest_depth, pair_rest[fp, mp], allowance,
+                        -1, zero, zero, still, mp, 0, c, x, q, mwlo, mwhi,
+                        sdf_data, sdf_offset[mp], sdf_dims[mp], sdf_origin[mp], sdf_inv_h[mp],
+                        sdf_cull, sdf_cull_offset[mp], mlo, mhi,
+                        vel, kn, kd, 1.0)
                     if pen > 0.0:
                         wp.atomic_max(part_pen_out, worldid, fp, pen)
                     if exc > 0.0:
@@ -388,7 +239,7 @@ def _rollout_kernel(tiled: bool, grid, blocks: int = 1) -> wp.Kernel:
                 tot = wp.tile_sum(wp.tile(acc, preserve_type=True))[0]
             else:
                 tot = acc
-            count = int(tot[27])
+            count = int(tot[ACC_LEN - 1])
             f = wp.vec3(tot[0], tot[1], tot[2]) + fm
             sff = sym33(tot[6], tot[7], tot[8], tot[9], tot[10], tot[11])
             # A v' = M v + h F with A = M + h^2 kn S; damping (k_d, zero by default) acts through ddot
@@ -460,83 +311,8 @@ def spd_solve(a: mat_bodies, b: vec_bodies):
 
 
 @wp.func
-def set_body_row(jac: vec_bodies, body: int, lin: wp.vec3, ang: wp.vec3):
-    """Write one body's 6 entries (linear, angular) of a contact's Jacobian row."""
-    if body >= 0:
-        for k in range(3):
-            jac[6 * body + k] = lin[k]
-            jac[6 * body + 3 + k] = ang[k]
-    return jac
-
-
-@wp.func
-def acc_bodies_contact(acc: vec_bodies_acc, jac: vec_bodies, e: float, ddot: float, kn: float, kd: float):
-    """Add one contact (Jacobian row jac, excess e) to the coupled accumulator."""
-    fmag = (kn - kd * ddot) * e
-    n = BODIES_DOF
-    idx = n
-    for r in range(n):
-        acc[r] += jac[r] * fmag
-        for c in range(r, n):
-            acc[idx] += jac[r] * jac[c]
-            idx += 1
-    acc[BODIES_ACC_LEN - 1] += 1.0
-    return acc
-
-
-@wp.func
 def body_select(b: int, a0: wp.vec3, a1: wp.vec3):
     return wp.where(b == 0, a0, a1)
-
-
-@wp.func
-def points_in_sdf(
-    acc: vec_bodies_acc, pen: float, exc: float, gw: int, sub: int, grp: int, ngrp: int,
-    point_pos: wp.array(dtype=wp.vec3), cluster_center: wp.array(dtype=wp.vec3), cluster_radius: wp.array(dtype=float),
-    cluster_point: wp.array(dtype=int), first: int, last: int,
-    # the points' body: slot (-1 fixed), centre of mass, displacement, rotation
-    po: int, co: wp.vec3, xo: wp.vec3, qo: wp.quat,
-    # the SDF's part: slot (-1 fixed), centre of mass, displacement, rotation, world box, grid
-    ps: int, cs: wp.vec3, xs: wp.vec3, qs: wp.quat, wlo: wp.vec3, whi: wp.vec3,
-    sdf_data: wp.array(dtype=Any), offset: int, dims: wp.vec3i, origin: wp.vec3, inv_h: wp.vec3,
-    sdf_cull: wp.array(dtype=float), cull_offset: int, lo: wp.vec3, hi: wp.vec3,
-    vel: vec_bodies, dz: float, kn: float, kd: float, turn: float,
-):
-    """One direction of a pair: the points of clusters ``first..last-1`` (assembled frame) of one
-    body against the SDF of a part of another body (or a fixed part), the clusters shared out as
-    ``cluster_lanes`` says. The contact normal n points out of the SDF's part; the points' body
-    is pushed along +n and the SDF's body along -n."""
-    cwo = co + xo
-    cws = cs + xs
-    for k in range(first + grp, last, ngrp):
-        if cluster_misses(cluster_center[k], cluster_radius[k], co, xo, qo, wlo, whi, cs, xs, qs, lo, hi):
-            continue
-        for i in range(cluster_point[k] + sub, cluster_point[k + 1], gw):
-            p = cwo + wp.quat_rotate(qo, point_pos[i] - co)
-            if not in_box(p, wlo, whi):
-                continue
-            yl = cs + wp.quat_rotate_inv(qs, p - cws)
-            if not in_box(yl, lo, hi):
-                continue
-            if not sdf_may_penetrate(sdf_cull, cull_offset, dims, origin, inv_h, yl):
-                continue
-            s = sdf_sample(sdf_data, offset, dims, origin, inv_h, yl)
-            depth = -s[0]
-            if depth <= 0.0:
-                continue
-            pen = wp.max(pen, depth)
-            e = depth - dz
-            g = wp.quat_rotate(qs, wp.vec3(s[1], s[2], s[3]))
-            gl = wp.length(g)
-            if e <= 0.0 or gl < MIN_GRAD:
-                continue
-            exc = wp.max(exc, e)
-            n = g / gl
-            jac = vec_bodies()
-            jac = set_body_row(jac, po, n, wp.cross(p - cwo, n) * turn)
-            jac = set_body_row(jac, ps, -n, -wp.cross(p - cws, n) * turn)
-            acc = acc_bodies_contact(acc, jac, e, wp.dot(jac, vel), kn, kd)
-    return acc, pen, exc
 
 
 def _rollout_bodies_kernel(tiled: bool, grid) -> wp.Kernel:
@@ -561,7 +337,10 @@ def _rollout_bodies_kernel(tiled: bool, grid) -> wp.Kernel:
         cluster_start: wp.array(dtype=int),
         cluster_point: wp.array(dtype=int),
         cluster_width: int,
-        pair_deadzone: wp.array2d(dtype=float),
+        point_rest_part: wp.array(dtype=int),
+        point_rest_depth: wp.array(dtype=float),
+        pair_rest: wp.array2d(dtype=float),
+        allowance: float,
         kn: float,
         kd: float,
         dt: float,
@@ -645,23 +424,24 @@ def _rollout_bodies_kernel(tiled: bool, grid) -> wp.Kernel:
                     blo, bhi = moved_box(box_lo[pb], box_hi[pb], cb, xb, qb)
                     if not box_overlap(alo, ahi, blo, bhi):
                         continue
-                    dz = pair_deadzone[pa, pb]
                     pen = float(0.0)
                     exc = float(0.0)
                     acc, pen, exc = points_in_sdf(
                         acc, pen, exc, gw, sub, grp, ngrp, point_pos, cluster_center, cluster_radius, cluster_point,
                         cluster_start[pa], cluster_start[pa + 1],
-                        ba, ca, xa, qa, bb, cb, xb, qb, blo, bhi,
+                        point_rest_part, point_rest_depth, pair_rest[pa, pb], allowance,
+                        ba, ca, xa, qa, pb, bb, cb, xb, qb, blo, bhi,
                         sdf_data, sdf_offset[pb], sdf_dims[pb], sdf_origin[pb], sdf_inv_h[pb],
                         sdf_cull, sdf_cull_offset[pb], box_lo[pb], box_hi[pb],
-                        vel, dz, kn, kd, turn)
+                        vel, kn, kd, turn)
                     acc, pen, exc = points_in_sdf(
                         acc, pen, exc, gw, sub, grp, ngrp, point_pos, cluster_center, cluster_radius, cluster_point,
                         cluster_start[pb], cluster_start[pb + 1],
-                        bb, cb, xb, qb, ba, ca, xa, qa, alo, ahi,
+                        point_rest_part, point_rest_depth, pair_rest[pb, pa], allowance,
+                        bb, cb, xb, qb, pa, ba, ca, xa, qa, alo, ahi,
                         sdf_data, sdf_offset[pa], sdf_dims[pa], sdf_origin[pa], sdf_inv_h[pa],
                         sdf_cull, sdf_cull_offset[pa], box_lo[pa], box_hi[pa],
-                        vel, dz, kn, kd, turn)
+                        vel, kn, kd, turn)
                     if pen > 0.0:
                         wp.atomic_max(part_pen_out, worldid, pb, pen)
                         if bb >= 0:
@@ -742,50 +522,6 @@ ones on a GPU, the one-thread ones on the CPU, each for the grids' storage type;
 tiled kernel also for each of ``BLOCKS_PER_SM``."""
 
 
-def _pair_penetration_kernel(grid) -> wp.Kernel:
-    """The assembled pose's penetration kernel, reading ``grid`` nodes (``grid_kernel``)."""
-
-    def pair_penetration_kernel(
-        # Model:
-        sdf_data: wp.array,  # of `grid` nodes: typed by grid_kernel
-        sdf_offset: wp.array(dtype=int),
-        sdf_dims: wp.array(dtype=wp.vec3i),
-        sdf_origin: wp.array(dtype=wp.vec3),
-        sdf_inv_h: wp.array(dtype=wp.vec3),
-        sdf_cull: wp.array(dtype=float),
-        sdf_cull_offset: wp.array(dtype=int),
-        box_lo: wp.array(dtype=wp.vec3),
-        box_hi: wp.array(dtype=wp.vec3),
-        point_pos: wp.array(dtype=wp.vec3),
-        point_start: wp.array(dtype=int),
-        # Data out:
-        pen_out: wp.array2d(dtype=float),
-    ):
-        """Deepest penetration of part a's points into part b's SDF, in the assembled pose.
-        Launch with dim = (nparts, nparts)."""
-        a, b = wp.tid()
-        if a == b:
-            return
-        lo = box_lo[b]
-        hi = box_hi[b]
-        pen = float(0.0)
-        for i in range(point_start[a], point_start[a + 1]):
-            p = point_pos[i]
-            if not in_box(p, lo, hi):
-                continue
-            if not sdf_may_penetrate(sdf_cull, sdf_cull_offset[b], sdf_dims[b], sdf_origin[b], sdf_inv_h[b], p):
-                continue
-            s = sdf_sample(sdf_data, sdf_offset[b], sdf_dims[b], sdf_origin[b], sdf_inv_h[b], p)
-            pen = wp.max(pen, -s[0])
-        pen_out[a, b] = pen
-
-    return grid_kernel(pair_penetration_kernel, "pair_penetration_kernel", grid)
-
-
-PAIR_PENETRATION_KERNELS = {grid: _pair_penetration_kernel(grid) for grid in GRID_DTYPES.values()}
-"""The pair penetration kernel by the grids' storage type."""
-
-
 def _world_slice(data: Data, a: int, b: int) -> Data:
     """Worlds ``a .. b-1`` of ``data`` as views (no copy): per-world arrays sliced by world,
     per-body ones by ``world * bodies``. Cached in ``data.views`` while the arrays stay the same."""
@@ -835,7 +571,8 @@ def rollout(model: Model, data: Data, *, kn: float, kd: float, dt: float, nsubst
             model.nparts, model.sdf_data, model.sdf_offset, model.sdf_dims, model.sdf_origin,
             model.sdf_inv_h, model.sdf_cull, model.sdf_cull_offset, model.box_lo, model.box_hi, model.point_pos,
             model.cluster_center, model.cluster_radius, model.cluster_start, model.cluster_point, model.cluster_width,
-            model.pair_deadzone, kn, kd, dt, nsubstep, int(rotation),
+            model.point_rest_part, model.point_rest_depth, model.pair_rest, model.contact_allowance,
+            kn, kd, dt, nsubstep, int(rotation),
             d.part_state, d.com, d.mass, d.inertia, d.force, d.torque,
             d.pos, d.rot, d.lin_vel, d.ang_vel,
         ]
@@ -851,20 +588,4 @@ def rollout(model: Model, data: Data, *, kn: float, kd: float, dt: float, nsubst
         run_slabs(kernel, device, data.nworld, threads, lambda a, b: launch(_world_slice(data, a, b)))
 
 
-def pair_penetration(model: Model, out: wp.array) -> None:
-    """Fill ``out`` (nparts, nparts) with the one-sided initial penetrations (see kernel)."""
-    out.zero_()
-    wp.launch(
-        PAIR_PENETRATION_KERNELS[model.sdf_data.dtype],
-        dim=(model.nparts, model.nparts),
-        inputs=[
-            model.sdf_data, model.sdf_offset, model.sdf_dims, model.sdf_origin, model.sdf_inv_h,
-            model.sdf_cull, model.sdf_cull_offset,
-            model.box_lo, model.box_hi, model.point_pos, model.point_start,
-        ],
-        outputs=[out],
-        device=out.device,
-    )
-
-
-__all__ = ["ACC_LEN", "MAX_BODIES", "Data", "Model", "pair_penetration", "rollout"]
+__all__ = ["ACC_LEN", "MAX_BODIES", "Data", "Model", "rollout"]

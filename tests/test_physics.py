@@ -274,7 +274,6 @@ def pose_test_at_random_poses(scenes, part: str, device, *, seed: int, npose: in
     n = first.nparts
     rng = np.random.default_rng(seed)
     state = wp.array([int(PART_MOVING) if i == ip else int(PART_FIXED) for i in range(n)], dtype=int, device=device)
-    limit = wp.zeros((n, n), dtype=float, device=device)
     axis = rng.normal(size=(npose, 3))
     half = rng.uniform(0.0, tilt, npose)[:, None]
     quat = np.hstack([np.sin(half) * axis / np.linalg.norm(axis, axis=1, keepdims=True), np.cos(half)])
@@ -284,7 +283,7 @@ def pose_test_at_random_poses(scenes, part: str, device, *, seed: int, npose: in
     pens = []
     for scene in scenes:
         out = [wp.empty((npose, n), dtype=float, device=device) for _ in range(2)] + [wp.empty(1, dtype=int, device=device)]
-        pose_penetration(scene.model, state, limit, com, pos, rot, *out, lanes=lanes_for(device), prefix=False)
+        pose_penetration(scene.model, state, 0.0, com, pos, rot, *out, lanes=lanes_for(device), prefix=False)
         pens.append(out[0].numpy())
     return pens
 
@@ -565,6 +564,53 @@ def test_initial_overlap_up_to_the_threshold_launches_nothing(device):
     # it may close the dead zone, then the penalty holds it within the threshold
     assert pressed[-1].pos[0, 0] <= SimConfig().collision_margin
     assert max(r.part_pen[0].max() for r in pressed) <= scene.threshold(0, 1)
+
+
+@pytest.fixture(scope="module")
+def sunk_bar(device):
+    """A bar whose bottom is sunk 0.05 into a 2-cube's top where it lies over it (x in [0, 1]) and
+    hangs free past the cube's edge (x in [1, 3]): its overhanging bottom is 0 deep at rest."""
+    cube = trimesh.creation.box(bounds=[[-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]])
+    bar = trimesh.creation.box(bounds=[[0.0, -0.5, 0.95], [3.0, 0.5, 1.5]])
+    return Scene.build(assembly_from_meshes("sunk_bar", {"cube": cube, "bar": bar}), device=device)
+
+
+def test_a_push_does_not_deepen_an_overlap_at_rest(sunk_bar):
+    """Each point keeps its own depth at rest as its limit (issue 29 item 5): sliding the bar
+    towards the cube would sink its overhanging bottom, 0 deep at rest, to the sunk part's depth
+    (0.125 unit here, 12x the margin), which one limit per pair allows; per point it is blocked.
+    Lifting it, or sliding it the other way, where no point goes deeper, is free flight."""
+    scene = sunk_bar
+    sunk = 0.05 * scene.scale
+    assert scene.initial_penetration[0, 1] == pytest.approx(sunk, abs=2e-3)
+    ibar = scene.part_ids.index("bar")
+    bar_points = scene.model.point_rest_depth.numpy()[scene.model.point_start.numpy()[ibar]:][:len(scene.bodies[ibar].points)]
+    assert bar_points.min() == 0.0 and bar_points.max() == pytest.approx(sunk, abs=2e-3)
+    free = FORCE * scene.sim.dt ** 2 * scene.sim.substeps * (scene.sim.substeps + 1) / 2  # 0.505 unit a step
+    rest = push(scene, "bar", (0.0, 0.0, 0.0), steps=2)
+    np.testing.assert_allclose(rest[-1].pos[0], 0.0, atol=1e-6)
+    for axis in ("+z", "+x"):
+        moved = push(scene, "bar", FORCE * np.array(AXES[axis], float), steps=1)[-1].pos[0]
+        np.testing.assert_allclose(moved, free * np.array(AXES[axis], float), rtol=1e-3, atol=1e-5)
+    blocked = push(scene, "bar", (-FORCE, 0.0, 0.0), steps=3)
+    assert abs(blocked[-1].pos[0, 0]) <= scene.sim.collision_margin
+    assert blocked[-1].part_excess[0].max() > 0.0  # the cube pushed back
+    # the pose test of the geometric planners takes the same per-point limits
+    from asmwarp.kernels.collide import pose_penetration
+    from asmwarp.kernels.types import PART_FIXED, PART_MOVING
+    from asmwarp.simulation import lanes_for
+
+    d = scene.device
+    state = wp.array([int(PART_MOVING) if i == ibar else int(PART_FIXED) for i in range(scene.nparts)], dtype=int, device=d)
+    shifts = np.array([[0, 0, 0], [0, 0, 0.3], [0.3, 0, 0], [-0.3, 0, 0]], np.float32)
+    rot = wp.array(np.tile(np.array([0, 0, 0, 1], np.float32), (4, 1)), dtype=wp.quat, device=d)
+    out = [wp.empty((4, scene.nparts), dtype=float, device=d) for _ in range(2)] + [wp.empty(1, dtype=int, device=d)]
+    com = wp.vec3(*scene.body((ibar,))[1].astype(np.float32))
+    pose_penetration(scene.model, state, scene.model.contact_allowance, com, wp.array(shifts, dtype=wp.vec3, device=d),
+                     rot, *out, lanes=lanes_for(d), prefix=False)
+    excess = out[1].numpy().max(axis=1)
+    assert list(excess > 0.0) == [False, False, False, True]
+    assert excess[3] == pytest.approx(sunk, abs=5e-3)  # the overhang sunk to the cube's top
 
 
 def test_stiff_contact_is_stable_where_explicit_euler_is_not(peg):
