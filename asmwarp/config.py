@@ -96,6 +96,16 @@ class SimConfig:
     max_edge: float = 0.5
     """Contact points are the vertices of each part after subdividing to this edge length [unit];
     paper App. B.1 step 9."""
+    contact_edge: float = 0.2
+    """... and where a part comes within ``contact_band`` of another at rest, the vertices after
+    subdividing to this edge [unit] (``asmwarp.simulation.contact_points``), the strict check's
+    own sample spacing (``CheckConfig.sample_edge``); ``max_edge`` or more turns it off. A
+    deviation from the paper, which samples every surface alike: at 0.5, the twist lock's key
+    turned into its stop with edges crossing between its points, 0.001 unit past the strict
+    check's limit, and every candidate path was refused."""
+    contact_band: float = 0.25
+    """Distance from another part at rest within which a part's surface gets the denser contact
+    points [unit]: the faces where contact happens while a part slides out along its neighbours."""
     cluster_points: int = 32
     """Contact points per cluster [-]: each part's points are ordered into spatially compact runs
     of this many, and a run whose bounding ball misses the other part's box is skipped with one
@@ -172,6 +182,13 @@ class SearchConfig:
     """A push stops when one planning step moves the part along its action by less than this
     fraction of the free-flight motion [-]. The paper's "similar to a past state" test cannot
     tell a blocked part from a heavy or slowly turning one; this one can."""
+    overshoot_fraction: float = 0.5
+    """A planning step's saved states are kept only up to the first whose substeps let a point
+    sink more than this fraction of ``SimConfig.collision_margin`` beyond its limit [-]; the
+    push goes on from there, from rest. An impact overshoots by up to the point's speed x dt
+    before its contact force acts (a torque of 300 rad/s^2 swings a tip 2 units out at 60
+    unit/s by the end of a step, 0.06 unit a substep); the rest of the margin is left for the
+    SDF's interpolation error, as in ``geometric_margin_fraction``."""
     stall_patience: int = 2
     """Consecutive slow steps that end a push which has already moved [-] (a rattling screw jams
     for a step now and then); a push that does not move in its first step ends at once."""

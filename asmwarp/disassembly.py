@@ -91,21 +91,23 @@ def _states(scene: Scene, path: PathResult) -> tuple[list, list, list[float], li
     for k, seg in enumerate(path.segments):
         for j in range(len(seg.pos)):
             if seg.sub_pos is not None and len(shape) == 1:
+                # a step cut at an overshoot (``RemovalProblem.kept_step``) keeps its first n states
                 n = len(seg.sub_pos[j])
                 for i in range(n):
                     P.append(np.asarray(seg.sub_pos[j][i], float))
                     Q.append(np.asarray(seg.sub_rot[j][i], float))
-                    T.append(t + sim.planning_dt * (i + 1) / n)
+                    T.append(t + sim.planning_dt * (i + 1) / sim.saved_states)
                     S.append(k)
                     E.append(i == n - 1)
                 P[-1], Q[-1] = np.asarray(seg.pos[j], float), np.asarray(seg.rot[j], float)
+                t += sim.planning_dt * n / sim.saved_states
             else:
                 P.append(np.asarray(seg.pos[j], float))
                 Q.append(np.asarray(seg.rot[j], float))
                 T.append(t + sim.planning_dt)
                 S.append(k)
                 E.append(True)
-            t += sim.planning_dt
+                t += sim.planning_dt
     return P, Q, T, S, E
 
 

@@ -160,6 +160,8 @@ class RemovalProblem:
         sim = scene.sim
         # backward Euler from rest: after n steps x = a h^2 n (n + 1) / 2
         self.free_factor = sim.dt * sim.dt * sim.substeps * (sim.substeps + 1) / 2.0
+        self.overshoot_limit = config.overshoot_fraction * sim.collision_margin
+        """Excess over a point's limit [unit] beyond which a planning step's saved states are cut."""
 
     def pose(self, pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
         return pose_matrix(self.com, pos, rot)
@@ -174,19 +176,36 @@ class RemovalProblem:
         return WorldSpec(moving=self.moving, absent=self.absent, pos=tuple(pos), rot=tuple(rot),
                          force=force, torque=torque)
 
+    def kept_step(self, step, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float] | None:
+        """World ``k``'s planning step as a planner may keep it: the end state, the saved states
+        and the share of the step's free flight they cover [-], cut before the first saved state
+        whose substeps let a point overshoot its limit by more than ``overshoot_limit`` (an impact:
+        a contact's force acts only once the point is inside, after up to its speed x dt of
+        travel). None when even the first saved state overshoots."""
+        kept = step.kept_states(k, self.overshoot_limit)
+        if kept == 0:
+            return None
+        sub_pos = step.traj_pos[k][:kept]
+        sub_rot = step.traj_rot[k][:kept] / np.linalg.norm(step.traj_rot[k][:kept], axis=-1, keepdims=True)
+        total = self.scene.sim.substeps
+        n = kept * total // step.traj_pos.shape[1]
+        return sub_pos[-1], sub_rot[-1], sub_pos, sub_rot, n * (n + 1) / (total * (total + 1))
+
     def free_motion(self, action: Action, rot=None) -> float:
         """How far one planning step from rest carries the body in free flight along the action:
         a distance [unit] for a force, an angle [rad] for a torque. Actions are accelerations
         (``SearchConfig.force``), so it is the same for every body and orientation."""
         return action.magnitude * self.free_factor
 
-    def progress(self, action: Action, pos0, rot0, pos1, rot1) -> float:
-        """Motion of one planning step along the action, as a fraction of free flight [-]."""
+    def progress(self, action: Action, pos0, rot0, pos1, rot1, share: float = 1.0) -> float:
+        """Motion of one planning step along the action, as a fraction of free flight [-]; of the
+        free flight of its first ``share`` (``kept_step``) where the step was cut."""
         axis = np.asarray(action.axis)
+        free = self.free_motion(action, rot0) * share
         if action.kind == "torque":
             dq = Rotation.from_quat(rot1) * Rotation.from_quat(rot0).inv()
-            return float(dq.as_rotvec() @ axis) / self.free_motion(action, rot0)
-        return float((np.asarray(pos1) - np.asarray(pos0)) @ axis) / self.free_motion(action, rot0)
+            return float(dq.as_rotvec() @ axis) / free
+        return float((np.asarray(pos1) - np.asarray(pos0)) @ axis) / free
 
     def touched(self, excess_row: np.ndarray) -> set[int]:
         return {int(i) for i in np.nonzero(excess_row > 0.0)[0]}
@@ -350,18 +369,21 @@ class PlannerBfs:
     def _advance(s: _Search, push: _Push, step, k: int) -> bool:
         """Process world ``k``'s planning step for ``push``; whether the push goes on."""
         problem, cfg, index, result = s.problem, s.problem.config, s.index, s.result
-        pos, rot = step.pos[k], step.rot[k] / np.linalg.norm(step.rot[k])
-        moved = problem.progress(push.action, push.pos, push.rot, pos, rot)
-        push.pos, push.rot = pos, rot
-        push.segment.pos.append(pos)
-        push.segment.rot.append(rot)
-        push.segment.sub_pos.append(step.traj_pos[k])
-        push.segment.sub_rot.append(step.traj_rot[k] / np.linalg.norm(step.traj_rot[k], axis=-1, keepdims=True))
         push.max_pen = max(push.max_pen, float(step.part_pen[k].max()))
         push.touched |= problem.touched(step.part_excess[k])
         node = s.nodes[push.node]
         if node.depth == 0:
             result.blocking[push.action.label] = sorted(set(result.blocking.get(push.action.label, ())) | push.touched)
+        kept = problem.kept_step(step, k)
+        if kept is None:  # it overshoots within its first saved state: it stops where it was
+            return PlannerBfs._stop(s, push, cycled=False)
+        pos, rot, sub_pos, sub_rot, share = kept
+        moved = problem.progress(push.action, push.pos, push.rot, pos, rot, share)
+        push.pos, push.rot = pos, rot
+        push.segment.pos.append(pos)
+        push.segment.rot.append(rot)
+        push.segment.sub_pos.append(sub_pos)
+        push.segment.sub_rot.append(sub_rot)
         if problem.separated(problem.pose(pos, rot)):
             segments = _path_to(s.nodes, push.node, push.segment)
             valid, bad = problem.accept(segments) if problem.accept is not None else (True, None)
@@ -378,7 +400,7 @@ class PlannerBfs:
             result.depth_reached = max(result.depth_reached, node.depth + 1)
             s.done = True
             return False
-        push.travel += moved * problem.free_motion(push.action, push.rot)
+        push.travel += moved * problem.free_motion(push.action, push.rot) * share
         lag = 2.0 * (cfg.translation_threshold if push.action.kind == "force" else 2.0 * cfg.rotation_threshold)
         cycled = index.similar(pos, rot, keep=lambda i: i in push.travel_at and push.travel - push.travel_at[i] > lag)
         push.slow = push.slow + 1 if moved < cfg.stall_ratio else 0
@@ -389,14 +411,23 @@ class PlannerBfs:
         push.travel_at[entry] = push.travel
         if not (cycled or stalled or capped):
             return True
+        return PlannerBfs._stop(s, push, cycled=cycled)
+
+    @staticmethod
+    def _stop(s: _Search, push: _Push, *, cycled: bool) -> bool:
+        """End ``push`` at its current state: a node one level deeper if it moved there and the
+        state is unlike any other push's (the paper's similarity test). Returns False."""
+        if not push.segment.pos:
+            return False
+        pos, rot, index, node = push.pos, push.rot, s.index, s.nodes[push.node]
         novel = not cycled and not index.similar(pos, rot, keep=lambda i: index.owner(i) != push.pid)
         if novel:
             s.nodes.append(_Node(push.node, pos, rot, node.depth + 1, push.segment))
             idx = len(s.nodes) - 1
             s.pen_of_node[idx] = max(s.pen_of_node[push.node], push.max_pen)
             s.queue.append(idx)
-            result.depth_reached = max(result.depth_reached, node.depth + 1)
-            dist = float(np.linalg.norm(pos)) + problem.size * float(quat_distance(rot, IDENTITY_QUAT))
+            s.result.depth_reached = max(s.result.depth_reached, node.depth + 1)
+            dist = float(np.linalg.norm(pos)) + s.problem.size * float(quat_distance(rot, IDENTITY_QUAT))
             if dist > s.best[0]:
                 s.best = (dist, idx)
         return False
@@ -451,12 +482,14 @@ class PlannerBkRrt:
                 return path[::-1]
 
             for k, (i, a) in enumerate(picks):
-                p, q = step.pos[k], step.rot[k] / np.linalg.norm(step.rot[k])
-                sub_q = step.traj_rot[k] / np.linalg.norm(step.traj_rot[k], axis=-1, keepdims=True)
+                kept = problem.kept_step(step, k)
+                if kept is None:  # it overshoots at once: no new node
+                    continue
+                p, q, sub_p, sub_q, _ = kept
                 pos.append(p)
                 rot.append(q)
                 parent.append(i)
-                segs.append(Segment(a, [p], [q], [step.traj_pos[k]], [sub_q]))
+                segs.append(Segment(a, [p], [q], [sub_p], [sub_q]))
                 pens.append(max(pens[i], float(step.part_pen[k].max())))
                 if problem.separated(problem.pose(p, q)):
                     path = path_to(len(pos) - 1)

@@ -204,16 +204,14 @@ class Scene:
         bodies = []
         hits = 0
         t_sdf = 0.0
-        for part in assembly.parts:
-            v = (np.asarray(part.mesh.vertices, float) - center) * scale
-            f = np.asarray(part.mesh.faces, np.int64)
-            sv, _ = trimesh.remesh.subdivide_to_size(v, f, max_edge=sim.max_edge)
+        meshes = [((np.asarray(p.mesh.vertices, float) - center) * scale, np.asarray(p.mesh.faces, np.int64))
+                  for p in assembly.parts]
+        for part, (v, f), points in zip(assembly.parts, meshes, contact_points(meshes, sim), strict=True):
             mass, com, inertia = mass_properties(trimesh.Trimesh(v, f, process=False), sim.density)
             ts = time.perf_counter()
             grid, hit = part_sdf(v, f, sdf, device=device, use_cache=use_cache, threads=threads)
             t_sdf += time.perf_counter() - ts
             hits += int(hit)
-            points = np.unique(np.round(sv, 9), axis=0)
             points = points[cluster_order(points, sim.cluster_points)]
             bodies.append(PartBody(part.id, v, f, points, mass, com, inertia, grid))
         n = len(bodies)
@@ -273,6 +271,40 @@ class Scene:
         return cls(assembly, sim, sdf, device, center, scale, bodies, model, initial, timings)
 
 
+def contact_points(meshes: list[tuple[np.ndarray, np.ndarray]], sim: SimConfig) -> list[np.ndarray]:
+    """Each part's contact points [unit] from its (vertices (V, 3) [unit], faces (F, 3)): the
+    vertices after subdividing to ``sim.max_edge``, and where a face of that mesh comes within
+    ``sim.contact_band`` of another part, the vertices of it subdivided to ``sim.contact_edge``.
+    Points that far apart let an edge of the other part cross between them unseen; where parts
+    meet, the denser points see what the strict check sees. Nearness is measured between the
+    coarse vertices, which lie within ``max_edge`` of every point of their faces, so the band is
+    widened by that much. Returns one (N_i, 3) array per part, unique rows."""
+    from scipy.spatial import cKDTree
+
+    coarse = [trimesh.remesh.subdivide_to_size(v, f, max_edge=sim.max_edge) for v, f in meshes]
+    fine = sim.contact_edge < sim.max_edge
+    reach = sim.contact_band + sim.max_edge
+    trees = [cKDTree(v) for v, _ in coarse] if fine else []
+    boxes = [(v.min(axis=0) - reach, v.max(axis=0) + reach) for v, _ in coarse]
+    out = []
+    for p, (v, f) in enumerate(coarse):
+        near = np.zeros(len(v), bool)
+        for q, tree in enumerate(trees):
+            if q == p:
+                continue
+            lo, hi = boxes[q]
+            inside = np.nonzero(np.all((v >= lo) & (v <= hi), axis=1))[0]
+            if len(inside):
+                d, _ = tree.query(v[inside], distance_upper_bound=reach)
+                near[inside[np.isfinite(d)]] = True
+        faces = f[near[f].any(axis=1)]
+        points = [v]
+        if len(faces):
+            points.append(trimesh.remesh.subdivide_to_size(v, faces, max_edge=sim.contact_edge)[0])
+        out.append(np.unique(np.round(np.concatenate(points), 9), axis=0))
+    return out
+
+
 def cluster_order(points: np.ndarray, size: int) -> np.ndarray:
     """Order of ``points`` (n, 3) that makes each run of ``size`` consecutive points (the last
     run may be shorter) a spatially compact cluster: split at the median of the longest extent,
@@ -318,7 +350,7 @@ class StepResult:
     part_pen: np.ndarray
     """(W, nparts) deepest penetration per non-moving part during the step [unit]."""
     part_excess: np.ndarray
-    """(W, nparts) deepest penetration beyond the pair's dead zone [unit]; > 0 means touching."""
+    """(W, nparts) deepest penetration of a point beyond its limit [unit]; > 0 means touching."""
     contact_count: np.ndarray
     """(W,) contacts exerting force at the last substep."""
     traj_pos: np.ndarray
@@ -327,6 +359,16 @@ class StepResult:
     is ``pos``."""
     traj_rot: np.ndarray
     """(W, K, 4) rotation quaternion, xyzw, at the same substeps; (W, B, K, 4) with B > 1."""
+    traj_excess: np.ndarray
+    """(W, K) deepest excess of a point over its limit [unit] in the substeps that end at each
+    saved state (``Data.traj_excess``)."""
+
+    def kept_states(self, world: int, limit: float) -> int:
+        """How many of world ``world``'s K saved states a planner may keep: those before the
+        first whose substeps let some point sink more than ``limit`` [unit] beyond its limit
+        (an impact's overshoot), K if none did."""
+        over = np.nonzero(self.traj_excess[world] > limit)[0]
+        return int(over[0]) if len(over) else self.traj_excess.shape[1]
 
 
 @dataclass(frozen=True)
@@ -421,6 +463,7 @@ class BatchSim:
             contact_count=wp.zeros(w, dtype=int, device=d),
             traj_pos=wp.zeros((wb, scene.sim.saved_states), dtype=wp.vec3, device=d),
             traj_rot=wp.zeros((wb, scene.sim.saved_states), dtype=wp.quat, device=d),
+            traj_excess=wp.zeros((w, scene.sim.saved_states), dtype=float, device=d),
             bodies=self.bodies,
         )
         self._body_cache: dict[tuple[int, ...], tuple[float, np.ndarray, np.ndarray]] = {}
@@ -503,6 +546,7 @@ class BatchSim:
             contact_count=d.contact_count.numpy()[:w].copy(),
             traj_pos=d.traj_pos.numpy()[: w * nb].astype(np.float64).reshape(lead + (k, 3)),
             traj_rot=d.traj_rot.numpy()[: w * nb].astype(np.float64).reshape(lead + (k, 4)),
+            traj_excess=d.traj_excess.numpy()[:w].astype(np.float64),
         )
 
 

@@ -24,6 +24,8 @@
 #               cache first (a pass of cache hits after throughput): on 2026-12-21 a run that
 #               skipped it built every grid inside the one-core plans and ran out of its 560 s
 #   worlds      bench_sequence's peg boards of 20 and 50 parts, prog-queue, at world caps 1024 (the GPU default), 12 and 96
+#   rotational  asmwarp bench --rotation over ROT_DATASET (or ROT_COUNT generated rotational items), ROT_TIME s a
+#               path, ROT_WORKERS processes on the host's CPU cores; the report (results.csv, table2.csv) comes back
 # THROUGHPUT_CONFIGS overrides the throughput stage's configs (bench_throughput's syntax; for
 # example cpu:16,cuda:8,cuda:8@float16 adds 8 plans at once on half-precision grids).
 # TP_DATASET=DIR makes throughput and cpu1 plan that folder of assemblies instead of generating 100
@@ -102,6 +104,19 @@ for stage in $stages; do
       (cd benchmarks && timeout 400 python3 bench_sequence.py --device cuda --sizes 20,50 --planners prog-queue \
           --no-data --world-caps 1024,12,96 --out "$OUT/bench_sequence_worlds.json") 2>&1 | grep -v "^Module" \
           | tail -12 | tee "$OUT/bench_sequence_worlds.log" ;;
+    rotational)
+      # ROT_DATASET (default: a rotational set of ROT_COUNT generated here) planned with BFS and
+      # torques on this host's CPU cores, ROT_TIME seconds a path; the logs stay in /tmp (a
+      # re-run on the warm machine resumes them) and the report comes back
+      rot=${ROT_DATASET:-/tmp/asmwarp_rotgen}
+      if [ -z "${ROT_DATASET:-}" ] && [ ! -d "$rot/rotational" ]; then
+        asmwarp dataset generate "$rot" --kind rotational --count "${ROT_COUNT:-50}" --seed 0 2>&1 | tail -2
+      fi
+      logs=/tmp/asmwarp_rot_logs_$(basename "$rot")_${ROT_TIME:-300}
+      timeout "${ROT_LIMIT:-560}" asmwarp bench "$rot" --planner bfs --rotation --max-time "${ROT_TIME:-300}" --seeds 0 \
+          --log-dir "$logs" --workers "${ROT_WORKERS:-14}" --no-progress --allow-open --device cpu 2>&1 \
+          | grep -v "^Module" | tail -5 | tee "$OUT/rotational_$(basename "$rot").log"
+      asmwarp report "$logs" --out "$OUT/rotational_$(basename "$rot")" 2>&1 | tail -3 ;;
     *) echo "unknown stage $stage" >&2 ;;
   esac
 done

@@ -169,6 +169,7 @@ def _rollout_kernel(tiled: bool, grid, blocks: int = 1) -> wp.Kernel:
         contact_count_out: wp.array(dtype=int),
         traj_pos_out: wp.array2d(dtype=wp.vec3),
         traj_rot_out: wp.array2d(dtype=wp.quat),
+        traj_excess_out: wp.array2d(dtype=float),
     ):
         """Advance each world by ``nsubstep`` steps of ``dt``. Launch with dim = nworld (the tiled form with ``wp.launch_tiled``)."""
         if wp.static(tiled):
@@ -235,6 +236,7 @@ def _rollout_kernel(tiled: bool, grid, blocks: int = 1) -> wp.Kernel:
                         wp.atomic_max(part_pen_out, worldid, fp, pen)
                     if exc > 0.0:
                         wp.atomic_max(part_excess_out, worldid, fp, exc)
+                        wp.atomic_max(traj_excess_out, worldid, step // every, exc)
             if wp.static(tiled):
                 tot = wp.tile_sum(wp.tile(acc, preserve_type=True))[0]
             else:
@@ -364,6 +366,7 @@ def _rollout_bodies_kernel(tiled: bool, grid) -> wp.Kernel:
         contact_count_out: wp.array(dtype=int),
         traj_pos_out: wp.array2d(dtype=wp.vec3),
         traj_rot_out: wp.array2d(dtype=wp.quat),
+        traj_excess_out: wp.array2d(dtype=float),
     ):
         """``rollout_kernel`` for worlds of up to MAX_BODIES moving bodies, each with its own action.
         Contacts between two moving bodies act on both, so the backward-Euler system couples them:
@@ -448,6 +451,7 @@ def _rollout_bodies_kernel(tiled: bool, grid) -> wp.Kernel:
                             wp.atomic_max(part_pen_out, worldid, pa, pen)
                     if exc > 0.0:
                         wp.atomic_max(part_excess_out, worldid, pb, exc)
+                        wp.atomic_max(traj_excess_out, worldid, step // every, exc)
                         if bb >= 0:
                             wp.atomic_max(part_excess_out, worldid, pa, exc)
             if wp.static(tiled):
@@ -529,7 +533,7 @@ def _world_slice(data: Data, a: int, b: int) -> Data:
     key = (a, b, tuple(id(x) for x in arrays.values()))
     if key not in data.views:
         nb = data.bodies
-        per_world = {"part_state", "part_pen", "part_excess", "contact_count"}
+        per_world = {"part_state", "part_pen", "part_excess", "contact_count", "traj_excess"}
         views = {name: x[a:b] if name in per_world else x[a * nb: b * nb] for name, x in arrays.items()}
         data.views[key] = Data(nworld=b - a, bodies=nb, **views)
     return data.views[key]
@@ -540,9 +544,9 @@ def rollout(model: Model, data: Data, *, kn: float, kd: float, dt: float, nsubst
     """One planning step of every world: ``nsubstep`` implicit steps of ``dt`` seconds.
 
     Updates ``data.pos/rot/lin_vel/ang_vel`` in place and writes ``data.part_pen``,
-    ``data.part_excess`` (both zeroed here first), ``data.contact_count`` and the K saved states
-    ``data.traj_pos/traj_rot`` (after substeps k * nsubstep / K, k = 1..K; K must divide
-    ``nsubstep``). No host sync on a GPU. ``data.bodies`` picks the kernel: one moving body per
+    ``data.part_excess``, ``data.traj_excess`` (all three zeroed here first),
+    ``data.contact_count`` and the K saved states ``data.traj_pos/traj_rot`` (after substeps
+    k * nsubstep / K, k = 1..K; K must divide ``nsubstep``). No host sync on a GPU. ``data.bodies`` picks the kernel: one moving body per
     world, or MAX_BODIES coupled ones.
 
     On a GPU the launch is tiled with ``block_dim`` lanes per world. On the CPU each world is one
@@ -563,6 +567,7 @@ def rollout(model: Model, data: Data, *, kn: float, kd: float, dt: float, nsubst
         check_lanes(block_dim, model.cluster_width)
     data.part_pen.zero_()
     data.part_excess.zero_()
+    data.traj_excess.zero_()
     blocks = resident_blocks(blocks_per_sm, data.nworld, block_dim, device.sm_count) if tiled and data.bodies == 1 else 1
     kernel = ROLLOUT_KERNELS[(data.bodies, tiled, model.sdf_data.dtype, blocks)]
 
@@ -576,7 +581,7 @@ def rollout(model: Model, data: Data, *, kn: float, kd: float, dt: float, nsubst
             d.part_state, d.com, d.mass, d.inertia, d.force, d.torque,
             d.pos, d.rot, d.lin_vel, d.ang_vel,
         ]
-        outputs = [d.part_pen, d.part_excess, d.contact_count, d.traj_pos, d.traj_rot]
+        outputs = [d.part_pen, d.part_excess, d.contact_count, d.traj_pos, d.traj_rot, d.traj_excess]
         if tiled:
             wp.launch_tiled(kernel, dim=[d.nworld], inputs=inputs, outputs=outputs, block_dim=block_dim, device=device)
         else:

@@ -161,6 +161,12 @@ class Data:
     divide the substeps."""
     traj_rot: wp.array
     """(nworld, K) quat out: ``rot`` at the same substeps as ``traj_pos``, xyzw."""
+    traj_excess: wp.array
+    """(nworld, K) float out: the deepest excess of a point over its limit [unit], >= 0, over
+    the substeps up to each saved state since the one before (saved state k covers substeps
+    k * nsubstep / K .. (k + 1) * nsubstep / K - 1, which end there): one per world, also with
+    several bodies. A planner keeps a state only while the excess before it stayed small (an
+    impact overshoots by up to the speed times dt before its contact force acts)."""
     bodies: int = 1
     """Moving bodies per world: 1 (``rollout``) or ``MAX_BODIES`` (``rollout_bodies``)."""
     views: dict = field(default_factory=dict, repr=False, compare=False)

@@ -18,7 +18,7 @@ from scipy.spatial.transform import Rotation
 
 from asmwarp import fixtures
 from asmwarp.assembly import assembly_from_meshes
-from asmwarp.config import GridPrecision, SimConfig, cpu_threads
+from asmwarp.config import GridPrecision, SearchConfig, SimConfig, cpu_threads
 from asmwarp.sdf import part_sdf
 from asmwarp.simulation import BatchSim, BodySpec, Scene, WorldSpec, cluster_bounds, cluster_order
 
@@ -611,6 +611,61 @@ def test_a_push_does_not_deepen_an_overlap_at_rest(sunk_bar):
     excess = out[1].numpy().max(axis=1)
     assert list(excess > 0.0) == [False, False, False, True]
     assert excess[3] == pytest.approx(sunk, abs=5e-3)  # the overhang sunk to the cube's top
+
+
+def test_an_impact_is_seen_in_its_saved_state_and_the_step_is_cut_before_it(device):
+    """A cube pushed from rest at 100 unit/s^2 across a 0.45-unit gap meets the wall at substep
+    n with a h^2 n (n + 1) / 2 = 0.45 (n = 94) at about a h n = 9.4 unit/s: one substep of
+    travel (0.0094 unit) happens before contact can push back, so the overshoot shows in the
+    last saved state's excess only, and a planner keeps the nine saved states before it."""
+    from asmwarp.search import RemovalProblem
+
+    gap_sim = 0.45
+    gap = gap_sim * 4.0 / (SimConfig().box_size - gap_sim)  # the input gap that scales to gap_sim
+    wall = trimesh.creation.box(bounds=[[-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]])
+    cube = trimesh.creation.box(bounds=[[1.0 + gap, -1.0, -1.0], [3.0 + gap, 1.0, 1.0]])
+    scene = Scene.build(assembly_from_meshes("wall", {"wall": wall, "cube": cube}), device=device)
+    assert (1.0 + gap - 1.0) * scene.scale == pytest.approx(gap_sim)
+    sim = scene.sim
+    n = int(np.ceil((np.sqrt(1.0 + 8.0 * gap_sim / (FORCE * sim.dt ** 2)) - 1.0) / 2.0))  # first substep past the gap
+    assert n == 95
+    r = push(scene, "cube", (-FORCE, 0.0, 0.0), steps=1)[0]
+    every = sim.substeps // sim.saved_states
+    hit = (n - 1) // every  # the saved interval of the impact
+    np.testing.assert_array_equal(r.traj_excess[0, :hit], 0.0)
+    speed = FORCE * sim.dt * n
+    assert 0.5 * speed * sim.dt < r.traj_excess[0, hit] <= speed * sim.dt
+    problem = RemovalProblem(scene, (scene.part_ids.index("cube"),), (), SearchConfig(), rotation=False)
+    assert problem.overshoot_limit < r.traj_excess[0, hit]
+    pos, rot, sub_pos, sub_rot, share = problem.kept_step(r, 0)
+    assert len(sub_pos) == hit and r.kept_states(0, problem.overshoot_limit) == hit
+    np.testing.assert_allclose(pos, r.traj_pos[0, hit - 1])
+    kept = hit * every
+    assert share == pytest.approx(kept * (kept + 1) / (sim.substeps * (sim.substeps + 1)))
+    np.testing.assert_allclose(pos[0], -FORCE * sim.dt ** 2 * kept * (kept + 1) / 2, rtol=1e-4)
+
+
+def test_contact_points_are_dense_where_parts_meet(device):
+    """Faces within ``contact_band`` of another part get points ``contact_edge`` apart, so every
+    point of them lies within contact_edge / sqrt(3) of a contact point (the farthest a point of
+    a triangle with edges at most e can be from its corners); faces far from any part keep the
+    coarse ``max_edge`` spacing."""
+    from scipy.spatial import cKDTree
+
+    a = trimesh.creation.box(bounds=[[0.0, 0.0, 0.0], [2.0, 2.0, 2.0]])
+    b = trimesh.creation.box(bounds=[[2.04, 0.0, 0.0], [4.04, 2.0, 2.0]])
+    scene = Scene.build(assembly_from_meshes("pair", {"a": a, "b": b}), device=device)
+    cfg = scene.sim
+    ia = scene.part_ids.index("a")
+    tree = cKDTree(scene.bodies[ia].points)
+    rng = np.random.default_rng(0)
+    lo, hi = scene.bodies[ia].vertices.min(axis=0), scene.bodies[ia].vertices.max(axis=0)
+    uv = lo[1:] + rng.random((2000, 2)) * (hi[1:] - lo[1:])
+    near = np.column_stack([np.full(len(uv), hi[0]), uv])  # the face 0.1 unit from b
+    far = np.column_stack([np.full(len(uv), lo[0]), uv])  # the face 4.9 units from b
+    assert tree.query(near)[0].max() <= cfg.contact_edge / np.sqrt(3.0) + 1e-6
+    assert tree.query(far)[0].max() > cfg.contact_edge / np.sqrt(3.0)
+    assert tree.query(far)[0].max() <= cfg.max_edge / np.sqrt(3.0) + 1e-6
 
 
 def test_stiff_contact_is_stable_where_explicit_euler_is_not(peg):

@@ -187,11 +187,6 @@ def test_part_already_free(device):
     assert result.success and result.depth == 0
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "with torques as true accelerations (300 rad/s^2, 2.6x this key's former turn per step) and every "
-    "candidate held to the strict check, BFS times out at 60 s in the suite (seen alone: ['torque -z', "
-    "'torque +y'] instead of the documented ['torque -z', '+z']); the search rules of issue 29 (stall "
-    "along the motion) are to be measured against it"))
 def test_twist_lock_turns_into_its_stop_then_lifts_out(device):
     """The key's free turn would go round past the slot and end where it began; the stop holds it
     in line, so BFS finds the documented two actions: a torque about z, then +z."""
