@@ -35,9 +35,16 @@ from asmwarp.config import BenchConfig, GridPrecision
 from asmwarp.fixtures import peg_in_hole
 from asmwarp.io import read_plan
 from asmwarp.report import method_name, tables, write_report
+from asmwarp.simulation import Scene
 
 BUDGET_S = 60.0
 """Budget of each benchmark task here [s]: the peg comes out in well under a second."""
+ORPHAN_GRACE_S = 5.0
+"""How long the workers of a killed run may take to end [s]: 'within a few seconds'."""
+POLL_S = 0.05
+"""Period of the tests' waits on processes and files [s]."""
+LINUX_ONLY = pytest.mark.skipif(not sys.platform.startswith("linux"),
+                                reason=f"finds processes through /proc, which {sys.platform} has not")
 
 
 def _dataset(root: Path, pegs: int, *, corrupt: bool = False) -> Path:
@@ -174,6 +181,133 @@ def test_killed_run_resumes_without_redoing_or_losing_results(tmp_path):
     assert sorted(r["assembly"] for r in records) == ["two/peg0", "two/peg1", "two/peg2"]
     assert all(r["success"] for r in records)
     assert not list(logs.rglob("*.tmp"))
+
+
+def _children(pid: int) -> dict[int, tuple[int, str]]:
+    """pid -> (start time [clock ticks since boot], command line) of every child of ``pid``, from /proc."""
+    found = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            cmd = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:  # it ended meanwhile
+            continue
+        if int(fields[1]) == pid:
+            found[int(entry.name)] = (int(fields[19]), cmd)
+    return found
+
+
+def _running(pid: int, start: int) -> bool:
+    """Whether process ``pid`` started at ``start`` still runs (a zombie has ended: it holds no memory)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return False
+    return int(fields[19]) == start and fields[0] != "Z"
+
+
+def _kill_parent_and_watch(proc: subprocess.Popen, workers: int, ready) -> tuple[dict, list[int]]:
+    """Wait until ``proc`` has ``workers`` pool workers and ``ready()`` holds, SIGKILL ``proc`` alone,
+    and return (its children before the kill, those still running ``ORPHAN_GRACE_S`` later)."""
+    deadline = time.monotonic() + 120.0
+    while True:
+        kids = _children(proc.pid)
+        if sum("spawn_main" in cmd for _, cmd in kids.values()) >= workers and ready():
+            break
+        assert proc.poll() is None and time.monotonic() < deadline, "the run ended before its workers were seen"
+        time.sleep(POLL_S)
+    os.kill(proc.pid, signal.SIGKILL)  # the parent only: its workers are left to notice
+    proc.wait()
+    until = time.monotonic() + ORPHAN_GRACE_S
+    while (left := [pid for pid, (start, _) in kids.items() if _running(pid, start)]) and time.monotonic() < until:
+        time.sleep(POLL_S)
+    return kids, left
+
+
+@LINUX_ONLY
+def test_workers_end_with_a_killed_parent_and_the_resume_is_exact(tmp_path):
+    """SIGKILL to ``asmwarp bench --workers 2`` mid-run: its workers and multiprocessing's resource
+    tracker end within seconds, and the resume runs exactly the tasks that have no record."""
+    root = tmp_path / "data"
+    for k in range(3):  # identical copies, whose grids are cached here first: the tasks only plan
+        peg_in_hole().save(root / "two" / f"peg{k}")
+    Scene.build(load_assembly(root / "two" / "peg0"), device="cpu")
+    logs = tmp_path / "logs"
+    cmd = [sys.executable, "-m", "asmwarp.cli", "bench", str(root), "--log-dir", str(logs), "--seeds", "0",
+           "--max-time", str(BUDGET_S), "--workers", "2", "--device", "cpu", "--no-progress"]
+    proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        kids, left = _kill_parent_and_watch(proc, 2, lambda: bool(list(logs.rglob("*.result.json"))))
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)  # whatever is left, so that a failure leaks nothing
+        except ProcessLookupError:
+            pass
+    commands = [cmd for _, cmd in kids.values()]
+    assert sum("spawn_main" in c for c in commands) == 2 and sum("resource_tracker" in c for c in commands) == 1
+    assert left == [], f"still running {ORPHAN_GRACE_S} s after the parent's death: {[kids[p][1] for p in left]}"
+    first = sorted(logs.rglob("*.result.json"))
+    assert 1 <= len(first) < 3, "the run should be killed after its first task"
+    stamps = {p: p.stat().st_mtime_ns for p in [*first, *logs.rglob("*.plan.json")]}
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert f"3 task(s): {3 - len(first)} run now, {len(first)} already done; 3 succeeded" in done.stdout
+    assert {p: p.stat().st_mtime_ns for p in stamps} == stamps  # no record or plan of the killed run was redone
+    records = read_results(logs)
+    assert sorted(r["assembly"] for r in records) == ["two/peg0", "two/peg1", "two/peg2"]  # one each
+    run = logs / run_name("bfs", "prog-queue", False)
+    assert sorted(p.relative_to(run).as_posix() for p in run.rglob("*.plan.json")) == [
+        f"two/peg{k}/seed0.plan.json" for k in range(3)]
+    assert all(r["success"] for r in records)  # each re-checked by the independent checker in its task
+    assert not list(logs.rglob("*.tmp"))
+
+
+BUSY_TASK = """
+import os, time
+from pathlib import Path
+
+def work(folder):
+    Path(folder, str(os.getpid())).touch()  # past the initializer, in a task
+    time.sleep(600)
+"""
+"""A task that says which worker runs it, then keeps it busy."""
+PORTABLE_PARENT = """
+import multiprocessing, os, sys, time
+from concurrent.futures import ProcessPoolExecutor
+
+sys.path.insert(0, sys.argv[1])  # the workers get the parent's sys.path
+from asmwarp.bench import die_with_parent
+from busy import work
+
+pool = ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn"), initializer=die_with_parent,
+                           initargs=(os.getpid(), False))
+futures = [pool.submit(work, sys.argv[2]) for _ in range(2)]
+time.sleep(600)
+"""
+"""A pool parent whose workers have only the portable watch (no Linux death signal)."""
+
+
+@LINUX_ONLY
+def test_the_portable_parent_watch_alone_ends_the_workers(tmp_path):
+    """Without the Linux death signal, the worker's thread on multiprocessing's parent sentinel ends
+    it: the mechanism other platforms rely on."""
+    (tmp_path / "busy.py").write_text(BUSY_TASK)
+    started = tmp_path / "started"
+    started.mkdir()
+    proc = subprocess.Popen([sys.executable, "-c", PORTABLE_PARENT, str(tmp_path), str(started)],
+                            start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        kids, left = _kill_parent_and_watch(proc, 2, lambda: len(list(started.iterdir())) == 2)
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    workers = {pid for pid, (_, cmd) in kids.items() if "spawn_main" in cmd}
+    assert {int(p.name) for p in started.iterdir()} == workers  # both were in a task when the parent died
+    assert left == [], f"still running {ORPHAN_GRACE_S} s after the parent's death: {[kids[p][1] for p in left]}"
 
 
 def test_ray_executor_runs_the_same_tasks(tmp_path):
