@@ -19,7 +19,8 @@ action's axis) and named as seen from the positive end of the axis looking back 
 
 The bill of materials counts identical parts: parts whose volume, surface area and sorted
 principal moments of inertia agree within ``bom_rtol`` (identical up to a rigid motion; a
-mirrored copy counts as the same part). A group is named by its members' common id prefix.
+mirrored copy counts as the same part). A group is named by its members' product name, their ids
+less only the instance suffix a STEP or USD import adds to a repeated name (``item_name``).
 """
 
 from __future__ import annotations
@@ -58,6 +59,7 @@ from asmwarp.render import (
     frame_camera,
     part_colors,
 )
+from asmwarp.usd_export import repeated_name
 
 GENERATOR = "asmwarp instructions"
 """The page's ``<meta name="generator">``: marks a folder this module may replace."""
@@ -71,6 +73,8 @@ IMAGE_DIGITS = 2
 """Least digits of the step number in a picture's name (step_01.png), so that names sort."""
 FOLDER_MODE = 0o755
 """Mode of the folder written (mkdtemp's own 0700 would hide it from other users)."""
+WORD_SEPARATORS = "_- .:"
+"""Characters that end a word of a part name, where ``item_name`` may cut a common prefix."""
 
 PAGE_CSS = """
 body { font-family: sans-serif; max-width: 60em; margin: 2em auto; color: #222; }
@@ -142,7 +146,7 @@ class BomRow:
     item: int
     """Item number, from 1, in order of first use in the assembly."""
     name: str
-    """The members' common id prefix (the id itself for a single part)."""
+    """The members' product name, less the importer's instance suffix (``item_name``)."""
     parts: list[str]
     """Member part ids, in order of use."""
     size: tuple[float, float, float]
@@ -167,11 +171,32 @@ def _same(a: np.ndarray, b: np.ndarray, rtol: float) -> bool:
     return bool(np.all(np.abs(a - b) <= rtol * scale))
 
 
-def _group_name(ids: list[str]) -> str:
-    """The common prefix of ``ids`` without trailing digits and separators, else the first id."""
-    if len(ids) == 1:
-        return ids[0]
-    return os.path.commonprefix(ids).rstrip("0123456789_-. :") or ids[0]
+def item_name(members: list[str], part_ids) -> str:
+    """The name of a bill-of-materials item whose members are the parts ``members``.
+
+    Each member's product name is its id less the instance suffix the STEP and USD importers add
+    to a repeated product name (``usd_export.repeated_name``: 'M3x20_8' beside 'M3x20' is
+    'M3x20'). When the members share one product name, that is the item's name. Identical parts
+    with different names (a folder's 'spacer_a' and 'spacer_b', or a CAD tool's 'M3x20_1' and
+    'M3x20_2') are named by the words they begin with in common ('spacer', 'M3x20'), never by
+    part of a word: the common text must end where every name ends or has a separator. With no
+    such words the first member's name is used.
+
+    Args:
+        members: the item's part ids, in order of use.
+        part_ids: every part id of the assembly (a suffix is the importer's only where its
+            base is a part id too).
+    """
+    names = [repeated_name(pid, part_ids) for pid in members]
+    if len(set(names)) == 1:
+        return names[0]
+    prefix = os.path.commonprefix(names)
+    for end in range(len(prefix), 0, -1):
+        if all(len(n) == end or n[end] in WORD_SEPARATORS for n in names):
+            words = prefix[:end].rstrip(WORD_SEPARATORS)
+            if words:
+                return words
+    return names[0]
 
 
 def bill_of_materials(assembly: Assembly, *, order: list[str] | None = None,
@@ -199,7 +224,7 @@ def bill_of_materials(assembly: Assembly, *, order: list[str] | None = None,
     for item, group in enumerate(groups, start=1):
         extents = assembly.parts[assembly.index(group[0])].mesh.bounding_box_oriented.primitive.extents
         size = tuple(float(f"{e:.{config.size_digits}g}") for e in sorted(extents, reverse=True))
-        rows.append(BomRow(item=item, name=_group_name(group), parts=group, size=size))
+        rows.append(BomRow(item=item, name=item_name(group, assembly.part_ids), parts=group, size=size))
     return rows
 
 

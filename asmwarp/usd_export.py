@@ -262,17 +262,40 @@ def _colors(count: int, config: UsdExportConfig) -> list[tuple[float, float, flo
             for k in range(count)]
 
 
+REPEAT_SEPARATOR = "_"
+"""What ``unique_names`` puts between a repeated name and its number."""
+FIRST_REPEAT = 2
+"""The number ``unique_names`` gives the second use of a name (the first keeps it bare)."""
+
+
 def unique_names(names: list[str]) -> list[str]:
     """``names`` with repeats renamed ``<name>_2``, ``<name>_3`` ... (first come keeps its name)."""
     out, used = [], set()
     for base in names:
-        name, n = base, 1
+        name, n = base, FIRST_REPEAT - 1
         while name in used:
             n += 1
-            name = f"{base}_{n}"
+            name = f"{base}{REPEAT_SEPARATOR}{n}"
         used.add(name)
         out.append(name)
     return out
+
+
+def repeated_name(name: str, names) -> str:
+    """The name ``unique_names`` made ``name`` from, given every name it returned (``names``).
+
+    ``name`` is a renamed repeat when it is ``<base>_<n>`` with n >= 2 and ``<base>`` is itself
+    among ``names`` (the first use keeps the bare name): 'M3x20_8' beside 'M3x20' is 'M3x20',
+    'Laserteil 3_2' beside 'Laserteil 3' is 'Laserteil 3'. Anything else is returned as it is: a
+    name with no such suffix, and one whose base is not there ('housing_2' alone), which its
+    author chose. Only a product whose own name collides with a renamed repeat of another
+    (a 'bolt_2' product beside a 'bolt') reads wrong, and there the ids alone cannot tell.
+    """
+    base, sep, number = name.rpartition(REPEAT_SEPARATOR)
+    if sep and base and number.isdecimal() and number.isascii() and not number.startswith("0") \
+            and int(number) >= FIRST_REPEAT and base in names:
+        return base
+    return name
 
 
 def _prim_names(part_ids: list[str]) -> dict[str, str]:

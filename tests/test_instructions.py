@@ -320,6 +320,60 @@ def test_bom_groups_by_shape_not_by_name():
     np.testing.assert_allclose(rows[1].size, (3.0, 2.0, 1.0), rtol=1e-3)
 
 
+GRIPPER_PRODUCTS = {"M3x20": 8, "M3x16": 2, "Laserteil 3": 2, "Bolt_M8": 2, "2024": 1, "7": 2, "plate": 1,
+                    "housing_2": 1}
+"""Product name -> instances of a gripper-like product tree: screws whose names end in digits, a
+name with a space, one with an underscore of its own, names that are only digits, a name with no
+suffix and one whose own name ends like a suffix."""
+
+
+def test_item_names_drop_only_the_importers_instance_suffix():
+    """The ids the STEP and USD importers make (``unique_names``) lead back to their product names."""
+    from asmwarp.instructions import item_name
+    from asmwarp.usd_export import repeated_name, unique_names
+
+    products = [name for name, count in GRIPPER_PRODUCTS.items() for _ in range(count)]
+    ids = unique_names(products)
+    assert {"M3x20_8", "M3x16_2", "Laserteil 3_2", "Bolt_M8_2", "7_2"} <= set(ids)
+    assert [repeated_name(pid, ids) for pid in ids] == products
+    by_product = {name: [pid for pid, product in zip(ids, products) if product == name] for name in GRIPPER_PRODUCTS}
+    assert {name: item_name(members, ids) for name, members in by_product.items()} == {n: n for n in GRIPPER_PRODUCTS}
+    assert item_name(["M3x20_8"], ids) == "M3x20" and item_name(["M3x16_2"], ids) == "M3x16"
+    assert item_name(["Bolt_M8_2"], ids) == "Bolt_M8"  # only the last suffix goes
+    assert item_name(["Bolt_M8_2"], ["Bolt_M8_2", "nut"]) == "Bolt_M8_2"  # no 'Bolt_M8': the author's name
+    assert item_name(["2024"], ids) == "2024" and item_name(["7_2"], ids) == "7"
+    # identical parts under different names: their common words, never part of a word
+    assert item_name(["M3x20_1", "M3x20_2"], ["M3x20_1", "M3x20_2"]) == "M3x20"  # a CAD tool's own numbering
+    assert item_name(["M3x20_1", "M3x20_12"], ["M3x20_1", "M3x20_12"]) == "M3x20"
+    assert item_name(["M3x20", "M3x16"], ["M3x20", "M3x16"]) == "M3x20"
+    assert item_name(["part10", "part11"], ["part10", "part11"]) == "part10"
+
+
+def test_bill_of_materials_of_a_step_product_names_its_products(tmp_path):
+    """A STEP file whose products repeat: every item is named by its product, as the file names it."""
+    pytest.importorskip("cascadio")
+    import importlib.util
+    import sys
+
+    from asmwarp.assembly import load_assembly
+
+    data = Path(__file__).resolve().parent / "data"
+    spec = importlib.util.spec_from_file_location("make_step_fixture", data / "make_step_fixture.py")
+    gen = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = gen  # dataclasses look their module up by name while the class is made
+    spec.loader.exec_module(gen)
+    square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    children = []
+    for k, (name, count) in enumerate(GRIPPER_PRODUCTS.items()):  # a distinct prism per product
+        product = gen.Product(name, solids=[gen.prism(square * (k + 1), 0.0, 2.0 + k)])
+        children += [(product, gen.placement((20.0 * k, 20.0 * j, 0.0))) for j in range(count)]
+    path = tmp_path / "gripper.step"
+    path.write_text(gen.step_text(gen.Product("gripper", children=children), file_name=path.name))
+    asm = load_assembly(path)
+    rows = bill_of_materials(asm, order=asm.part_ids)
+    assert sorted((r.name, r.count) for r in rows) == sorted(GRIPPER_PRODUCTS.items())
+
+
 def test_sheet_of_a_step_assembly(tmp_path):
     """A STEP file's plan: the sheet loads the file the plan names, in its millimetres, and
     counts the three instances of its bolt as one item."""
