@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -22,6 +23,13 @@ EXIT_BAD_INPUT = 2
 BUILTIN_PREFIX = "builtin:"
 ASSEMBLY_HELP = ("assembly folder (one mesh per part), a USD or STEP file (every Mesh or solid is a part), "
                  "or builtin:NAME")
+
+OPTIONAL_EXTRAS = (("step", "cascadio", "STEP input"), ("ray", "ray", "asmwarp bench --executor ray"))
+"""(extra, the distribution it installs, what it enables) for each of pyproject's optional
+dependencies that change what the command can do (the test and notebook extras only serve
+development)."""
+MIB = 2**20
+"""Bytes per MiB, the unit of the sizes printed."""
 
 EPILOG = """units: lengths are the input assembly's own units unless a flag says 'simulation units'
 (the assembly normalised into a 10-unit cube); times are seconds; forces in simulation units.
@@ -359,6 +367,94 @@ def cmd_cache(args) -> int:
     return EXIT_OK
 
 
+def package_version() -> str:
+    """asmwarp's version: its installed distribution's metadata, else (a source checkout that was
+    never installed) the package's own ``__version__``."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("asmwarp")
+    except metadata.PackageNotFoundError:
+        import asmwarp
+
+        return asmwarp.__version__
+
+
+def _distribution_version(name: str) -> str | None:
+    """The installed version of the distribution ``name``, or None when it is not installed."""
+    from importlib import metadata
+
+    try:
+        return metadata.version(name)
+    except metadata.PackageNotFoundError:
+        return None
+
+
+def folder_usage(folder: Path) -> tuple[int, int] | None:
+    """(files, bytes) of every file under ``folder``, or None when it does not exist. A file
+    removed meanwhile (another process pruning a cache) is skipped."""
+    if not folder.is_dir():
+        return None
+    files = size = 0
+    for parent, _, names in os.walk(folder):
+        for name in names:
+            try:
+                size += os.lstat(os.path.join(parent, name)).st_size
+            except FileNotFoundError:
+                continue
+            files += 1
+    return files, size
+
+
+def _usage_text(folder: Path) -> str:
+    usage = folder_usage(folder)
+    if usage is None:
+        return f"{folder}: absent (made on first use)"
+    files, size = usage
+    return f"{folder}: {files} file(s), {size / MIB:.1f} MiB ({size} bytes)"
+
+
+def _device_text(device) -> str:
+    if device.is_cuda:
+        return f"{device.alias} ({device.name}, sm_{device.arch}, {device.total_memory / 2**30:.1f} GiB)"
+    return f"{device.alias} ({device.name})"
+
+
+def cmd_doctor(args) -> int:
+    """What this installation runs on: versions, the CUDA driver and devices Warp sees, the
+    optional extras, and the caches with their sizes. For bug reports; it changes nothing."""
+    import numpy
+    import trimesh
+    import warp as wp
+
+    import asmwarp
+    import asmwarp.kernels as kernels
+    from asmwarp.sdf import cache_dir
+
+    wp.init()  # sets the kernel cache folder and finds the devices
+    print(f"asmwarp {package_version()}: {Path(asmwarp.__file__).parent} (kernels: {Path(kernels.__file__).parent})")
+    print(f"Python {sys.version.split()[0]}: {sys.executable}")
+    print(f"Warp {wp.__version__}")
+    print(f"NumPy {numpy.__version__}")
+    print(f"trimesh {trimesh.__version__}")
+    driver = wp.get_cuda_driver_version()
+    cuda = wp.get_cuda_devices() if wp.is_cuda_available() else []
+    if driver is None:
+        print("CUDA driver: none found; Warp sees no CUDA device, so everything runs on the CPU")
+    else:
+        print(f"CUDA driver: {driver[0]}.{driver[1]}" + ("" if cuda else "; Warp sees no CUDA device"))
+    print("devices: " + ", ".join(_device_text(d) for d in wp.get_devices()))
+    print("extras:")
+    for extra, dist, what in OPTIONAL_EXTRAS:
+        version = _distribution_version(dist)
+        state = f"{dist} {version}" if version else f"not installed (pip install 'asmwarp[{extra}]')"
+        print(f"  {extra}: {state}; {what}")
+    print("caches:")
+    print(f"  SDF grids: {_usage_text(cache_dir())}")
+    print(f"  Warp kernels: {_usage_text(Path(wp.config.kernel_cache_dir))}")
+    return EXIT_OK
+
+
 def cmd_demo(args) -> int:
     """Load a built-in assembly, build SDFs, push the part each way once, plan, check."""
     from asmwarp.actions import action_set
@@ -403,6 +499,7 @@ def build_parser() -> argparse.ArgumentParser:
                                      "disassembly (Assemble Them All) on NVIDIA Warp.", epilog=EPILOG,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--verbose", action="store_true", help="show Warp's messages")
+    parser.add_argument("--version", action="version", version=f"asmwarp {package_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
     from asmwarp.config import GridPrecision, SequenceConfig
     from asmwarp.search import PLANNERS
@@ -581,6 +678,10 @@ def build_parser() -> argparse.ArgumentParser:
                        "limit, or clear it")
     p.add_argument("action", nargs="?", choices=("info", "prune", "clear"), default="info")
     p.set_defaults(func=cmd_cache)
+
+    p = sub.add_parser("doctor", help="what this installation runs on: versions of Python, Warp, NumPy and "
+                       "trimesh, the CUDA driver and devices, the optional extras, the caches and their sizes")
+    p.set_defaults(func=cmd_doctor)
 
     p = sub.add_parser("simulate", help="push one part with a constant force/torque and print its motion")
     p.add_argument("assembly")

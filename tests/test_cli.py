@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 import time
@@ -203,3 +204,92 @@ def test_cache_command_reports_prunes_and_clears(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("ASMWARP_CACHE_MAX_BYTES", "-1")
     assert main(["cache"]) == EXIT_BAD_INPUT
     assert "ASMWARP_CACHE_MAX_BYTES" in capsys.readouterr().err
+
+
+def test_version_flag_prints_the_installed_version():
+    """``asmwarp --version``: the version of the installed distribution, which is the checkout's own."""
+    import importlib.metadata
+
+    import asmwarp
+
+    proc = subprocess.run([sys.executable, "-m", "asmwarp.cli", "--version"], capture_output=True, text=True,
+                          timeout=120, cwd=ROOT)
+    assert proc.returncode == EXIT_OK, proc.stderr
+    assert proc.stdout == f"asmwarp {importlib.metadata.version('asmwarp')}\n"
+    # the fallback of a checkout that was never installed says the same
+    tomllib = pytest.importorskip("tomllib", reason="reads pyproject.toml with Python 3.11's TOML reader")
+    assert asmwarp.__version__ == tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
+
+
+def _doctor(capsys) -> dict[str, str]:
+    """``asmwarp doctor``'s lines, keyed by the text before the first ': ' (or the whole line)."""
+    assert main(["doctor"]) == EXIT_OK
+    lines = {}
+    for line in capsys.readouterr().out.splitlines():
+        key, sep, rest = line.strip().partition(": ")
+        lines[key] = rest
+    return lines
+
+
+def test_doctor_reports_versions_devices_extras_and_caches(tmp_path, monkeypatch, capsys):
+    """``asmwarp doctor``: every value is the one the library itself reports; a missing extra and a
+    cache folder not made yet say so."""
+    import importlib.metadata
+    import platform
+
+    import numpy
+    import warp as wp
+
+    import asmwarp
+    from asmwarp.cli import OPTIONAL_EXTRAS
+
+    cache = tmp_path / "sdf"
+    (cache / "sub").mkdir(parents=True)
+    (cache / "a.npz").write_bytes(b"x" * 1000)
+    (cache / "sub" / ".b.npz.abc.tmp").write_bytes(b"y" * 234)  # a write in progress counts too
+    monkeypatch.setenv("ASMWARP_CACHE_DIR", str(cache))
+    out = _doctor(capsys)
+    assert out[f"asmwarp {importlib.metadata.version('asmwarp')}"].startswith(str(Path(asmwarp.__file__).parent))
+    assert out[f"Python {platform.python_version()}"] == sys.executable
+    assert {f"Warp {wp.__version__}", f"NumPy {numpy.__version__}", f"trimesh {trimesh.__version__}"} <= set(out)
+    driver = wp.get_cuda_driver_version()
+    if driver is None:
+        assert out["CUDA driver"].startswith("none found; Warp sees no CUDA device")
+    else:
+        assert out["CUDA driver"].startswith(f"{driver[0]}.{driver[1]}")
+    assert re.findall(r"(?:^|, )([\w:]+) \(", out["devices"]) == [d.alias for d in wp.get_devices()]
+    for extra, dist, _ in OPTIONAL_EXTRAS:
+        try:
+            assert out[extra].startswith(f"{dist} {importlib.metadata.version(dist)};")
+        except importlib.metadata.PackageNotFoundError:
+            assert out[extra].startswith(f"not installed (pip install 'asmwarp[{extra}]')")
+    assert out["SDF grids"] == f"{cache}: 2 file(s), 0.0 MiB (1234 bytes)"
+    kernels = Path(wp.config.kernel_cache_dir)
+    files = [f for f in kernels.rglob("*") if f.is_file()] if kernels.is_dir() else None
+    assert out["Warp kernels"] == (f"{kernels}: absent (made on first use)" if files is None else
+                                   f"{kernels}: {len(files)} file(s), {sum(f.stat().st_size for f in files) / 2**20:.1f} "
+                                   f"MiB ({sum(f.stat().st_size for f in files)} bytes)")
+
+    real = importlib.metadata.version
+
+    def without_ray(name):
+        if name == "ray":
+            raise importlib.metadata.PackageNotFoundError(name)
+        return real(name)
+
+    monkeypatch.setattr(importlib.metadata, "version", without_ray)
+    monkeypatch.setenv("ASMWARP_CACHE_DIR", str(tmp_path / "never-made"))
+    out = _doctor(capsys)
+    assert out["ray"].startswith("not installed (pip install 'asmwarp[ray]')")
+    assert out["SDF grids"] == f"{tmp_path / 'never-made'}: absent (made on first use)"
+
+
+def test_optional_extras_are_the_projects():
+    """The extras the doctor lists are pyproject's, each with the distribution it installs."""
+    from asmwarp.cli import OPTIONAL_EXTRAS
+
+    tomllib = pytest.importorskip("tomllib", reason="reads pyproject.toml with Python 3.11's TOML reader")
+
+    declared = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]
+    for extra, dist, _ in OPTIONAL_EXTRAS:
+        assert [re.match(r"[\w.-]+", r).group(0) for r in declared[extra]] == [dist]
