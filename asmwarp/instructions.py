@@ -75,6 +75,8 @@ FOLDER_MODE = 0o755
 """Mode of the folder written (mkdtemp's own 0700 would hide it from other users)."""
 WORD_SEPARATORS = "_- .:"
 """Characters that end a word of a part name, where ``item_name`` may cut a common prefix."""
+DIGITS = "0123456789"
+"""The characters of an instance number at the end of a part name (``item_name``)."""
 
 PAGE_CSS = """
 body { font-family: sans-serif; max-width: 60em; margin: 2em auto; color: #222; }
@@ -177,10 +179,10 @@ def item_name(members: list[str], part_ids) -> str:
     Each member's product name is its id less the instance suffix the STEP and USD importers add
     to a repeated product name (``usd_export.repeated_name``: 'M3x20_8' beside 'M3x20' is
     'M3x20'). When the members share one product name, that is the item's name. Identical parts
-    with different names (a folder's 'spacer_a' and 'spacer_b', or a CAD tool's 'M3x20_1' and
-    'M3x20_2') are named by the words they begin with in common ('spacer', 'M3x20'), never by
-    part of a word: the common text must end where every name ends or has a separator. With no
-    such words the first member's name is used.
+    under different names are instances numbered by whoever named them: names that differ only
+    in a trailing number ('layer1' .. 'layer4', a CAD tool's 'M3x20_1', 'M3x20_2') give the name
+    before it ('layer', 'M3x20'); other names ('spacer_a', 'spacer_b') the words they begin with
+    in common ('spacer'), never part of a word. With neither, the first member's name is used.
 
     Args:
         members: the item's part ids, in order of use.
@@ -190,6 +192,9 @@ def item_name(members: list[str], part_ids) -> str:
     names = [repeated_name(pid, part_ids) for pid in members]
     if len(set(names)) == 1:
         return names[0]
+    bases = {n.rstrip(DIGITS).rstrip(WORD_SEPARATORS) for n in names}
+    if len(bases) == 1 and (base := bases.pop()):
+        return base
     prefix = os.path.commonprefix(names)
     for end in range(len(prefix), 0, -1):
         if all(len(n) == end or n[end] in WORD_SEPARATORS for n in names):

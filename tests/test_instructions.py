@@ -342,11 +342,12 @@ def test_item_names_drop_only_the_importers_instance_suffix():
     assert item_name(["Bolt_M8_2"], ids) == "Bolt_M8"  # only the last suffix goes
     assert item_name(["Bolt_M8_2"], ["Bolt_M8_2", "nut"]) == "Bolt_M8_2"  # no 'Bolt_M8': the author's name
     assert item_name(["2024"], ids) == "2024" and item_name(["7_2"], ids) == "7"
-    # identical parts under different names: their common words, never part of a word
+    # identical parts under different names: the name before their numbers, else their common words
     assert item_name(["M3x20_1", "M3x20_2"], ["M3x20_1", "M3x20_2"]) == "M3x20"  # a CAD tool's own numbering
     assert item_name(["M3x20_1", "M3x20_12"], ["M3x20_1", "M3x20_12"]) == "M3x20"
-    assert item_name(["M3x20", "M3x16"], ["M3x20", "M3x16"]) == "M3x20"
-    assert item_name(["part10", "part11"], ["part10", "part11"]) == "part10"
+    assert item_name(["part10", "part11"], ["part10", "part11"]) == "part"  # not 'part1'
+    assert item_name(["Laserteil 3_a", "Laserteil 3_b"], ["Laserteil 3_a", "Laserteil 3_b"]) == "Laserteil 3"
+    assert item_name(["left", "right"], ["left", "right"]) == "left"
 
 
 def test_bill_of_materials_of_a_step_product_names_its_products(tmp_path):
