@@ -91,6 +91,14 @@ class SimConfig:
     the grid's interpolation error, which the strict check (``asmwarp.check``) does not forgive.
     A larger fraction lets contacts rest that much deeper, where they cost the strict check its
     exact-distance queries at every pose."""
+    contact_skin: float = 0.0025
+    """Contact acts this far before each part's SDF surface [unit] (``Model.contact_skin``; rest
+    depths are measured to the same skin, so parts in contact at rest launch nothing). A
+    deviation from the paper, which has none: the trilinear grid rounds off a part's corners by
+    up to a fraction of a cell, and there a contact the SDF holds at its surface is in truth up
+    to about 0.0007 unit deeper than the strict check's 0.0125 allows (the twist lock's key at its
+    stop, the interlock's lifter against its turner). The skin is the check's own tolerance,
+    ``CheckConfig.tolerance``."""
     box_size: float = 10.0
     """Edge of the cube an assembly is normalised into [unit]; paper App. B.1."""
     max_edge: float = 0.5

@@ -85,12 +85,11 @@ def _states(scene: Scene, path: PathResult) -> tuple[list, list, list[float], li
     [s], the segment each belongs to (-1 for the start) and whether it ends a planning step."""
     sim = scene.sim
     pos, rot = path.states()
-    shape = np.shape(pos[0])
     P, Q, T, S, E = [pos[0]], [rot[0]], [0.0], [-1], [True]
     t = 0.0
     for k, seg in enumerate(path.segments):
         for j in range(len(seg.pos)):
-            if seg.sub_pos is not None and len(shape) == 1:
+            if seg.sub_pos is not None:
                 # a step cut at an overshoot (``RemovalProblem.kept_step``) keeps its first n states
                 n = len(seg.sub_pos[j])
                 for i in range(n):
@@ -111,30 +110,36 @@ def _states(scene: Scene, path: PathResult) -> tuple[list, list, list[float], li
     return P, Q, T, S, E
 
 
-def frame_indices(P: list, Q: list, T: list[float], ends: list[bool], radius: float, tolerance: float) -> list[int]:
+def frame_indices(P: list, Q: list, T: list[float], ends: list[bool], radius, tolerance: float) -> list[int]:
     """Indices of the states that become frames: every planning step's end, and the saved states
-    between two of them wherever the checker's motion between the frames kept (the centre of
-    mass on a straight line, the rotation by slerp) would pass farther than ``tolerance`` [unit]
-    from a state (distance of the centre plus angle x ``radius``)."""
-    if len(np.shape(P[0])) != 1:
-        return [i for i, e in enumerate(ends) if e]
-    P = np.asarray(P)
-    rots = Rotation.from_quat(np.asarray(Q))
+    between two of them wherever the checker's motion between the frames kept (each centre of
+    mass on a straight line, each rotation by slerp) would pass farther than ``tolerance``
+    [unit] from a state (distance of the centre plus angle x ``radius``). States are (3,) and
+    (4,) for one body, or (B, 3) and (B, 4) for B bodies moving together, with ``radius`` (B,)."""
+    P = np.asarray(P, float)
+    Q = np.asarray(Q, float)
+    if P.ndim == 2:
+        P, Q = P[:, None], Q[:, None]
+    radius = np.broadcast_to(np.asarray(radius, float), P.shape[1:2])
+    rots = [Rotation.from_quat(Q[:, b]) for b in range(P.shape[1])]
     kept: set[int] = {i for i, e in enumerate(ends) if e}
 
     def split(a: int, b: int) -> None:
         if b - a < 2:
             return
         inner = np.arange(a + 1, b)
-        # each state's place along the motion: its share of the way from a to b, by the distance
-        # its centre and its rotation (times the radius) have covered, so that a push that speeds
-        # up along a straight line or a screw turn matches its chord exactly
-        way = np.linalg.norm(P[inner] - P[a], axis=1) + radius * (rots[a].inv() * rots[inner]).magnitude()
-        total = float(np.linalg.norm(P[b] - P[a]) + radius * (rots[a].inv() * rots[b]).magnitude())
-        s = np.clip(way / total, 0.0, 1.0) if total > 0.0 else (np.asarray(T)[inner] - T[a]) / (T[b] - T[a])
-        line = P[a] + s[:, None] * (P[b] - P[a])
-        turn = Slerp([0.0, 1.0], rots[[a, b]])(s)
-        off = np.linalg.norm(line - P[inner], axis=1) + radius * (turn.inv() * rots[inner]).magnitude()
+        off = np.zeros(len(inner))
+        for body, (r, rad) in enumerate(zip(rots, radius)):
+            p = P[:, body]
+            # each state's place along the motion: its share of the way from a to b, by the
+            # distance its centre and its rotation (times the radius) have covered, so that a
+            # push that speeds up along a straight line or a screw turn matches its chord exactly
+            way = np.linalg.norm(p[inner] - p[a], axis=1) + rad * (r[a].inv() * r[inner]).magnitude()
+            total = float(np.linalg.norm(p[b] - p[a]) + rad * (r[a].inv() * r[b]).magnitude())
+            s = np.clip(way / total, 0.0, 1.0) if total > 0.0 else (np.asarray(T)[inner] - T[a]) / (T[b] - T[a])
+            line = p[a] + s[:, None] * (p[b] - p[a])
+            turn = Slerp([0.0, 1.0], r[[a, b]])(s)
+            off = np.maximum(off, np.linalg.norm(line - p[inner], axis=1) + rad * (turn.inv() * r[inner]).magnitude())
         worst = int(np.argmax(off))
         if off[worst] > tolerance:
             kept.add(int(inner[worst]))
@@ -153,9 +158,10 @@ def removal_result(scene: Scene, problem: RemovalProblem, path: PathResult) -> R
     if len(np.shape(P[0])) == 1:
         verts = np.concatenate([scene.bodies[i].hull_vertices for i in problem.moving])
         radius = float(np.max(np.linalg.norm(verts - problem.com, axis=1)))
-        keep = frame_indices(P, Q, T, E, radius, problem.config.frame_tolerance)
-    else:  # several bodies (an interlocking move): the step ends only
-        keep = [i for i, end in enumerate(E) if end]
+    else:  # several bodies (an interlocking move): each member about its own centre of mass
+        radius = [float(np.max(np.linalg.norm(np.concatenate([scene.bodies[i].hull_vertices for i in v.moving])
+                                               - v.com, axis=1))) for v in problem.views]
+    keep = frame_indices(P, Q, T, E, radius, problem.config.frame_tolerance)
     ids = [scene.part_ids[i] for i in problem.moving]
     frames = [{scene.part_ids[i]: scene.to_input(m) for i, m in problem.part_poses(P[k], Q[k]).items()} for k in keep]
     frames[0] = {pid: np.eye(4) for pid in ids}  # exact identity, free of round-off

@@ -100,6 +100,21 @@ class InterlockProblem:
         self.fixed = self.views[0].fixed
         self.names = tuple(scene.part_ids[m] for m in self.members)
         self.size = max(v.size for v in self.views)
+        self.overshoot_limit = self.views[0].overshoot_limit
+        self.accept = None
+        """As ``RemovalProblem.accept``: when set, the strict re-check of a candidate joint path."""
+
+    def kept_step(self, step, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+        """World ``k``'s planning step as the search keeps it (``RemovalProblem.kept_step``, for
+        B bodies): the end state (B, 3), (B, 4) and the saved states (n, B, 3), (n, B, 4) before
+        the first whose substeps overshot; None when the first did."""
+        kept = step.kept_states(k, self.overshoot_limit)
+        if kept == 0:
+            return None
+        sub_pos = np.swapaxes(step.traj_pos[k][:, :kept], 0, 1)
+        sub_rot = np.swapaxes(step.traj_rot[k][:, :kept], 0, 1)
+        sub_rot = sub_rot / np.linalg.norm(sub_rot, axis=-1, keepdims=True)
+        return sub_pos[-1], sub_rot[-1], sub_pos, sub_rot
 
     def part_poses(self, pos: np.ndarray, rot: np.ndarray) -> dict[int, np.ndarray]:
         """Part index -> (4, 4) pose of each member at a joint state (B, 3), (B, 4)."""
@@ -179,7 +194,7 @@ class PlannerInterlock:
             pushes = []
             for j in joints:
                 # the push's travel is per member here: (B,) [unit or rad]
-                pushes.append(_Push(pid, n, j, node.pos, node.rot, Segment(j, [], []), travel=np.zeros(nb)))
+                pushes.append(_Push(pid, n, j, node.pos, node.rot, Segment(j, [], [], [], []), travel=np.zeros(nb)))
                 pid += 1
             while pushes:
                 if budget.out_of_time():
@@ -210,19 +225,34 @@ class PlannerInterlock:
                  result: PathResult, push: _Push, step, k: int) -> str:
         """Process world ``k``'s planning step for ``push``: 'success', 'going' or 'ended'."""
         cfg = problem.config
-        pos = step.pos[k]
-        rot = step.rot[k] / np.linalg.norm(step.rot[k], axis=-1, keepdims=True)
+        push.max_pen = max(push.max_pen, float(step.part_pen[k].max()))
+        node = nodes[push.node]
+        kept = problem.kept_step(step, k)
+        if kept is None:  # it overshoots within its first saved state: it ends where it was
+            if push.segment.pos:
+                return PlannerInterlock._end(problem, index, nodes, pen_of, queue, result, push, cycled=False,
+                                             came_out=False)
+            return "ended"
+        pos, rot, sub_pos, sub_rot = kept
+        total = problem.scene.sim.substeps
+        n = len(sub_pos) * total // step.traj_pos.shape[-2]
         moved, travel = problem.motion(push.action, push.pos, push.rot, pos, rot)
+        moved /= n * (n + 1) / (total * (total + 1))  # of the free flight of the kept substeps
         push.travel = push.travel + travel
         push.pos, push.rot = pos, rot
         push.segment.pos.append(pos)
         push.segment.rot.append(rot)
-        push.max_pen = max(push.max_pen, float(step.part_pen[k].max()))
-        node = nodes[push.node]
+        push.segment.sub_pos.append(sub_pos)
+        push.segment.sub_rot.append(sub_rot)
         out = problem.out(pos, rot)
         if all(out):
+            segments = _path_to(nodes, push.node, push.segment)
+            if problem.accept is not None and not problem.accept(segments)[0]:
+                result.rejected += 1
+                return "ended"
             result.status = PlanStatus.SUCCESS
-            result.segments = _path_to(nodes, push.node, push.segment)
+            result.segments = segments
+            result.verified = problem.accept is not None
             result.max_penetration = max(pen_of[push.node], push.max_pen)
             result.depth_reached = max(result.depth_reached, node.depth + 1)
             return "success"
@@ -239,9 +269,18 @@ class PlannerInterlock:
         push.travel_at[entry] = push.travel.copy()
         if not (came_out or cycled or stalled or capped):
             return "going"
+        return PlannerInterlock._end(problem, index, nodes, pen_of, queue, result, push, cycled=cycled,
+                                     came_out=came_out)
+
+    @staticmethod
+    def _end(problem: InterlockProblem, index: StateIndex, nodes: list[_Node], pen_of: dict, queue: list,
+             result: PathResult, push: _Push, *, cycled: bool, came_out: bool) -> str:
+        """End ``push`` at its current state: a node one level deeper where a member came out
+        or the state is unlike any other push's. Returns 'ended'."""
+        pos, rot, node = push.pos, push.rot, nodes[push.node]
         novel = came_out or (not cycled and not index.similar(pos, rot, keep=lambda i: index.owner(i) != push.pid))
         if novel:
-            nodes.append(_Node(push.node, pos, rot, out, node.depth + 1, push.segment))
+            nodes.append(_Node(push.node, pos, rot, problem.out(pos, rot), node.depth + 1, push.segment))
             pen_of[len(nodes) - 1] = max(pen_of[push.node], push.max_pen)
             queue.append(len(nodes) - 1)
             result.depth_reached = max(result.depth_reached, node.depth + 1)

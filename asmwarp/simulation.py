@@ -260,6 +260,7 @@ class Scene:
             point_rest_part=wp.zeros(int(starts[-1]), dtype=int, device=device),
             point_rest_depth=wp.zeros(int(starts[-1]), dtype=float, device=device),
             pair_rest=wp.zeros((n, n), dtype=float, device=device),
+            contact_skin=sim.contact_skin,
             contact_allowance=sim.dead_zone_fraction * sim.collision_margin + POSE_ROUND_OFF,
         )
         pen = wp.zeros((n, n), dtype=float, device=device)

@@ -1,15 +1,18 @@
-"""What the strict check costs, and what the planner's dead zone does to it.
+"""What the strict check costs, and what the planner's contact rules do to it.
 
 For each built-in fixture given (default: the randomly rotated peg in a hole and washer on a
-shaft, whose surfaces lie askew to the SDF grids) and each ``SimConfig.dead_zone_fraction``
-given (default 0, the default now, and 0.5, the old one), one BFS plan on the CPU, seed 0: the
-plan's wall time (which includes the planner's own strict re-check of its candidates), the
-candidates it refused, and a fresh strict check (``asmwarp.check.check_plan`` with the geometry
-and step caches cleared first, so that it is timed whole): its verdict, time, poses checked and
-the deepest true penetration along the path in simulation units. A row counts only when the
-plan succeeded and its check is valid; any other row is printed as such.
+shaft, whose surfaces lie askew to the SDF grids, and the twist lock, whose key turns into its
+stop) and each variant of ``SimConfig`` given (``--variants``: ``;``-separated lists of
+``field=value``; default: the defaults, the old dead zone of half the margin, and contact
+points 0.5 apart everywhere with no contact skin), one BFS plan on the CPU, seed 0: the plan's
+wall time (which includes the planner's own strict re-check of its candidates), the candidates
+it refused, the contact points, and a fresh strict check (``asmwarp.check.check_plan`` with the
+geometry and step caches cleared first, so that it is timed whole): its verdict, time, poses
+checked and the deepest true penetration along the path in simulation units. A row counts only
+when the plan succeeded and its check is valid; any other row is printed as such.
 
-Usage: python benchmarks/bench_strict.py [--dead-zones 0,0.5] [--out results.json]
+Usage: python benchmarks/bench_strict.py [--fixtures rotated_peg,twist_lock] [--variants
+"default;dead_zone_fraction=0.5"] [--out results.json]
 """
 
 from __future__ import annotations
@@ -21,15 +24,21 @@ import numpy as np
 
 from report import emit, machine_meta, warm_up, write_doc
 
-FIXTURES = {"rotated_peg": ("peg_in_hole", "peg"), "rotated_washer": ("washer_on_shaft", "washer")}
-"""Name -> (fixture maker, moving part); each is turned by ``fixtures.rotated`` with seed 7."""
+FIXTURES = {"rotated_peg": ("peg_in_hole", "peg", True, False), "rotated_washer": ("washer_on_shaft", "washer", True, False),
+            "twist_lock": ("twist_lock", "key", False, True)}
+"""Name -> (fixture maker, moving part, turned by ``fixtures.rotated`` with seed 7, torques)."""
+VARIANTS = "default;dead_zone_fraction=0.5;contact_edge=0.5,contact_skin=0"
+"""The default ``--variants``: the defaults, the old dead zone, and neither the dense contact
+band nor the skin."""
 ROTATION_SEED = 7
 """The random rotation of the fixtures (tests/test_plan.py's)."""
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--dead-zones", default="0,0.5", help="SimConfig.dead_zone_fraction values")
+    parser.add_argument("--fixtures", default=",".join(FIXTURES), help=f"of {', '.join(FIXTURES)}")
+    parser.add_argument("--variants", default=VARIANTS,
+                        help="';'-separated SimConfig overrides, each 'default' or field=value[,field=value]")
     parser.add_argument("--max-time", type=float, default=120.0, help="path budget [s]")
     parser.add_argument("--out", default=None, help="JSON file to write")
     args = parser.parse_args()
@@ -41,14 +50,20 @@ def main() -> None:
 
     results: dict = {}
     warm_up("cpu")
-    for name, (maker, part) in FIXTURES.items():
-        for dz in (float(x) for x in args.dead_zones.split(",")):
-            asm = fixtures.rotated(getattr(fixtures, maker)(), np.random.default_rng(ROTATION_SEED))
-            sim = SimConfig(dead_zone_fraction=dz)
+    for name in args.fixtures.split(","):
+        maker, part, turned, rotation = FIXTURES[name]
+        for variant in args.variants.split(";"):
+            overrides = {} if variant == "default" else {
+                k: float(v) for k, v in (item.split("=") for item in variant.split(","))}
+            asm = getattr(fixtures, maker)()
+            if turned:
+                asm = fixtures.rotated(asm, np.random.default_rng(ROTATION_SEED))
+            sim = SimConfig(**overrides)
             config = PlanConfig(sim=sim, search=SearchConfig(max_time=args.max_time))
             scene = Scene.build(asm, sim=sim, device="cpu")
             t0 = time.perf_counter()
-            result = plan_part_removal(asm, part, rng=np.random.default_rng(0), device="cpu", scene=scene, config=config)
+            result = plan_part_removal(asm, part, rotation=rotation, rng=np.random.default_rng(0), device="cpu",
+                                       scene=scene, config=config)
             plan_s = time.perf_counter() - t0
             plan = removal_plan(asm, [result], planner="bfs", config=config, seed=0, device="cpu", time_s=plan_s,
                                 scene=scene)
@@ -56,7 +71,9 @@ def main() -> None:
             t0 = time.perf_counter()
             rep = check.check_plan(plan, asm)
             check_s = time.perf_counter() - t0
-            key = f"{name}.dz{dz:g}"
+            key = f"{name}.{variant}"
+            emit(results, f"{key}.points", int(scene.model.point_pos.shape[0]))
+            emit(results, f"{key}.actions", ",".join(a["label"] for a in result.actions))
             emit(results, f"{key}.status", result.status.value)
             emit(results, f"{key}.valid", bool(rep.valid))
             emit(results, f"{key}.counted", bool(result.success and rep.valid))

@@ -5,7 +5,9 @@ tested against each fixed part's SDF, and the fixed part's points against the mo
 SDF, as in the rollout (``kernels/rollout.py``) but without dynamics: one pose, no substeps.
 Per pose and fixed part the kernel reports the deepest penetration, and the deepest excess of a
 point over its own limit (its depth at rest plus an allowance, ``kernels/contact.py``), so that
-a pose is valid when its excess row is zero, and the index of the first invalid pose. The poses of an edge are its states in order, and only
+a pose is valid when its excess row is zero, and the index of the first invalid pose. Depths are
+the SDF's own (no contact skin): the allowance the caller passes keeps its own share of the
+margin for the grid's error (``SearchConfig.geometric_margin_fraction``). The poses of an edge are its states in order, and only
 its valid prefix matters: with ``prefix`` set, a pose after one already found invalid is skipped
 (its rows stay zero). A CPU launch runs its threads in order, so there the skip is exact and an
 edge costs only up to its first collision; on a GPU poses run together and few are skipped.
@@ -48,6 +50,7 @@ def _pose_penetration_kernel(grid) -> wp.Kernel:
         point_rest_part: wp.array(dtype=int),
         point_rest_depth: wp.array(dtype=float),
         pair_rest: wp.array2d(dtype=float),
+        contact_skin: float,
         # In:
         nlane: int,
         prefix: int,
@@ -93,7 +96,7 @@ def _pose_penetration_kernel(grid) -> wp.Kernel:
                 acc, pen, exc = points_in_sdf(
                     acc, pen, exc, gw, sub, grp, ngrp, point_pos, cluster_center, cluster_radius, cluster_point,
                     cluster_start[mp], cluster_start[mp + 1],
-                    point_rest_part, point_rest_depth, pair_rest[mp, fp], allowance,
+                    point_rest_part, point_rest_depth, pair_rest[mp, fp], allowance, 0.0, contact_skin,
                     0, c, x, q, fp, -1, zero, zero, still, flo, fhi,
                     sdf_data, sdf_offset[fp], sdf_dims[fp], sdf_origin[fp], sdf_inv_h[fp],
                     sdf_cull, sdf_cull_offset[fp], flo, fhi,
@@ -102,7 +105,7 @@ def _pose_penetration_kernel(grid) -> wp.Kernel:
                 acc, pen, exc = points_in_sdf(
                     acc, pen, exc, gw, sub, grp, ngrp, point_pos, cluster_center, cluster_radius, cluster_point,
                     cluster_start[fp], cluster_start[fp + 1],
-                    point_rest_part, point_rest_depth, pair_rest[fp, mp], allowance,
+                    point_rest_part, point_rest_depth, pair_rest[fp, mp], allowance, 0.0, contact_skin,
                     -1, zero, zero, still, mp, 0, c, x, q, mwlo, mwhi,
                     sdf_data, sdf_offset[mp], sdf_dims[mp], sdf_origin[mp], sdf_inv_h[mp],
                     sdf_cull, sdf_cull_offset[mp], mlo, mhi,
@@ -157,7 +160,7 @@ def pose_penetration(model: Model, part_state: wp.array, allowance: float, com: 
             model.nparts, model.sdf_data, model.sdf_offset, model.sdf_dims, model.sdf_origin,
             model.sdf_inv_h, model.sdf_cull, model.sdf_cull_offset, model.box_lo, model.box_hi, model.point_pos,
             model.cluster_center, model.cluster_radius, model.cluster_start, model.cluster_point, model.cluster_width,
-            model.point_rest_part, model.point_rest_depth, model.pair_rest,
+            model.point_rest_part, model.point_rest_depth, model.pair_rest, model.contact_skin,
             lanes, int(prefix), part_state, allowance, com, pos, rot,
         ],
         outputs=[pen_out, excess_out, first_invalid_out],

@@ -19,7 +19,7 @@ from typing import Any
 
 import warp as wp
 
-from .sdf import sdf_may_penetrate, sdf_sample
+from .sdf import sdf_may_reach, sdf_sample
 from .types import ACC_LEN, BODIES_ACC_LEN, BODIES_DOF, GRID_DTYPES, Model, grid_kernel, vec_acc, vec_bodies, vec_bodies_acc
 
 wp.set_module_options({"enable_backward": False})
@@ -114,14 +114,16 @@ def check_lanes(lanes: int, width: int) -> None:
 
 @wp.func
 def point_limit(point_rest_part: wp.array(dtype=int), point_rest_depth: wp.array(dtype=float), i: int,
-                sdf_part: int, pair_rest: float, allowance: float):
+                sdf_part: int, pair_rest: float, allowance: float, rest_shift: float):
     """Depth [unit] point i may reach in ``sdf_part``'s SDF before contact acts: its own depth
     there at rest if that is the part it sits deepest in, else the pair's ``pair_rest``
-    (``Model.pair_rest``), plus ``allowance``."""
+    (``Model.pair_rest``), less ``rest_shift`` (the rest depths are measured below
+    ``Model.contact_skin``; a call that takes depths below a thinner skin shifts them by the
+    difference) and at least 0, plus ``allowance``."""
     rest = pair_rest
     if point_rest_part[i] == sdf_part:
         rest = point_rest_depth[i]
-    return rest + allowance
+    return wp.max(rest - rest_shift, 0.0) + allowance
 
 
 @wp.func
@@ -230,6 +232,7 @@ def points_in_sdf(
     point_pos: wp.array(dtype=wp.vec3), cluster_center: wp.array(dtype=wp.vec3), cluster_radius: wp.array(dtype=float),
     cluster_point: wp.array(dtype=int), first: int, last: int,
     point_rest_part: wp.array(dtype=int), point_rest_depth: wp.array(dtype=float), pair_rest: float, allowance: float,
+    skin: float, rest_shift: float,
     # the points' body: slot (-1 fixed), centre of mass, displacement, rotation
     po: int, co: wp.vec3, xo: wp.vec3, qo: wp.quat,
     # the SDF's part: index, slot (-1 fixed), centre of mass, displacement, rotation, world box, grid
@@ -243,10 +246,16 @@ def points_in_sdf(
     shared out as ``cluster_lanes`` says. A fixed side has slot -1, zero displacement, the
     identity rotation and (so that its points are not moved by round-off) a zero centre.
 
+    Depths are taken ``skin`` [unit] below the surface (``Model.contact_skin`` in the rollout):
+    a point's depth is skin - SDF, so contact acts that far before the SDF's own surface, where
+    the grid's interpolation error (worst in a corner) would hide a true penetration; the rest
+    depths, measured below the model's skin, are shifted by ``rest_shift`` = the model's skin
+    less this one.
+
     Returns the accumulator with every contact beyond its point's limit (``point_limit``) added
     (``add_contact``: the contact normal n points out of the SDF's part), the deepest
-    penetration ``pen`` [unit] and the deepest excess over a point's limit ``exc`` [unit], each
-    the larger of the value passed in and this call's."""
+    penetration ``pen`` of the SDF's own surface [unit] and the deepest excess over a point's
+    limit ``exc`` [unit], each the larger of the value passed in and this call's."""
     cwo = co + xo
     cws = cs + xs
     for k in range(first + grp, last, ngrp):
@@ -259,14 +268,14 @@ def points_in_sdf(
             yl = cs + wp.quat_rotate_inv(qs, p - cws)
             if not in_box(yl, lo, hi):
                 continue
-            if not sdf_may_penetrate(sdf_cull, cull_offset, dims, origin, inv_h, yl):
+            if not sdf_may_reach(sdf_cull, cull_offset, dims, origin, inv_h, yl, skin):
                 continue
             s = sdf_sample(sdf_data, offset, dims, origin, inv_h, yl)
-            depth = -s[0]
+            depth = skin - s[0]
             if depth <= 0.0:
                 continue
-            pen = wp.max(pen, depth)
-            e = depth - point_limit(point_rest_part, point_rest_depth, i, sdf_part, pair_rest, allowance)
+            pen = wp.max(pen, -s[0])
+            e = depth - point_limit(point_rest_part, point_rest_depth, i, sdf_part, pair_rest, allowance, rest_shift)
             if e <= 0.0:
                 continue
             exc = wp.max(exc, e)
@@ -296,15 +305,17 @@ def _rest_depth_kernel(grid) -> wp.Kernel:
         point_pos: wp.array(dtype=wp.vec3),
         # In:
         point_part: wp.array(dtype=int),
+        skin: float,
         # Out:
         rest_part_out: wp.array(dtype=int),
         rest_depth_out: wp.array(dtype=float),
         pair_pen_out: wp.array2d(dtype=float),
         pair_rest_out: wp.array2d(dtype=float),
     ):
-        """Per point: the part whose SDF it sits deepest in at rest, and that depth; per pair
-        (a, b): the deepest of a's points in b, and the deepest of those whose deepest part is
-        not b. Launch with dim = npoints, the pair arrays zeroed."""
+        """Per point: the part whose SDF it sits deepest in at rest, and that depth below the
+        skin (skin - SDF, as ``points_in_sdf``); per pair (a, b): the deepest penetration of a's
+        points into b's surface, and the deepest skin depth of those whose deepest part is not b.
+        Launch with dim = npoints, the pair arrays zeroed."""
         i = wp.tid()
         a = point_part[i]
         p = point_pos[i]
@@ -314,13 +325,15 @@ def _rest_depth_kernel(grid) -> wp.Kernel:
             for b in range(nparts):
                 if b == a or not in_box(p, box_lo[b], box_hi[b]):
                     continue
-                if not sdf_may_penetrate(sdf_cull, sdf_cull_offset[b], sdf_dims[b], sdf_origin[b], sdf_inv_h[b], p):
+                if not sdf_may_reach(sdf_cull, sdf_cull_offset[b], sdf_dims[b], sdf_origin[b], sdf_inv_h[b], p, skin):
                     continue
-                depth = -sdf_sample(sdf_data, sdf_offset[b], sdf_dims[b], sdf_origin[b], sdf_inv_h[b], p)[0]
+                s = sdf_sample(sdf_data, sdf_offset[b], sdf_dims[b], sdf_origin[b], sdf_inv_h[b], p)[0]
+                depth = skin - s
                 if depth <= 0.0:
                     continue
                 if sweep == 0:
-                    wp.atomic_max(pair_pen_out, a, b, depth)
+                    if s < 0.0:
+                        wp.atomic_max(pair_pen_out, a, b, -s)
                     if depth > deepest:
                         deepest = depth
                         best = b
@@ -338,8 +351,8 @@ REST_DEPTH_KERNELS = {grid: _rest_depth_kernel(grid) for grid in GRID_DTYPES.val
 
 def rest_depths(model: Model, point_part: wp.array, pair_pen_out: wp.array) -> None:
     """Measure the assembled pose: fill ``model.point_rest_part``, ``model.point_rest_depth`` and
-    ``model.pair_rest`` (see ``Model``), and ``pair_pen_out`` (nparts, nparts) with the deepest
-    penetration of part a's points into part b's SDF [unit]. ``point_part``: (npoints,) int, the
+    ``model.pair_rest`` (see ``Model``; depths below the skin), and ``pair_pen_out`` (nparts,
+    nparts) with the deepest penetration of part a's points into part b's SDF [unit]. ``point_part``: (npoints,) int, the
     part owning each point."""
     pair_pen_out.zero_()
     model.pair_rest.zero_()
@@ -351,6 +364,7 @@ def rest_depths(model: Model, point_part: wp.array, pair_pen_out: wp.array) -> N
         inputs=[
             model.nparts, model.sdf_data, model.sdf_offset, model.sdf_dims, model.sdf_origin, model.sdf_inv_h,
             model.sdf_cull, model.sdf_cull_offset, model.box_lo, model.box_hi, model.point_pos, point_part,
+            model.contact_skin,
         ],
         outputs=[model.point_rest_part, model.point_rest_depth, pair_pen_out, model.pair_rest],
         device=point_part.device,

@@ -146,6 +146,7 @@ def _rollout_kernel(tiled: bool, grid, blocks: int = 1) -> wp.Kernel:
         point_rest_depth: wp.array(dtype=float),
         pair_rest: wp.array2d(dtype=float),
         allowance: float,
+        contact_skin: float,
         kn: float,
         kd: float,
         dt: float,
@@ -218,7 +219,7 @@ def _rollout_kernel(tiled: bool, grid, blocks: int = 1) -> wp.Kernel:
                     acc, pen, exc = points_in_sdf(
                         acc, pen, exc, gw, sub, grp, ngrp, point_pos, cluster_center, cluster_radius, cluster_point,
                         cluster_start[mp], cluster_start[mp + 1],
-                        point_rest_part, point_rest_depth, pair_rest[mp, fp], allowance,
+                        point_rest_part, point_rest_depth, pair_rest[mp, fp], allowance, contact_skin, 0.0,
                         0, c, x, q, fp, -1, zero, zero, still, flo, fhi,
                         sdf_data, sdf_offset[fp], sdf_dims[fp], sdf_origin[fp], sdf_inv_h[fp],
                         sdf_cull, sdf_cull_offset[fp], flo, fhi,
@@ -227,7 +228,7 @@ def _rollout_kernel(tiled: bool, grid, blocks: int = 1) -> wp.Kernel:
                     acc, pen, exc = points_in_sdf(
                         acc, pen, exc, gw, sub, grp, ngrp, point_pos, cluster_center, cluster_radius, cluster_point,
                         cluster_start[fp], cluster_start[fp + 1],
-                        point_rest_part, point_rest_depth, pair_rest[fp, mp], allowance,
+                        point_rest_part, point_rest_depth, pair_rest[fp, mp], allowance, contact_skin, 0.0,
                         -1, zero, zero, still, mp, 0, c, x, q, mwlo, mwhi,
                         sdf_data, sdf_offset[mp], sdf_dims[mp], sdf_origin[mp], sdf_inv_h[mp],
                         sdf_cull, sdf_cull_offset[mp], mlo, mhi,
@@ -343,6 +344,7 @@ def _rollout_bodies_kernel(tiled: bool, grid) -> wp.Kernel:
         point_rest_depth: wp.array(dtype=float),
         pair_rest: wp.array2d(dtype=float),
         allowance: float,
+        contact_skin: float,
         kn: float,
         kd: float,
         dt: float,
@@ -432,7 +434,7 @@ def _rollout_bodies_kernel(tiled: bool, grid) -> wp.Kernel:
                     acc, pen, exc = points_in_sdf(
                         acc, pen, exc, gw, sub, grp, ngrp, point_pos, cluster_center, cluster_radius, cluster_point,
                         cluster_start[pa], cluster_start[pa + 1],
-                        point_rest_part, point_rest_depth, pair_rest[pa, pb], allowance,
+                        point_rest_part, point_rest_depth, pair_rest[pa, pb], allowance, contact_skin, 0.0,
                         ba, ca, xa, qa, pb, bb, cb, xb, qb, blo, bhi,
                         sdf_data, sdf_offset[pb], sdf_dims[pb], sdf_origin[pb], sdf_inv_h[pb],
                         sdf_cull, sdf_cull_offset[pb], box_lo[pb], box_hi[pb],
@@ -440,7 +442,7 @@ def _rollout_bodies_kernel(tiled: bool, grid) -> wp.Kernel:
                     acc, pen, exc = points_in_sdf(
                         acc, pen, exc, gw, sub, grp, ngrp, point_pos, cluster_center, cluster_radius, cluster_point,
                         cluster_start[pb], cluster_start[pb + 1],
-                        point_rest_part, point_rest_depth, pair_rest[pb, pa], allowance,
+                        point_rest_part, point_rest_depth, pair_rest[pb, pa], allowance, contact_skin, 0.0,
                         bb, cb, xb, qb, pa, ba, ca, xa, qa, alo, ahi,
                         sdf_data, sdf_offset[pa], sdf_dims[pa], sdf_origin[pa], sdf_inv_h[pa],
                         sdf_cull, sdf_cull_offset[pa], box_lo[pa], box_hi[pa],
@@ -577,7 +579,7 @@ def rollout(model: Model, data: Data, *, kn: float, kd: float, dt: float, nsubst
             model.sdf_inv_h, model.sdf_cull, model.sdf_cull_offset, model.box_lo, model.box_hi, model.point_pos,
             model.cluster_center, model.cluster_radius, model.cluster_start, model.cluster_point, model.cluster_width,
             model.point_rest_part, model.point_rest_depth, model.pair_rest, model.contact_allowance,
-            kn, kd, dt, nsubstep, int(rotation),
+            model.contact_skin, kn, kd, dt, nsubstep, int(rotation),
             d.part_state, d.com, d.mass, d.inertia, d.force, d.torque,
             d.pos, d.rot, d.lin_vel, d.ang_vel,
         ]

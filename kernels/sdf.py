@@ -41,6 +41,29 @@ def grid_coords(dims: wp.vec3i, origin: wp.vec3, inv_h: wp.vec3, p: wp.vec3):
 
 
 @wp.func
+def sdf_may_reach(
+    cull: wp.array(dtype=float),
+    offset: int,
+    dims: wp.vec3i,
+    origin: wp.vec3,
+    inv_h: wp.vec3,
+    p: wp.vec3,
+    level: float,
+):
+    """False where ``sdf_sample`` at ``p`` cannot be below ``level`` [unit], from one read of the
+    cull grid (``cull_grid``; ``offset`` is the part's first block in ``cull``): a trilinear
+    value is a convex combination of its cell's corners, which rounds to no less than their
+    least (rounding is monotone), and the outside term only adds."""
+    u, uc = grid_coords(dims, origin, inv_h, p)
+    bi = int(wp.floor(uc[0])) // CULL_BLOCK
+    bj = int(wp.floor(uc[1])) // CULL_BLOCK
+    bk = int(wp.floor(uc[2])) // CULL_BLOCK
+    nby = (dims[1] - 2) // CULL_BLOCK + 1
+    nbz = (dims[2] - 2) // CULL_BLOCK + 1
+    return cull[offset + (bi * nby + bj) * nbz + bk] < level
+
+
+@wp.func
 def sdf_may_penetrate(
     cull: wp.array(dtype=float),
     offset: int,
@@ -49,17 +72,8 @@ def sdf_may_penetrate(
     inv_h: wp.vec3,
     p: wp.vec3,
 ):
-    """False where ``sdf_sample`` at ``p`` cannot be negative, from one read of the cull grid
-    (``cull_grid``; ``offset`` is the part's first block in ``cull``): a trilinear value is a
-    convex combination of its cell's corners, which rounds to no less than their least (rounding
-    is monotone), and the outside term only adds."""
-    u, uc = grid_coords(dims, origin, inv_h, p)
-    bi = int(wp.floor(uc[0])) // CULL_BLOCK
-    bj = int(wp.floor(uc[1])) // CULL_BLOCK
-    bk = int(wp.floor(uc[2])) // CULL_BLOCK
-    nby = (dims[1] - 2) // CULL_BLOCK + 1
-    nbz = (dims[2] - 2) // CULL_BLOCK + 1
-    return cull[offset + (bi * nby + bj) * nbz + bk] < 0.0
+    """False where ``sdf_sample`` at ``p`` cannot be negative (``sdf_may_reach`` at 0)."""
+    return sdf_may_reach(cull, offset, dims, origin, inv_h, p, 0.0)
 
 
 @wp.func

@@ -103,13 +103,17 @@ class Model:
     """(npoints,) int: the part whose SDF each point sits deepest in at rest (the assembled
     pose), or -1 (``kernels.contact.NO_PART``) where it penetrates none."""
     point_rest_depth: wp.array
-    """(npoints,) float: that depth [unit], 0 where none. A point in ``point_rest_part``'s SDF
+    """(npoints,) float: that depth below the skin (``contact_skin`` - SDF) [unit], 0 where none. A point in ``point_rest_part``'s SDF
     feels contact force only beyond this plus ``contact_allowance``, so CAD overlap at rest
     launches nothing and is not deepened by a push (the official code's col_th, per point)."""
     pair_rest: wp.array
     """(nparts, nparts) float: the deepest of part a's points in part b's SDF at rest among the
     points whose ``point_rest_part`` is not b [unit], usually 0 (a point that overlaps two parts
     at rest): the rest depth of every other point of a in b."""
+    contact_skin: float
+    """Depth below a part's SDF surface at which its contact surface lies [unit]
+    (``SimConfig.contact_skin``): every depth the kernels compare with a limit is skin - SDF,
+    rest depths included, so contact acts that far before the SDF's surface."""
     contact_allowance: float
     """Penetration beyond a point's rest depth before contact acts [unit]
     (``SimConfig.dead_zone_fraction`` of the margin, plus the round-off of re-posing a point)."""

@@ -64,7 +64,7 @@ def test_pose_penetration_is_the_overlap_of_two_boxes(boxes):
     its leading face, d inside the big box's face (and the big face as deep inside the small)."""
     asm, scene, problem = boxes
     gap = 2.0 * scene.scale  # between the faces [unit]
-    depth = np.array([-0.2, 0.0, 0.004, 0.03, 0.06])
+    depth = np.array([-0.2, 0.0, 0.004, 0.0055, 0.06])
     pos = np.zeros((len(depth), 3))
     pos[:, 0] = -(gap + depth)
     rot = np.tile([0.0, 0.0, 0.0, 1.0], (len(depth), 1))
@@ -73,7 +73,11 @@ def test_pose_penetration_is_the_overlap_of_two_boxes(boxes):
     big, small = asm.index("big"), asm.index("small")
     np.testing.assert_allclose(pen[:, big], np.maximum(depth, 0.0), atol=1e-4)
     assert np.all(pen[:, small] == 0.0)  # the moving part is not a fixed part
-    # valid up to half the margin beyond no initial overlap (SearchConfig.geometric_margin_fraction), in order
+    # valid up to half the margin (SearchConfig.geometric_margin_fraction) beyond no initial
+    # overlap, with no contact skin (the pose test's depths are the SDF's): 0.004 is, 0.0055 is
+    # not; in order
+    limit = SearchConfig().geometric_margin_fraction * scene.sim.collision_margin
+    assert depth[2] < limit < depth[3]
     assert collider.valid_prefix(pos, rot) == 3
     assert collider.valid_prefix(pos[::-1], rot[::-1]) == 0
 

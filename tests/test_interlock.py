@@ -176,9 +176,11 @@ def turn_lift(device):
 
 
 @pytest.mark.xfail(run=False, strict=True, reason=(
-    "since plans are held to the strict check (motion between frames, per-point limits) this plan ends "
-    "'failure' after about 6 minutes on 2 cores; the coupled two-body kernel's contacts and frames are "
-    "not yet made to pass it (issue 30, interlocks of m parts)"))
+    "not yet shown to pass: the joint search now keeps saved states, cuts impacts and re-checks its "
+    "candidates, and finds the documented move (lifter +z with turner torque +z, then turner +z), but the "
+    "strict check refused it by 0.0006 unit (grid corner error) before the contact skin existed, and with "
+    "the dense contact band (87k points at COARSE_EDGE) one search runs past 6 minutes on 2 cores, beyond "
+    "the suite's budget (issue 30, interlocks of m parts)"))
 def test_three_part_interlock_turns_one_part_while_the_other_lifts(turn_lift):
     """The paper's Fig. 9 in code: neither the turner nor the lifter comes out alone or as one
     rigid body (tests/test_interlock_fixture.py). The sequence planner, after the single parts

@@ -585,7 +585,8 @@ def test_a_push_does_not_deepen_an_overlap_at_rest(sunk_bar):
     assert scene.initial_penetration[0, 1] == pytest.approx(sunk, abs=2e-3)
     ibar = scene.part_ids.index("bar")
     bar_points = scene.model.point_rest_depth.numpy()[scene.model.point_start.numpy()[ibar]:][:len(scene.bodies[ibar].points)]
-    assert bar_points.min() == 0.0 and bar_points.max() == pytest.approx(sunk, abs=2e-3)
+    # depths are taken below the contact skin: the sunk bottom's is sunk + skin
+    assert bar_points.min() == 0.0 and bar_points.max() == pytest.approx(sunk + scene.sim.contact_skin, abs=2e-3)
     free = FORCE * scene.sim.dt ** 2 * scene.sim.substeps * (scene.sim.substeps + 1) / 2  # 0.505 unit a step
     rest = push(scene, "bar", (0.0, 0.0, 0.0), steps=2)
     np.testing.assert_allclose(rest[-1].pos[0], 0.0, atol=1e-6)
@@ -610,7 +611,7 @@ def test_a_push_does_not_deepen_an_overlap_at_rest(sunk_bar):
                      rot, *out, lanes=lanes_for(d), prefix=False)
     excess = out[1].numpy().max(axis=1)
     assert list(excess > 0.0) == [False, False, False, True]
-    assert excess[3] == pytest.approx(sunk, abs=5e-3)  # the overhang sunk to the cube's top
+    assert excess[3] == pytest.approx(sunk, abs=5e-3)  # the overhang sunk to the cube's top (no skin in the pose test)
 
 
 def test_an_impact_is_seen_in_its_saved_state_and_the_step_is_cut_before_it(device):
