@@ -99,8 +99,8 @@ def test_one_body_world_matches_the_single_body_kernel(peg):
     the six directions (free along +z, blocked otherwise) ends at the same poses, and every one
     of the twelve actions reaches the same first saved state (0.01 s). Over a whole step the
     torques are compared no further: a peg turned against its hole's wall rattles, and the two
-    kernels' float32 sums, taken in another order, part by about 10x per hundredth of a second
-    (1e-6 unit at 0.02 s, 1e-3 at 0.06 s, with contact points 0.2 apart where the parts meet)."""
+    kernels' float32 sums, taken in another order, part faster than the contacts' stiffness
+    lets them settle."""
     moving = (peg.part_ids.index("peg"),)
     worlds = [WorldSpec(moving=moving, force=a.force, torque=a.torque)
               for a in action_set(SearchConfig(), rotation=True)]
