@@ -177,10 +177,9 @@ def turn_lift(device):
 
 @pytest.mark.xfail(run=False, strict=True, reason=(
     "not yet shown to pass: the joint search now keeps saved states, cuts impacts and re-checks its "
-    "candidates, and finds the documented move (lifter +z with turner torque +z, then turner +z), but the "
-    "strict check refused it by 0.0006 unit (grid corner error) before the contact skin existed, and with "
-    "the dense contact band (87k points at COARSE_EDGE) one search runs past 6 minutes on 2 cores, beyond "
-    "the suite's budget (issue 30, interlocks of m parts)"))
+    "candidates, and found the documented move (lifter +z with turner torque +z, then turner +z), which "
+    "the strict check refused narrowly before the contact skin existed; with the dense contact band one "
+    "search runs for minutes on 2 cores, beyond the suite's budget (issue 30, interlocks of m parts)"))
 def test_three_part_interlock_turns_one_part_while_the_other_lifts(turn_lift):
     """The paper's Fig. 9 in code: neither the turner nor the lifter comes out alone or as one
     rigid body (tests/test_interlock_fixture.py). The sequence planner, after the single parts
