@@ -104,17 +104,8 @@ class InterlockProblem:
         self.accept = None
         """As ``RemovalProblem.accept``: when set, the strict re-check of a candidate joint path."""
 
-    def kept_step(self, step, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
-        """World ``k``'s planning step as the search keeps it (``RemovalProblem.kept_step``, for
-        B bodies): the end state (B, 3), (B, 4) and the saved states (n, B, 3), (n, B, 4) before
-        the first whose substeps overshot; None when the first did."""
-        kept = step.kept_states(k, self.overshoot_limit)
-        if kept == 0:
-            return None
-        sub_pos = np.swapaxes(step.traj_pos[k][:, :kept], 0, 1)
-        sub_rot = np.swapaxes(step.traj_rot[k][:, :kept], 0, 1)
-        sub_rot = sub_rot / np.linalg.norm(sub_rot, axis=-1, keepdims=True)
-        return sub_pos[-1], sub_rot[-1], sub_pos, sub_rot
+    kept_step = RemovalProblem.kept_step
+    """World ``k``'s planning step as the search keeps it, for B bodies (``RemovalProblem.kept_step``)."""
 
     def part_poses(self, pos: np.ndarray, rot: np.ndarray) -> dict[int, np.ndarray]:
         """Part index -> (4, 4) pose of each member at a joint state (B, 3), (B, 4)."""
@@ -233,11 +224,9 @@ class PlannerInterlock:
                 return PlannerInterlock._end(problem, index, nodes, pen_of, queue, result, push, cycled=False,
                                              came_out=False)
             return "ended"
-        pos, rot, sub_pos, sub_rot = kept
-        total = problem.scene.sim.substeps
-        n = len(sub_pos) * total // step.traj_pos.shape[-2]
+        pos, rot, sub_pos, sub_rot, share = kept
         moved, travel = problem.motion(push.action, push.pos, push.rot, pos, rot)
-        moved /= n * (n + 1) / (total * (total + 1))  # of the free flight of the kept substeps
+        moved /= share  # of the free flight of the kept substeps
         push.travel = push.travel + travel
         push.pos, push.rot = pos, rot
         push.segment.pos.append(pos)

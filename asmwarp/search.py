@@ -181,14 +181,17 @@ class RemovalProblem:
         and the share of the step's free flight they cover [-], cut before the first saved state
         whose substeps let a point overshoot its limit by more than ``overshoot_limit`` (an impact:
         a contact's force acts only once the point is inside, after up to its speed x dt of
-        travel). None when even the first saved state overshoots."""
+        travel). None when even the first saved state overshoots. States are (3,) and (4,), saved
+        ones (n, 3) and (n, 4); with B bodies a world (``asmwarp.interlock``) they are (B, 3),
+        (B, 4), (n, B, 3) and (n, B, 4)."""
         kept = step.kept_states(k, self.overshoot_limit)
         if kept == 0:
             return None
-        sub_pos = step.traj_pos[k][:kept]
-        sub_rot = step.traj_rot[k][:kept] / np.linalg.norm(step.traj_rot[k][:kept], axis=-1, keepdims=True)
+        sub_pos = np.moveaxis(step.traj_pos[k], -2, 0)[:kept]  # saved states first
+        sub_rot = np.moveaxis(step.traj_rot[k], -2, 0)[:kept]
+        sub_rot = sub_rot / np.linalg.norm(sub_rot, axis=-1, keepdims=True)
         total = self.scene.sim.substeps
-        n = kept * total // step.traj_pos.shape[1]
+        n = kept * total // step.traj_pos.shape[-2]
         return sub_pos[-1], sub_rot[-1], sub_pos, sub_rot, n * (n + 1) / (total * (total + 1))
 
     def free_motion(self, action: Action, rot=None) -> float:

@@ -167,7 +167,7 @@ def make_worlds(n: int, moving: int):
 
 def read_mask(body, cull: np.ndarray, q: np.ndarray) -> np.ndarray:
     """(N,) bool: the points ``q`` (N, 3) of the body's grid frame, inside its grid box, that its
-    cull grid ``cull`` lets through to the 8-value sample (``kernels/sdf.py``, ``sdf_may_penetrate``)."""
+    cull grid ``cull`` lets through to the 8-value sample (``kernels/sdf.py``, ``sdf_may_reach``)."""
     from asmwarp.kernels.sdf import CULL_BLOCK, INDEX_EPS
 
     dims = np.asarray(body.sdf.values.shape)

@@ -64,19 +64,6 @@ def sdf_may_reach(
 
 
 @wp.func
-def sdf_may_penetrate(
-    cull: wp.array(dtype=float),
-    offset: int,
-    dims: wp.vec3i,
-    origin: wp.vec3,
-    inv_h: wp.vec3,
-    p: wp.vec3,
-):
-    """False where ``sdf_sample`` at ``p`` cannot be negative (``sdf_may_reach`` at 0)."""
-    return sdf_may_reach(cull, offset, dims, origin, inv_h, p, 0.0)
-
-
-@wp.func
 def sdf_sample(
     data: wp.array(dtype=Any),
     offset: int,
@@ -233,9 +220,9 @@ def sdf_may_penetrate_kernel(
     # Data out:
     out: wp.array(dtype=wp.int32),
 ):
-    """``sdf_may_penetrate`` at arbitrary points (1 or 0). Launch with dim = points."""
+    """``sdf_may_reach`` at level 0 (may a sample be negative) at arbitrary points (1 or 0). Launch with dim = points."""
     tid = wp.tid()
-    out[tid] = wp.where(sdf_may_penetrate(cull, offset, dims, origin, inv_h, points[tid]), 1, 0)
+    out[tid] = wp.where(sdf_may_reach(cull, offset, dims, origin, inv_h, points[tid], 0.0), 1, 0)
 
 
 def _launch_split(kernel, n: int, inputs: list, out, device: str, threads: int = 0) -> None:
@@ -285,7 +272,7 @@ def points_inside(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, *
 
 
 def cull_grid(values: np.ndarray) -> np.ndarray:
-    """The cull grid of an SDF grid, read by ``sdf_may_penetrate``.
+    """The cull grid of an SDF grid, read by ``sdf_may_reach``.
 
     Args:
         values: (nx, ny, nz) float SDF grid [unit], nx, ny, nz >= 2.
@@ -435,6 +422,6 @@ def sample_sdf(grid: np.ndarray, origin, h, points: np.ndarray, *, device: str) 
 
 def may_penetrate(grid: np.ndarray, origin, h, points: np.ndarray, *, device: str) -> np.ndarray:
     """The contact kernels' cull at points: (N,) bool, False where a sample of ``grid`` cannot be
-    negative (``sdf_may_penetrate`` on ``cull_grid(grid)``)."""
+    negative (``sdf_may_reach`` at 0 on ``cull_grid(grid)``)."""
     return _launch_at_points(sdf_may_penetrate_kernel, cull_grid(grid), grid.shape, origin, h, points, wp.int32,
                              device).astype(bool)

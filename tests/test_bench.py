@@ -6,6 +6,7 @@ that says 'success' is tested against the plan it points to.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -210,20 +211,26 @@ def _running(pid: int, start: int) -> bool:
 
 def _kill_parent_and_watch(proc: subprocess.Popen, workers: int, ready) -> tuple[dict, list[int]]:
     """Wait until ``proc`` has ``workers`` pool workers and ``ready()`` holds, SIGKILL ``proc`` alone,
-    and return (its children before the kill, those still running ``ORPHAN_GRACE_S`` later)."""
-    deadline = time.monotonic() + 120.0
-    while True:
-        kids = _children(proc.pid)
-        if sum("spawn_main" in cmd for _, cmd in kids.values()) >= workers and ready():
-            break
-        assert proc.poll() is None and time.monotonic() < deadline, "the run ended before its workers were seen"
-        time.sleep(POLL_S)
-    os.kill(proc.pid, signal.SIGKILL)  # the parent only: its workers are left to notice
-    proc.wait()
-    until = time.monotonic() + ORPHAN_GRACE_S
-    while (left := [pid for pid, (start, _) in kids.items() if _running(pid, start)]) and time.monotonic() < until:
-        time.sleep(POLL_S)
-    return kids, left
+    and return (its children before the kill, those still running ``ORPHAN_GRACE_S`` later). Then,
+    whatever the outcome, SIGKILL to ``proc``'s whole session (started with ``start_new_session``),
+    so that a failing test leaks no process."""
+    try:
+        deadline = time.monotonic() + 120.0
+        while True:
+            kids = _children(proc.pid)
+            if sum("spawn_main" in cmd for _, cmd in kids.values()) >= workers and ready():
+                break
+            assert proc.poll() is None and time.monotonic() < deadline, "the run ended before its workers were seen"
+            time.sleep(POLL_S)
+        os.kill(proc.pid, signal.SIGKILL)  # the parent only: its workers are left to notice
+        proc.wait()
+        until = time.monotonic() + ORPHAN_GRACE_S
+        while (left := [pid for pid, (start, _) in kids.items() if _running(pid, start)]) and time.monotonic() < until:
+            time.sleep(POLL_S)
+        return kids, left
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
 
 
 @LINUX_ONLY
@@ -238,13 +245,7 @@ def test_workers_end_with_a_killed_parent_and_the_resume_is_exact(tmp_path):
     cmd = [sys.executable, "-m", "asmwarp.cli", "bench", str(root), "--log-dir", str(logs), "--seeds", "0",
            "--max-time", str(BUDGET_S), "--workers", "2", "--device", "cpu", "--no-progress"]
     proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        kids, left = _kill_parent_and_watch(proc, 2, lambda: bool(list(logs.rglob("*.result.json"))))
-    finally:
-        try:
-            os.killpg(proc.pid, signal.SIGKILL)  # whatever is left, so that a failure leaks nothing
-        except ProcessLookupError:
-            pass
+    kids, left = _kill_parent_and_watch(proc, 2, lambda: bool(list(logs.rglob("*.result.json"))))
     commands = [cmd for _, cmd in kids.values()]
     assert sum("spawn_main" in c for c in commands) == 2 and sum("resource_tracker" in c for c in commands) == 1
     assert left == [], f"still running {ORPHAN_GRACE_S} s after the parent's death: {[kids[p][1] for p in left]}"
@@ -298,13 +299,7 @@ def test_the_portable_parent_watch_alone_ends_the_workers(tmp_path):
     started.mkdir()
     proc = subprocess.Popen([sys.executable, "-c", PORTABLE_PARENT, str(tmp_path), str(started)],
                             start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        kids, left = _kill_parent_and_watch(proc, 2, lambda: len(list(started.iterdir())) == 2)
-    finally:
-        try:
-            os.killpg(proc.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
+    kids, left = _kill_parent_and_watch(proc, 2, lambda: len(list(started.iterdir())) == 2)
     workers = {pid for pid, (_, cmd) in kids.items() if "spawn_main" in cmd}
     assert {int(p.name) for p in started.iterdir()} == workers  # both were in a task when the parent died
     assert left == [], f"still running {ORPHAN_GRACE_S} s after the parent's death: {[kids[p][1] for p in left]}"
