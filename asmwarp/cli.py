@@ -333,8 +333,10 @@ def _print_scene(scene) -> None:
           f"grids {scene.model.sdf_data.capacity / 2**20:.1f} MiB ({scene.sim.grid_precision})")
     for i, b in enumerate(scene.bodies):
         pen = max((scene.initial_penetration[i, j] for j in range(scene.nparts) if j != i), default=0.0)
-        print(f"  {b.id:>12}: {len(b.points):6d} contact points, SDF {'x'.join(map(str, b.sdf.dims))}, "
-              f"initial penetration {pen / scene.scale:.3g}")
+        fit = b.sdf_fit
+        print(f"  {b.id:>12}: {len(b.points):6d} contact points, SDF {'x'.join(map(str, b.sdf.dims))} "
+              f"(cell {b.sdf.h.max():.3g} sim units, halved {fit.refine}x, error {fit.error:.2g} at "
+              f"{fit.samples} contact points), initial penetration {pen / scene.scale:.3g}")
 
 
 def cmd_cache(args) -> int:

@@ -30,6 +30,25 @@ class SdfConfig:
     get an exact query [-]; the others keep the interpolated coarse value. The coarse value errs
     by at most half a diagonal, so every node within (band_cells - 0.5) diagonals of the surface
     is exact: about 0.1 unit with the default cells, far beyond the deepest contact."""
+    max_error: float = 0.005
+    """How much closer than they are [unit] a part's grid may read other parts' contact points
+    (within ``error_band`` at rest, against exact distances, ``asmwarp.sdf.grid_error``); a grid
+    that errs more is rebuilt with its cells halved (``asmwarp.sdf.refined_part_sdf``). Half the paper's collision margin,
+    the allowance a point gets beyond its depth at rest in the geometric checks. A deviation
+    from the paper (README, "SDF cells"); inf turns it off."""
+    error_band: float = 0.05
+    """The error is measured at contact points within this of the part's surface [unit], by
+    the grid: one of the paper's cells, where contact forces start."""
+    error_quantile: float = 0.99
+    """Quantile of the errors that ``max_error`` bounds [-]: a few points in a sharp notch do
+    not refine a grid alone."""
+    error_samples: int = 4096
+    """Contact points per part the error is measured at, at most [-] (an even stride)."""
+    min_cell: float = 0.0125
+    """Refinement halves no cell edge below this [unit] (a quarter of ``max_cell``; an axis the
+    paper's rule already makes finer keeps its cell), and stops when no edge is left to halve."""
+    max_nodes: int = 32_000_000
+    """... or before a grid of more nodes than this [-] (128 MB of float32)."""
 
 
 @dataclass(frozen=True, kw_only=True)

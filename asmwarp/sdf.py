@@ -143,26 +143,30 @@ def _remove(entries: list[tuple[Path, int]]) -> tuple[int, int]:
     return removed, freed
 
 
-def grid_layout(lo: np.ndarray, hi: np.ndarray, config: SdfConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Origin, cell size and node counts for a part with bounds lo..hi [unit]."""
+def grid_layout(lo: np.ndarray, hi: np.ndarray, config: SdfConfig,
+                refine: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Origin, cell size and node counts for a part with bounds lo..hi [unit], with the paper's
+    cells halved ``refine`` times, each axis down to ``config.min_cell`` (``refined_part_sdf``)."""
     extent = np.maximum(hi - lo, np.finfo(np.float32).eps)
     h = np.minimum(config.max_cell, extent / config.cells_per_extent)
+    if refine:  # halved, but no axis below min_cell unless the paper's cell already is
+        h = np.maximum(h / 2.0**refine, np.minimum(h, config.min_cell))
     origin = lo - config.margin
     dims = np.ceil((hi + config.margin - origin) / h - 1e-9).astype(np.int32) + 1
     return origin.astype(np.float64), h.astype(np.float64), dims
 
 
-def mesh_key(vertices: np.ndarray, faces: np.ndarray, config: SdfConfig) -> str:
-    """Content hash of a mesh and the SDF parameters."""
+def mesh_key(vertices: np.ndarray, faces: np.ndarray, config: SdfConfig, refine: int = 0) -> str:
+    """Content hash of a mesh, the SDF parameters and the refinement level."""
     digest = hashlib.sha256()
-    digest.update(f"asmwarp-sdf/{CACHE_FORMAT}/{config!r}".encode())
+    digest.update(f"asmwarp-sdf/{CACHE_FORMAT}/{config!r}/{refine}".encode())
     digest.update(np.ascontiguousarray(vertices, np.float64).tobytes())
     digest.update(np.ascontiguousarray(faces, np.int64).tobytes())
     return digest.hexdigest()
 
 
 def part_sdf(vertices: np.ndarray, faces: np.ndarray, config: SdfConfig, *, device: str,
-             use_cache: bool = True, threads: int = 0) -> tuple[SdfGrid, bool]:
+             use_cache: bool = True, threads: int = 0, refine: int = 0) -> tuple[SdfGrid, bool]:
     """The SDF grid of one mesh, from the cache when present.
 
     Args:
@@ -170,13 +174,14 @@ def part_sdf(vertices: np.ndarray, faces: np.ndarray, config: SdfConfig, *, devi
         config: grid parameters. device: Warp device for the build.
         use_cache: read and write the cache.
         threads: host threads of a CPU build (0: every core this process may use).
+        refine: how many times the paper's cells are halved (``grid_layout``).
     Returns:
         (grid, cache_hit).
     """
     from asmwarp.kernels.sdf import build_sdf
 
     vertices = np.asarray(vertices, np.float64)
-    key = mesh_key(vertices, faces, config)
+    key = mesh_key(vertices, faces, config, refine)
     path = cache_dir() / f"{key}{CACHE_SUFFIX}"
     limit = cache_limit() if use_cache else 0  # a bad limit stops the run before any build
     if use_cache and path.exists():
@@ -192,7 +197,7 @@ def part_sdf(vertices: np.ndarray, faces: np.ndarray, config: SdfConfig, *, devi
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
             pass  # a damaged entry is rebuilt and replaced below
     lo, hi = vertices.min(axis=0), vertices.max(axis=0)
-    origin, h, dims = grid_layout(lo, hi, config)
+    origin, h, dims = grid_layout(lo, hi, config, refine)
     values = build_sdf(vertices, faces, origin, h, dims, coarse_factor=config.coarse_factor,
                        band_cells=config.band_cells, device=device, threads=threads)
     grid = SdfGrid(values=values.astype(np.float32), origin=origin, h=h)
@@ -204,3 +209,63 @@ def part_sdf(vertices: np.ndarray, faces: np.ndarray, config: SdfConfig, *, devi
         atomic_write_bytes(path, buf.getvalue())
         prune_cache(limit, path.parent, keep=path)
     return grid, False
+
+
+@dataclass(frozen=True)
+class GridFit:
+    """How well a part's grid reproduces exact distances where other parts' contacts read it."""
+
+    refine: int
+    """Times the paper's cells were halved [-]."""
+    error: float
+    """How much closer than they are the grid reads the sampled contact points (``grid_error``)
+    [unit]; 0 where no other part's contact point comes near."""
+    samples: int
+    """Contact points the error was measured at."""
+
+
+def grid_error(grid: SdfGrid, vertices: np.ndarray, faces: np.ndarray, queries: np.ndarray,
+               config: SdfConfig, *, device: str) -> tuple[float, int]:
+    """How much closer to its part (or deeper in it) ``grid`` reads the ``queries`` (N, 3) [unit]
+    within ``config.error_band`` of it than they are: the ``config.error_quantile`` of exact -
+    trilinear signed distance, at least 0, over at most ``config.error_samples`` of them (an even
+    stride, so a build is deterministic). That error invents contact the geometry does not have,
+    in a concave thread root for example, and holds a part the geometry lets move; the opposite
+    one, a convex corner rounded off (the trilinear value never underestimates a convex
+    distance), is ``SimConfig.contact_skin``'s. Returns (error [unit], points measured)."""
+    from asmwarp.kernels.sdf import sample_sdf, signed_distances
+
+    q = np.asarray(queries, np.float64)
+    q = q[np.all((q > grid.origin) & (q < grid.upper), axis=1)]
+    if len(q):
+        q = q[np.abs(sample_sdf(grid.values, grid.origin, grid.h, q, device=device)[:, 0]) < config.error_band]
+    if not len(q):
+        return 0.0, 0
+    q = q[:: -(-len(q) // config.error_samples)]
+    approx = sample_sdf(grid.values, grid.origin, grid.h, q, device=device)[:, 0]
+    exact = signed_distances(vertices, faces, q, device=device)
+    return max(float(np.quantile(exact - approx, config.error_quantile)), 0.0), len(q)
+
+
+def refined_part_sdf(vertices: np.ndarray, faces: np.ndarray, queries: np.ndarray, config: SdfConfig, *, device: str, use_cache: bool = True,
+                     threads: int = 0) -> tuple[SdfGrid, bool, GridFit]:
+    """The part's grid at the paper's cells, halved while its error at the other parts' contact
+    points ``queries`` (``grid_error``) exceeds ``config.max_error``, while halving still shrinks
+    a cell (``config.min_cell``) and the grid stays within ``config.max_nodes``. A deviation from the paper, whose cells
+    are min(0.05, L / 20) for every part: a screw's thread is a few such cells deep, and there the
+    trilinear grid misplaces the flanks by more than the contact's allowance, which locks a screw
+    the exact geometry lets turn (README, "SDF cells"). Returns (grid, cache hit, fit)."""
+    vertices = np.asarray(vertices, np.float64)
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    refine = 0
+    grid, hit = part_sdf(vertices, faces, config, device=device, use_cache=use_cache, threads=threads)
+    error, samples = grid_error(grid, vertices, faces, queries, config, device=device)
+    while error > config.max_error:
+        _, h, dims = grid_layout(lo, hi, config, refine + 1)
+        if np.array_equal(h, grid.h) or int(np.prod(dims.astype(np.int64))) > config.max_nodes:
+            break
+        refine += 1
+        grid, hit = part_sdf(vertices, faces, config, device=device, use_cache=use_cache, threads=threads,
+                             refine=refine)
+        error, samples = grid_error(grid, vertices, faces, queries, config, device=device)
+    return grid, hit, GridFit(refine, error, samples)

@@ -21,7 +21,7 @@ import warp as wp
 
 from asmwarp.assembly import Assembly
 from asmwarp.config import SdfConfig, SimConfig, cpu_threads
-from asmwarp.sdf import SdfGrid, part_sdf
+from asmwarp.sdf import GridFit, SdfGrid, refined_part_sdf
 
 TILE_LANES_CUDA = 256
 """Lanes per world on a GPU (warp-notes: one block of 256 threads per world)."""
@@ -110,6 +110,8 @@ class PartBody:
     inertia: np.ndarray
     """(3, 3) inertia about com [mass unit^2]."""
     sdf: SdfGrid
+    sdf_fit: GridFit
+    """The grid's refinement and its error where other parts' contacts read it."""
 
     @functools.cached_property
     def hull_vertices(self) -> np.ndarray:
@@ -206,14 +208,17 @@ class Scene:
         t_sdf = 0.0
         meshes = [((np.asarray(p.mesh.vertices, float) - center) * scale, np.asarray(p.mesh.faces, np.int64))
                   for p in assembly.parts]
-        for part, (v, f), points in zip(assembly.parts, meshes, contact_points(meshes, sim), strict=True):
+        all_points = contact_points(meshes, sim)
+        for p, (part, (v, f), points) in enumerate(zip(assembly.parts, meshes, all_points, strict=True)):
             mass, com, inertia = mass_properties(trimesh.Trimesh(v, f, process=False), sim.density)
             ts = time.perf_counter()
-            grid, hit = part_sdf(v, f, sdf, device=device, use_cache=use_cache, threads=threads)
+            others = [q for i, q in enumerate(all_points) if i != p]
+            grid, hit, fit = refined_part_sdf(v, f, np.concatenate(others) if others else np.zeros((0, 3)), sdf,
+                                              device=device, use_cache=use_cache, threads=threads)
             t_sdf += time.perf_counter() - ts
             hits += int(hit)
             points = points[cluster_order(points, sim.cluster_points)]
-            bodies.append(PartBody(part.id, v, f, points, mass, com, inertia, grid))
+            bodies.append(PartBody(part.id, v, f, points, mass, com, inertia, grid, fit))
         n = len(bodies)
         starts = np.zeros(n + 1, np.int32)
         starts[1:] = np.cumsum([len(b.points) for b in bodies])
@@ -268,7 +273,8 @@ class Scene:
         rest_depths(model, wp.array(owner, dtype=int, device=device), pen)
         one_sided = pen.numpy().astype(np.float64)
         initial = np.maximum(one_sided, one_sided.T)
-        timings = {"build_s": time.perf_counter() - t0, "sdf_s": t_sdf, "sdf_cache_hits": hits}
+        timings = {"build_s": time.perf_counter() - t0, "sdf_s": t_sdf, "sdf_cache_hits": hits,
+                   "sdf_refined": sum(b.sdf_fit.refine > 0 for b in bodies)}
         return cls(assembly, sim, sdf, device, center, scale, bodies, model, initial, timings)
 
 

@@ -5,15 +5,21 @@ the 12 actions (6 forces, 6 torques), one planning step from the assembled state
 step's progress along its action as a fraction of free flight (the BFS stall test ends a first
 push below ``SearchConfig.stall_ratio``), the saved states a planner keeps (the impact cut), and
 the deepest excess of a point over its limit. Also how many contact points overlap another part
-at rest, and how deep (the per-point limits hold each of them there). Not a timing: it checks
-nothing and times nothing.
+at rest, and how deep (the per-point limits hold each of them there), and each part's grid: how
+many times its cells were halved, its error where other parts' contacts read it
+(``asmwarp.sdf.grid_error``) and its nodes. With ``--paper-cells`` as well, everything again
+with the paper's cells for every part (``SdfConfig.max_error`` = inf), under keys prefixed
+``paper.``. Not a timing: it checks nothing and times nothing.
 
-Usage: python benchmarks/bench_first_push.py FOLDER [FOLDER ...] [--allow-open] [--out results.json]
+Usage: python benchmarks/bench_first_push.py FOLDER [FOLDER ...] [--allow-open] [--paper-cells]
+[--out results.json]
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
+import math
 from pathlib import Path
 
 import numpy as np
@@ -25,21 +31,28 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("folders", nargs="+", help="assembly folders")
     parser.add_argument("--allow-open", action="store_true", help="accept meshes that are not watertight")
+    parser.add_argument("--paper-cells", action="store_true",
+                        help="also measure with the paper's cells for every part (no refinement)")
     parser.add_argument("--out", default=None, help="JSON file to write")
     args = parser.parse_args()
 
     from asmwarp.actions import action_set
     from asmwarp.assembly import load_assembly
-    from asmwarp.config import SearchConfig, SimConfig
+    from asmwarp.config import SdfConfig, SearchConfig, SimConfig
     from asmwarp.search import IDENTITY_QUAT, RemovalProblem
     from asmwarp.simulation import BatchSim, Scene
 
     results: dict = {}
     search = SearchConfig()
-    for folder in args.folders:
-        name = Path(folder).name
+    variants = [("", SdfConfig())] + ([("paper.", SdfConfig(max_error=math.inf))] if args.paper_cells else [])
+    for (prefix, sdf), folder in itertools.product(variants, args.folders):
+        name = prefix + Path(folder).name
         asm = load_assembly(folder, allow_open=args.allow_open)
-        scene = Scene.build(asm, sim=SimConfig(), device="cpu")
+        scene = Scene.build(asm, sim=SimConfig(), sdf=sdf, device="cpu")
+        for b in scene.bodies:
+            emit(results, f"{name}.{b.id}.grid_refined", b.sdf_fit.refine)
+            emit(results, f"{name}.{b.id}.grid_error", b.sdf_fit.error)
+            emit(results, f"{name}.{b.id}.grid_nodes", int(b.sdf.values.size))
         rest = scene.model.point_rest_depth.numpy()
         skin = scene.sim.contact_skin
         emit(results, f"{name}.points", int(len(rest)))

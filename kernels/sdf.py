@@ -236,27 +236,33 @@ def _launch_split(kernel, n: int, inputs: list, out, device: str, threads: int =
 
 
 @wp.kernel
-def inside_kernel(
+def signed_distance_kernel(
     # Model:
     mesh: wp.uint64,
     max_dist: float,
     # Data in:
     points: wp.array(dtype=wp.vec3),
     # Data out:
-    inside_out: wp.array(dtype=wp.int8),
+    sdf_out: wp.array(dtype=float),
 ):
-    """Winding-number inside test of each point. Launch with dim = points."""
+    """Exact signed distance of each point to the mesh, negative inside by the winding number
+    (as the grid's nodes, ``sdf_dense_kernel``). Launch with dim = points."""
     tid = wp.tid()
-    q = wp.mesh_query_point_sign_winding_number(mesh, points[tid], max_dist, WINDING_ACCURACY, WINDING_THRESHOLD)
-    inside_out[tid] = wp.int8(wp.where(q.sign < 0.0, 1, 0))
+    p = points[tid]
+    q = wp.mesh_query_point_sign_winding_number(mesh, p, max_dist, WINDING_ACCURACY, WINDING_THRESHOLD)
+    if q.result:
+        sdf_out[tid] = q.sign * wp.length(p - wp.mesh_eval_position(mesh, q.face, q.u, q.v))
+    else:
+        sdf_out[tid] = max_dist
 
 
-def points_inside(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, *, device: str) -> np.ndarray:
-    """(N,) bool: which points lie inside the mesh, by its generalised winding number (robust to
-    small holes; ray-parity tests without embree are 10-100x slower)."""
+def signed_distances(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, *, device: str) -> np.ndarray:
+    """(N,) exact signed distance [unit] of each point to the mesh, negative inside, by its
+    generalised winding number (robust to small holes; ray-parity tests without embree are
+    10-100x slower). The reference a grid's interpolation error is measured against."""
     pts = np.asarray(points, np.float32)
     if len(pts) == 0:
-        return np.zeros(0, dtype=bool)
+        return np.zeros(0, dtype=np.float32)
     mesh = wp.Mesh(
         points=wp.array(np.asarray(vertices, np.float32), dtype=wp.vec3, device=device),
         indices=wp.array(np.asarray(faces, np.int32).ravel(), dtype=wp.int32, device=device),
@@ -264,11 +270,16 @@ def points_inside(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, *
     )
     lo = np.minimum(pts.min(axis=0), np.min(vertices, axis=0))
     hi = np.maximum(pts.max(axis=0), np.max(vertices, axis=0))
-    out = wp.empty(len(pts), dtype=wp.int8, device=device)
-    wp.launch(inside_kernel, dim=len(pts), inputs=[mesh.id, float(2.0 * np.linalg.norm(hi - lo)) + 1.0,
-                                                   wp.array(pts, dtype=wp.vec3, device=device)],
+    out = wp.empty(len(pts), dtype=float, device=device)
+    wp.launch(signed_distance_kernel, dim=len(pts),
+              inputs=[mesh.id, float(2.0 * np.linalg.norm(hi - lo)) + 1.0, wp.array(pts, dtype=wp.vec3, device=device)],
               outputs=[out], device=device)
-    return out.numpy().astype(bool)
+    return out.numpy()
+
+
+def points_inside(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, *, device: str) -> np.ndarray:
+    """(N,) bool: which points lie inside the mesh (``signed_distances`` < 0)."""
+    return signed_distances(vertices, faces, points, device=device) < 0.0
 
 
 def cull_grid(values: np.ndarray) -> np.ndarray:

@@ -649,3 +649,96 @@ def test_grid_layout_long_thin_box():
     upper = origin + (dims - 1) * h
     assert (upper >= hi + cfg.margin - 1e-9).all()  # covers bounds + margin ...
     assert (upper < hi + cfg.margin + h).all()  # ... by less than one extra cell
+
+
+# ----------------------------------------------------------------------------------------------
+# refinement where the paper's cells cannot hold a part's fine features (asmwarp.sdf.refined_part_sdf)
+
+TOOTH_PITCH = 0.06
+"""Pitch of the serrated test faces [unit]: about one of the paper's cells, as a small screw's
+thread (01738's is 0.19 a turn)."""
+TOOTH_DEPTH = 0.03
+"""Tooth height [unit]."""
+TOOTH_GAP = 0.01
+"""Clearance between the two serrated faces [unit], as 01738's screw in its hole."""
+
+
+def _serrated(teeth: int, *, comb: bool) -> trimesh.Trimesh:
+    """A 2-unit-thick slab (y in [-1, 0]) with ``teeth`` triangular teeth on its top face, or
+    (``comb``) the mating block above it (y up to 1), its teeth filling the slab's gaps."""
+    import manifold3d as mf
+
+    x = np.arange(2 * teeth + 1) * TOOTH_PITCH / 2
+    y = np.where(np.arange(2 * teeth + 1) % 2 == 0, 0.0, TOOTH_DEPTH)
+    edge = np.c_[x, y]
+    if comb:
+        outline = np.vstack([edge, [[x[-1], 1.0], [0.0, 1.0]]])
+    else:
+        outline = np.vstack([[[0.0, -1.0], [x[-1], -1.0]], edge[::-1]])
+    mesh = mf.CrossSection([outline]).extrude(2.0).to_mesh()
+    return trimesh.Trimesh(np.asarray(mesh.vert_properties)[:, :3], np.asarray(mesh.tri_verts))
+
+
+def _true_error(grid, mesh: trimesh.Trimesh, points: np.ndarray, config: SdfConfig) -> float:
+    """The refinement's error measure (how much closer than they are the grid reads the points),
+    with trimesh's exact distances as the reference."""
+    got = sample_sdf(grid.values, grid.origin, grid.h, points, device="cpu")[:, 0]
+    near = np.abs(got) < config.error_band
+    exact = -trimesh.proximity.signed_distance(mesh, points[near])
+    return max(float(np.quantile(exact - got[near], config.error_quantile)), 0.0)
+
+
+@pytest.fixture(scope="module")
+def serrated_pair():
+    slab, comb = _serrated(30, comb=False), _serrated(30, comb=True)
+    comb.apply_translation([0.0, TOOTH_GAP, 0.0])
+    assert slab.is_watertight and comb.is_watertight
+    points = trimesh.remesh.subdivide_to_size(comb.vertices, comb.faces, max_edge=0.02)[0]
+    return slab, points[points[:, 1] < 0.1][::8]  # the comb's toothed face, 22k points
+
+
+def test_a_grid_too_coarse_for_fine_teeth_is_refined_until_it_fits(serrated_pair):
+    from asmwarp.sdf import refined_part_sdf
+
+    slab, points = serrated_pair
+    coarse, _ = part_sdf(slab.vertices, slab.faces, CFG, device="cpu", use_cache=False)
+    assert _true_error(coarse, slab, points, CFG) > 2 * CFG.max_error  # the teeth defeat 0.05 cells
+    grid, hit, fit = refined_part_sdf(slab.vertices, slab.faces, points, CFG, device="cpu", use_cache=False)
+    assert not hit and fit.refine == 2 and fit.samples > 1000  # 0.0083 at 0.025 cells, 0.004 at 0.0125
+    np.testing.assert_allclose(grid.h, CFG.max_cell / 4)
+    assert _true_error(grid, slab, points, CFG) == pytest.approx(fit.error, abs=1e-4)  # a subset's quantile
+    assert fit.error <= CFG.max_error
+
+
+def test_flat_faces_keep_the_papers_cells():
+    """A box beside a box is never refined: trilinear interpolation is exact for a plane, and
+    never reads a point closer to a convex edge than it is."""
+    from asmwarp.sdf import refined_part_sdf
+
+    box = trimesh.creation.box(extents=[2.0, 2.0, 2.0])
+    other = trimesh.creation.box(extents=[2.0, 2.0, 2.0])
+    other.apply_translation([2.0 + TOOTH_GAP, 0.3, 0.0])
+    points = trimesh.remesh.subdivide_to_size(other.vertices, other.faces, max_edge=0.05)[0]
+    grid, _, fit = refined_part_sdf(box.vertices, box.faces, points, CFG, device="cpu", use_cache=False)
+    assert fit.refine == 0 and fit.samples > 0 and fit.error < 1e-4
+    np.testing.assert_allclose(grid.h, CFG.max_cell)
+
+
+@pytest.mark.parametrize("limit", [{"max_nodes": 300_000}, {"min_cell": 0.05}, {"max_error": math.inf}])
+def test_refinement_stops_at_its_limits(serrated_pair, limit):
+    """The slab's grid at 0.025 cells has 360k nodes: each limit keeps the paper's cells."""
+    from asmwarp.sdf import refined_part_sdf
+
+    slab, points = serrated_pair
+    cfg = SdfConfig(**limit)
+    grid, _, fit = refined_part_sdf(slab.vertices, slab.faces, points, cfg, device="cpu", use_cache=False)
+    assert fit.refine == 0 and fit.error > 2 * CFG.max_error
+    np.testing.assert_allclose(grid.h, CFG.max_cell)
+
+
+def test_refined_layout_halves_each_axis_down_to_the_least_cell():
+    lo, hi = np.zeros(3), np.array([10.0, 1.0, 0.2])  # the paper's cells: 0.05, 0.05, 0.01
+    cfg = SdfConfig()
+    np.testing.assert_allclose(grid_layout(lo, hi, cfg, 1)[1], [0.025, 0.025, 0.01])  # 0.01 < min_cell stays
+    np.testing.assert_allclose(grid_layout(lo, hi, cfg, 2)[1], [0.0125, 0.0125, 0.01])
+    np.testing.assert_allclose(grid_layout(lo, hi, cfg, 3)[1], [0.0125, 0.0125, 0.01])  # nothing left to halve
