@@ -15,7 +15,8 @@ planning step (0.1 s, velocities zeroed first) at a time, and ends when
   - or it reaches ``max_push_steps``.
 Every step's state enters a similarity index. A push that stalled or was cut at a state unlike
 any searched before, by any branch (the paper's similarity test), is enqueued as a node one
-level deeper. The similarity test does not cut a push while it moves: with the paper's
+level deeper; one that cycled, at a state unlike every node of the tree (a screw that has
+threaded out and spins in place). The similarity test does not cut a push while it moves: with the paper's
 delta_r = 0.5 rad, a screw turning 0.1 rad per step would look like the force pushes beside it
 and be cut before it can unscrew. Frontier nodes are expanded concurrently, up to
 ``max_worlds`` pushes in flight, so a GPU stays full; the processing order is fixed, so a seed
@@ -277,6 +278,8 @@ class _Search:
     pen_of_node: dict
     best: tuple = (0.0, 0)
     """(distance from the start, node index) of the best partial path."""
+    node_index: StateIndex | None = None
+    """The states of the tree's nodes (owner: node index)."""
     tainted: set = field(default_factory=set)
     """Nodes whose segment broke a candidate path under the strict check: none of their
     descendants is expanded."""
@@ -360,9 +363,11 @@ class PlannerBfs:
         actions = action_set(cfg, rotation=problem.rotation)
         index = StateIndex(cfg.translation_threshold, cfg.rotation_threshold, rotation=problem.rotation)
         index.add(np.zeros(3), IDENTITY_QUAT, owner=ROOT_OWNER)
+        node_index = StateIndex(cfg.translation_threshold, cfg.rotation_threshold, rotation=problem.rotation)
+        node_index.add(np.zeros(3), IDENTITY_QUAT, owner=0)
         search = _Search(problem, actions, index, [_Node(None, np.zeros(3), IDENTITY_QUAT.copy(), 0, None)],
                          deque([0]), PathResult(PlanStatus.EXHAUSTED, [], directions_tried=[a.label for a in actions]),
-                         {0: 0.0})
+                         {0: 0.0}, node_index=node_index)
         if problem.separated(np.eye(4)):
             search.result.status = PlanStatus.ALREADY_FREE
             search.done = True
@@ -419,14 +424,21 @@ class PlannerBfs:
     @staticmethod
     def _stop(s: _Search, push: _Push, *, cycled: bool) -> bool:
         """End ``push`` at its current state: a node one level deeper if it moved there and the
-        state is unlike any other push's (the paper's similarity test). Returns False."""
+        state is new. A push that stalled is new when unlike any other push's states (the paper's
+        similarity test); one that cycled is, by definition, like its own earlier states, and is
+        new when unlike every node of the tree: a screw that has threaded out of its hole and
+        spins in place there is enqueued, and the next level pulls it out. Returns False."""
         if not push.segment.pos:
             return False
         pos, rot, index, node = push.pos, push.rot, s.index, s.nodes[push.node]
-        novel = not cycled and not index.similar(pos, rot, keep=lambda i: index.owner(i) != push.pid)
+        if cycled:
+            novel = not s.node_index.similar(pos, rot)
+        else:
+            novel = not index.similar(pos, rot, keep=lambda i: index.owner(i) != push.pid)
         if novel:
             s.nodes.append(_Node(push.node, pos, rot, node.depth + 1, push.segment))
             idx = len(s.nodes) - 1
+            s.node_index.add(pos, rot, owner=idx)
             s.pen_of_node[idx] = max(s.pen_of_node[push.node], push.max_pen)
             s.queue.append(idx)
             s.result.depth_reached = max(s.result.depth_reached, node.depth + 1)

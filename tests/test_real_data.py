@@ -43,3 +43,26 @@ def test_prepare_a_furniture_kit(tmp_path):
     kept = load_assembly(tmp_path / "out")
     assert sorted(kept.part_ids) == sorted(report.kept_ids)
     assert np.max(kept.bounds()[1] - kept.bounds()[0]) == pytest.approx(10.0, abs=1e-6)
+
+
+def test_a_screw_threads_out_of_its_hole(device):
+    """rotational/screw/01738: a screw in a tapped block, 0.0116 unit of clearance in its thread.
+    With the paper's 0.05 cells the grids put the flanks 0.0015 apart and a torque turns it
+    0.01 rad; refined where they read contact points too close (``SdfConfig.max_error``), it
+    turns, advances along its thread, and once out of the thread (where it spins in place: a
+    cycle, enqueued since no node is like it) a push frees it. The independent check accepts
+    the path."""
+    folder = DATA / "rotational" / "screw" / "01738"
+    asm = load_assembly(folder, allow_open=True)
+    scene = Scene.build(asm, device=device)
+    assert [b.sdf_fit.refine for b in scene.bodies] == [2, 1]  # 0.0125 and 0.025 cells: as fine as the limits allow
+    config = PlanConfig()
+    result = plan_part_removal(asm, "0", rotation=True, rng=np.random.default_rng(0), device=device, scene=scene,
+                               max_time=120.0, config=config)
+    assert result.success, result.blocking
+    axis_travel = result.frames[-1]["0"][1, 3]  # the screw's axis is y
+    assert axis_travel > 1.0  # threaded out of the 1.6-long hole, not slid sideways
+    plan = removal_plan(asm, [result], planner="bfs", config=config, seed=0, device=device,
+                        time_s=result.time_s, scene=scene)
+    report = check_plan(plan, asm, CheckConfig())
+    assert report.valid, report.format()
