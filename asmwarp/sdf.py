@@ -247,7 +247,8 @@ def grid_error(grid: SdfGrid, vertices: np.ndarray, faces: np.ndarray, queries: 
     return max(float(np.quantile(exact - approx, config.error_quantile)), 0.0), len(q)
 
 
-def refined_part_sdf(vertices: np.ndarray, faces: np.ndarray, queries: np.ndarray, config: SdfConfig, *, device: str, use_cache: bool = True,
+def refined_part_sdf(vertices: np.ndarray, faces: np.ndarray, queries: np.ndarray, config: SdfConfig, *,
+                     device: str, use_cache: bool = True,
                      threads: int = 0) -> tuple[SdfGrid, bool, GridFit]:
     """The part's grid at the paper's cells, halved while its error at the other parts' contact
     points ``queries`` (``grid_error``) exceeds ``config.max_error``, while halving still shrinks

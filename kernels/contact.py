@@ -209,7 +209,7 @@ def add_contact(acc: vec_acc, n: wp.vec3, p: wp.vec3, po: int, cwo: wp.vec3, ps:
 
 
 @wp.func
-def add_contact(acc: vec_bodies_acc, n: wp.vec3, p: wp.vec3, po: int, cwo: wp.vec3, ps: int, cws: wp.vec3,
+def add_contact(acc: vec_bodies_acc, n: wp.vec3, p: wp.vec3, po: int, cwo: wp.vec3, ps: int, cws: wp.vec3,  # noqa: F811 (overload)
                 vel: vec_bodies, e: float, kn: float, kd: float, turn: float):
     """Coupled bodies: the contact's Jacobian row over both bodies' velocities (slot -1 is
     fixed); ``turn`` 0 drops the angular entries."""
@@ -220,7 +220,7 @@ def add_contact(acc: vec_bodies_acc, n: wp.vec3, p: wp.vec3, po: int, cwo: wp.ve
 
 
 @wp.func
-def add_contact(acc: vec_none, n: wp.vec3, p: wp.vec3, po: int, cwo: wp.vec3, ps: int, cws: wp.vec3,
+def add_contact(acc: vec_none, n: wp.vec3, p: wp.vec3, po: int, cwo: wp.vec3, ps: int, cws: wp.vec3,  # noqa: F811 (overload)
                 vel: vec_bodies, e: float, kn: float, kd: float, turn: float):
     """The pose test: no force, only the penetrations."""
     return acc
