@@ -23,7 +23,22 @@ os.environ.setdefault("WARP_CACHE_PATH", str(REPO / ".warp_cache"))
 _SAVED_ENV: dict[str, str | None] = {}
 
 
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption("--run-slow", action="store_true",
+                     help="also run the tests marked slow (minutes each on a 2-core CPU; outside the suite's budget)")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    if config.getoption("--run-slow"):
+        return
+    skip = pytest.mark.skip(reason="slow: minutes on a 2-core CPU; run with --run-slow")
+    for item in items:
+        if "slow" in item.keywords:
+            item.add_marker(skip)
+
+
 def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line("markers", "slow: a whole search that takes minutes on a 2-core CPU (--run-slow)")
     tmp = tempfile.mkdtemp(prefix="asmwarp-test-cache-")
     config._asmwarp_cache_dir = tmp  # type: ignore[attr-defined]
     _SAVED_ENV["ASMWARP_CACHE_DIR"] = os.environ.get("ASMWARP_CACHE_DIR")

@@ -164,22 +164,19 @@ def test_interlock_problem_sees_each_member_against_the_rest(blocks):
 
 
 COARSE_EDGE = 1.5
-"""Contact-point spacing of the interlock test [unit]: 6.6k points instead of 16.5k, so the
-138-way joint search runs in about a minute on one CPU core."""
+"""Contact-point spacing of the interlock test [unit], and in the contact band 0.5: a few
+thousand points, so the 138-way joint search fits in minutes on one CPU core."""
+BAND_EDGE = 0.5
 
 
 @pytest.fixture(scope="module")
 def turn_lift(device):
     asm = fixtures.interlock_turn_lift()
-    config = PlanConfig(sim=SimConfig(max_edge=COARSE_EDGE))
+    config = PlanConfig(sim=SimConfig(max_edge=COARSE_EDGE, contact_edge=BAND_EDGE))
     return asm, config, Scene.build(asm, sim=config.sim, device=device)
 
 
-@pytest.mark.xfail(run=False, strict=True, reason=(
-    "not yet shown to pass: the joint search now keeps saved states, cuts impacts and re-checks its "
-    "candidates, and found the documented move (lifter +z with turner torque +z, then turner +z), which "
-    "the strict check refused narrowly before the contact skin existed; with the dense contact band one "
-    "search runs for minutes on 2 cores, beyond the suite's budget (issue 30, interlocks of m parts)"))
+@pytest.mark.slow
 def test_three_part_interlock_turns_one_part_while_the_other_lifts(turn_lift):
     """The paper's Fig. 9 in code: neither the turner nor the lifter comes out alone or as one
     rigid body (tests/test_interlock_fixture.py). The sequence planner, after the single parts
