@@ -7,8 +7,8 @@
 # only, but `import asmwarp` also needs python-fcl, manifold3d, rtree and the rest of
 # pyproject.toml's dependencies; and its four calls lose the machine whenever it is taken back
 # between them. Here the wheels are extracted and sent as one xz stream (119 MB for warp-lang
-# 1.20.1 and 16 other wheels, against 182 MB of wheels), in pieces of PIECE_BYTES (default
-# 65,000,000: the 64 MiB a call carries, less the project's own 1.3 MB): two calls. The last
+# 1.20.1 and 16 other wheels, against 182 MB of wheels), in pieces of PIECE_BYTES (default: the
+# 64 MiB a call carries, less the project's tracked files and 1 MB): two calls, or three. The last
 # piece also holds a Warp kernel cache with every asmwarp CUDA kernel compiled for sm_90 (H100,
 # H200) by benchmarks/precompile_cuda.py, so the GPU loads them instead of compiling.
 # WARP_VERSION (default: the warp-lang installed here) picks warp-lang; DEVICE_PACKAGES overrides
@@ -23,7 +23,9 @@
 set -euo pipefail
 root=$(git rev-parse --show-toplevel)
 cd "$root"
-piece=${PIECE_BYTES:-65000000}
+# a call carries 64 MiB: the working tree (tracked files), a margin, and one piece
+tree=$(git ls-files -z | xargs -0 du -cb | tail -1 | cut -f1)
+piece=${PIECE_BYTES:-$((64 * 1024 * 1024 - tree - 1000000))}
 here=$(python3 -c 'import importlib.metadata as m; print(m.version("warp-lang"))' 2>/dev/null || true)
 warp=${WARP_VERSION:-$here}
 [ -n "$warp" ] || { echo "no warp-lang installed for python3 here: set WARP_VERSION (for example 1.20.1)" >&2; exit 2; }
