@@ -11,14 +11,18 @@ geometry and step caches cleared first, so that it is timed whole): its verdict,
 checked and the deepest true penetration along the path in simulation units. A row counts only
 when the plan succeeded and its check is valid; any other row is printed as such.
 
-Usage: python benchmarks/bench_strict.py [--fixtures rotated_peg,twist_lock] [--variants
-"default;dead_zone_fraction=0.5"] [--out results.json]
+With ``--folders FOLDER:PART ...``, also assembly folders (meshes that are not watertight
+accepted), each with its moving part, planned with torques.
+
+Usage: python benchmarks/bench_strict.py [--fixtures rotated_peg,twist_lock] [--folders DIR:PART ...]
+[--variants "default;dead_zone_fraction=0.5"] [--out results.json]
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -36,7 +40,9 @@ ROTATION_SEED = 7
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--fixtures", default=",".join(FIXTURES), help=f"of {', '.join(FIXTURES)}")
+    parser.add_argument("--fixtures", default=",".join(FIXTURES), help=f"of {', '.join(FIXTURES)}; '' for none")
+    parser.add_argument("--folders", nargs="*", default=[], metavar="FOLDER:PART",
+                        help="also assembly folders, each with its moving part, planned with torques")
     parser.add_argument("--variants", default=VARIANTS,
                         help="';'-separated SimConfig overrides, each 'default' or field=value[,field=value]")
     parser.add_argument("--max-time", type=float, default=120.0, help="path budget [s]")
@@ -44,20 +50,27 @@ def main() -> None:
     args = parser.parse_args()
 
     from asmwarp import check, fixtures
+    from asmwarp.assembly import load_assembly
     from asmwarp.config import PlanConfig, SearchConfig, SimConfig
     from asmwarp.disassembly import plan_part_removal, removal_plan
     from asmwarp.simulation import Scene
 
     results: dict = {}
     warm_up("cpu")
-    for name in args.fixtures.split(","):
+    cases = []  # (name, assembly maker, moving part, torques)
+    for name in filter(None, args.fixtures.split(",")):
         maker, part, turned, rotation = FIXTURES[name]
+        make = getattr(fixtures, maker)
+        cases.append((name, (lambda m=make, t=turned: fixtures.rotated(m(), np.random.default_rng(ROTATION_SEED))
+                             if t else m()), part, rotation))
+    for item in args.folders:
+        folder, part = item.rsplit(":", 1)
+        cases.append((Path(folder).name, lambda f=folder: load_assembly(f, allow_open=True), part, True))
+    for name, make, part, rotation in cases:
         for variant in args.variants.split(";"):
             overrides = {} if variant == "default" else {
                 k: float(v) for k, v in (item.split("=") for item in variant.split(","))}
-            asm = getattr(fixtures, maker)()
-            if turned:
-                asm = fixtures.rotated(asm, np.random.default_rng(ROTATION_SEED))
+            asm = make()
             sim = SimConfig(**overrides)
             config = PlanConfig(sim=sim, search=SearchConfig(max_time=args.max_time))
             scene = Scene.build(asm, sim=sim, device="cpu")
