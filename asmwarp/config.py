@@ -33,9 +33,10 @@ class SdfConfig:
     max_error: float = 0.005
     """How much closer than they are [unit] a part's grid may read other parts' contact points
     (within ``error_band`` at rest, against exact distances, ``asmwarp.sdf.grid_error``); a grid
-    that errs more is rebuilt with its cells halved (``asmwarp.sdf.refined_part_sdf``). Half the paper's collision margin,
-    the allowance a point gets beyond its depth at rest in the geometric checks. A deviation
-    from the paper (README, "SDF cells"); inf turns it off."""
+    that errs more is rebuilt with its cells halved (``asmwarp.sdf.refined_part_sdf``). Half
+    the paper's collision margin, the allowance a point gets beyond its depth at rest in the
+    geometric checks. A deviation from the paper (README, "Grids refined where they read
+    contacts too close"); inf turns it off."""
     error_band: float = 0.05
     """The error is measured at contact points within this of the part's surface [unit], by
     the grid: one of the paper's cells, where contact forces start."""

@@ -237,12 +237,12 @@ def grid_error(grid: SdfGrid, vertices: np.ndarray, faces: np.ndarray, queries: 
 
     q = np.asarray(queries, np.float64)
     q = q[np.all((q > grid.origin) & (q < grid.upper), axis=1)]
-    if len(q):
-        q = q[np.abs(sample_sdf(grid.values, grid.origin, grid.h, q, device=device)[:, 0]) < config.error_band]
-    if not len(q):
+    approx = sample_sdf(grid.values, grid.origin, grid.h, q, device=device)[:, 0] if len(q) else np.zeros(0)
+    near = np.abs(approx) < config.error_band
+    if not near.any():
         return 0.0, 0
-    q = q[:: -(-len(q) // config.error_samples)]
-    approx = sample_sdf(grid.values, grid.origin, grid.h, q, device=device)[:, 0]
+    stride = -(-int(near.sum()) // config.error_samples)
+    q, approx = q[near][::stride], approx[near][::stride]
     exact = signed_distances(vertices, faces, q, device=device)
     return max(float(np.quantile(exact - approx, config.error_quantile)), 0.0), len(q)
 
@@ -251,11 +251,12 @@ def refined_part_sdf(vertices: np.ndarray, faces: np.ndarray, queries: np.ndarra
                      device: str, use_cache: bool = True,
                      threads: int = 0) -> tuple[SdfGrid, bool, GridFit]:
     """The part's grid at the paper's cells, halved while its error at the other parts' contact
-    points ``queries`` (``grid_error``) exceeds ``config.max_error``, while halving still shrinks
-    a cell (``config.min_cell``) and the grid stays within ``config.max_nodes``. A deviation from the paper, whose cells
-    are min(0.05, L / 20) for every part: a screw's thread is a few such cells deep, and there the
-    trilinear grid misplaces the flanks by more than the contact's allowance, which locks a screw
-    the exact geometry lets turn (README, "SDF cells"). Returns (grid, cache hit, fit)."""
+    points ``queries`` (``grid_error``) exceeds ``config.max_error``, while halving still
+    shrinks a cell (``config.min_cell``) and the grid stays within ``config.max_nodes``. A
+    deviation from the paper, whose cells are min(0.05, L / 20) for every part: a screw's thread
+    is a few such cells deep, and there the trilinear grid misplaces the flanks by more than the
+    contact's allowance, which locks a screw the exact geometry lets turn (README, "Grids
+    refined where they read contacts too close"). Returns (grid, cache hit, fit)."""
     vertices = np.asarray(vertices, np.float64)
     lo, hi = vertices.min(axis=0), vertices.max(axis=0)
     refine = 0

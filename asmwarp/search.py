@@ -16,8 +16,8 @@ planning step (0.1 s, velocities zeroed first) at a time, and ends when
 Every step's state enters a similarity index. A push that stalled or was cut at a state unlike
 any searched before, by any branch (the paper's similarity test), is enqueued as a node one
 level deeper; one that cycled, at a state unlike every node of the tree (a screw that has
-threaded out and spins in place). The similarity test does not cut a push while it moves: with the paper's
-delta_r = 0.5 rad, a screw turning 0.1 rad per step would look like the force pushes beside it
+threaded out and spins in place). The similarity test does not cut a push while it moves:
+with the paper's delta_r = 0.5 rad, a screw turning 0.1 rad per step would look like the force pushes beside it
 and be cut before it can unscrew. Frontier nodes are expanded concurrently, up to
 ``max_worlds`` pushes in flight, so a GPU stays full; the processing order is fixed, so a seed
 gives one plan.
@@ -276,10 +276,10 @@ class _Search:
     queue: deque
     result: PathResult
     pen_of_node: dict
+    node_index: StateIndex
+    """The states of the tree's nodes (owner: node index)."""
     best: tuple = (0.0, 0)
     """(distance from the start, node index) of the best partial path."""
-    node_index: StateIndex | None = None
-    """The states of the tree's nodes (owner: node index)."""
     tainted: set = field(default_factory=set)
     """Nodes whose segment broke a candidate path under the strict check: none of their
     descendants is expanded."""
@@ -367,7 +367,7 @@ class PlannerBfs:
         node_index.add(np.zeros(3), IDENTITY_QUAT, owner=0)
         search = _Search(problem, actions, index, [_Node(None, np.zeros(3), IDENTITY_QUAT.copy(), 0, None)],
                          deque([0]), PathResult(PlanStatus.EXHAUSTED, [], directions_tried=[a.label for a in actions]),
-                         {0: 0.0}, node_index=node_index)
+                         {0: 0.0}, node_index)
         if problem.separated(np.eye(4)):
             search.result.status = PlanStatus.ALREADY_FREE
             search.done = True

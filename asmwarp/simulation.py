@@ -208,13 +208,15 @@ class Scene:
         t_sdf = 0.0
         meshes = [((np.asarray(p.mesh.vertices, float) - center) * scale, np.asarray(p.mesh.faces, np.int64))
                   for p in assembly.parts]
-        all_points = contact_points(meshes, sim)
-        for p, (part, (v, f), points) in enumerate(zip(assembly.parts, meshes, all_points, strict=True)):
+        part_points = contact_points(meshes, sim)
+        every_point = np.concatenate(part_points)
+        # the part owning each contact point (clustering below reorders within a part only)
+        owner = np.repeat(np.arange(len(part_points), dtype=np.int32), [len(q) for q in part_points])
+        for p, (part, (v, f), points) in enumerate(zip(assembly.parts, meshes, part_points, strict=True)):
             mass, com, inertia = mass_properties(trimesh.Trimesh(v, f, process=False), sim.density)
             ts = time.perf_counter()
-            others = [q for i, q in enumerate(all_points) if i != p]
-            grid, hit, fit = refined_part_sdf(v, f, np.concatenate(others) if others else np.zeros((0, 3)), sdf,
-                                              device=device, use_cache=use_cache, threads=threads)
+            grid, hit, fit = refined_part_sdf(v, f, every_point[owner != p], sdf, device=device, use_cache=use_cache,
+                                              threads=threads)
             t_sdf += time.perf_counter() - ts
             hits += int(hit)
             points = points[cluster_order(points, sim.cluster_points)]
@@ -269,12 +271,10 @@ class Scene:
             contact_allowance=sim.dead_zone_fraction * sim.collision_margin + POSE_ROUND_OFF,
         )
         pen = wp.zeros((n, n), dtype=float, device=device)
-        owner = np.repeat(np.arange(n, dtype=np.int32), np.diff(starts))
         rest_depths(model, wp.array(owner, dtype=int, device=device), pen)
         one_sided = pen.numpy().astype(np.float64)
         initial = np.maximum(one_sided, one_sided.T)
-        timings = {"build_s": time.perf_counter() - t0, "sdf_s": t_sdf, "sdf_cache_hits": hits,
-                   "sdf_refined": sum(b.sdf_fit.refine > 0 for b in bodies)}
+        timings = {"build_s": time.perf_counter() - t0, "sdf_s": t_sdf, "sdf_cache_hits": hits}
         return cls(assembly, sim, sdf, device, center, scale, bodies, model, initial, timings)
 
 

@@ -117,6 +117,16 @@ def sdf_sample(
     return wp.vec4(d + outside, gx * inv_h[0], gy * inv_h[1], gz * inv_h[2])
 
 
+@wp.func
+def exact_sdf(mesh: wp.uint64, p: wp.vec3, max_dist: float):
+    """Exact signed distance of ``p`` to the mesh [unit], negative inside by the winding number;
+    ``max_dist`` where no face lies within it."""
+    q = wp.mesh_query_point_sign_winding_number(mesh, p, max_dist, WINDING_ACCURACY, WINDING_THRESHOLD)
+    if q.result:
+        return q.sign * wp.length(p - wp.mesh_eval_position(mesh, q.face, q.u, q.v))
+    return max_dist
+
+
 @wp.kernel
 def sdf_dense_kernel(
     # Model:
@@ -134,13 +144,7 @@ def sdf_dense_kernel(
     k = tid % dims[2]
     j = (tid // dims[2]) % dims[1]
     i = tid // (dims[1] * dims[2])
-    p = origin + wp.cw_mul(wp.vec3(float(i), float(j), float(k)), h)
-    q = wp.mesh_query_point_sign_winding_number(mesh, p, max_dist, WINDING_ACCURACY, WINDING_THRESHOLD)
-    if q.result:
-        closest = wp.mesh_eval_position(mesh, q.face, q.u, q.v)
-        sdf_out[tid] = q.sign * wp.length(p - closest)
-    else:
-        sdf_out[tid] = max_dist
+    sdf_out[tid] = exact_sdf(mesh, origin + wp.cw_mul(wp.vec3(float(i), float(j), float(k)), h), max_dist)
 
 
 @wp.kernel
@@ -245,15 +249,9 @@ def signed_distance_kernel(
     # Data out:
     sdf_out: wp.array(dtype=float),
 ):
-    """Exact signed distance of each point to the mesh, negative inside by the winding number
-    (as the grid's nodes, ``sdf_dense_kernel``). Launch with dim = points."""
+    """``exact_sdf`` of each point (as the grid's nodes, ``sdf_dense_kernel``). Launch with dim = points."""
     tid = wp.tid()
-    p = points[tid]
-    q = wp.mesh_query_point_sign_winding_number(mesh, p, max_dist, WINDING_ACCURACY, WINDING_THRESHOLD)
-    if q.result:
-        sdf_out[tid] = q.sign * wp.length(p - wp.mesh_eval_position(mesh, q.face, q.u, q.v))
-    else:
-        sdf_out[tid] = max_dist
+    sdf_out[tid] = exact_sdf(mesh, points[tid], max_dist)
 
 
 def signed_distances(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, *, device: str) -> np.ndarray:
