@@ -44,8 +44,9 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import Sequence
 
-from asmwarp.config import BenchConfig, GridPrecision, SequencePlanner
+from asmwarp.config import BenchConfig, GridPrecision, PlanConfig, SequencePlanner
 from asmwarp.config import cpu_threads as resolve_threads
 from asmwarp.io import TEMP_SUFFIX
 
@@ -56,9 +57,9 @@ for the paper's 'others'."""
 NOT_PART_FORMATS = frozenset({"zip", "bz2", "tar.gz", "tar.bz2", "xyz", "dxf"})
 """trimesh formats that are archives, point clouds or drawings, never a part's solid."""
 TWO_PART, ROTATIONAL, MULTI_PART = "two-part", "rotational", "multi-part"
-RESUME_SETTINGS = ("max_time", "path_time", "device", "allow_open", "grid_precision")
+RESUME_SETTINGS = ("max_time", "path_time", "device", "allow_open", "grid_precision", "overrides")
 """Task fields that shape a result: a resumed record must match the run in each (see ``run_bench``)."""
-RESUME_DEFAULTS = {"grid_precision": GridPrecision.FLOAT32}
+RESUME_DEFAULTS = {"grid_precision": GridPrecision.FLOAT32, "overrides": []}
 """What a record written before the field existed was made with."""
 PR_SET_PDEATHSIG = 1
 """Linux prctl(2) option: the signal this process gets when the thread that started it ends
@@ -107,6 +108,9 @@ class Task:
     gives each of its worker processes an equal share of the cores, a Ray task the one CPU it asks for."""
     grid_precision: str = GridPrecision.FLOAT32
     """Storage of the task's SDF grids in its planning steps (``SimConfig.grid_precision``)."""
+    overrides: tuple[str, ...] = ()
+    """``SECTION.FIELD=VALUE`` changes to the planner's configuration (``PlanConfig.with_overrides``);
+    the independent check after the plan keeps the defaults."""
 
 
 def run_name(planner: str, seq_planner: str, rotation: bool) -> str:
@@ -227,7 +231,7 @@ def _record(task: Task, **fields) -> dict:
     return {
         "schema": RESULT_SCHEMA, "assembly": item.id, "path": item.path, "kind": item.kind,
         "category": item.category, "parts": item.parts, "planner": task.planner, "seq_planner": task.seq_planner,
-        "rotation": task.rotation, "seed": task.seed, **{key: getattr(task, key) for key in RESUME_SETTINGS},
+        "rotation": task.rotation, "seed": task.seed, **{key: _setting(task, key) for key in RESUME_SETTINGS},
         "plan": Path(task.plan_path).name, **fields,
     }
 
@@ -253,7 +257,8 @@ def run_task(task: Task) -> dict:
         assembly = load_assembly(task.item.path, allow_open=task.allow_open)
         two_part = len(assembly.parts) == 2
         config = PlanConfig(sim=SimConfig(cpu_threads=task.cpu_threads, grid_precision=task.grid_precision),
-                            search=SearchConfig(max_time=task.max_time if two_part else task.path_time))
+                            search=SearchConfig(max_time=task.max_time if two_part else task.path_time)
+                            ).with_overrides(task.overrides)
         seq = SequenceConfig(path_time=task.path_time, sequence_time=task.max_time)
         plan = plan_assembly(assembly, planner=task.planner, seq_planner=task.seq_planner, rotation=task.rotation,
                              config=config, seq=seq, rng=np.random.default_rng(task.seed), seed=task.seed,
@@ -473,7 +478,7 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
               workers: int = 1, executor: str = "local", ray_address: str | None = None,
               progress: bool = True, allow_open: bool = False, config: BenchConfig = BenchConfig(),
               cpu_threads: int | None = None, grid_precision: str = GridPrecision.FLOAT32,
-              redo_errors: bool = False) -> BenchSummary:
+              redo_errors: bool = False, overrides: Sequence[str] = ()) -> BenchSummary:
     """Plan every assembly of a dataset with one planner and several seeds; resumable.
 
     Args:
@@ -495,9 +500,11 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
             cores out: ``workers`` local processes get cores // workers each, a Ray task 1.
         grid_precision: storage of every plan's SDF grids (``SimConfig.grid_precision``).
         redo_errors: run the tasks whose record is an error again, replacing those records.
+        overrides: ``SECTION.FIELD=VALUE`` changes to every planner's configuration
+            (``PlanConfig.with_overrides``); the check after each plan keeps the defaults.
 
     Raises:
-        InputError: a bad planner, executor or precision, or a log folder holding results made
+        InputError: a bad planner, executor, precision or override, or a log folder holding results made
             with other ``RESUME_SETTINGS`` (nothing is run or written then; with ``redo_errors``
             an error record, which is replaced anyway, is not held to them). The thread count is
             not one of them: it changes a plan's time, never the plan.
@@ -517,6 +524,10 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
         raise InputError(f"--executor {executor}", "must be 'local' or 'ray'")
     if grid_precision not in GridPrecision.ALL:
         raise InputError(f"--grid-precision {grid_precision}", f"is not a grid precision (have: {', '.join(GridPrecision.ALL)})")
+    try:
+        PlanConfig().with_overrides(overrides)
+    except ValueError as exc:
+        raise InputError("--set", str(exc)) from None
     t0 = time.perf_counter()
     log = Path(log_dir)
     items = discover(dataset)
@@ -526,7 +537,7 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
     # share the cores out: W local workers get cores // W threads each, a Ray task its one CPU
     threads = cpu_threads if cpu_threads is not None else (
         1 if executor == "ray" else max(1, resolve_threads(0) // max(1, workers)))
-    tasks = [replace(t, cpu_threads=threads, grid_precision=grid_precision) for t in tasks]
+    tasks = [replace(t, cpu_threads=threads, grid_precision=grid_precision, overrides=tuple(overrides)) for t in tasks]
     old = {t.result_path: read_result(t.result_path) for t in tasks}
     if redo_errors:  # a record to replace is as good as none
         old = {path: None if r is not None and r["status"] == "error" else r for path, r in old.items()}
@@ -554,8 +565,14 @@ def settings_differ(task: Task, record: dict) -> list[str]:
     A setting the record lacks (one written by an older version, and not in ``RESUME_DEFAULTS``,
     which ``read_result`` fills in) counts as matching.
     """
-    return [f"{key}: {record[key]} in the log vs {getattr(task, key)} now" for key in RESUME_SETTINGS
-            if record.get(key, getattr(task, key)) != getattr(task, key)]
+    return [f"{key}: {record[key]} in the log vs {_setting(task, key)} now" for key in RESUME_SETTINGS
+            if record.get(key, _setting(task, key)) != _setting(task, key)]
+
+
+def _setting(task: Task, key: str):
+    """A task's setting as its JSON record holds it (a tuple as a list)."""
+    value = getattr(task, key)
+    return list(value) if isinstance(value, tuple) else value
 
 
 def _refuse_other_settings(log: Path, tasks: list[Task], old: dict[str, dict | None]) -> None:

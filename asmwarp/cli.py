@@ -86,7 +86,11 @@ def _plan_config(args):
         changes["max_worlds"] = args.max_worlds
     if getattr(args, "strict", False):
         changes["disassembled"] = "strict"
-    return PlanConfig(sim=sim, search=search.replace(**changes))
+    config = PlanConfig(sim=sim, search=search.replace(**changes))
+    try:
+        return config.with_overrides(getattr(args, "set", ()))
+    except ValueError as exc:
+        raise InputError("--set", str(exc)) from None
 
 
 def cmd_plan_path(args) -> int:
@@ -148,10 +152,13 @@ def cmd_plan(args) -> int:
           f"({plan['planner']}) -> {args.out}")
     seq_info = plan.get("sequence")
     if seq_info is not None:
-        print(f"  order: {' -> '.join(seq_info['order'])}; left: {', '.join(seq_info['remaining'])} "
+        steps = ["+".join(s["parts"]) for s in plan["disassembly"] if s["status"] in ("success", "already_free")]
+        print(f"  order: {' -> '.join(steps)}; left: {', '.join(seq_info['remaining'])} "
               f"({seq_info['attempts']} path searches, {seq_info['probes']} batched probes)")
         for pid, why in seq_info["reasons"].items():
             print(f"  {pid}: {why}")
+        for cycle in seq_info.get("blocking_cycles", []) if plan["status"] != "success" else []:
+            print(f"  blocking cycle: {', '.join(cycle)} (each held by the others; no group of them came out)")
     else:
         step = plan["disassembly"][0]
         print(f"  {'+'.join(step['parts'])}: {step['status']} in {step['depth']} action(s) "
@@ -181,7 +188,7 @@ def cmd_bench(args) -> int:
                         rotation=args.rotation, seeds=seeds, max_time=args.max_time, device=device,
                         workers=args.workers, executor=args.executor, ray_address=args.ray_address,
                         progress=not args.no_progress, allow_open=args.allow_open, config=config,
-                        grid_precision=args.grid_precision, redo_errors=args.redo_errors)
+                        grid_precision=args.grid_precision, redo_errors=args.redo_errors, overrides=args.set)
     print(f"{summary.total} task(s): {summary.ran} run now, {summary.skipped} already done; "
           f"{summary.succeeded} succeeded (plan checked), {summary.errors} raised; {summary.time_s:.1f} s "
           f"-> {args.log_dir}")
@@ -310,7 +317,8 @@ def cmd_simulate(args) -> int:
     if args.part not in asm.part_ids:
         raise InputError(args.assembly, f"has no part {args.part!r} (parts: {', '.join(asm.part_ids)})")
     device = _device(args.device)
-    scene = Scene.build(asm, sim=_plan_config(args).sim, device=device)
+    config = _plan_config(args)
+    scene = Scene.build(asm, sim=config.sim, sdf=config.sdf, device=device)
     _print_scene(scene)
     moving = (asm.index(args.part),)
     rotation = any(abs(t) > 0 for t in args.torque)
@@ -520,6 +528,9 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--grid-precision", default=None, choices=GridPrecision.ALL,
                        help="storage of the SDF grids the planning steps read: float16 halves their memory "
                             "(default float32)")
+        p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
+                       help="change a planner parameter, SECTION.FIELD=VALUE with SECTION sim, sdf or search (for "
+                       "example sim.dead_zone_fraction=0.5; repeatable; the check keeps the defaults)")
 
     p = sub.add_parser("demo", help="run the main job on a built-in example and check the plan")
     p.add_argument("--example", default="peg_in_hole", help="built-in assembly (default peg_in_hole)")
@@ -537,7 +548,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="path planner (default bfs, the paper's Alg. 1; the rest are baselines)")
     p.add_argument("--max-time", type=float, default=None, help="search budget [s] (default 120)")
     p.add_argument("--max-depth", type=int, default=None, help="maximum pushes along a path (default unlimited)")
-    p.add_argument("--max-worlds", type=int, default=None, help="worlds per batch (default 96)")
+    p.add_argument("--max-worlds", type=int, default=None, help="worlds per batch (default: one node's actions on "
+                   "the CPU, a GPU's width on CUDA)")
     p.add_argument("--strict", action="store_true", help="stricter 'disassembled' test (bounding boxes apart)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="plan file (JSON, schema asmwarp.plan/1)")
@@ -636,6 +648,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="storage of every plan's SDF grids in its planning steps (default float32)")
     p.add_argument("--redo-errors", action="store_true", help="on resume, run the tasks recorded as errors again "
                    "(after fixing their input) and keep the rest")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
+                   help="change a planner parameter, SECTION.FIELD=VALUE with SECTION sim, sdf or search (for "
+                   "example sim.dead_zone_fraction=0.5; repeatable; the check keeps the defaults)")
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("report", help="tables (paper Tables 2-4, Markdown and CSV) and plots of 'asmwarp bench' logs")

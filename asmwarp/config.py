@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Sequence
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -274,6 +274,11 @@ class SearchConfig:
     """Shortcuts BiRRT tries on its RRT-Connect path [-]; the official code's BiRRT smoothing
     (motion-planners' RRT_SMOOTHING)."""
 
+    def __post_init__(self):
+        if not (self.force > 0.0 and self.torque > 0.0):
+            raise ValueError(f"SearchConfig.force and torque must be positive accelerations, got {self.force} and "
+                             f"{self.torque}")
+
     def replace(self, **changes: Any) -> "SearchConfig":
         """A copy with some fields changed."""
         return dataclasses.replace(self, **changes)
@@ -356,6 +361,47 @@ class PlanConfig:
         return {"sim": config_to_dict(self.sim), "sdf": config_to_dict(self.sdf),
                 "search": config_to_dict(self.search)}
 
+    def with_overrides(self, items: Sequence[str]) -> "PlanConfig":
+        """A copy with fields set from ``SECTION.FIELD=VALUE`` strings (``sim.dead_zone_fraction=0.5``),
+        SECTION one of sim, sdf, search. A value is read as the field's default is typed (a
+        number, a bool as true/false, a string), and 'none' sets an optional field to None.
+        Raises ValueError naming the item for an unknown section or field or a bad value."""
+        changes: dict[str, dict[str, Any]] = {}
+        for item in items:
+            key, sep, text = item.partition("=")
+            section, dot, name = key.strip().partition(".")
+            if not sep or not dot:
+                raise ValueError(f"{item!r} is not SECTION.FIELD=VALUE (for example sim.dead_zone_fraction=0.5)")
+            if section not in ("sim", "sdf", "search"):
+                raise ValueError(f"{item!r}: no section {section!r} (have sim, sdf, search)")
+            current = getattr(self, section)
+            fields = {f.name: f for f in dataclasses.fields(current)}
+            if name not in fields:
+                raise ValueError(f"{item!r}: {type(current).__name__} has no field {name!r}")
+            changes.setdefault(section, {})[name] = _parse_value(item, text.strip(), getattr(current, name),
+                                                                 fields[name].type)
+        return dataclasses.replace(self, **{section: dataclasses.replace(getattr(self, section), **values)
+                                            for section, values in changes.items()})
+
+
+def _parse_value(item: str, text: str, default: Any, annotation: str) -> Any:
+    """``text`` as a value of a field whose default is ``default`` (annotation as written)."""
+    if text.lower() == "none":
+        if default is None or "None" in str(annotation):
+            return None
+        raise ValueError(f"{item!r}: the field is not optional")
+    kind = type(default)
+    if default is None:  # an optional number: int | None or float | None
+        kind = int if str(annotation).startswith("int") else float
+    try:
+        if kind is bool:
+            if text.lower() not in ("true", "false"):
+                raise ValueError(text)
+            return text.lower() == "true"
+        return kind(float(text)) if kind is int and float(text).is_integer() else kind(text)
+    except ValueError:
+        raise ValueError(f"{item!r}: {text!r} is not a {kind.__name__}") from None
+
 
 class SequencePlanner:
     """Names of the sequence planners (paper §4.3 and §6.3)."""
@@ -384,11 +430,12 @@ class SequenceConfig:
     """Probe every remaining part's depth-1 pushes in one batch of worlds (prog-queue), instead
     of one part after another; both find the same removable set."""
     max_group: int = 3
-    """Largest sub-assembly tried as one rigid body when no single part comes out (paper §6.4)
-    [-]; 1 disables group moves."""
+    """Largest connected group enumerated as one rigid body when no single part comes out
+    (paper §6.4) [-], after the sets the blocking graph lets out, which have no size limit (at
+    most one per part and force direction); 1 disables every group move."""
     max_groups: int = 24
-    """Groups of one size tried at most, connected ones in the contact graph only [-]: the
-    combinations grow as O(M^m)."""
+    """Enumerated groups of one size tried at most, connected ones in the contact graph only [-]:
+    the combinations grow as O(M^m)."""
     interlock: bool = False
     """When no pair comes out as one rigid body, try each connected pair as an interlocking move:
     a different action on each part, integrated together (paper §6.4, ``asmwarp.interlock``).

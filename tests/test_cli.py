@@ -42,6 +42,21 @@ def test_plan_path_then_check_on_a_folder(tmp_path, capsys):
     assert "VALID" in capsys.readouterr().out
 
 
+def test_set_changes_the_planner_and_the_plan_records_it(tmp_path):
+    """``--set`` reaches the search: with no push allowed (search.max_depth=0) the search ends
+    exhausted at the root; a dead zone is written into the plan's configuration, and the check,
+    which keeps the defaults, still passes the plan."""
+    src = write_peg_folder(tmp_path / "peg")
+    out = tmp_path / "plan.json"
+    argv = ["plan-path", str(src), "--part", "peg", "--device", "cpu", "--out", str(out)]
+    assert main(argv + ["--set", "search.max_depth=0"]) == EXIT_FAILED
+    assert json.loads(out.read_text())["disassembly"][0]["status"] == "exhausted"
+    assert main(argv + ["--set", "sim.dead_zone_fraction=0.5", "--set", "search.max_depth=3"]) == EXIT_OK
+    plan = json.loads(out.read_text())
+    assert plan["config"]["sim"]["dead_zone_fraction"] == 0.5 and plan["config"]["search"]["max_depth"] == 3
+    assert main(["check", str(out)]) == EXIT_OK
+
+
 def test_check_rejects_a_tampered_plan(tmp_path, capsys):
     src = write_peg_folder(tmp_path / "peg")
     out = tmp_path / "plan.json"
@@ -69,6 +84,11 @@ def test_check_rejects_a_tampered_plan(tmp_path, capsys):
         (["check", "{garbage}"], "not a readable JSON plan"),
         (["plan-path", "{overlap}", "--part", "a"], "overlap by"),
         (["plan-path", "{duplicate}", "--part", "a"], "overlap by 100"),
+        (["plan-path", "{peg}", "--part", "peg", "--set", "sim.no_such_field=1"], "SimConfig has no field"),
+        (["plan-path", "{peg}", "--part", "peg", "--set", "physics.dt=1"], "no section 'physics'"),
+        (["plan-path", "{peg}", "--part", "peg", "--set", "search.max_depth=two"], "'two' is not a int"),
+        (["plan-path", "{peg}", "--part", "peg", "--set", "search.force"], "is not SECTION.FIELD=VALUE"),
+        (["plan-path", "{peg}", "--part", "peg", "--set", "search.force=0"], "must be positive"),
     ],
 )
 def test_bad_input_exits_2_naming_the_file_and_writes_nothing(tmp_path, capsys, argv_tail, reason):
