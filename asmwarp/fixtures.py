@@ -1229,6 +1229,61 @@ def pinned_cover(*, pins: int = 2, clearance: float = 0.03, cover_gap: float = 0
     return _finish("pinned_cover", solids, meta)
 
 
+def mortise_frame(*, clearance: float = 0.03) -> Assembly:
+    """A wall and, in front of it, a frame of two legs and two rails joined by mortise and tenon,
+    which comes apart only as a group of four (issue 30's chair, reduced to what makes it hard).
+
+    Each rail's tenons run along x into a mortise of each leg; each leg's tenon runs along +y into
+    a mortise of the wall. No part moves alone (every leg is held by a rail's tenon and its own
+    in the wall, every rail by both legs), no pair and no triple does (the part left out holds
+    it), but the four together slide out along -y, off the legs' tenons. Every gap is
+    ``clearance`` [unit] (0 < clearance <= 0.1): below ``SearchConfig.translation_threshold``, so
+    a blocked first push stalls at once.
+
+    Part ids "wall" (the base), "leg_left", "leg_right", "rail_low", "rail_high". Truth
+    (``meta["group_removal"]``): the four non-wall parts out together along -y by the tenons'
+    reach plus the clearance; the wall stays.
+    """
+    if not 0 < clearance <= 0.1:
+        raise ValueError("need 0 < clearance <= 0.1")
+    c = clearance
+    leg_half, tenon_half, reach = 0.5, 0.25, 0.5  # leg section, leg tenon section, its depth in the wall
+    rail_z = {"rail_low": 1.4, "rail_high": 4.6}
+    rail_y, rail_half_y, rail_half_z = -0.5, 0.3, 0.4
+    tenon_y, tenon_z = 0.15, 0.2  # half sections of a rail's tenons
+    legs = {"leg_left": -3.5, "leg_right": 3.5}
+    face = legs["leg_right"] - leg_half  # |x| of the legs' inner faces
+    wall = _box((-4.5, 1.0, 0.0), (4.5, 3.0, 6.0))
+    solids: dict[str, mf.Manifold] = {}
+    for name, x in legs.items():
+        side = float(np.sign(x))
+        leg = _box((x - leg_half, -1.0, 0.0), (x + leg_half, 1.0 - c, 6.0))
+        leg += _box((x - tenon_half, 1.0 - c, 3.0 - tenon_half), (x + tenon_half, 1.0 + reach, 3.0 + tenon_half))
+        wall -= _box((x - tenon_half - c, 1.0 - 2.0 * c, 3.0 - tenon_half - c),
+                     (x + tenon_half + c, 1.0 + reach + c, 3.0 + tenon_half + c))
+        for z in rail_z.values():  # mortises from the inner face to c beyond the tenons' tips (the leg's axis)
+            lo_x, hi_x = sorted((side * (face - c), x + side * c))
+            leg -= _box((lo_x, rail_y - tenon_y - c, z - tenon_z - c), (hi_x, rail_y + tenon_y + c, z + tenon_z + c))
+        solids[name] = leg
+    for name, z in rail_z.items():
+        rail = _box((-face + c, rail_y - rail_half_y, z - rail_half_z), (face - c, rail_y + rail_half_y, z + rail_half_z))
+        for x in legs.values():
+            lo_x, hi_x = sorted((float(np.sign(x)) * (face - c), x))
+            rail += _box((lo_x, rail_y - tenon_y, z - tenon_z), (hi_x, rail_y + tenon_y, z + tenon_z))
+        solids[name] = rail
+    solids["wall"] = wall
+    travel = reach + 2.0 * c  # the legs' tenons clear of the wall
+    out = sorted(set(solids) - {"wall"})
+    meta = {
+        "generator": "mortise_frame",
+        "params": {"clearance": clearance},
+        "group_removal": {"parts": out, "direction": [0.0, -1.0, 0.0], "travel": travel},
+        "removal": {"part": out[0], "direction": [0.0, -1.0, 0.0], "needs_rotation": False, "min_actions": 1,
+                    "travel": travel, "path": [{"translate": [0.0, -travel, 0.0]}]},
+    }
+    return _finish("mortise_frame", solids, meta)
+
+
 FLANGE_WASHER = 2.0
 """``bolted_flange``: outer radius of a washer, and the flanges' reach beyond one, per bolt radius [-]."""
 FLANGE_CIRCLE = 6.0

@@ -14,12 +14,15 @@ the failures after it in the batch are stale (a cover pushed against the screws 
 out): they are probed again, with the next batch, not set aside. A part whose search
 tree was exhausted below its depth limit, or that timed out, is likewise set aside until the
 assembly changes. Parts are queued smallest first (by volume). When every remaining part is
-set aside, connected groups of 2..``max_group`` parts are tried as rigid sub-assemblies
-(paper §6.4); with ``interlock`` a pair that does not come out so is then tried as an
+set aside, groups are tried as rigid sub-assemblies (paper §6.4): first every set that the
+directional blocking graph lets out along a force direction (a part with all that pushed back on
+its push that way, and on theirs: no blocker is left outside it), of any size, then the other
+connected groups of 2..``max_group`` parts; with ``interlock`` a pair that does not come out so is then tried as an
 interlocking move, a different action per member integrated together (``asmwarp.interlock``).
 
 Blocking: every failed push records the parts that pushed back; the plan's precedence graph
-lists, for each removed part, the blockers that were removed before it.
+lists, for each removed part, the blockers that were removed before it, and a plan that stops
+names its blocking cycles (the graph's strongly connected components among the parts left).
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from asmwarp.actions import action_set
 from asmwarp.assembly import Assembly
 from asmwarp.check import DISASSEMBLED, PLAN_OK_STATUSES, check_plan
 from asmwarp.config import PlanConfig, SequenceConfig, SequencePlanner
@@ -68,6 +72,9 @@ class SequenceResult:
     """Part -> every part that pushed back in one of its failed pushes."""
     precedence: dict[str, list[str]]
     """Removed part -> the blockers that had to go first (removed before it)."""
+    cycles: list[list[str]] = field(default_factory=list)
+    """The blocking cycles among the parts left: each strongly connected component of two or
+    more parts of the graph part -> the parts that pushed back on it, sorted."""
     attempts: int = 0
     """Path searches run (a batched probe counts once per part)."""
     probes: int = 0
@@ -84,7 +91,8 @@ class SequenceResult:
     def to_dict(self) -> dict:
         return {"planner": self.planner, "path_planner": self.path_planner, "status": self.status,
                 "order": self.order, "remaining": self.remaining,
-                "reasons": self.reasons, "blocked_by": self.blocked_by, "precedence": self.precedence,
+                "reasons": self.reasons, "blocked_by": self.blocked_by, "blocking_cycles": self.cycles,
+                "precedence": self.precedence,
                 "attempts": self.attempts, "probes": self.probes, "sim_steps": self.sim_steps,
                 "time_s": self.time_s}
 
@@ -97,6 +105,9 @@ class _Part:
     probed: bool = False
     """Its depth-1 pushes were probed in the assembly as it is now."""
     blockers: set = field(default_factory=set)
+    blocking: dict = field(default_factory=dict)
+    """Force action label -> the parts that pushed back on its latest first push that way (the
+    directional blocking graph's edges from this part; parts since removed are ignored)."""
     reason: str = ""
 
 
@@ -120,6 +131,8 @@ class _Planner:
         self.base = order.pop() if seq.keep_base else None
         self.parts = {i: _Part(i) for i in order}
         self.queue: deque[int] = deque(order)
+        self.forces = {a.label for a in action_set(config.search, rotation=False)}
+        """The force actions' labels: the directions a rigid group is pulled out along."""
 
     @property
     def remaining(self) -> list[int]:
@@ -171,9 +184,15 @@ class _Planner:
         for p in self.parts.values():
             p.set_aside = p.probed = False  # the assembly changed: every part is worth another try
 
-    def _fail(self, i: int, path: PathResult, max_depth: int | None) -> None:
+    def _saw(self, i: int, path: PathResult) -> None:
+        """Keep the parts that pushed back on part i's failed first pushes."""
         part = self.parts[i]
         part.blockers |= {b for parts in path.blocking.values() for b in parts}
+        part.blocking.update({label: set(parts) for label, parts in path.blocking.items() if label in self.forces})
+
+    def _fail(self, i: int, path: PathResult, max_depth: int | None) -> None:
+        part = self.parts[i]
+        self._saw(i, path)
         names = ", ".join(self.scene.part_ids[b] for b in sorted(part.blockers)) or "nothing"
         if path.status == PlanStatus.TIMEOUT:
             part.set_aside, part.reason = True, f"path search timed out at depth {part.depth} (blocked by {names})"
@@ -229,26 +248,67 @@ class _Planner:
             groups = {tuple(sorted(g + (j,))) for g in groups for i in g for j in linked[i] if j not in g}
         return sorted(groups)[: self.seq.max_groups]
 
+    def _closed_groups(self) -> list[tuple[int, ...]]:
+        """Sub-assemblies the directional blocking graph lets out: for each remaining part and
+        force direction, the part with everything that pushed back on its push that way, and on
+        theirs, and so on (the set its edges reach, which holds the strongly connected component
+        the part is in). Such a set has no blocker outside it along that direction, so it may
+        come out as one rigid body however many parts it holds (a frame of legs and rails whose
+        tenons let go only of the parts behind it). A set that reaches the base, or that is every
+        remaining part, is no move. Smallest first, in a fixed order."""
+        remaining = set(self.queue)
+        groups = set()
+        for label in sorted(self.forces):
+            for start in sorted(remaining):
+                group, todo = {start}, [start]
+                while todo and group is not None:
+                    for b in self.parts[todo.pop()].blocking.get(label, ()):
+                        if b == self.base:
+                            group = None
+                            break
+                        if b in remaining and b not in group:
+                            group.add(b)
+                            todo.append(b)
+                if group is not None and 1 < len(group) < len(remaining) + (self.base is not None):
+                    groups.add(tuple(sorted(group)))
+        return sorted(groups, key=lambda g: (len(g), g))
+
+    def _move_rigid(self, groups: list[tuple[int, ...]]) -> bool:
+        """Search the removal of each group as one rigid body (one batch per mode, translation
+        first); removes the first that comes out."""
+        for rotation in self._modes():
+            if not groups:
+                return False
+            problems = [self._problem(g, rotation) for g in groups]
+            self.attempts += len(groups)
+            results = self._run(problems, self.config.search.max_depth)
+            for g, prob, res in zip(groups, problems, results):
+                self.sim_steps += res.sim_steps
+                if res.status in (PlanStatus.SUCCESS, PlanStatus.ALREADY_FREE):
+                    self._remove(g, prob, res)
+                    return True
+        return False
+
     def _group_move(self) -> bool:
-        """Paper §6.4: when no single part comes out, move connected groups as one rigid body;
-        a pair that does not come out so is then tried as an interlocking move (one action per
-        part, ``asmwarp.interlock``; BFS only, as the paper's extension is of its own planner)."""
+        """Paper §6.4: when no single part comes out, move groups as one rigid body: first the
+        sets the directional blocking graph lets out (``_closed_groups``, any size), then the
+        other connected groups of 2..``max_group`` parts; a pair that does not come out so is
+        then tried as an interlocking move (one action per part, ``asmwarp.interlock``; BFS
+        only, as the paper's extension is of its own planner)."""
         from asmwarp.interlock import InterlockProblem, PlannerInterlock
         from asmwarp.kernels.types import MAX_BODIES
 
+        if self.seq.max_group < 2:
+            return False
+        closed = self._closed_groups()
+        if closed and self._move_rigid(closed):
+            return True
         for size in range(2, self.seq.max_group + 1):
             groups = self._groups(size)
             if not groups:
                 continue
-            for rotation in self._modes():
-                problems = [self._problem(g, rotation) for g in groups]
-                self.attempts += len(groups)
-                results = self._run(problems, self.config.search.max_depth)
-                for g, prob, res in zip(groups, problems, results):
-                    self.sim_steps += res.sim_steps
-                    if res.status in (PlanStatus.SUCCESS, PlanStatus.ALREADY_FREE):
-                        self._remove(g, prob, res)
-                        return True
+            if self._move_rigid([g for g in groups if g not in closed]):
+                return True
             if size != MAX_BODIES or not self.seq.interlock or self.path_planner != PlannerBfs.name:
                 continue
             for rotation in self._modes():
@@ -287,10 +347,28 @@ class _Planner:
                 removed = True
             elif removed:
                 # _remove has reset its flags: the run loop probes it again
-                self.parts[i].blockers |= {b for ps in path.blocking.values() for b in ps}
+                self._saw(i, path)
             else:
                 self.parts[i].probed = True
                 self._fail(i, path, 1)
+
+
+def blocking_cycles(blocked_by: dict[str, list[str]], parts: list[str]) -> list[list[str]]:
+    """The strongly connected components of two or more of ``parts`` in the graph part -> its
+    blockers (``blocked_by``, restricted to ``parts``): sets in which every part is held, directly
+    or through the others, by every other. Each sorted; the list by size, largest first."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    index = {pid: k for k, pid in enumerate(parts)}
+    edges = [(index[a], index[b]) for a in parts for b in blocked_by.get(a, ()) if b in index and b != a]
+    if not edges:
+        return []
+    rows, cols = zip(*edges)
+    graph = csr_matrix((np.ones(len(edges)), (rows, cols)), shape=(len(parts), len(parts)))
+    count, label = connected_components(graph, directed=True, connection="strong")
+    comps = [sorted(parts[k] for k in np.nonzero(label == c)[0]) for c in range(count)]
+    return sorted((c for c in comps if len(c) > 1), key=lambda c: (-len(c), c))
 
 
 def plan_sequence(assembly: Assembly, *, seq_planner: str = SequencePlanner.PROG_QUEUE, rotation: bool = False,
@@ -328,9 +406,10 @@ def plan_sequence(assembly: Assembly, *, seq_planner: str = SequencePlanner.PROG
                   for i in order}
     remaining = run.remaining
     reasons = {ids[i]: run.parts[i].reason for i in remaining if i in run.parts and run.parts[i].reason}
+    blocked_by = {ids[i]: sorted(ids[b] for b in p.blockers) for i, p in run.parts.items() if p.blockers}
     return SequenceResult(
         status=status, steps=run.steps, remaining=[ids[i] for i in remaining], reasons=reasons,
-        blocked_by={ids[i]: sorted(ids[b] for b in p.blockers) for i, p in run.parts.items() if p.blockers},
+        blocked_by=blocked_by, cycles=blocking_cycles(blocked_by, [ids[i] for i in remaining]),
         precedence=precedence, attempts=run.attempts, probes=run.probes, sim_steps=run.sim_steps,
         time_s=time.perf_counter() - t0, planner=seq_planner, path_planner=planner,
     )

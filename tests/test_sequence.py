@@ -12,7 +12,7 @@ from asmwarp.assembly import assembly_from_meshes
 from asmwarp.check import check_plan
 from asmwarp.config import CheckConfig, PlanConfig, SequenceConfig
 from asmwarp.search import Budget, PlannerBfs, PlanStatus, RemovalProblem
-from asmwarp.sequence import plan_assembly, plan_sequence, sequence_plan
+from asmwarp.sequence import blocking_cycles, plan_assembly, plan_sequence, sequence_plan
 from asmwarp.simulation import Scene
 
 CHECK = CheckConfig()
@@ -167,8 +167,33 @@ def test_a_stopped_plan_keeps_its_removals_and_says_why(keyed, device):
     assert sorted(result.remaining) == ["a", "b", "tube"]
     assert set(result.reasons) == {"a", "b"}
     assert "b" in result.blocked_by["a"] and "a" in result.blocked_by["b"]
+    assert result.cycles == [["a", "b"]]  # the pair holds itself: named as a blocking cycle
+    assert plan_dict["sequence"]["blocking_cycles"] == [["a", "b"]]
     assert plan_dict["status"] == "failure" and plan_dict["sequence"]["remaining"] == result.remaining
     assert check_plan(plan_dict, asm, CHECK).steps[0].valid
+
+
+def test_a_frame_comes_apart_as_the_group_its_blocking_graph_closes(device):
+    """Two legs and two rails joined by mortise and tenon, standing in a wall: no part, pair or
+    triple moves (past the enumeration's three parts), but the four are closed under blocking
+    along -y and come out together there, valid under the strict check."""
+    asm = fixtures.mortise_frame()
+    truth = asm.meta["group_removal"]
+    result, plan_dict = plan(asm, Scene.build(asm, device=device), device)
+    assert result.status == "success", result.reasons
+    assert [sorted(s.parts) for s in result.steps] == [truth["parts"]]
+    assert result.steps[0].actions[0]["label"] == "-y" and result.remaining == ["wall"]
+    assert SEQ.max_group < len(truth["parts"])
+    report = check_plan(plan_dict, asm, CHECK)
+    assert report.valid, report.format()
+
+
+def test_blocking_cycles_are_the_strongly_connected_components():
+    blocked_by = {"a": ["b"], "b": ["c"], "c": ["a", "base"], "d": ["a"], "e": ["f", "gone"], "f": ["e"]}
+    parts = ["a", "b", "c", "d", "e", "f", "base"]
+    assert blocking_cycles(blocked_by, parts) == [["a", "b", "c"], ["e", "f"]]
+    assert blocking_cycles(blocked_by, ["a", "b", "d"]) == []  # c gone: no cycle is left
+    assert blocking_cycles({}, parts) == []
 
 
 def test_assembly_by_disassembly_connects_start_poses(scenes, planned, device):
