@@ -112,11 +112,13 @@ for stage in $stages; do
       if [ -z "${ROT_DATASET:-}" ] && [ ! -d "$rot/rotational" ]; then
         asmwarp dataset generate "$rot" --kind rotational --count "${ROT_COUNT:-50}" --seed 0 2>&1 | tail -2
       fi
-      logs=/tmp/asmwarp_rot_logs_$(basename "$rot")_${ROT_TIME:-300}
+      # ROT_SET: one planner override (asmwarp bench --set), for a variant run; ROT_TAG names its logs
+      name=rotational_$(basename "$rot")${ROT_TAG:+_$ROT_TAG}
+      logs=/tmp/asmwarp_rot_logs_$(basename "$rot")_${ROT_TIME:-300}${ROT_TAG:+_$ROT_TAG}
       timeout "${ROT_LIMIT:-560}" asmwarp bench "$rot" --planner bfs --rotation --max-time "${ROT_TIME:-300}" --seeds 0 \
-          --log-dir "$logs" --workers "${ROT_WORKERS:-14}" --no-progress --allow-open --device cpu 2>&1 \
-          | grep -v "^Module" | tail -5 | tee "$OUT/rotational_$(basename "$rot").log"
-      asmwarp report "$logs" --out "$OUT/rotational_$(basename "$rot")" 2>&1 | tail -3 ;;
+          --log-dir "$logs" --workers "${ROT_WORKERS:-14}" --no-progress --allow-open --device cpu \
+          ${ROT_SET:+--set "$ROT_SET"} 2>&1 | grep -v "^Module" | tail -5 | tee "$OUT/$name.log"
+      asmwarp report "$logs" --out "$OUT/$name" 2>&1 | tail -3 ;;
     *) echo "unknown stage $stage" >&2 ;;
   esac
 done
