@@ -579,6 +579,10 @@ def plan_units(assembly: Assembly, sim: SimConfig = SimConfig()) -> float:
     return float(np.max(hi - lo)) / sim.box_size
 
 
+class CheckDeadline(Exception):
+    """A step check ran past the deadline it was given: the step is not judged either way."""
+
+
 class StepVerifier:
     """The checker of one assembly, with its geometry caches: ``check_plan`` uses it for every
     step, and the planners re-check a candidate step with it before they report it.
@@ -604,7 +608,7 @@ class StepVerifier:
         self.known = set(assembly.part_ids)
 
     def check_step(self, step: dict, present: list[str], kind: str = "disassembly", index: int = 0,
-                   seen_at: dict[str, int] | None = None) -> StepCheck:
+                   seen_at: dict[str, int] | None = None, deadline: float | None = None) -> StepCheck:
         """Check one step against the parts around it.
 
         Args:
@@ -614,6 +618,9 @@ class StepVerifier:
             kind: ``"disassembly"`` or ``"assembly"``.
             index: the step's position in its list (for messages).
             seen_at: part id -> index of the step that already removed (placed) it; updated.
+            deadline: a ``time.perf_counter()`` value: a check still running then raises
+                ``CheckDeadline`` (a planner's budget bounds the checks of its candidates too);
+                None: no limit.
         """
         seen_at = {} if seen_at is None else seen_at
         key = None
@@ -626,7 +633,7 @@ class StepVerifier:
                     for p in done.parts:
                         seen_at.setdefault(p, index)
                 return done
-        done = _check_step(self.checker, step, index, kind, present, seen_at, self.known)
+        done = _check_step(self.checker, step, index, kind, present, seen_at, self.known, deadline)
         if key is not None:
             _STEPS[key] = replace(done, problems=list(done.problems))
             while len(_STEPS) > STEP_CACHE:
@@ -786,7 +793,8 @@ def check_plan(plan: dict, assembly: Assembly, config: CheckConfig = CheckConfig
 
 
 def _walk_pair(checker: _Checker, pair: _PairState, run: list[dict[str, np.ndarray]],
-               motions: dict[str, list[_Motion]], first_frame: int, sc: StepCheck, budget: list[int]) -> dict[str, Any] | None:
+               motions: dict[str, list[_Motion]], first_frame: int, sc: StepCheck, budget: list[int],
+               deadline: float | None = None) -> dict[str, Any] | None:
     """Check one pair along a run of well-formed frames: at every frame, and between frames at
     poses spaced so that no point can reach its limit unseen (each advance is the points' least
     margin to their limits plus the exact surface distance, at least ``motion_step``). Updates ``sc``'s maxima and
@@ -797,6 +805,7 @@ def _walk_pair(checker: _Checker, pair: _PairState, run: list[dict[str, np.ndarr
         motions: moving part id -> its motion over each interval of ``run`` (len(run) - 1).
         first_frame: the index of ``run[0]`` among the step's frames.
         budget: [poses checked so far in the step]; updated.
+        deadline: a ``time.perf_counter()`` past which the walk raises ``CheckDeadline``.
     """
     a, b = pair.a, pair.b
     first = None
@@ -821,6 +830,8 @@ def _walk_pair(checker: _Checker, pair: _PairState, run: list[dict[str, np.ndarr
             Ta = run[f][a] if s == 0.0 else ma.at(s)
             Tb = None if b not in run[f] else (run[f][b] if s == 0.0 else mb.at(s))
             T = Ta if Tb is None else _rigid_inverse(Tb) @ Ta
+            if deadline is not None and time.perf_counter() > deadline:
+                raise CheckDeadline(f"step not judged by its deadline ({budget[0]} poses checked)")
             pen, excess, advance = checker.measure(pair, T, contained=f == 0 and s == 0.0)
             budget[0] += 1
             if s > 0.0:
@@ -851,6 +862,7 @@ def _check_step(
     context: list[str],
     seen_at: dict[str, int],
     known: set[str],
+    deadline: float | None = None,
 ) -> StepCheck:
     """Check one step.
 
@@ -863,6 +875,7 @@ def _check_step(
             the parts already placed. Not modified.
         seen_at: part id -> index of the step that already removed (placed) it; updated.
         known: the assembly's part ids.
+        deadline: see ``StepVerifier.check_step``.
     """
     t0 = time.perf_counter()
     if not isinstance(step, dict):
@@ -981,7 +994,8 @@ def _check_step(
         motions = {m: [_Motion.between(run[k][m], run[k + 1][m], pivots[m], checker.geom(m).points)
                        for k in range(len(run) - 1)] for m in moving}
         for st in states.values():
-            fv = _walk_pair(checker, st, run, {p: motions[p] for p in (st.a, st.b) if p in motions}, start, sc, budget)
+            fv = _walk_pair(checker, st, run, {p: motions[p] for p in (st.a, st.b) if p in motions}, start, sc, budget,
+                            deadline)
             if fv is not None and (first_violation is None or (fv["frame"], fv["s"]) < (first_violation["frame"], first_violation["s"])):
                 first_violation = fv
     if budget[0] > checker.config.max_poses:

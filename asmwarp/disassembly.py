@@ -22,7 +22,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from asmwarp.assembly import Assembly
-from asmwarp.check import StepVerifier
+from asmwarp.check import CheckDeadline, StepVerifier
 from asmwarp.config import CheckConfig, PlanConfig, SimConfig
 from asmwarp.io import PLAN_SCHEMA
 from asmwarp.prepare import refuse_overlaps
@@ -209,18 +209,25 @@ class StrictGate:
     def problem(self, moving: tuple[int, ...], absent: tuple[int, ...], config, *, rotation: bool) -> RemovalProblem:
         """A ``RemovalProblem`` whose candidate paths this gate re-checks."""
         problem = RemovalProblem(self.scene, moving, absent, config, rotation=rotation)
-        problem.accept = lambda segments: self.accept(problem, segments)
+        problem.accept = lambda segments, deadline=None: self.accept(problem, segments, deadline)
         return problem
 
-    def accept(self, problem: RemovalProblem, segments: list[Segment]) -> tuple[bool, int | None]:
+    def accept(self, problem: RemovalProblem, segments: list[Segment],
+               deadline: float | None = None) -> tuple[bool | None, int | None]:
         """Whether the path ``segments`` passes the strict check, and the segment of its first
-        violation (None when it passes or the violation is not one of penetration)."""
+        violation (None when it passes or the violation is not one of penetration). Past
+        ``deadline`` (a ``time.perf_counter()`` value: the search's budget) the check stops and
+        the verdict is None: not judged, so the path cannot be reported."""
         t0 = time.perf_counter()
         step = removal_result(self.scene, problem, PathResult(PlanStatus.SUCCESS, segments))
         present = [self.scene.part_ids[i] for i in range(self.scene.nparts) if i not in problem.absent]
-        report = self.verifier.check_step(step.to_dict(), present)
-        self.checks += 1
-        self.check_s += time.perf_counter() - t0
+        try:
+            report = self.verifier.check_step(step.to_dict(), present, deadline=deadline)
+        except CheckDeadline:
+            return None, None
+        finally:
+            self.checks += 1
+            self.check_s += time.perf_counter() - t0
         bad = None
         if report.first_violation is not None:
             frame = int(report.first_violation["frame"])

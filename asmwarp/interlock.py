@@ -196,10 +196,15 @@ class PlannerInterlock:
                 result.sim_steps += len(batch)
                 still = []
                 for k, push in enumerate(batch):
-                    state = self._advance(problem, index, nodes, pen_of, queue, result, push, step, k)
+                    state = self._advance(problem, index, nodes, pen_of, queue, result, push, step, k,
+                                          budget.deadline())
                     if state == "success":
                         result.time_s = budget.elapsed()
                         return result
+                    if state == "unjudged":  # the budget ran out while a candidate was checked
+                        result.status = PlanStatus.TIMEOUT
+                        queue.clear()  # its time is out: the loops end at their budget tests
+                        break
                     if state == "going":
                         still.append(push)
                 pushes = still + rest
@@ -213,8 +218,9 @@ class PlannerInterlock:
 
     @staticmethod
     def _advance(problem: InterlockProblem, index: StateIndex, nodes: list[_Node], pen_of: dict, queue: list,
-                 result: PathResult, push: _Push, step, k: int) -> str:
-        """Process world ``k``'s planning step for ``push``: 'success', 'going' or 'ended'."""
+                 result: PathResult, push: _Push, step, k: int, deadline: float | None = None) -> str:
+        """Process world ``k``'s planning step for ``push``: 'success', 'going', 'ended', or
+        'unjudged' (a candidate whose strict check did not finish by ``deadline``)."""
         cfg = problem.config
         push.max_pen = max(push.max_pen, float(step.part_pen[k].max()))
         node = nodes[push.node]
@@ -236,7 +242,10 @@ class PlannerInterlock:
         out = problem.out(pos, rot)
         if all(out):
             segments = _path_to(nodes, push.node, push.segment)
-            if problem.accept is not None and not problem.accept(segments)[0]:
+            valid = problem.accept(segments, deadline)[0] if problem.accept is not None else True
+            if valid is None:
+                return "unjudged"
+            if not valid:
                 result.rejected += 1
                 return "ended"
             result.status = PlanStatus.SUCCESS

@@ -77,6 +77,10 @@ class Budget:
         """Seconds left (never below 0), or None without a time limit."""
         return None if self.seconds is None else max(self.seconds - self.elapsed(), 0.0)
 
+    def deadline(self) -> float | None:
+        """The ``time.perf_counter()`` value at which the time runs out, or None."""
+        return None if self.seconds is None else self.start + self.seconds
+
     def out_of_expansions(self, expanded: int) -> bool:
         return self.expansions is not None and expanded >= self.expansions
 
@@ -130,7 +134,10 @@ class PathResult:
         return np.array(pos), np.array(rot)
 
 
-Acceptor = Callable[[list[Segment]], "tuple[bool, int | None]"]
+Acceptor = Callable[[list[Segment], "float | None"], "tuple[bool | None, int | None]"]
+"""A strict re-check of a candidate path (``disassembly.StrictGate``): (segments, deadline) ->
+(valid, index of the segment of the first violation or None); valid is None when the check did
+not finish by the deadline (a ``time.perf_counter()`` value, the search's budget)."""
 """A strict re-check of a candidate path from the assembled state: (valid, index of the first
 segment that breaks it, or None when it is the last or unknown)."""
 
@@ -284,6 +291,8 @@ class _Search:
     """Nodes whose segment broke a candidate path under the strict check: none of their
     descendants is expanded."""
     done: bool = False
+    deadline: float | None = None
+    """When the search's budget runs out (``Budget.deadline``): a candidate's check stops there."""
 
 
 class PlannerBfs:
@@ -309,6 +318,8 @@ class PlannerBfs:
                 problem and action on the CPU and ``GPU_WORLDS`` on a GPU.
         """
         searches = [self._start(p) for p in problems]
+        for s in searches:
+            s.deadline = budget.deadline()
         scene = problems[0].scene
         cfg = problems[0].config
         nact = max(len(s.actions) for s in searches)
@@ -394,7 +405,11 @@ class PlannerBfs:
         push.segment.sub_rot.append(sub_rot)
         if problem.separated(problem.pose(pos, rot)):
             segments = _path_to(s.nodes, push.node, push.segment)
-            valid, bad = problem.accept(segments) if problem.accept is not None else (True, None)
+            valid, bad = problem.accept(segments, s.deadline) if problem.accept is not None else (True, None)
+            if valid is None:  # the budget ran out while it was checked: nothing can be reported
+                result.status = PlanStatus.TIMEOUT
+                s.done = True
+                return False
             if not valid:
                 result.rejected += 1
                 chain = _chain(s.nodes, push.node)
@@ -472,7 +487,9 @@ class PlannerBkRrt:
         result = PathResult(PlanStatus.TIMEOUT, [], directions_tried=["random"])
         batch = cfg.max_worlds or len(action_set(cfg, rotation=problem.rotation))
         sim = BatchSim(problem.scene, batch, rotation=problem.rotation)
-        while not budget.out_of_time() and not budget.out_of_expansions(result.nodes_expanded):
+        unjudged = False
+        """A candidate's check did not finish by the budget's deadline: the search ends."""
+        while not unjudged and not budget.out_of_time() and not budget.out_of_expansions(result.nodes_expanded):
             P, Q = np.array(pos), np.array(rot)
             specs, picks = [], []
             for _ in range(batch):
@@ -508,7 +525,12 @@ class PlannerBkRrt:
                 pens.append(max(pens[i], float(step.part_pen[k].max())))
                 if problem.separated(problem.pose(p, q)):
                     path = path_to(len(pos) - 1)
-                    valid = problem.accept(path)[0] if problem.accept is not None else True
+                    valid = problem.accept(path, budget.deadline())[0] if problem.accept is not None else True
+                    if valid is None:  # the budget ran out while it was checked (status TIMEOUT)
+                        unjudged = True
+                        for column in (pos, rot, parent, segs, pens):
+                            column.pop()
+                        break
                     if not valid:  # a broken path: the node goes, and no extension starts from it
                         result.rejected += 1
                         for column in (pos, rot, parent, segs, pens):
@@ -538,9 +560,11 @@ def run_planner(name: str, problem: RemovalProblem, rng: np.random.Generator, bu
     the planner did not re-check itself to ``problem.accept``: a rejected one ends ``REJECTED``."""
     result = PLANNERS[name]().run(problem, rng, budget, max_depth=max_depth)
     if result.status == PlanStatus.SUCCESS and problem.accept is not None and not result.verified:
-        valid, _ = problem.accept(result.segments)
-        result.verified = True
-        if not valid:
+        valid, _ = problem.accept(result.segments, budget.deadline())
+        result.verified = valid is not None
+        if valid is None:
+            result.status = PlanStatus.TIMEOUT
+        elif not valid:
             result.status = PlanStatus.REJECTED
             result.rejected += 1
     return result

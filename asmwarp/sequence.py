@@ -314,7 +314,7 @@ class _Planner:
             for rotation in self._modes():
                 for g in groups:
                     prob = InterlockProblem(self.scene, g, tuple(self.removed), self.config.search, rotation=rotation)
-                    prob.accept = lambda segments, prob=prob: self.gate.accept(prob, segments)
+                    prob.accept = lambda segments, deadline=None, prob=prob: self.gate.accept(prob, segments, deadline)
                     self.attempts += 1
                     res = PlannerInterlock().run(prob, Budget(seconds=self.seq.interlock_time),
                                                  max_depth=self.config.search.max_depth)

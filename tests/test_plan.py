@@ -219,7 +219,8 @@ def test_a_rejected_candidate_sends_the_search_on(device):
     assert first.status == PlanStatus.SUCCESS and first.rejected == 0
     banned = first.actions[0]["label"]
     strict = problem.accept
-    problem.accept = lambda segments: (False, 0) if segments[0].action.label == banned else strict(segments)
+    problem.accept = lambda segments, deadline=None: ((False, 0) if segments[0].action.label == banned
+                                                      else strict(segments, deadline))
     path = run_planner("bfs", problem, np.random.default_rng(0), Budget(seconds=120.0))
     assert path.status == PlanStatus.SUCCESS and path.verified
     assert path.rejected >= 1 and path.segments[0].action.label != banned
@@ -230,6 +231,33 @@ def test_a_rejected_candidate_sends_the_search_on(device):
     assert plan["disassembly"][0]["rejected_candidates"] == path.rejected
     assert_valid(plan, asm)
     assert gate.checks >= 1
+
+
+def test_a_candidate_not_judged_within_the_budget_is_no_success(device):
+    """The strict check of a candidate runs within the search's budget: a check still running at
+    the deadline stops, its verdict is None, and the search ends TIMEOUT with nothing reported
+    (here the deadline has passed before the check starts; the real gate gives the verdict). A
+    verdict already cached needs no time, so the caches are cleared first."""
+    import time
+
+    from asmwarp.check import clear_caches
+    from asmwarp.disassembly import StrictGate
+    from asmwarp.search import Budget, run_planner
+
+    clear_caches()
+    asm = fixtures.l_channel()
+    scene = Scene.build(asm, device=device)
+    gate = StrictGate(scene)
+    problem = gate.problem((asm.index("slider"),), (), PlanConfig().search, rotation=False)
+    strict = problem.accept
+    problem.accept = lambda segments, deadline=None: strict(segments, time.perf_counter() - 1.0)
+    for planner in ("bfs", "bk-rrt"):
+        path = run_planner(planner, problem, np.random.default_rng(0), Budget(seconds=120.0))
+        assert path.status == PlanStatus.TIMEOUT and not path.verified, planner
+    assert gate.checks >= 2
+    problem.accept = strict  # with the budget's own deadline the same search is judged and passes
+    path = run_planner("bfs", problem, np.random.default_rng(0), Budget(seconds=120.0))
+    assert path.status == PlanStatus.SUCCESS and path.verified
 
 
 def test_frames_follow_a_curved_motion():
