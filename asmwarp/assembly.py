@@ -200,14 +200,17 @@ def load_assembly(path: str | os.PathLike, *, allow_open: bool = False, min_part
     folder = Path(path)
     if not folder.exists():
         raise InputError(folder, "does not exist")
-    if folder.is_file() and folder.suffix.lower() in USD_SUFFIXES:
-        from asmwarp.usd_import import load_usd_assembly
-
-        return load_usd_assembly(folder, allow_open=allow_open, min_parts=min_parts)
-    if folder.is_file() and folder.suffix.lower() in STEP_SUFFIXES:
-        from asmwarp.step_import import load_step_assembly
-
-        return load_step_assembly(folder, allow_open=allow_open, min_parts=min_parts)
+    if folder.is_file() and folder.suffix.lower() in USD_SUFFIXES + STEP_SUFFIXES:
+        if folder.suffix.lower() in USD_SUFFIXES:
+            from asmwarp.usd_import import load_usd_assembly as load_file
+        else:
+            from asmwarp.step_import import load_step_assembly as load_file
+        try:
+            return load_file(folder, allow_open=allow_open, min_parts=min_parts)
+        except InputError:
+            raise
+        except Exception as exc:  # a reader's or mesh library's own failure is still bad input
+            raise InputError(folder, f"could not be read ({type(exc).__name__}: {exc})") from exc
     if not folder.is_dir():
         raise InputError(folder, "is not a folder (an assembly is a folder with one mesh per part)")
     files = _mesh_files(folder)

@@ -119,7 +119,16 @@ def cmd_plan_path(args) -> int:
           f"{plan['time_s']:.2f} s (setup {scene.timings['build_s']:.2f} s) -> {args.out}")
     if not result.success:
         print(f"  blocking parts per action: {json.dumps(result.blocking)}")
+    _print_overlaps(plan)
     return EXIT_OK if result.success else EXIT_FAILED
+
+
+def _print_overlaps(plan: dict) -> None:
+    """Name the pairs that overlap at rest (the plan's ``overlaps_at_rest``) and what was done."""
+    for pair in plan.get("overlaps_at_rest", []):
+        a, b = pair["parts"]
+        print(f"  overlap at rest: {a} and {b} by {pair['depth']:.3g} (input units); kept as drawn, no push "
+              "deepens any of its points")
 
 
 def cmd_plan(args) -> int:
@@ -165,6 +174,7 @@ def cmd_plan(args) -> int:
               f"[{', '.join(a.get('label', '?') for a in step['actions'])}]")
         if step.get("blocking"):
             print(f"  blocking parts per action: {json.dumps(step['blocking'])}")
+    _print_overlaps(plan)
     for step in plan.get("assembly_steps", []):
         if step["status"] != "success":
             why = step.get("reason") or "no collision-free path from its start pose"

@@ -25,7 +25,7 @@ from asmwarp.assembly import Assembly
 from asmwarp.check import CheckDeadline, StepVerifier
 from asmwarp.config import CheckConfig, PlanConfig, SimConfig
 from asmwarp.io import PLAN_SCHEMA
-from asmwarp.prepare import refuse_overlaps
+from asmwarp.prepare import overlaps_at_rest, refuse_overlaps
 from asmwarp.search import PLANNERS, Budget, PathResult, PlanStatus, RemovalProblem, Segment, run_planner
 from asmwarp.simulation import Scene
 
@@ -309,6 +309,9 @@ def removal_plan(assembly: Assembly, steps: list[RemovalResult], *, planner: str
     if scene is not None:
         plan["assembly"].update(units_per_sim_unit=1.0 / scene.scale, sim_center=scene.center.tolist())
         plan["setup"] = {k: v for k, v in scene.timings.items()}
+        ids = scene.part_ids
+        plan["overlaps_at_rest"] = [{"parts": [ids[i], ids[j]], "depth": depth / scene.scale}
+                                    for i, j, depth in overlaps_at_rest(scene)]
     if error is not None:
         plan["error"] = error
     if extra:

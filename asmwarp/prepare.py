@@ -556,6 +556,17 @@ OVERLAP_SCREEN_MARGINS = 2.0
 many collision margins [-]; touching CAD faces read up to about one margin (trilinear error)."""
 
 
+def overlaps_at_rest(scene) -> list[tuple[int, int, float]]:
+    """The pairs of a simulation scene that overlap in the assembled pose: (i, j, depth) with i < j
+    and the pair's SDF penetration ``depth`` [simulation unit] above ``OVERLAP_SCREEN_MARGINS``
+    collision margins (touching faces read less), deepest first. A push may deepen no point of
+    theirs beyond where it sits at rest (``kernels/contact.point_limit``, and the check's limit)."""
+    screen = OVERLAP_SCREEN_MARGINS * scene.sim.collision_margin
+    pen = scene.initial_penetration
+    pairs = [(int(i), int(j), float(pen[i, j])) for i, j in zip(*np.nonzero(np.triu(pen > screen, k=1)))]
+    return sorted(pairs, key=lambda p: (-p[2], p[0], p[1]))
+
+
 def refuse_overlaps(scene, config: PrepareConfig = PrepareConfig()) -> None:
     """Raise InputError when two parts of a simulation scene overlap by more than
     ``config.overlap_fraction`` of either's volume (paper App. B.1 step 4: such an input gives no
@@ -567,7 +578,6 @@ def refuse_overlaps(scene, config: PrepareConfig = PrepareConfig()) -> None:
         config: gives the overlap limit and the volume sample count.
     """
     screen = OVERLAP_SCREEN_MARGINS * scene.sim.collision_margin
-    pen = scene.initial_penetration
     asm = scene.assembly
     # an exact duplicate has every point on the other's surface, so its SDF penetration reads 0;
     # parts whose bounding boxes coincide within the screen are sampled too
@@ -576,7 +586,8 @@ def refuse_overlaps(scene, config: PrepareConfig = PrepareConfig()) -> None:
     tol = screen / scene.scale  # input units
     same_box = (np.all(np.abs(lo[:, None] - lo[None]) <= tol, axis=2)
                 & np.all(np.abs(hi[:, None] - hi[None]) <= tol, axis=2))
-    for i, j in zip(*np.nonzero(np.triu((pen > screen) | same_box, k=1))):
+    pairs = {(i, j) for i, j, _ in overlaps_at_rest(scene)} | {(int(i), int(j)) for i, j in zip(*np.nonzero(np.triu(same_box, k=1)))}
+    for i, j in sorted(pairs):
         pair = [asm.parts[i].mesh, asm.parts[j].mesh]
         frac = overlap_fractions(pair, config.overlap_samples, np.random.default_rng(OVERLAP_SEED))
         worst = float(max(frac[0, 1], frac[1, 0]))

@@ -42,6 +42,24 @@ def test_plan_path_then_check_on_a_folder(tmp_path, capsys):
     assert "VALID" in capsys.readouterr().out
 
 
+def test_a_reader_failure_is_one_line_of_bad_input(tmp_path, capsys, monkeypatch):
+    """A STEP or USD reader (or the mesh library under it) that raises its own error, such as an
+    ImportError of a package it needs, ends in the one-line message naming the file, exit 2."""
+    import asmwarp.step_import
+
+    def broken(*args, **kwargs):
+        raise ImportError("No module named 'networkx'")
+
+    monkeypatch.setattr(asmwarp.step_import, "load_step_assembly", broken)
+    case = tmp_path / "case.step"
+    case.write_text("ISO-10303-21;\n")
+    out = tmp_path / "plan.json"
+    assert main(["plan", str(case), "--device", "cpu", "--out", str(out)]) == EXIT_BAD_INPUT
+    err = capsys.readouterr().err
+    assert "case.step" in err and "could not be read (ImportError: No module named 'networkx')" in err
+    assert err.count("\n") == 1 and not out.exists()
+
+
 def test_set_changes_the_planner_and_the_plan_records_it(tmp_path):
     """``--set`` reaches the search: with no push allowed (search.max_depth=0) the search ends
     exhausted at the root; a dead zone is written into the plan's configuration, and the check,

@@ -260,6 +260,38 @@ def test_a_candidate_not_judged_within_the_budget_is_no_success(device):
     assert path.status == PlanStatus.SUCCESS and path.verified
 
 
+def test_a_plan_names_the_pairs_that_overlap_at_rest(device, capsys, tmp_path):
+    """A bar drawn sunk 0.05 (input units) into a cube's top: the plan lists that pair and its
+    depth (the SDF's, within a fraction of a cell), names it on the command line, lifts the bar
+    without deepening the overlap, and the strict check accepts it. A peg in its hole, which only
+    touches, lists none."""
+    import trimesh
+
+    from asmwarp.assembly import assembly_from_meshes
+    from asmwarp.cli import EXIT_OK, main
+
+    cube = trimesh.creation.box(bounds=[[-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]])
+    bar = trimesh.creation.box(bounds=[[0.0, -0.5, 0.95], [3.0, 0.5, 1.5]])
+    asm = assembly_from_meshes("sunk_bar", {"cube": cube, "bar": bar})
+    asm.save(tmp_path / "sunk")
+    out = tmp_path / "plan.json"
+    argv = ["plan-path", str(tmp_path / "sunk"), "--part", "bar", "--device", device, "--out", str(out)]
+    assert main(argv) == EXIT_OK
+    plan = json.loads(out.read_text())
+    [pair] = plan["overlaps_at_rest"]
+    assert sorted(pair["parts"]) == ["bar", "cube"] and pair["depth"] == pytest.approx(0.05, abs=1e-3)
+    assert "overlap at rest: bar and cube by 0.05 (input units)" in capsys.readouterr().out
+    assert plan["disassembly"][0]["actions"][0]["label"] == "+z"
+    jsonschema = pytest.importorskip("jsonschema")
+    jsonschema.validate(plan, json.loads(SCHEMA_FILE.read_text()))
+    assert_valid(plan, asm)
+    peg = fixtures.peg_in_hole()
+    scene = Scene.build(peg, device=device)
+    result = plan_part_removal(peg, "peg", rng=np.random.default_rng(0), device=device, scene=scene)
+    plan = removal_plan(peg, [result], planner="bfs", config=PlanConfig(), seed=0, device=device, time_s=0.0, scene=scene)
+    assert plan["overlaps_at_rest"] == []
+
+
 def test_frames_follow_a_curved_motion():
     """The saved states of a motion whose centre runs along a circle: the frames kept are the
     step ends plus enough of the saved states that the straight chords between frames stay
