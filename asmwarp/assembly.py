@@ -137,6 +137,42 @@ def validate_mesh(mesh: trimesh.Trimesh, path: str | os.PathLike, *, allow_open:
         raise InputError(path, "mesh is not watertight (pass --allow-open to accept open meshes)")
 
 
+def close_seams(mesh: trimesh.Trimesh, tolerance: float) -> tuple[trimesh.Trimesh, int]:
+    """Close the seams a tessellator leaves between the faces of a closed solid: the vertices on
+    open edges (edges of one face) that lie within ``tolerance`` [mesh units] of each other are
+    merged (into the lowest-numbered), and faces that collapse are dropped. Only vertices on open
+    edges move, and only when the result is a watertight volume of positive volume; otherwise
+    the mesh comes back unchanged (a real hole, or a gap wider than the tolerance).
+
+    Returns:
+        (the mesh, the number of vertices merged away: 0 when nothing was changed).
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    if mesh.is_watertight or tolerance <= 0.0:
+        return mesh, 0
+    edges = mesh.edges_sorted
+    open_edges = edges[trimesh.grouping.group_rows(edges, require_count=1)]
+    rim = np.unique(open_edges)
+    pairs = cKDTree(mesh.vertices[rim]).query_pairs(tolerance, output_type="ndarray")
+    if len(pairs) == 0:
+        return mesh, 0
+    n = len(mesh.vertices)
+    link = coo_matrix((np.ones(len(pairs)), (rim[pairs[:, 0]], rim[pairs[:, 1]])), shape=(n, n))
+    _, label = connected_components(link, directed=False)
+    keep = np.full(label.max() + 1, n)
+    np.minimum.at(keep, label, np.arange(n))  # each group's lowest vertex index
+    faces = keep[label][mesh.faces]
+    faces = faces[(faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])]
+    closed = trimesh.Trimesh(mesh.vertices, faces, process=False)
+    closed.remove_unreferenced_vertices()
+    if not (closed.is_watertight and closed.volume > 0.0):
+        return mesh, 0
+    return closed, n - len(closed.vertices)
+
+
 def load_mesh(path: str | os.PathLike, *, allow_open: bool = False) -> trimesh.Trimesh:
     """Read one part file with trimesh and validate it. Raises InputError."""
     path = Path(path)

@@ -124,7 +124,11 @@ def cmd_plan_path(args) -> int:
 
 
 def _print_overlaps(plan: dict) -> None:
-    """Name the pairs that overlap at rest (the plan's ``overlaps_at_rest``) and what was done."""
+    """Name the solids whose open seams were closed (``assembly.repaired``) and the pairs that
+    overlap at rest (``overlaps_at_rest``), and what was done about each."""
+    for fix in plan["assembly"].get("repaired", []):
+        print(f"  repaired: {fix['instance']} [{fix['product']}]: {fix['merged_vertices']} seam vertices within "
+              f"{fix['tolerance']:.3g} (input units) merged, watertight")
     for pair in plan.get("overlaps_at_rest", []):
         a, b = pair["parts"]
         print(f"  overlap at rest: {a} and {b} by {pair['depth']:.3g} (input units); kept as drawn, no push "

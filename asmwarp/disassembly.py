@@ -312,6 +312,8 @@ def removal_plan(assembly: Assembly, steps: list[RemovalResult], *, planner: str
         ids = scene.part_ids
         plan["overlaps_at_rest"] = [{"parts": [ids[i], ids[j]], "depth": depth / scene.scale}
                                     for i, j, depth in overlaps_at_rest(scene)]
+    if assembly.meta.get("repaired"):
+        plan["assembly"]["repaired"] = assembly.meta["repaired"]
     if error is not None:
         plan["error"] = error
     if extra:

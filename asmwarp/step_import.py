@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from asmwarp.assembly import Assembly, InputError, Part, validate_mesh
+from asmwarp.assembly import Assembly, InputError, Part, close_seams, validate_mesh
 from asmwarp.usd_export import unique_names
 
 INSTALL_HINT = "pip install 'asmwarp[step]'"
@@ -72,6 +72,12 @@ class StepConfig:
     """Largest angle between the normals of neighbouring facets of a curved face [rad]."""
     tol_relative: bool = False
     """Take ``tol_linear`` relative to each edge's length instead of as a length."""
+    seam_tolerance: float = 1e-4
+    """Vertices on open edges of a tessellated solid closer than this fraction of its bounding
+    box's diagonal are merged (``assembly.close_seams``) [-]: a closed B-rep solid whose faces
+    were tessellated apart becomes watertight. Far below any SDF cell (the paper's finest is
+    0.05 of a 10-unit box, 5e-3 of the assembly), so no feature the planner sees moves; 0 turns
+    the repair off."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -260,8 +266,9 @@ def load_step_assembly(path: str | os.PathLike, *, allow_open: bool = False, min
 
     Raises:
         InputError: naming the file (and the instance) and the reason: cascadio missing, a file
-            OpenCASCADE cannot read, no solids, an open solid without ``allow_open``, or fewer
-            than ``min_parts`` parts.
+            OpenCASCADE cannot read, no solids, an open solid without ``allow_open`` (after its
+            seams are closed: ``StepConfig.seam_tolerance``, listed in ``meta["repaired"]``), or
+            fewer than ``min_parts`` parts.
     """
     path = Path(path)
     if not path.is_file():
@@ -280,6 +287,7 @@ def load_step_assembly(path: str | os.PathLike, *, allow_open: bool = False, min
     nodes, meshes = doc.get("nodes", []), doc.get("meshes", [])
     found: list[tuple[str, trimesh.Trimesh, np.ndarray, dict]] = []
     dropped: list[dict] = []
+    repaired: list[dict] = []
 
     def visit(index: int, trail: tuple[str, ...], named: str | None) -> dict:
         node = nodes[index]
@@ -306,6 +314,11 @@ def load_step_assembly(path: str | os.PathLike, *, allow_open: bool = False, min
                 except InputError as exc:
                     dropped.append({"instance": where, "product": product, "reason": exc.reason})
                 else:
+                    tolerance = config.seam_tolerance * float(np.linalg.norm(np.ptp(mesh.vertices, axis=0)))
+                    mesh, merged = close_seams(mesh, tolerance)
+                    if merged:
+                        repaired.append({"instance": where, "product": product, "merged_vertices": merged,
+                                         "tolerance": tolerance})
                     for solid in _solids(mesh):
                         if not allow_open and not solid.is_watertight:
                             raise InputError(f"{path}:{where}", f"solid of {product!r} is not watertight "
@@ -331,7 +344,7 @@ def load_step_assembly(path: str | os.PathLike, *, allow_open: bool = False, min
         entry["parts"].append(pid)
         parts.append(Part(id=pid, mesh=mesh, pose=pose, source=path))
     meta = {"units": units, "meters_per_unit": meters_per_unit, "units_source": "file" if unit else "assumed",
-            "product_tree": tree, "dropped": dropped}
+            "product_tree": tree, "dropped": dropped, "repaired": repaired}
     return Assembly(name=path.stem, parts=sorted(parts, key=lambda p: p.id), source=path, meta=meta)
 
 

@@ -119,6 +119,57 @@ def test_volumes_match_the_prisms(joint):
         np.testing.assert_allclose(part.mesh.volume, expected[part.id], rtol=VOLUME_RTOL, err_msg=part.id)
 
 
+def _torn(mesh: trimesh.Trimesh, offset: float) -> trimesh.Trimesh:
+    """``mesh`` with every face given its own copies of its vertices, each copy moved by up to
+    ``offset`` [mesh units]: a tessellation whose faces no longer share their seams."""
+    rng = np.random.default_rng(3)
+    vertices = mesh.vertices[mesh.faces.reshape(-1)] + rng.uniform(-offset, offset, (3 * len(mesh.faces), 3))
+    return trimesh.Trimesh(vertices, np.arange(3 * len(mesh.faces)).reshape(-1, 3), process=False)
+
+
+def test_seams_a_tessellation_left_open_are_closed_and_reported(tmp_path, monkeypatch, joint):
+    """Solids whose faces were tessellated apart (seam vertices 1e-7 of a part's size apart) load
+    watertight by default, with the prisms' volumes, and ``meta["repaired"]`` names each one. A
+    gap wider than the tolerance stays open and is refused without --allow-open."""
+    import asmwarp.step_import as si
+
+    assert joint.meta["repaired"] == []  # a watertight tessellation is left alone
+    posed = si._posed
+    monkeypatch.setattr(si, "_posed", lambda g, w, s: (lambda m, p: (_torn(m, 1e-7 * m.scale), p))(*posed(g, w, s)))
+    torn = load_assembly(gen.FIXTURE)
+    assert [r["product"] for r in torn.meta["repaired"]] == ["base", "cover", "bolt", "bolt", "bolt"]
+    for record in torn.meta["repaired"]:
+        # every face had its own three vertices: all but the solid's own corners merged away
+        part = joint.parts[joint.part_ids.index(record["product"])]
+        assert record["merged_vertices"] == 3 * len(part.mesh.faces) - len(part.mesh.vertices)
+    from asmwarp.config import PlanConfig
+    from asmwarp.disassembly import removal_plan
+
+    plan = removal_plan(torn, [], planner="bfs", config=PlanConfig(), seed=0, device="cpu", time_s=0.0)
+    assert plan["assembly"]["repaired"] == torn.meta["repaired"]  # the plan says what was repaired
+    for part, whole in zip(torn.parts, joint.parts):
+        assert part.mesh.is_watertight
+        np.testing.assert_allclose(part.mesh.volume, whole.mesh.volume, rtol=VOLUME_RTOL, err_msg=part.id)
+    monkeypatch.setattr(si, "_posed", lambda g, w, s: (lambda m, p: (_torn(m, 1e-2 * m.scale), p))(*posed(g, w, s)))
+    with pytest.raises(InputError, match="is not watertight"):
+        load_assembly(gen.FIXTURE)
+
+
+def test_close_seams_against_a_box():
+    from asmwarp.assembly import close_seams
+
+    box = trimesh.creation.box()
+    torn = _torn(box, 1e-7)
+    assert not torn.is_watertight
+    closed, merged = close_seams(torn, 1e-5)
+    assert closed.is_watertight and merged == 3 * len(box.faces) - 8
+    assert closed.volume == pytest.approx(1.0, abs=1e-6)
+    holed = trimesh.Trimesh(box.vertices, box.faces[:-1], process=False)  # a real hole: left alone
+    assert close_seams(holed, 1e-5) == (holed, 0)
+    wide = _torn(box, 1e-3)  # seams farther apart than the tolerance: left alone
+    assert close_seams(wide, 1e-5) == (wide, 0)
+
+
 def test_product_tree_is_recorded(joint):
     (root,) = joint.meta["product_tree"]
     assert root["name"] == "joint"
