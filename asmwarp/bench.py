@@ -484,7 +484,7 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
     Args:
         dataset: a folder of assembly folders (see ``discover``).
         log_dir: where plans and result records go (see the module docstring).
-        planner: the path planner (``asmwarp.search.PLANNERS``).
+        planner: the path planner (``asmwarp.planners.PLANNERS``).
         seq_planner: the sequence planner for assemblies of three parts or more.
         rotation: allow torques after forces have failed (always on for rotational assemblies).
         seeds: one task per assembly and seed.
@@ -513,7 +513,7 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
         A BenchSummary. Results are in the log folder; ``asmwarp.report`` tabulates them.
     """
     from asmwarp.assembly import InputError
-    from asmwarp.search import PLANNERS
+    from asmwarp.planners import PLANNERS
 
     if planner not in PLANNERS:
         raise InputError(f"--planner {planner}", f"is not a planner (have: {', '.join(PLANNERS)})")

@@ -57,15 +57,9 @@ def _load(spec: str, *, allow_open: bool):
 
 
 def _device(arg: str | None) -> str:
-    import warp as wp
+    from asmwarp.simulation import resolve_device
 
-    if arg is None:
-        return "cuda" if wp.is_cuda_available() else "cpu"
-    try:
-        wp.get_device(arg)
-    except Exception as exc:  # warp raises RuntimeError/ValueError for unknown devices
-        raise InputError(f"--device {arg}", f"is not an available Warp device ({exc})") from exc
-    return arg
+    return resolve_device(arg)
 
 
 def _plan_config(args):
@@ -526,7 +520,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"asmwarp {package_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
     from asmwarp.config import GridPrecision, SequenceConfig
-    from asmwarp.search import PLANNERS
+    from asmwarp.planners import PLANNERS
 
     planners = sorted(PLANNERS)
     seq = SequenceConfig()

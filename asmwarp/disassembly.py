@@ -25,8 +25,9 @@ from asmwarp.assembly import Assembly
 from asmwarp.check import CheckDeadline, StepVerifier
 from asmwarp.config import CheckConfig, PlanConfig, SimConfig
 from asmwarp.io import PLAN_SCHEMA
+from asmwarp.planners import PLANNERS, run_planner
 from asmwarp.prepare import overlaps_at_rest, refuse_overlaps
-from asmwarp.search import PLANNERS, Budget, PathResult, PlanStatus, RemovalProblem, Segment, run_planner
+from asmwarp.search import Budget, PathResult, PlanStatus, RemovalProblem, Segment
 from asmwarp.simulation import Scene
 
 
@@ -246,7 +247,7 @@ def plan_part_removal(assembly: Assembly, part_ids, *, rotation: bool = False, p
         assembly: the assembly, in its assembled state.
         part_ids: a part id, or several moving together as one rigid body.
         rotation: allow rotation (12 actions: 6 forces and 6 torques) instead of 6 forces.
-        planner: a name in ``asmwarp.search.PLANNERS``: 'bfs' (Algorithm 1), 'bk-rrt', or a
+        planner: a name in ``asmwarp.planners.PLANNERS``: 'bfs' (Algorithm 1), 'bk-rrt', or a
             geometric baseline ('rrt', 'rrt-connect', 'birrt', 'trrt', 'matevec-trrt').
         config: simulation, SDF and search parameters.
         rng: the random generator (BK-RRT samples; BFS uses none but takes it for one interface).

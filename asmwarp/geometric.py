@@ -47,7 +47,7 @@ from scipy.spatial.transform import Rotation
 
 from asmwarp.actions import Action
 from asmwarp.config import DisassembledTest
-from asmwarp.search import IDENTITY_QUAT, PLANNERS, Budget, PathResult, PlanStatus, RemovalProblem, Segment
+from asmwarp.search import IDENTITY_QUAT, Budget, PathResult, PlanStatus, RemovalProblem, Segment
 from asmwarp.simulation import POSE_ROUND_OFF, lanes_for
 
 STRAIGHT_TOLERANCE = 1e-6
@@ -614,6 +614,4 @@ class PlannerMateVecTrrt:
 
 GEOMETRIC_PLANNERS = {p.name: p for p in (PlannerRrt, PlannerRrtConnect, PlannerBiRrt, PlannerTrrt,
                                            PlannerMateVecTrrt)}
-"""The App. C baselines by name."""
-
-PLANNERS.update(GEOMETRIC_PLANNERS)
+"""The App. C baselines by name (``asmwarp.planners.PLANNERS`` holds every planner)."""

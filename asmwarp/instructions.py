@@ -746,10 +746,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run_cli(args: argparse.Namespace) -> int:
     """``asmwarp instructions``: returns the exit code 0; bad input raises InputError (exit 2)."""
     from asmwarp.check import load_plan_assembly
-    from asmwarp.cli import _device
     from asmwarp.io import read_plan
+    from asmwarp.simulation import resolve_device
 
-    device = _device(args.device)
+    device = resolve_device(args.device)
     plan = read_plan(args.plan)
     assembly = load_plan_assembly(plan, args.assembly)
     files = write_instructions(plan, assembly, args.out, config=InstructionsConfig(), device=device)

@@ -30,10 +30,10 @@ from asmwarp.search import (
     Budget,
     PathResult,
     PlanStatus,
+    Push,
     RemovalProblem,
     Segment,
-    _path_to,
-    _Push,
+    node_path,
 )
 from asmwarp.similarity import StateIndex, quat_distance
 from asmwarp.simulation import BatchSim, BodySpec, Scene, WorldSpec, default_worlds
@@ -185,7 +185,7 @@ class PlannerInterlock:
             pushes = []
             for j in joints:
                 # the push's travel is per member here: (B,) [unit or rad]
-                pushes.append(_Push(pid, n, j, node.pos, node.rot, Segment(j, [], [], [], []), travel=np.zeros(nb)))
+                pushes.append(Push(pid, n, j, node.pos, node.rot, Segment(j, [], [], [], []), travel=np.zeros(nb)))
                 pid += 1
             while pushes:
                 if budget.out_of_time():
@@ -211,14 +211,14 @@ class PlannerInterlock:
         # the best partial path: to the node furthest from the start
         best = max(range(len(nodes)), key=lambda i: float(np.linalg.norm(nodes[i].pos, axis=-1).sum())
                    + problem.size * float(quat_distance(nodes[i].rot, start_rot).sum()))
-        result.segments = _path_to(nodes, best)
+        result.segments = node_path(nodes, best)
         result.max_penetration = pen_of[best]
         result.time_s = budget.elapsed()
         return result
 
     @staticmethod
     def _advance(problem: InterlockProblem, index: StateIndex, nodes: list[_Node], pen_of: dict, queue: list,
-                 result: PathResult, push: _Push, step, k: int, deadline: float | None = None) -> str:
+                 result: PathResult, push: Push, step, k: int, deadline: float | None = None) -> str:
         """Process world ``k``'s planning step for ``push``: 'success', 'going', 'ended', or
         'unjudged' (a candidate whose strict check did not finish by ``deadline``)."""
         cfg = problem.config
@@ -241,7 +241,7 @@ class PlannerInterlock:
         push.segment.sub_rot.append(sub_rot)
         out = problem.out(pos, rot)
         if all(out):
-            segments = _path_to(nodes, push.node, push.segment)
+            segments = node_path(nodes, push.node, push.segment)
             valid = problem.accept(segments, deadline)[0] if problem.accept is not None else True
             if valid is None:
                 return "unjudged"
@@ -272,7 +272,7 @@ class PlannerInterlock:
 
     @staticmethod
     def _end(problem: InterlockProblem, index: StateIndex, nodes: list[_Node], pen_of: dict, queue: list,
-             result: PathResult, push: _Push, *, cycled: bool, came_out: bool) -> str:
+             result: PathResult, push: Push, *, cycled: bool, came_out: bool) -> str:
         """End ``push`` at its current state: a node one level deeper where a member came out
         or the state is unlike any other push's. Returns 'ended'."""
         pos, rot, node = push.pos, push.rot, nodes[push.node]

@@ -242,7 +242,10 @@ class _Node:
 
 
 @dataclass
-class _Push:
+class Push:
+    """One push in flight: an action applied from a tree node, one planning step at a time
+    (BFS here; ``asmwarp.interlock`` pushes several bodies with one joint action)."""
+
     pid: int
     node: int
     action: Action
@@ -268,7 +271,9 @@ def _chain(nodes: list[_Node], idx: int | None) -> list[int]:
     return out[::-1]
 
 
-def _path_to(nodes: list[_Node], idx: int, tail: Segment | None = None) -> list[Segment]:
+def node_path(nodes: list, idx: int, tail: Segment | None = None) -> list[Segment]:
+    """The segments from the root of a search tree down to node ``idx`` (each node has
+    ``parent`` and ``segment``, the push that reached it), then ``tail`` if given."""
     return [nodes[i].segment for i in _chain(nodes, idx)] + ([] if tail is None else [tail])
 
 
@@ -325,7 +330,7 @@ class PlannerBfs:
         nact = max(len(s.actions) for s in searches)
         cap = capacity or cfg.max_worlds or default_worlds(scene.device, nact * len(problems))
         sim = BatchSim(scene, cap, rotation=any(p.rotation for p in problems))
-        active: list[tuple[_Search, _Push]] = []
+        active: list[tuple[_Search, Push]] = []
         next_pid = 0
         while True:
             if budget.out_of_time():
@@ -345,7 +350,7 @@ class PlannerBfs:
                     s.result.nodes_expanded += 1
                     node = s.nodes[n]
                     for a in s.actions:
-                        active.append((s, _Push(next_pid, n, a, node.pos, node.rot, Segment(a, [], [], [], []))))
+                        active.append((s, Push(next_pid, n, a, node.pos, node.rot, Segment(a, [], [], [], []))))
                         next_pid += 1
             if not active:
                 break
@@ -362,7 +367,7 @@ class PlannerBfs:
         out = []
         for s in searches:
             if not s.done:
-                s.result.segments = _path_to(s.nodes, s.best[1])
+                s.result.segments = node_path(s.nodes, s.best[1])
                 s.result.max_penetration = s.pen_of_node[s.best[1]]
             s.result.time_s = budget.elapsed()
             out.append(s.result)
@@ -385,7 +390,7 @@ class PlannerBfs:
         return search
 
     @staticmethod
-    def _advance(s: _Search, push: _Push, step, k: int) -> bool:
+    def _advance(s: _Search, push: Push, step, k: int) -> bool:
         """Process world ``k``'s planning step for ``push``; whether the push goes on."""
         problem, cfg, index, result = s.problem, s.problem.config, s.index, s.result
         push.max_pen = max(push.max_pen, float(step.part_pen[k].max()))
@@ -404,7 +409,7 @@ class PlannerBfs:
         push.segment.sub_pos.append(sub_pos)
         push.segment.sub_rot.append(sub_rot)
         if problem.separated(problem.pose(pos, rot)):
-            segments = _path_to(s.nodes, push.node, push.segment)
+            segments = node_path(s.nodes, push.node, push.segment)
             valid, bad = problem.accept(segments, s.deadline) if problem.accept is not None else (True, None)
             if valid is None:  # the budget ran out while it was checked: nothing can be reported
                 result.status = PlanStatus.TIMEOUT
@@ -437,7 +442,7 @@ class PlannerBfs:
         return PlannerBfs._stop(s, push, cycled=cycled)
 
     @staticmethod
-    def _stop(s: _Search, push: _Push, *, cycled: bool) -> bool:
+    def _stop(s: _Search, push: Push, *, cycled: bool) -> bool:
         """End ``push`` at its current state: a node one level deeper if it moved there and the
         state is new. A push that stalled is new when unlike any other push's states (the paper's
         similarity test); one that cycled is, by definition, like its own earlier states, and is
@@ -549,26 +554,3 @@ class PlannerBkRrt:
         result.depth_reached = len(result.segments)
         result.time_s = budget.elapsed()
         return result
-
-
-PLANNERS = {PlannerBfs.name: PlannerBfs, PlannerBkRrt.name: PlannerBkRrt}
-
-
-def run_planner(name: str, problem: RemovalProblem, rng: np.random.Generator, budget: Budget,
-                max_depth: int | None = None) -> PathResult:
-    """Run the planner ``name`` of ``PLANNERS`` on one problem, and hold a successful path that
-    the planner did not re-check itself to ``problem.accept``: a rejected one ends ``REJECTED``."""
-    result = PLANNERS[name]().run(problem, rng, budget, max_depth=max_depth)
-    if result.status == PlanStatus.SUCCESS and problem.accept is not None and not result.verified:
-        valid, _ = problem.accept(result.segments, budget.deadline())
-        result.verified = valid is not None
-        if valid is None:
-            result.status = PlanStatus.TIMEOUT
-        elif not valid:
-            result.status = PlanStatus.REJECTED
-            result.rejected += 1
-    return result
-
-# The geometric baselines (App. C) build on this module's types and add themselves to PLANNERS;
-# importing them last works whichever of the two modules is imported first.
-import asmwarp.geometric  # noqa: E402, F401

@@ -38,8 +38,9 @@ from asmwarp.assembly import Assembly
 from asmwarp.check import DISASSEMBLED, PLAN_OK_STATUSES, check_plan
 from asmwarp.config import PlanConfig, SequenceConfig, SequencePlanner
 from asmwarp.disassembly import RemovalResult, StrictGate, removal_plan, removal_result
+from asmwarp.planners import PLANNERS, run_planner
 from asmwarp.prepare import refuse_overlaps
-from asmwarp.search import PLANNERS, Budget, PathResult, PlannerBfs, PlanStatus, RemovalProblem, run_planner
+from asmwarp.search import Budget, PathResult, PlannerBfs, PlanStatus, RemovalProblem
 from asmwarp.simulation import Scene
 
 PLAN_SUCCESS = "success"
@@ -380,7 +381,7 @@ def plan_sequence(assembly: Assembly, *, seq_planner: str = SequencePlanner.PROG
     Args:
         assembly: the assembled state.
         seq_planner: 'prog-queue' (the paper's), 'queue' or 'random'.
-        planner: the path planner of each removal (``asmwarp.search.PLANNERS``); only 'bfs' has
+        planner: the path planner of each removal (``asmwarp.planners.PLANNERS``); only 'bfs' has
             a depth to progress, so with another planner prog-queue behaves as queue (paper
             §6.3: the baselines use Algorithm 2 without progressive BFS).
         rotation: allow torques (12 actions) after translation (6) has failed.
@@ -455,7 +456,7 @@ def plan_assembly(assembly: Assembly, *, planner: str = PlannerBfs.name,
 
     Args:
         assembly: the assembled state.
-        planner: the path planner (``asmwarp.search.PLANNERS``).
+        planner: the path planner (``asmwarp.planners.PLANNERS``).
         seq_planner: 'prog-queue', 'queue' or 'random' (three or more parts).
         rotation: allow torques after forces have failed.
         config: simulation, SDF and search parameters.

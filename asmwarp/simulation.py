@@ -19,7 +19,7 @@ import numpy as np
 import trimesh
 import warp as wp
 
-from asmwarp.assembly import Assembly
+from asmwarp.assembly import Assembly, InputError
 from asmwarp.config import SdfConfig, SimConfig, cpu_threads
 from asmwarp.sdf import GridFit, SdfGrid, refined_part_sdf
 
@@ -40,6 +40,18 @@ GPU_WORLDS = 1024
 def default_device() -> str:
     """'cuda' when a CUDA device is present, else 'cpu'."""
     return "cuda" if wp.is_cuda_available() else "cpu"
+
+
+def resolve_device(arg: str | None) -> str:
+    """A ``--device`` argument as a Warp device name: None gives ``default_device()``; a name
+    Warp does not have raises InputError naming the flag."""
+    if arg is None:
+        return default_device()
+    try:
+        wp.get_device(arg)
+    except Exception as exc:  # warp raises RuntimeError/ValueError for unknown devices
+        raise InputError(f"--device {arg}", f"is not an available Warp device ({exc})") from exc
+    return arg
 
 
 def default_worlds(device: str, actions: int) -> int:

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from .sdf import _launch_split
+from .sdf import launch_split
 
 wp.set_module_options({"enable_backward": False})
 
@@ -241,7 +241,7 @@ def render(
             wp.array(np.ascontiguousarray(colors), dtype=wp.vec3, device=device),
             wp.array(shown.astype(np.int32), dtype=wp.int32, device=device),
         ]
-        _launch_split(render_kernel, npixel, inputs, (rgb, part_index), device)
+        launch_split(render_kernel, npixel, inputs, (rgb, part_index), device)
     return (rgb.numpy().reshape(nimage, height, width, 3),
             part_index.numpy().reshape(nimage, height, width))
 

@@ -229,7 +229,7 @@ def sdf_may_penetrate_kernel(
     out[tid] = wp.where(sdf_may_reach(cull, offset, dims, origin, inv_h, points[tid], 0.0), 1, 0)
 
 
-def _launch_split(kernel, n: int, inputs: list, out, device: str, threads: int = 0) -> None:
+def launch_split(kernel, n: int, inputs: list, out, device: str, threads: int = 0) -> None:
     """Launch over nodes 0..n-1: on the CPU as one slab per host thread at once (``run_slabs``;
     ``threads`` 0: one per core this process may use), the slab's first node passed as the
     kernel's last input. Every node is computed alone, so the grid does not depend on it."""
@@ -353,12 +353,12 @@ def build_sdf(
     coarse_diag = float(np.linalg.norm(hc))
     max_dist = float(np.linalg.norm(hi - origin)) + coarse_diag
     coarse = wp.empty(int(np.prod(cdims)), dtype=float, device=device)
-    _launch_split(sdf_dense_kernel, coarse.shape[0], [mesh.id, wp.vec3(*origin), wp.vec3(*hc), wp.vec3i(*cdims),
+    launch_split(sdf_dense_kernel, coarse.shape[0], [mesh.id, wp.vec3(*origin), wp.vec3(*hc), wp.vec3i(*cdims),
                                                       max_dist], coarse, device, threads)
     n = int(np.prod(dims))
     fine = wp.empty(n, dtype=float, device=device)
     sign = wp.empty(n, dtype=wp.int8, device=device)
-    _launch_split(sdf_refine_kernel, n, [
+    launch_split(sdf_refine_kernel, n, [
         mesh.id, coarse, wp.vec3i(*cdims), wp.vec3(*origin), wp.vec3(*(1.0 / hc)),
         wp.vec3(*origin), wp.vec3(*h), wp.vec3i(*dims), band_cells * coarse_diag, coarse_diag,
         float(np.linalg.norm(h)),
@@ -401,7 +401,7 @@ def build_sdf_exact(vertices, faces, origin, h, dims, *, device: str, threads: i
     dims = np.asarray(dims, np.int32)
     out = wp.empty(int(np.prod(dims)), dtype=float, device=device)
     extent = float(np.linalg.norm((dims - 1) * np.asarray(h)))
-    _launch_split(sdf_dense_kernel, out.shape[0], [mesh.id, wp.vec3(*origin), wp.vec3(*h), wp.vec3i(*dims),
+    launch_split(sdf_dense_kernel, out.shape[0], [mesh.id, wp.vec3(*origin), wp.vec3(*h), wp.vec3i(*dims),
                                                    2.0 * extent], out, device, threads)
     return out.numpy().reshape(tuple(int(d) for d in dims))
 

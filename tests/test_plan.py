@@ -209,7 +209,8 @@ def test_a_rejected_candidate_sends_the_search_on(device):
     branch and reports the next path that passes. Here every path whose first push is the one
     BFS tries first is refused (a real acceptor: that rule, then the independent checker)."""
     from asmwarp.disassembly import StrictGate, removal_result
-    from asmwarp.search import Budget, run_planner
+    from asmwarp.planners import run_planner
+    from asmwarp.search import Budget
 
     asm = fixtures.l_channel()
     scene = Scene.build(asm, device=device)
@@ -242,7 +243,8 @@ def test_a_candidate_not_judged_within_the_budget_is_no_success(device):
 
     from asmwarp.check import clear_caches
     from asmwarp.disassembly import StrictGate
-    from asmwarp.search import Budget, run_planner
+    from asmwarp.planners import run_planner
+    from asmwarp.search import Budget
 
     clear_caches()
     asm = fixtures.l_channel()
