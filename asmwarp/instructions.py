@@ -46,6 +46,7 @@ from asmwarp.assembly import Assembly, InputError
 from asmwarp.check import OK_STATUSES, UNPLANNED
 from asmwarp.io import atomic_write_bytes
 from asmwarp.kernels.render import Camera
+from asmwarp.parts import repeated_name
 from asmwarp.render import (
     RenderConfig,
     _box_centres,
@@ -59,7 +60,6 @@ from asmwarp.render import (
     frame_camera,
     part_colors,
 )
-from asmwarp.usd_export import repeated_name
 
 GENERATOR = "asmwarp instructions"
 """The page's ``<meta name="generator">``: marks a folder this module may replace."""

@@ -65,8 +65,8 @@ def atomic_write_json(path: str | os.PathLike, obj: Any) -> Path:
 
 
 def read_plan(path: str | os.PathLike) -> dict:
-    """Read a plan file and check its schema tag. Raises asmwarp.assembly.InputError."""
-    from asmwarp.assembly import InputError
+    """Read a plan file and check its schema tag. Raises asmwarp.errors.InputError."""
+    from asmwarp.errors import InputError
 
     path = Path(path)
     if not path.exists():

@@ -38,8 +38,8 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from asmwarp.assembly import Assembly, InputError, Part, close_seams, validate_mesh
-from asmwarp.usd_export import unique_names
+from asmwarp.errors import InputError
+from asmwarp.parts import Assembly, Part, close_seams, unique_names, validate_mesh
 
 INSTALL_HINT = "pip install 'asmwarp[step]'"
 """How to get the optional STEP reader."""

@@ -63,6 +63,8 @@ from asmwarp.assembly import Assembly, InputError
 from asmwarp.check import RIGID_TOLERANCE
 from asmwarp.config import SimConfig
 from asmwarp.io import PLAN_SCHEMA, read_plan
+from asmwarp.parts import unique_names
+from asmwarp.usd_import import PART_ID_ATTR
 
 USD_FORMAT = "asmwarp.usd/1"
 """Tag of the layer's ``customLayerData["asmwarp"]`` layout described in the module docstring."""
@@ -70,8 +72,6 @@ USD_FORMAT = "asmwarp.usd/1"
 USD_OUTPUT_SUFFIXES = (".usda", ".usdc", ".usd")
 """Extensions ``export_usd`` writes: text, binary (crate), and ``.usd`` (crate, USD's default)."""
 
-PART_ID_ATTR = "asmwarp:partId"
-"""Custom string attribute on each part's Xform holding the real part id."""
 
 ROOT_NAME = "Assembly"
 """Name of the default prim."""
@@ -260,42 +260,6 @@ def _colors(count: int, config: UsdExportConfig) -> list[tuple[float, float, flo
     """(count,) distinct RGB display colours in [0, 1], by golden-ratio hue steps."""
     return [colorsys.hsv_to_rgb((k * GOLDEN_CONJUGATE) % 1.0, config.color_saturation, config.color_value)
             for k in range(count)]
-
-
-REPEAT_SEPARATOR = "_"
-"""What ``unique_names`` puts between a repeated name and its number."""
-FIRST_REPEAT = 2
-"""The number ``unique_names`` gives the second use of a name (the first keeps it bare)."""
-
-
-def unique_names(names: list[str]) -> list[str]:
-    """``names`` with repeats renamed ``<name>_2``, ``<name>_3`` ... (first come keeps its name)."""
-    out, used = [], set()
-    for base in names:
-        name, n = base, FIRST_REPEAT - 1
-        while name in used:
-            n += 1
-            name = f"{base}{REPEAT_SEPARATOR}{n}"
-        used.add(name)
-        out.append(name)
-    return out
-
-
-def repeated_name(name: str, names) -> str:
-    """The name ``unique_names`` made ``name`` from, given every name it returned (``names``).
-
-    ``name`` is a renamed repeat when it is ``<base>_<n>`` with n >= 2 and ``<base>`` is itself
-    among ``names`` (the first use keeps the bare name): 'M3x20_8' beside 'M3x20' is 'M3x20',
-    'Laserteil 3_2' beside 'Laserteil 3' is 'Laserteil 3'. Anything else is returned as it is: a
-    name with no such suffix, and one whose base is not there ('housing_2' alone), which its
-    author chose. Only a product whose own name collides with a renamed repeat of another
-    (a 'bolt_2' product beside a 'bolt') reads wrong, and there the ids alone cannot tell.
-    """
-    base, sep, number = name.rpartition(REPEAT_SEPARATOR)
-    if sep and base and number.isdecimal() and number.isascii() and not number.startswith("0") \
-            and int(number) >= FIRST_REPEAT and base in names:
-        return base
-    return name
 
 
 def _prim_names(part_ids: list[str]) -> dict[str, str]:

@@ -23,8 +23,12 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from asmwarp.assembly import Assembly, InputError, Part, validate_mesh
-from asmwarp.usd_export import PART_ID_ATTR, unique_names
+from asmwarp.errors import InputError
+from asmwarp.parts import Assembly, Part, unique_names, validate_mesh
+
+PART_ID_ATTR = "asmwarp:partId"
+"""Custom string attribute on each part's Xform holding the real part id (``export_usd`` writes
+it, since a USD prim name cannot hold every id)."""
 
 
 def _part_id(prim, root) -> str:
