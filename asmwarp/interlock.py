@@ -33,6 +33,7 @@ from asmwarp.search import (
     Push,
     RemovalProblem,
     Segment,
+    ended_state_is_new,
     node_path,
 )
 from asmwarp.similarity import StateIndex, quat_distance
@@ -158,6 +159,8 @@ class PlannerInterlock:
         start_pos, start_rot = np.zeros((nb, 3)), np.tile(IDENTITY_QUAT, (nb, 1))
         index = StateIndex(cfg.translation_threshold, cfg.rotation_threshold, rotation=problem.rotation)
         index.add(start_pos, start_rot, owner=ROOT_OWNER)
+        node_index = StateIndex(cfg.translation_threshold, cfg.rotation_threshold, rotation=problem.rotation)
+        node_index.add(start_pos, start_rot, owner=0)
         out0 = problem.out(start_pos, start_rot)
         nodes = [_Node(None, start_pos, start_rot, out0, 0, None)]
         pen_of = {0: 0.0}
@@ -196,8 +199,8 @@ class PlannerInterlock:
                 result.sim_steps += len(batch)
                 still = []
                 for k, push in enumerate(batch):
-                    state = self._advance(problem, index, nodes, pen_of, queue, result, push, step, k,
-                                          budget.deadline())
+                    state = self._advance(problem, (index, node_index), nodes, pen_of, queue, result, push, step,
+                                          k, budget.deadline())
                     if state == "success":
                         result.time_s = budget.elapsed()
                         return result
@@ -217,17 +220,20 @@ class PlannerInterlock:
         return result
 
     @staticmethod
-    def _advance(problem: InterlockProblem, index: StateIndex, nodes: list[_Node], pen_of: dict, queue: list,
+    def _advance(problem: InterlockProblem, indices: tuple[StateIndex, StateIndex], nodes: list[_Node], pen_of: dict,
+                 queue: list,
                  result: PathResult, push: Push, step, k: int, deadline: float | None = None) -> str:
         """Process world ``k``'s planning step for ``push``: 'success', 'going', 'ended', or
-        'unjudged' (a candidate whose strict check did not finish by ``deadline``)."""
+        'unjudged' (a candidate whose strict check did not finish by ``deadline``). ``indices``
+        are every push's states and the tree's nodes (``search.ended_state_is_new``)."""
         cfg = problem.config
+        index = indices[0]
         push.max_pen = max(push.max_pen, float(step.part_pen[k].max()))
         node = nodes[push.node]
         kept = problem.kept_step(step, k)
         if kept is None:  # it overshoots within its first saved state: it ends where it was
             if push.segment.pos:
-                return PlannerInterlock._end(problem, index, nodes, pen_of, queue, result, push, cycled=False,
+                return PlannerInterlock._end(problem, indices, nodes, pen_of, queue, result, push, cycled=False,
                                              came_out=False)
             return "ended"
         pos, rot, sub_pos, sub_rot, share = kept
@@ -267,18 +273,19 @@ class PlannerInterlock:
         push.travel_at[entry] = push.travel.copy()
         if not (came_out or cycled or stalled or capped):
             return "going"
-        return PlannerInterlock._end(problem, index, nodes, pen_of, queue, result, push, cycled=cycled,
+        return PlannerInterlock._end(problem, indices, nodes, pen_of, queue, result, push, cycled=cycled,
                                      came_out=came_out)
 
     @staticmethod
-    def _end(problem: InterlockProblem, index: StateIndex, nodes: list[_Node], pen_of: dict, queue: list,
-             result: PathResult, push: Push, *, cycled: bool, came_out: bool) -> str:
+    def _end(problem: InterlockProblem, indices: tuple[StateIndex, StateIndex], nodes: list[_Node], pen_of: dict,
+             queue: list, result: PathResult, push: Push, *, cycled: bool, came_out: bool) -> str:
         """End ``push`` at its current state: a node one level deeper where a member came out
-        or the state is unlike any other push's. Returns 'ended'."""
+        or the state is new by BFS's rule (``search.ended_state_is_new``). Returns 'ended'."""
         pos, rot, node = push.pos, push.rot, nodes[push.node]
-        novel = came_out or (not cycled and not index.similar(pos, rot, keep=lambda i: index.owner(i) != push.pid))
-        if novel:
+        index, node_index = indices
+        if came_out or ended_state_is_new(index, node_index, pos, rot, push.pid, cycled=cycled):
             nodes.append(_Node(push.node, pos, rot, problem.out(pos, rot), node.depth + 1, push.segment))
+            node_index.add(pos, rot, owner=len(nodes) - 1)
             pen_of[len(nodes) - 1] = max(pen_of[push.node], push.max_pen)
             queue.append(len(nodes) - 1)
             result.depth_reached = max(result.depth_reached, node.depth + 1)

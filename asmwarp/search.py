@@ -271,6 +271,18 @@ def _chain(nodes: list[_Node], idx: int | None) -> list[int]:
     return out[::-1]
 
 
+def ended_state_is_new(index: StateIndex, node_index: StateIndex, pos, rot, pid: int, *, cycled: bool) -> bool:
+    """Whether a push that ended at state (pos, rot) makes a new node of the tree (Algorithm 1's
+    similarity test, for one body or, in ``asmwarp.interlock``, a joint state of several): one
+    that stalled or was cut is new when unlike any other push's states in ``index`` (this push
+    is ``pid``); one that cycled is, by definition, like its own earlier states, and is new when
+    unlike every node of the tree (``node_index``): a screw that has threaded out of its hole
+    and spins in place there."""
+    if cycled:
+        return not node_index.similar(pos, rot)
+    return not index.similar(pos, rot, keep=lambda i: index.owner(i) != pid)
+
+
 def node_path(nodes: list, idx: int, tail: Segment | None = None) -> list[Segment]:
     """The segments from the root of a search tree down to node ``idx`` (each node has
     ``parent`` and ``segment``, the push that reached it), then ``tail`` if given."""
@@ -444,18 +456,11 @@ class PlannerBfs:
     @staticmethod
     def _stop(s: _Search, push: Push, *, cycled: bool) -> bool:
         """End ``push`` at its current state: a node one level deeper if it moved there and the
-        state is new. A push that stalled is new when unlike any other push's states (the paper's
-        similarity test); one that cycled is, by definition, like its own earlier states, and is
-        new when unlike every node of the tree: a screw that has threaded out of its hole and
-        spins in place there is enqueued, and the next level pulls it out. Returns False."""
+        state is new (``ended_state_is_new``). Returns False."""
         if not push.segment.pos:
             return False
-        pos, rot, index, node = push.pos, push.rot, s.index, s.nodes[push.node]
-        if cycled:
-            novel = not s.node_index.similar(pos, rot)
-        else:
-            novel = not index.similar(pos, rot, keep=lambda i: index.owner(i) != push.pid)
-        if novel:
+        pos, rot, node = push.pos, push.rot, s.nodes[push.node]
+        if ended_state_is_new(s.index, s.node_index, pos, rot, push.pid, cycled=cycled):
             s.nodes.append(_Node(push.node, pos, rot, node.depth + 1, push.segment))
             idx = len(s.nodes) - 1
             s.node_index.add(pos, rot, owner=idx)
