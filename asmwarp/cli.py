@@ -149,9 +149,16 @@ def cmd_plan(args) -> int:
 
         start = read_start_poses(args.start_poses)
     scene = Scene.build(asm, sim=config.sim, sdf=config.sdf, device=device)
+    t0 = time.perf_counter()
+
+    def progress(message: str) -> None:  # news of a long sequence, on stderr (the summary goes to stdout)
+        if not args.quiet:
+            print(f"[{time.perf_counter() - t0:8.1f} s] {message}", file=sys.stderr, flush=True)
+
     plan = plan_assembly(asm, planner=args.planner, seq_planner=args.seq_planner, rotation=args.rotation,
                          config=config, seq=seq, rng=np.random.default_rng(args.seed), seed=args.seed,
-                         device=device, scene=scene, assemble=not args.no_assembly, start_poses=start)
+                         device=device, scene=scene, assemble=not args.no_assembly, start_poses=start,
+                         progress=progress)
     atomic_write_json(args.out, plan)
     _export_usd(plan, asm, args.usd)
     removed = [pid for s in plan["disassembly"] if s["status"] in ("success", "already_free") for pid in s["parts"]]
@@ -588,6 +595,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--start-poses", default=None, help="JSON of part id -> 4x4 start pose (input units); "
                    "default: a grid beside the assembly, on its floor level")
     p.add_argument("--no-assembly", action="store_true", help="disassembly only: no assembly paths (Alg. 3)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr (a line per removal, per part "
+                   "set aside and per group phase of a sequence)")
     p.add_argument("--strict", action="store_true", help="stricter 'disassembled' test (bounding boxes apart)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="plan file (JSON, schema asmwarp.plan/1)")

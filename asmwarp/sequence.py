@@ -30,6 +30,7 @@ from __future__ import annotations
 import time
 from collections import deque
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
@@ -114,8 +115,11 @@ class _Part:
 
 class _Planner:
     def __init__(self, scene: Scene, config: PlanConfig, seq: SequenceConfig, *, rotation: bool,
-                 planner: str, path_planner: str, rng: np.random.Generator):
+                 planner: str, path_planner: str, rng: np.random.Generator,
+                 progress: Callable[[str], None] | None = None):
         self.scene, self.config, self.seq = scene, config, seq
+        self.progress = progress or (lambda message: None)
+        """Told, in a line, of every removal, every part set aside and every group phase."""
         self.rotation, self.planner, self.rng = rotation, planner, rng
         self.path_planner = path_planner
         self.gate = StrictGate(scene)
@@ -182,6 +186,10 @@ class _Planner:
         for i in (moving,) if isinstance(moving, int) else moving:
             self.removed.append(i)
             self.queue.remove(i)
+        names = "+".join(self.scene.part_ids[i] for i in ((moving,) if isinstance(moving, int) else moving))
+        total = self.scene.nparts - (self.base is not None)
+        self.progress(f"removed {names} in {len(path.segments)} action(s): {len(self.removed)} of {total} out, "
+                      f"{len(self.queue)} left")
         for p in self.parts.values():
             p.set_aside = p.probed = False  # the assembly changed: every part is worth another try
 
@@ -206,6 +214,8 @@ class _Planner:
         part.depth = max(part.depth, (max_depth or part.depth) + 1)
         self.queue.remove(i)
         self.queue.append(i)
+        if part.set_aside:
+            self.progress(f"{self.scene.part_ids[i]} waits: {part.reason}")
 
     def _done(self) -> bool:
         return len(self.queue) <= (0 if self.base is not None else 1)
@@ -301,6 +311,7 @@ class _Planner:
 
         if self.seq.max_group < 2:
             return False
+        self.progress(f"no single part of {len(self.queue)} comes out: trying groups")
         closed = self._closed_groups()
         if closed and self._move_rigid(closed):
             return True
@@ -375,7 +386,7 @@ def blocking_cycles(blocked_by: dict[str, list[str]], parts: list[str]) -> list[
 def plan_sequence(assembly: Assembly, *, seq_planner: str = SequencePlanner.PROG_QUEUE, rotation: bool = False,
                   config: PlanConfig = PlanConfig(), seq: SequenceConfig = SequenceConfig(),
                   rng: np.random.Generator, device: str | None = None, scene: Scene | None = None,
-                  planner: str = PlannerBfs.name) -> SequenceResult:
+                  planner: str = PlannerBfs.name, progress: Callable[[str], None] | None = None) -> SequenceResult:
     """Plan the order and paths that take an assembly apart, one part at a time.
 
     Args:
@@ -390,6 +401,8 @@ def plan_sequence(assembly: Assembly, *, seq_planner: str = SequencePlanner.PROG
         rng: the random generator ('random' picks parts with it).
         device: Warp device; default cuda when present, else cpu.
         scene: a prebuilt Scene of this assembly (SDFs stay resident).
+        progress: called with one line of news at every removal, every part set aside and every
+            group phase (``asmwarp plan`` prints them), so a long search shows it is alive.
     """
     if seq_planner not in SequencePlanner.ALL:
         raise ValueError(f"unknown sequence planner {seq_planner!r}; use one of {', '.join(SequencePlanner.ALL)}")
@@ -398,7 +411,8 @@ def plan_sequence(assembly: Assembly, *, seq_planner: str = SequencePlanner.PROG
     t0 = time.perf_counter()
     scene = scene or Scene.build(assembly, sim=config.sim, sdf=config.sdf, device=device)
     refuse_overlaps(scene)
-    run = _Planner(scene, config, seq, rotation=rotation, planner=seq_planner, path_planner=planner, rng=rng)
+    run = _Planner(scene, config, seq, rotation=rotation, planner=seq_planner, path_planner=planner, rng=rng,
+                   progress=progress)
     status = run.run(Budget(seconds=seq.sequence_time))
     ids = scene.part_ids
     order = [i for i in run.removed]
@@ -446,7 +460,8 @@ def plan_assembly(assembly: Assembly, *, planner: str = PlannerBfs.name,
                   seq_planner: str = SequencePlanner.PROG_QUEUE, rotation: bool = False,
                   config: PlanConfig = PlanConfig(), seq: SequenceConfig = SequenceConfig(),
                   rng: np.random.Generator, seed: int | None = None, device: str | None = None,
-                  scene: Scene | None = None, assemble: bool = True, start_poses: dict | None = None) -> dict:
+                  scene: Scene | None = None, assemble: bool = True, start_poses: dict | None = None,
+                  progress: Callable[[str], None] | None = None) -> dict:
     """Plan a whole assembly into a plan file's dict (schema asmwarp.plan/1).
 
     Two parts: one path search (paper §6.2) for the smaller part (by volume) out of the larger,
@@ -468,6 +483,7 @@ def plan_assembly(assembly: Assembly, *, planner: str = PlannerBfs.name,
         assemble: add ``assembly_steps``.
         start_poses: part id -> (4, 4) start pose for the assembly steps (default: rings around
             the assembly, ``asmwarp.reverse.default_start_poses``).
+        progress: ``plan_sequence``'s news lines (three parts or more).
 
     The plan's status is the disassembly's ('success', 'failure' or 'timeout'), except that a
     successful one with an ``unplanned`` assembly step is 'disassembled' (``PLAN_STATUSES``).
@@ -487,7 +503,7 @@ def plan_assembly(assembly: Assembly, *, planner: str = PlannerBfs.name,
             _add_assembly_steps(plan, assembly, start_poses=start_poses, seed=seed)
         return _held_to_check(plan, assembly)
     result = plan_sequence(assembly, seq_planner=seq_planner, rotation=rotation, config=config, seq=seq, rng=rng,
-                           device=scene.device, scene=scene, planner=planner)
+                           device=scene.device, scene=scene, planner=planner, progress=progress)
     plan = sequence_plan(assembly, result, config=config, seed=seed, device=scene.device, scene=scene,
                          assemble=assemble, start_poses=start_poses)
     return _held_to_check(plan, assembly)

@@ -208,7 +208,15 @@ def test_plan_cli_on_a_multi_part_builtin(tmp_path, capsys):
     plan = json.loads(out.read_text())
     assert plan["config"]["sim"]["grid_precision"] == "float16"
     assert plan["sequence"]["order"][0] == "lid" and plan["sequence"]["remaining"] == ["base"]
-    assert "order: lid ->" in capsys.readouterr().out
+    captured = capsys.readouterr()
+    assert "order: lid ->" in captured.out
+    # a progress line on stderr for each removal, in the plan's order, each with its time
+    removed = re.findall(r"^\[ *[0-9.]+ s\] removed (\S+) in \d+ action\(s\): (\d+) of (\d+) out", captured.err, re.M)
+    assert [r[0] for r in removed] == plan["sequence"]["order"]
+    assert [int(r[1]) for r in removed] == list(range(1, len(removed) + 1))
+    assert {int(r[2]) for r in removed} == {len(plan["parts"]) - 1}
+    assert main(["plan", "builtin:box_with_lid", "--device", "cpu", "--quiet", "--no-assembly", "--out", str(out)]) == EXIT_OK
+    assert capsys.readouterr().err == ""
 
 
 def test_cache_command_reports_prunes_and_clears(tmp_path, monkeypatch, capsys):
