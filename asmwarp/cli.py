@@ -620,8 +620,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="time ranges to write: the removals, the assembly steps, or both one after the other "
                    "(default both; both is the removals alone for a plan without assembly steps)")
     p.add_argument("--assembly", default=None, help="assembly folder or USD file (default: the one the plan names)")
-    p.add_argument("--meters-per-unit", type=float, default=1.0,
-                   help="metres per input length unit [m], the stage's metersPerUnit (default 1: metres)")
+    p.add_argument("--meters-per-unit", type=float, default=None,
+                   help="metres per input length unit [m], the stage's metersPerUnit (default: the unit the plan "
+                        "recorded from a STEP or USD input, else 1: metres)")
     p.set_defaults(func=cmd_export_usd)
 
     from asmwarp.instructions import EXAMPLE as INSTRUCTIONS_EXAMPLE

@@ -315,6 +315,10 @@ def removal_plan(assembly: Assembly, steps: list[RemovalResult], *, planner: str
                                     for i, j, depth in overlaps_at_rest(scene)]
     if assembly.meta.get("repaired"):
         plan["assembly"]["repaired"] = assembly.meta["repaired"]
+    if assembly.meta.get("meters_per_unit"):  # a STEP or USD input says what its length unit is
+        plan["assembly"]["meters_per_unit"] = float(assembly.meta["meters_per_unit"])
+        if assembly.meta.get("units"):
+            plan["assembly"]["units"] = str(assembly.meta["units"])
     if error is not None:
         plan["error"] = error
     if extra:

@@ -7,8 +7,9 @@ in any USD viewer (``usdview``, Omniverse, Blender).
 
 Conventions:
 
-* **Stage**: Z up; ``metersPerUnit`` is the caller's ``meters_per_unit`` (the plan does not record
-  the input's units); lengths are the input assembly's own units and frame, like the plan's.
+* **Stage**: Z up; ``metersPerUnit`` is the caller's ``meters_per_unit``, by default the unit the
+  plan recorded from its input (a STEP file's, a USD stage's), else 1; lengths are the input
+  assembly's own units and frame, like the plan's.
   The default prim is ``/Assembly``: ``/Assembly/Parts/<name>`` (an Xform per part, with the part's
   real id in its custom string attribute ``asmwarp:partId``) holding ``Mesh``,
   ``/Assembly/Paths/<phase>_<index:03d>`` (a ``BasisCurves`` per step) and ``/Assembly/Camera``.
@@ -378,7 +379,7 @@ def _define_path(stage, path, span: _Span, centroids: dict[str, np.ndarray], col
 
 
 def export_usd(plan: dict | str | os.PathLike, assembly: Assembly | None, path: str | os.PathLike, *,
-               order: str = UsdExportOrder.BOTH, meters_per_unit: float = 1.0,
+               order: str = UsdExportOrder.BOTH, meters_per_unit: float | None = None,
                config: UsdExportConfig = UsdExportConfig()) -> Path:
     """Write a plan as an animated USD stage (conventions in the module docstring).
 
@@ -389,8 +390,8 @@ def export_usd(plan: dict | str | os.PathLike, assembly: Assembly | None, path: 
         path: the USD file to write: ``.usda`` (text), ``.usdc`` or ``.usd`` (binary crate).
         order: ``"both"`` (the removals, then the assembly steps when the plan has them),
             ``"disassembly"`` or ``"assembly"``.
-        meters_per_unit: metres per input length unit [m], the stage's ``metersPerUnit``; the
-            plan does not record units, so the default 1.0 says metres.
+        meters_per_unit: metres per input length unit [m], the stage's ``metersPerUnit``; None:
+            the plan's ``assembly.meters_per_unit`` (its input's unit), else 1.0 (metres).
         config: timing, colours, path widths and camera.
 
     Returns:
@@ -404,7 +405,7 @@ def export_usd(plan: dict | str | os.PathLike, assembly: Assembly | None, path: 
     from pxr import Sdf, Usd, UsdGeom, Vt
 
     path = check_usd_path(path)
-    if not (math.isfinite(meters_per_unit) and meters_per_unit > 0.0):
+    if meters_per_unit is not None and not (math.isfinite(meters_per_unit) and meters_per_unit > 0.0):
         raise InputError(f"meters_per_unit {meters_per_unit}", "must be a positive length [m]")
     source = "<plan>"
     if not isinstance(plan, dict):
@@ -412,6 +413,11 @@ def export_usd(plan: dict | str | os.PathLike, assembly: Assembly | None, path: 
         plan = read_plan(plan)
     if plan.get("schema") != PLAN_SCHEMA:
         raise InputError(source, f"is not an asmwarp plan (expected schema {PLAN_SCHEMA!r})")
+    if meters_per_unit is None:
+        recorded = (plan.get("assembly") or {}).get("meters_per_unit", 1.0)
+        if not (isinstance(recorded, (int, float)) and math.isfinite(recorded) and recorded > 0.0):
+            raise InputError(source, f"records meters_per_unit {recorded!r}, not a positive length [m]")
+        meters_per_unit = float(recorded)
     if assembly is None:
         from asmwarp.check import load_plan_assembly
 

@@ -8,6 +8,7 @@ placements, and the analytic volumes of its prisms.
 from __future__ import annotations
 
 import importlib.util
+import json
 import math
 import re
 import sys
@@ -153,6 +154,26 @@ def test_seams_a_tessellation_left_open_are_closed_and_reported(tmp_path, monkey
     monkeypatch.setattr(si, "_posed", lambda g, w, s: (lambda m, p: (_torn(m, 1e-2 * m.scale), p))(*posed(g, w, s)))
     with pytest.raises(InputError, match="is not watertight"):
         load_assembly(gen.FIXTURE)
+
+
+def test_the_plan_keeps_the_files_unit_and_usd_export_uses_it(tmp_path, joint):
+    """A STEP file in millimetres: the plan records 0.001 m per unit, and a USD stage exported
+    from it without --meters-per-unit says so (a viewer shows the joint its real size); a value
+    given by hand still wins."""
+    pytest.importorskip("pxr")
+    from pxr import Usd, UsdGeom
+
+    from asmwarp.config import PlanConfig
+    from asmwarp.disassembly import removal_plan
+
+    plan = removal_plan(joint, [], planner="bfs", config=PlanConfig(), seed=0, device="cpu", time_s=0.0)
+    assert (plan["assembly"]["meters_per_unit"], plan["assembly"]["units"]) == (1e-3, "mm")
+    (tmp_path / "plan.json").write_text(json.dumps(plan))
+    assert main(["export-usd", str(tmp_path / "plan.json"), "--out", str(tmp_path / "a.usda")]) == EXIT_OK
+    assert UsdGeom.GetStageMetersPerUnit(Usd.Stage.Open(str(tmp_path / "a.usda"))) == pytest.approx(1e-3)
+    argv = ["export-usd", str(tmp_path / "plan.json"), "--out", str(tmp_path / "b.usda"), "--meters-per-unit", "0.0254"]
+    assert main(argv) == EXIT_OK
+    assert UsdGeom.GetStageMetersPerUnit(Usd.Stage.Open(str(tmp_path / "b.usda"))) == pytest.approx(0.0254)
 
 
 def test_close_seams_against_a_box():
