@@ -118,8 +118,11 @@ def cmd_plan_path(args) -> int:
 
 
 def _print_overlaps(plan: dict) -> None:
-    """Name the solids whose open seams were closed (``assembly.repaired``) and the pairs that
-    overlap at rest (``overlaps_at_rest``), and what was done about each."""
+    """Name the rigid groups (``sequence.rigid_groups``), the solids whose open seams were closed
+    (``assembly.repaired``) and the pairs that overlap at rest (``overlaps_at_rest``), and what
+    was done about each."""
+    for group in (plan.get("sequence") or {}).get("rigid_groups", []):
+        print(f"  rigid: {group['name']} = {'+'.join(group['parts'])}, moved as one body ({group['why']})")
     for fix in plan["assembly"].get("repaired", []):
         print(f"  repaired: {fix['instance']} [{fix['product']}]: {fix['merged_vertices']} seam vertices within "
               f"{fix['tolerance']:.3g} (input units) merged, watertight")
@@ -158,7 +161,7 @@ def cmd_plan(args) -> int:
     plan = plan_assembly(asm, planner=args.planner, seq_planner=args.seq_planner, rotation=args.rotation,
                          config=config, seq=seq, rng=np.random.default_rng(args.seed), seed=args.seed,
                          device=device, scene=scene, assemble=not args.no_assembly, start_poses=start,
-                         progress=progress)
+                         progress=progress, rigid=args.rigid)
     atomic_write_json(args.out, plan)
     _export_usd(plan, asm, args.usd)
     removed = [pid for s in plan["disassembly"] if s["status"] in ("success", "already_free") for pid in s["parts"]]
@@ -595,6 +598,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--start-poses", default=None, help="JSON of part id -> 4x4 start pose (input units); "
                    "default: a grid beside the assembly, on its floor level")
     p.add_argument("--no-assembly", action="store_true", help="disassembly only: no assembly paths (Alg. 3)")
+    p.add_argument("--rigid", action="append", default=[], metavar="PATTERN",
+                   help="move the parts of each sub-assembly of a STEP product tree whose name matches this glob "
+                        "as one body (a bought bearing); with no tree, the part ids that match; repeatable")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr (a line per removal, per part "
                    "set aside and per group phase of a sequence)")
     p.add_argument("--strict", action="store_true", help="stricter 'disassembled' test (bounding boxes apart)")

@@ -452,6 +452,9 @@ class InstructionSheet:
     """The parts no step moves: in place from the start."""
     bom: list[BomRow]
     steps: list[InstructionStep] = field(default_factory=list)
+    one_piece: list[str] = field(default_factory=list)
+    """A line per rigid group of the plan (``sequence.rigid_groups``): parts that come as one
+    piece, and why."""
 
 
 def _is_axis(value) -> bool:
@@ -501,8 +504,11 @@ def instruction_sheet(plan: dict, assembly: Assembly, *, source: str = "<plan>",
     digits = max(IMAGE_DIGITS, len(str(len(raw))))
     placed = list(base)
     info = plan.get("assembly") if isinstance(plan.get("assembly"), dict) else {}
+    groups = (plan.get("sequence") or {}).get("rigid_groups") or []
     sheet = InstructionSheet(title=f"Assembly instructions: {assembly.name}", source=str(info.get("source", assembly.name)),
-                             units=str(assembly.meta.get("units", "input units")), base=base, bom=bom)
+                             units=str(assembly.meta.get("units", "input units")), base=base, bom=bom,
+                             one_piece=[f"{g['name']} ({', '.join(g['parts'])}) comes as one piece: {g['why']}."
+                                        for g in groups])
     for number, step in enumerate(raw, start=1):
         parts = list(step["parts"])
         box = np.concatenate([assembly.parts[assembly.index(p)].mesh.bounds for p in parts])
@@ -605,7 +611,8 @@ def markdown(sheet: InstructionSheet) -> str:
              "## Bill of materials", "", f"| item | part | quantity | part ids | size [{sheet.units}] |",
              "|---|---|---|---|---|"]
     lines += [f"| {r.item} | {r.name} | {r.count} | {', '.join(r.parts)} | {_size_text(r.size)} |" for r in sheet.bom]
-    lines += ["", f"Start with: {', '.join(sheet.base) or 'nothing'}.", ""]
+    lines += [""] + [line for note in sheet.one_piece for line in (note, "")]
+    lines += [f"Start with: {', '.join(sheet.base) or 'nothing'}.", ""]
     for step in sheet.steps:
         names = ", ".join(_part_label(p, i, sheet.bom) for p, i in zip(step.parts, step.items))
         lines += [f"## Step {step.number}: {names}", "", f"![Step {step.number}]({step.image})", "", step.directions, ""]
@@ -627,6 +634,7 @@ def page(sheet: InstructionSheet, config: InstructionsConfig = InstructionsConfi
             "<h2>Bill of materials</h2>",
             f"<table><tr><th>item</th><th>part</th><th>quantity</th><th>part ids</th><th>size [{e(sheet.units)}]</th>"
             f"</tr>\n{rows}\n</table>",
+            *(f"<p class=\"note\">{e(note)}</p>" for note in sheet.one_piece),
             f"<p>Start with: {e(', '.join(sheet.base) or 'nothing')}.</p>"]
     for step in sheet.steps:
         names = ", ".join(_part_label(p, i, sheet.bom) for p, i in zip(step.parts, step.items))

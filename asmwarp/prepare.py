@@ -567,11 +567,11 @@ def overlaps_at_rest(scene) -> list[tuple[int, int, float]]:
     return sorted(pairs, key=lambda p: (-p[2], p[0], p[1]))
 
 
-def refuse_overlaps(scene, config: PrepareConfig = PrepareConfig()) -> None:
-    """Raise InputError when two parts of a simulation scene overlap by more than
-    ``config.overlap_fraction`` of either's volume (paper App. B.1 step 4: such an input gives no
-    plausible plan). Pairs that barely touch are screened out by their SDF penetration first;
-    pairs with coinciding bounding boxes (duplicates) are always sampled.
+def volume_overlaps(scene, config: PrepareConfig = PrepareConfig()) -> list[tuple[int, int, float]]:
+    """The pairs of a simulation scene that overlap by more than ``config.overlap_fraction`` of
+    either's volume: (i, j, the larger fraction) with i < j. Pairs that barely touch are screened
+    out by their SDF penetration first; pairs with coinciding bounding boxes (duplicates) are
+    always sampled.
 
     Args:
         scene: an ``asmwarp.simulation.Scene``.
@@ -587,12 +587,28 @@ def refuse_overlaps(scene, config: PrepareConfig = PrepareConfig()) -> None:
     same_box = (np.all(np.abs(lo[:, None] - lo[None]) <= tol, axis=2)
                 & np.all(np.abs(hi[:, None] - hi[None]) <= tol, axis=2))
     pairs = {(i, j) for i, j, _ in overlaps_at_rest(scene)} | {(int(i), int(j)) for i, j in zip(*np.nonzero(np.triu(same_box, k=1)))}
+    out = []
     for i, j in sorted(pairs):
         pair = [asm.parts[i].mesh, asm.parts[j].mesh]
         frac = overlap_fractions(pair, config.overlap_samples, np.random.default_rng(OVERLAP_SEED))
         worst = float(max(frac[0, 1], frac[1, 0]))
         if worst > config.overlap_fraction:
-            where = asm.source if asm.source is not None else asm.name
-            raise InputError(where, f"parts {asm.parts[i].id!r} and {asm.parts[j].id!r} overlap by "
-                                    f"{_percent(worst)} of a part's volume (more than "
-                                    f"{_percent(config.overlap_fraction)})")
+            out.append((i, j, worst))
+    return out
+
+
+def refuse_overlaps(scene, config: PrepareConfig = PrepareConfig(), *, rigid: Sequence[Sequence[str]] = (),
+                    overlaps: list[tuple[int, int, float]] | None = None) -> None:
+    """Raise InputError when two parts of a simulation scene overlap by more than
+    ``config.overlap_fraction`` of either's volume (paper App. B.1 step 4: such an input gives no
+    plausible plan), unless both are in one of the ``rigid`` groups of part ids, which move as one
+    body (``asmwarp.rigid``). ``overlaps``: ``volume_overlaps``' result, when already measured."""
+    asm = scene.assembly
+    together = [set(g) for g in rigid]
+    for i, j, worst in volume_overlaps(scene, config) if overlaps is None else overlaps:
+        a, b = asm.parts[i].id, asm.parts[j].id
+        if any(a in g and b in g for g in together):
+            continue
+        where = asm.source if asm.source is not None else asm.name
+        raise InputError(where, f"parts {a!r} and {b!r} overlap by {_percent(worst)} of a part's volume (more than "
+                                f"{_percent(config.overlap_fraction)})")

@@ -30,7 +30,7 @@ from __future__ import annotations
 import time
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -39,8 +39,10 @@ from asmwarp.assembly import Assembly
 from asmwarp.check import DISASSEMBLED, PLAN_OK_STATUSES, check_plan
 from asmwarp.config import PlanConfig, SequenceConfig, SequencePlanner
 from asmwarp.disassembly import RemovalResult, StrictGate, removal_plan, removal_result
+from asmwarp.errors import InputError
 from asmwarp.planners import PLANNERS, run_planner
-from asmwarp.prepare import refuse_overlaps
+from asmwarp.prepare import refuse_overlaps, volume_overlaps
+from asmwarp.rigid import RigidGroup, rigid_groups
 from asmwarp.search import Budget, PathResult, PlannerBfs, PlanStatus, RemovalProblem
 from asmwarp.simulation import Scene
 
@@ -74,6 +76,8 @@ class SequenceResult:
     """Part -> every part that pushed back in one of its failed pushes."""
     precedence: dict[str, list[str]]
     """Removed part -> the blockers that had to go first (removed before it)."""
+    rigid: list[dict] = field(default_factory=list)
+    """The rigid groups (``asmwarp.rigid.RigidGroup.to_dict``): parts moved as one body, and why."""
     cycles: list[list[str]] = field(default_factory=list)
     """The blocking cycles among the parts left: each strongly connected component of two or
     more parts of the graph part -> the parts that pushed back on it, sorted."""
@@ -94,6 +98,7 @@ class SequenceResult:
         return {"planner": self.planner, "path_planner": self.path_planner, "status": self.status,
                 "order": self.order, "remaining": self.remaining,
                 "reasons": self.reasons, "blocked_by": self.blocked_by, "blocking_cycles": self.cycles,
+                "rigid_groups": self.rigid,
                 "precedence": self.precedence,
                 "attempts": self.attempts, "probes": self.probes, "sim_steps": self.sim_steps,
                 "time_s": self.time_s}
@@ -116,7 +121,7 @@ class _Part:
 class _Planner:
     def __init__(self, scene: Scene, config: PlanConfig, seq: SequenceConfig, *, rotation: bool,
                  planner: str, path_planner: str, rng: np.random.Generator,
-                 progress: Callable[[str], None] | None = None):
+                 progress: Callable[[str], None] | None = None, rigid: Sequence[RigidGroup] = ()):
         self.scene, self.config, self.seq = scene, config, seq
         self.progress = progress or (lambda message: None)
         """Told, in a line, of every removal, every part set aside and every group phase."""
@@ -131,8 +136,21 @@ class _Planner:
         self.attempts = 0
         self.probes = 0
         self.sim_steps = 0
-        volume = [abs(float(b.mass)) for b in scene.bodies]  # density x volume
-        order = sorted(range(scene.nparts), key=lambda i: (volume[i], scene.part_ids[i]))
+        # a unit is a part, or a rigid group of parts, by its lowest part index
+        index = {pid: i for i, pid in enumerate(scene.part_ids)}
+        grouped = {index[p]: g for g in rigid for p in g.parts}
+        self.members: dict[int, tuple[int, ...]] = {}
+        self.group_name: dict[int, str] = {}
+        for i in range(scene.nparts):
+            members = tuple(sorted(index[p] for p in grouped[i].parts)) if i in grouped else (i,)
+            if members[0] == i:
+                self.members[i] = members
+                if i in grouped:
+                    self.group_name[i] = grouped[i].name
+        self.unit_of = {m: u for u, ms in self.members.items() for m in ms}
+        """Part index -> its unit (the lowest part index of its rigid group, or itself)."""
+        volume = {u: sum(abs(float(scene.bodies[m].mass)) for m in ms) for u, ms in self.members.items()}
+        order = sorted(self.members, key=lambda u: (volume[u], scene.part_ids[u]))
         self.base = order.pop() if seq.keep_base else None
         self.parts = {i: _Part(i) for i in order}
         self.queue: deque[int] = deque(order)
@@ -141,11 +159,19 @@ class _Planner:
 
     @property
     def remaining(self) -> list[int]:
+        """The units left, the base last."""
         return list(self.queue) + ([self.base] if self.base is not None else [])
 
+    def parts_of(self, units) -> tuple[int, ...]:
+        """The part indices of a unit or of several."""
+        return tuple(m for u in ((units,) if isinstance(units, int) else units) for m in self.members[u])
+
+    def name(self, unit: int) -> str:
+        """A unit's name: its part id, or its rigid group's name."""
+        return self.group_name.get(unit, self.scene.part_ids[unit])
+
     def _problem(self, moving, rotation: bool) -> RemovalProblem:
-        moving = (moving,) if isinstance(moving, int) else tuple(moving)
-        return self.gate.problem(moving, tuple(self.removed), self.config.search, rotation=rotation)
+        return self.gate.problem(self.parts_of(moving), tuple(self.removed), self.config.search, rotation=rotation)
 
     def _modes(self) -> list[bool]:
         return [False, True] if self.rotation else [False]
@@ -183,11 +209,12 @@ class _Planner:
 
     def _remove(self, moving, problem: RemovalProblem, path: PathResult) -> None:
         self.steps.append(removal_result(self.scene, problem, path))
-        for i in (moving,) if isinstance(moving, int) else moving:
-            self.removed.append(i)
-            self.queue.remove(i)
-        names = "+".join(self.scene.part_ids[i] for i in ((moving,) if isinstance(moving, int) else moving))
-        total = self.scene.nparts - (self.base is not None)
+        units = (moving,) if isinstance(moving, int) else moving
+        for u in units:
+            self.removed.extend(self.members[u])
+            self.queue.remove(u)
+        names = "+".join(self.name(u) for u in units)
+        total = self.scene.nparts - (len(self.members[self.base]) if self.base is not None else 0)
         self.progress(f"removed {names} in {len(path.segments)} action(s): {len(self.removed)} of {total} out, "
                       f"{len(self.queue)} left")
         for p in self.parts.values():
@@ -196,13 +223,15 @@ class _Planner:
     def _saw(self, i: int, path: PathResult) -> None:
         """Keep the parts that pushed back on part i's failed first pushes."""
         part = self.parts[i]
-        part.blockers |= {b for parts in path.blocking.values() for b in parts}
-        part.blocking.update({label: set(parts) for label, parts in path.blocking.items() if label in self.forces})
+        unit = self.unit_of
+        part.blockers |= {unit[b] for parts in path.blocking.values() for b in parts} - {i}
+        part.blocking.update({label: {unit[b] for b in parts} - {i} for label, parts in path.blocking.items()
+                              if label in self.forces})
 
     def _fail(self, i: int, path: PathResult, max_depth: int | None) -> None:
         part = self.parts[i]
         self._saw(i, path)
-        names = ", ".join(self.scene.part_ids[b] for b in sorted(part.blockers)) or "nothing"
+        names = ", ".join(self.name(b) for b in sorted(part.blockers)) or "nothing"
         if path.status == PlanStatus.TIMEOUT:
             part.set_aside, part.reason = True, f"path search timed out at depth {part.depth} (blocked by {names})"
         elif path.depth_reached == 0:
@@ -215,7 +244,7 @@ class _Planner:
         self.queue.remove(i)
         self.queue.append(i)
         if part.set_aside:
-            self.progress(f"{self.scene.part_ids[i]} waits: {part.reason}")
+            self.progress(f"{self.name(i)} waits: {part.reason}")
 
     def _done(self) -> bool:
         return len(self.queue) <= (0 if self.base is not None else 1)
@@ -325,6 +354,8 @@ class _Planner:
                 continue
             for rotation in self._modes():
                 for g in groups:
+                    if len(self.parts_of(g)) != len(g):
+                        continue  # a rigid group is no single body of an interlocking move
                     prob = InterlockProblem(self.scene, g, tuple(self.removed), self.config.search, rotation=rotation)
                     prob.accept = lambda segments, deadline=None, prob=prob: self.gate.accept(prob, segments, deadline)
                     self.attempts += 1
@@ -386,8 +417,9 @@ def blocking_cycles(blocked_by: dict[str, list[str]], parts: list[str]) -> list[
 def plan_sequence(assembly: Assembly, *, seq_planner: str = SequencePlanner.PROG_QUEUE, rotation: bool = False,
                   config: PlanConfig = PlanConfig(), seq: SequenceConfig = SequenceConfig(),
                   rng: np.random.Generator, device: str | None = None, scene: Scene | None = None,
-                  planner: str = PlannerBfs.name, progress: Callable[[str], None] | None = None) -> SequenceResult:
-    """Plan the order and paths that take an assembly apart, one part at a time.
+                  planner: str = PlannerBfs.name, progress: Callable[[str], None] | None = None,
+                  rigid: Sequence[str] = ()) -> SequenceResult:
+    """Plan the order and paths that take an assembly apart, one part (or rigid group) at a time.
 
     Args:
         assembly: the assembled state.
@@ -403,6 +435,12 @@ def plan_sequence(assembly: Assembly, *, seq_planner: str = SequencePlanner.PROG
         scene: a prebuilt Scene of this assembly (SDFs stay resident).
         progress: called with one line of news at every removal, every part set aside and every
             group phase (``asmwarp plan`` prints them), so a long search shows it is alive.
+        rigid: ``--rigid`` patterns of sub-assemblies (or part ids) that move as one body; parts
+            overlapping inside one sub-assembly of a STEP tree join one too (``asmwarp.rigid``).
+
+    Raises:
+        InputError: two parts overlap beyond ``PrepareConfig.overlap_fraction`` outside any
+            rigid group, a ``rigid`` pattern matches nothing, or the groups leave one body.
     """
     if seq_planner not in SequencePlanner.ALL:
         raise ValueError(f"unknown sequence planner {seq_planner!r}; use one of {', '.join(SequencePlanner.ALL)}")
@@ -410,21 +448,30 @@ def plan_sequence(assembly: Assembly, *, seq_planner: str = SequencePlanner.PROG
         raise ValueError(f"unknown planner {planner!r}; use one of {', '.join(PLANNERS)}")
     t0 = time.perf_counter()
     scene = scene or Scene.build(assembly, sim=config.sim, sdf=config.sdf, device=device)
-    refuse_overlaps(scene)
-    run = _Planner(scene, config, seq, rotation=rotation, planner=seq_planner, path_planner=planner, rng=rng,
-                   progress=progress)
-    status = run.run(Budget(seconds=seq.sequence_time))
     ids = scene.part_ids
+    overlaps = volume_overlaps(scene)
+    try:
+        groups = rigid_groups(assembly, rigid, [(ids[i], ids[j], f) for i, j, f in overlaps])
+    except ValueError as exc:
+        raise InputError(assembly.source or assembly.name, str(exc)) from None
+    refuse_overlaps(scene, rigid=[g.parts for g in groups], overlaps=overlaps)
+    run = _Planner(scene, config, seq, rotation=rotation, planner=seq_planner, path_planner=planner, rng=rng,
+                   progress=progress, rigid=groups)
+    if len(run.members) < 2:
+        raise InputError(assembly.source or assembly.name, "its rigid groups leave one body: nothing to take apart")
+    status = run.run(Budget(seconds=seq.sequence_time))
     order = [i for i in run.removed]
     position = {i: k for k, i in enumerate(order)}
-    precedence = {ids[i]: sorted(ids[b] for b in run.parts[i].blockers if position.get(b, len(order)) < position[i])
-                  for i in order}
-    remaining = run.remaining
-    reasons = {ids[i]: run.parts[i].reason for i in remaining if i in run.parts and run.parts[i].reason}
-    blocked_by = {ids[i]: sorted(ids[b] for b in p.blockers) for i, p in run.parts.items() if p.blockers}
+    before = {i: run.parts_of(tuple(run.parts[run.unit_of[i]].blockers)) for i in order}
+    precedence = {ids[i]: sorted(ids[b] for b in before[i] if position.get(b, len(order)) < position[i]) for i in order}
+    remaining = run.parts_of(tuple(run.remaining))
+    reasons = {ids[m]: p.reason for u, p in run.parts.items() if u in run.remaining and p.reason for m in run.members[u]}
+    blocked_by = {ids[m]: sorted(ids[b] for b in run.parts_of(tuple(p.blockers)))
+                  for u, p in run.parts.items() if p.blockers for m in run.members[u]}
     return SequenceResult(
         status=status, steps=run.steps, remaining=[ids[i] for i in remaining], reasons=reasons,
         blocked_by=blocked_by, cycles=blocking_cycles(blocked_by, [ids[i] for i in remaining]),
+        rigid=[g.to_dict() for g in groups],
         precedence=precedence, attempts=run.attempts, probes=run.probes, sim_steps=run.sim_steps,
         time_s=time.perf_counter() - t0, planner=seq_planner, path_planner=planner,
     )
@@ -461,7 +508,7 @@ def plan_assembly(assembly: Assembly, *, planner: str = PlannerBfs.name,
                   config: PlanConfig = PlanConfig(), seq: SequenceConfig = SequenceConfig(),
                   rng: np.random.Generator, seed: int | None = None, device: str | None = None,
                   scene: Scene | None = None, assemble: bool = True, start_poses: dict | None = None,
-                  progress: Callable[[str], None] | None = None) -> dict:
+                  progress: Callable[[str], None] | None = None, rigid: Sequence[str] = ()) -> dict:
     """Plan a whole assembly into a plan file's dict (schema asmwarp.plan/1).
 
     Two parts: one path search (paper §6.2) for the smaller part (by volume) out of the larger,
@@ -484,6 +531,7 @@ def plan_assembly(assembly: Assembly, *, planner: str = PlannerBfs.name,
         start_poses: part id -> (4, 4) start pose for the assembly steps (default: rings around
             the assembly, ``asmwarp.reverse.default_start_poses``).
         progress: ``plan_sequence``'s news lines (three parts or more).
+        rigid: ``plan_sequence``'s rigid-group patterns (three parts or more).
 
     The plan's status is the disassembly's ('success', 'failure' or 'timeout'), except that a
     successful one with an ``unplanned`` assembly step is 'disassembled' (``PLAN_STATUSES``).
@@ -503,7 +551,7 @@ def plan_assembly(assembly: Assembly, *, planner: str = PlannerBfs.name,
             _add_assembly_steps(plan, assembly, start_poses=start_poses, seed=seed)
         return _held_to_check(plan, assembly)
     result = plan_sequence(assembly, seq_planner=seq_planner, rotation=rotation, config=config, seq=seq, rng=rng,
-                           device=scene.device, scene=scene, planner=planner, progress=progress)
+                           device=scene.device, scene=scene, planner=planner, progress=progress, rigid=rigid)
     plan = sequence_plan(assembly, result, config=config, seed=seed, device=scene.device, scene=scene,
                          assemble=assemble, start_poses=start_poses)
     return _held_to_check(plan, assembly)

@@ -219,6 +219,21 @@ def test_rewrite_replaces_an_earlier_sheet_and_refuses_other_folders(sheet, stac
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mine", "sheet"]
 
 
+def test_the_sheet_says_which_parts_come_as_one_piece(stack):
+    """A plan's rigid groups (``sequence.rigid_groups``) are named on the sheet with their reason,
+    in both formats; a plan with none says nothing of it."""
+    from asmwarp.instructions import instruction_sheet, markdown, page
+
+    asm, plan = stack
+    assert instruction_sheet(plan, asm).one_piece == []
+    grouped = json.loads(json.dumps(plan))
+    grouped["sequence"]["rigid_groups"] = [{"name": "servo", "parts": ["a", "b"], "why": "a and b overlap by 36%"}]
+    sheet = instruction_sheet(grouped, asm)
+    note = "servo (a, b) comes as one piece: a and b overlap by 36%."
+    assert sheet.one_piece == [note]
+    assert note in markdown(sheet) and note in page(sheet)
+
+
 def test_plan_without_assembly_steps_is_an_input_error(stack, tmp_path):
     asm, plan = stack
     bare = {k: v for k, v in plan.items() if k != "assembly_steps"}

@@ -3,12 +3,15 @@ re-checked by the independent checker and its order checked against the fixture'
 
 from __future__ import annotations
 
+import json
+import re
+
 import numpy as np
 import pytest
 import trimesh
 
 from asmwarp import fixtures
-from asmwarp.assembly import assembly_from_meshes
+from asmwarp.assembly import assembly_from_meshes, load_assembly
 from asmwarp.check import check_plan
 from asmwarp.config import CheckConfig, PlanConfig, SequenceConfig
 from asmwarp.search import Budget, PlannerBfs, PlanStatus, RemovalProblem
@@ -186,6 +189,34 @@ def test_a_frame_comes_apart_as_the_group_its_blocking_graph_closes(device):
     assert SEQ.max_group < len(truth["parts"])
     report = check_plan(plan_dict, asm, CHECK)
     assert report.valid, report.format()
+
+
+def test_parts_named_rigid_move_as_one_body(tmp_path, capsys):
+    """A servo drawn as two boxes that overlap by half a box (refused as they are) on a base:
+    with --rigid 'servo_*' the two are one body, lifted off together, and the plan says so and
+    passes the strict check."""
+    from asmwarp.cli import EXIT_BAD_INPUT, EXIT_OK, main
+
+    base = trimesh.creation.box(bounds=[[-4.0, -4.0, -2.0], [4.0, 4.0, 0.0]])
+    body = trimesh.creation.box(bounds=[[-2.0, -2.0, 0.05], [2.0, 2.0, 2.0]])
+    plug = trimesh.creation.box(bounds=[[1.0, -1.0, 0.5], [3.0, 1.0, 1.5]])  # half inside the body
+    folder = tmp_path / "servo"
+    assembly_from_meshes("servo", {"base": base, "servo_body": body, "servo_plug": plug}).save(folder)
+    out = tmp_path / "plan.json"
+    argv = ["plan", str(folder), "--device", "cpu", "--no-assembly", "--quiet", "--out", str(out)]
+    assert main(argv) == EXIT_BAD_INPUT
+    overlap = re.search(r"'servo_body' and 'servo_plug' overlap by ([0-9.]+)%", capsys.readouterr().err)
+    assert float(overlap.group(1)) == pytest.approx(50.0, abs=2.0)  # sampled: half the plug's volume
+    assert main(argv + ["--rigid", "servo_*"]) == EXIT_OK
+    plan = json.loads(out.read_text())
+    assert [s["parts"] for s in plan["disassembly"]] == [["servo_body", "servo_plug"]]
+    assert plan["sequence"]["rigid_groups"] == [{"name": "servo_*", "parts": ["servo_body", "servo_plug"],
+                                                 "why": "named by --rigid 'servo_*'"}]
+    assert "rigid: servo_* = servo_body+servo_plug, moved as one body" in capsys.readouterr().out
+    report = check_plan(plan, load_assembly(folder), CHECK)
+    assert report.valid, report.format()
+    assert main(argv + ["--rigid", "motor_*"]) == EXIT_BAD_INPUT
+    assert "--rigid 'motor_*' matches no two or more part ids" in capsys.readouterr().err
 
 
 def test_blocking_cycles_are_the_strongly_connected_components():

@@ -176,6 +176,37 @@ def test_the_plan_keeps_the_files_unit_and_usd_export_uses_it(tmp_path, joint):
     assert UsdGeom.GetStageMetersPerUnit(Usd.Stage.Open(str(tmp_path / "b.usda"))) == pytest.approx(0.0254)
 
 
+def test_parts_overlapping_inside_a_subassembly_move_as_it(tmp_path):
+    """A vendor's servo drawn as a body and a connector that overlap by half the connector, in a
+    'servo' sub-assembly on a base: refused without the tree, planned with it (the two are one
+    rigid body named 'servo', lifted off together), and the plan says why; valid under the
+    strict check."""
+    from asmwarp.check import check_plan
+    from asmwarp.sequence import plan_assembly
+
+    def box(x0, x1, y0, y1, z0, z1):
+        return gen.prism(np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]]), z0, z1)
+
+    base = gen.Product("base", solids=[box(-40.0, 40.0, -40.0, 40.0, -10.0, 0.0)])
+    body = gen.Product("body", solids=[box(-10.0, 10.0, -10.0, 10.0, 0.5, 10.5)])
+    plug = gen.Product("plug", solids=[box(5.0, 15.0, -5.0, 5.0, 3.0, 8.0)])  # x 5..10 inside the body
+    servo = gen.Product("servo", children=[(body, np.eye(4)), (plug, np.eye(4))])
+    root = gen.Product("bench", children=[(base, np.eye(4)), (servo, np.eye(4))])
+    path = _write(tmp_path, root, "servo.step")
+    asm = load_assembly(path)
+    assert asm.part_ids == ["base", "body", "plug"]
+    plan = plan_assembly(asm, rng=np.random.default_rng(0), device="cpu", assemble=False)
+    [group] = plan["sequence"]["rigid_groups"]
+    assert (group["name"], group["parts"]) == ("servo", ["body", "plug"])
+    assert group["why"].startswith("body and plug overlap by") and group["why"].endswith("inside servo")
+    assert plan["status"] == "success" and [s["parts"] for s in plan["disassembly"]] == [["body", "plug"]]
+    report = check_plan(plan, asm)
+    assert report.valid, report.format()
+    asm.meta.pop("product_tree")  # the same solids with no tree: nothing says they belong together
+    with pytest.raises(InputError, match="'body' and 'plug' overlap by"):
+        plan_assembly(asm, rng=np.random.default_rng(0), device="cpu", assemble=False)
+
+
 def test_close_seams_against_a_box():
     from asmwarp.assembly import close_seams
 
