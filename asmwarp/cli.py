@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from asmwarp.assembly import InputError
+from asmwarp.live import LiveLine
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -40,8 +41,23 @@ examples:
 """
 
 
-def _load(spec: str, *, allow_open: bool):
-    """An assembly from a folder or 'builtin:NAME'."""
+def _load(spec: str, *, allow_open: bool, units: str | None = None):
+    """An assembly from a folder or 'builtin:NAME'; ``units`` names the length unit of an input
+    that names none (``--units``), recorded in its meta and so in the plan."""
+    asm = _read(spec, allow_open=allow_open)
+    if units is not None:
+        from asmwarp.parts import LENGTH_UNITS
+
+        if units not in LENGTH_UNITS:
+            raise InputError(f"--units {units}", f"is not a length unit (have: {', '.join(LENGTH_UNITS)})")
+        said = asm.meta.get("meters_per_unit")
+        if said is not None and abs(float(said) - LENGTH_UNITS[units]) > 1e-9 * LENGTH_UNITS[units]:
+            raise InputError(f"--units {units}", f"{spec} says its unit is {asm.meta.get('units', said)} ({said} m)")
+        asm.meta.update(units=units, meters_per_unit=LENGTH_UNITS[units])
+    return asm
+
+
+def _read(spec: str, *, allow_open: bool):
     from asmwarp.assembly import load_assembly
 
     if spec.startswith(BUILTIN_PREFIX):
@@ -94,15 +110,17 @@ def cmd_plan_path(args) -> int:
 
     t0 = time.perf_counter()
     _check_usd_out(args.usd)
-    asm = _load(args.assembly, allow_open=args.allow_open)
+    asm = _load(args.assembly, allow_open=args.allow_open, units=args.units)
     for pid in args.part:
         if pid not in asm.part_ids:
             raise InputError(args.assembly, f"has no part {pid!r} (parts: {', '.join(asm.part_ids)})")
     device = _device(args.device)
     config = _plan_config(args)
     scene = Scene.build(asm, sim=config.sim, sdf=config.sdf, device=device)
-    result = plan_part_removal(asm, args.part, rotation=args.rotation, planner=args.planner, config=config,
-                               rng=np.random.default_rng(args.seed), device=device, scene=scene)
+    with LiveLine(config.search.max_time, enabled=not args.quiet) as live:
+        live.update(f"searching {'+'.join(args.part)} ({args.planner}{', with torques' if args.rotation else ''})")
+        result = plan_part_removal(asm, args.part, rotation=args.rotation, planner=args.planner, config=config,
+                                   rng=np.random.default_rng(args.seed), device=device, scene=scene)
     plan = removal_plan(asm, [result], planner=args.planner, config=config, seed=args.seed, device=device,
                         time_s=time.perf_counter() - t0, scene=scene)
     atomic_write_json(args.out, plan)
@@ -139,7 +157,7 @@ def cmd_plan(args) -> int:
     from asmwarp.simulation import Scene
 
     _check_usd_out(args.usd)
-    asm = _load(args.assembly, allow_open=args.allow_open)
+    asm = _load(args.assembly, allow_open=args.allow_open, units=args.units)
     device = _device(args.device)
     args.max_time = args.path_time  # a two-part assembly is one path search
     config = _plan_config(args)
@@ -152,16 +170,13 @@ def cmd_plan(args) -> int:
 
         start = read_start_poses(args.start_poses)
     scene = Scene.build(asm, sim=config.sim, sdf=config.sdf, device=device)
-    t0 = time.perf_counter()
-
-    def progress(message: str) -> None:  # news of a long sequence, on stderr (the summary goes to stdout)
-        if not args.quiet:
-            print(f"[{time.perf_counter() - t0:8.1f} s] {message}", file=sys.stderr, flush=True)
-
-    plan = plan_assembly(asm, planner=args.planner, seq_planner=args.seq_planner, rotation=args.rotation,
-                         config=config, seq=seq, rng=np.random.default_rng(args.seed), seed=args.seed,
-                         device=device, scene=scene, assemble=not args.no_assembly, start_poses=start,
-                         progress=progress, rigid=args.rigid)
+    budget = seq.sequence_time if len(asm.parts) > 2 else args.path_time
+    with LiveLine(budget, enabled=not args.quiet) as live:
+        live.update(f"planning {len(asm.parts)} parts")
+        plan = plan_assembly(asm, planner=args.planner, seq_planner=args.seq_planner, rotation=args.rotation,
+                             config=config, seq=seq, rng=np.random.default_rng(args.seed), seed=args.seed,
+                             device=device, scene=scene, assemble=not args.no_assembly, start_poses=start,
+                             progress=live.update, rigid=args.rigid)
     atomic_write_json(args.out, plan)
     _export_usd(plan, asm, args.usd)
     removed = [pid for s in plan["disassembly"] if s["status"] in ("success", "already_free") for pid in s["parts"]]
@@ -569,6 +584,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-worlds", type=int, default=None, help="worlds per batch (default: one node's actions on "
                    "the CPU, a GPU's width on CUDA)")
     p.add_argument("--strict", action="store_true", help="stricter 'disassembled' test (bounding boxes apart)")
+    p.add_argument("--quiet", action="store_true", help="no live status line on a terminal's stderr")
+    p.add_argument("--units", default=None, help="length unit of an input that names none (a folder of meshes: "
+                   "mm, cm, m, inch, ...), recorded in the plan for the USD export and the sheet")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="plan file (JSON, schema asmwarp.plan/1)")
     p.add_argument("--usd", default=None, help="also write the plan as an animated USD stage (.usda text, "
@@ -601,8 +619,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rigid", action="append", default=[], metavar="PATTERN",
                    help="move the parts of each sub-assembly of a STEP product tree whose name matches this glob "
                         "as one body (a bought bearing); with no tree, the part ids that match; repeatable")
-    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr (a line per removal, per part "
-                   "set aside and per group phase of a sequence)")
+    p.add_argument("--quiet", action="store_true", help="no live status line on a terminal's stderr")
+    p.add_argument("--units", default=None, help="length unit of an input that names none (a folder of meshes: "
+                   "mm, cm, m, inch, ...), recorded in the plan for the USD export and the sheet")
     p.add_argument("--strict", action="store_true", help="stricter 'disassembled' test (bounding boxes apart)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="plan file (JSON, schema asmwarp.plan/1)")

@@ -506,7 +506,7 @@ def instruction_sheet(plan: dict, assembly: Assembly, *, source: str = "<plan>",
     info = plan.get("assembly") if isinstance(plan.get("assembly"), dict) else {}
     groups = (plan.get("sequence") or {}).get("rigid_groups") or []
     sheet = InstructionSheet(title=f"Assembly instructions: {assembly.name}", source=str(info.get("source", assembly.name)),
-                             units=str(assembly.meta.get("units", "input units")), base=base, bom=bom,
+                             units=str(info.get("units") or assembly.meta.get("units", "input units")), base=base, bom=bom,
                              one_piece=[f"{g['name']} ({', '.join(g['parts'])}) comes as one piece: {g['why']}."
                                         for g in groups])
     for number, step in enumerate(raw, start=1):

@@ -124,7 +124,8 @@ class _Planner:
                  progress: Callable[[str], None] | None = None, rigid: Sequence[RigidGroup] = ()):
         self.scene, self.config, self.seq = scene, config, seq
         self.progress = progress or (lambda message: None)
-        """Told, in a line, of every removal, every part set aside and every group phase."""
+        """Told, in a line, what the planner does: each probe, search, removal, part set aside and
+        group phase (``_tell``)."""
         self.rotation, self.planner, self.rng = rotation, planner, rng
         self.path_planner = path_planner
         self.gate = StrictGate(scene)
@@ -213,12 +214,14 @@ class _Planner:
         for u in units:
             self.removed.extend(self.members[u])
             self.queue.remove(u)
-        names = "+".join(self.name(u) for u in units)
-        total = self.scene.nparts - (len(self.members[self.base]) if self.base is not None else 0)
-        self.progress(f"removed {names} in {len(path.segments)} action(s): {len(self.removed)} of {total} out, "
-                      f"{len(self.queue)} left")
+        self._tell(f"removed {'+'.join(self.name(u) for u in units)} in {len(path.segments)} action(s)")
         for p in self.parts.values():
             p.set_aside = p.probed = False  # the assembly changed: every part is worth another try
+
+    def _tell(self, doing: str) -> None:
+        """Pass ``progress`` a line: the parts out of those that can come out, then ``doing``."""
+        total = self.scene.nparts - (len(self.members[self.base]) if self.base is not None else 0)
+        self.progress(f"{len(self.removed)} of {total} parts out; {doing}")
 
     def _saw(self, i: int, path: PathResult) -> None:
         """Keep the parts that pushed back on part i's failed first pushes."""
@@ -244,7 +247,7 @@ class _Planner:
         self.queue.remove(i)
         self.queue.append(i)
         if part.set_aside:
-            self.progress(f"{self.name(i)} waits: {part.reason}")
+            self._tell(f"{self.name(i)} waits: {part.reason}")
 
     def _done(self) -> bool:
         return len(self.queue) <= (0 if self.base is not None else 1)
@@ -270,6 +273,7 @@ class _Planner:
             else:
                 pick, max_depth = live[int(self.rng.integers(len(live)))], self.config.search.max_depth
             self.attempts += 1
+            self._tell(f"searching {self.name(pick)} to depth {max_depth if max_depth is not None else 'any'}")
             problem, path = self._search([pick], max_depth)[pick]
             if path.status in (PlanStatus.SUCCESS, PlanStatus.ALREADY_FREE):
                 self._remove(pick, problem, path)
@@ -340,7 +344,7 @@ class _Planner:
 
         if self.seq.max_group < 2:
             return False
-        self.progress(f"no single part of {len(self.queue)} comes out: trying groups")
+        self._tell(f"no single part of {len(self.queue)} comes out: trying groups")
         closed = self._closed_groups()
         if closed and self._move_rigid(closed):
             return True
@@ -379,6 +383,7 @@ class _Planner:
         without them."""
         self.probes += 1
         self.attempts += len(parts)
+        self._tell(f"probing {len(parts)} part(s) at depth 1")
         found = self._search(parts, 1)
         removed = False
         for i in parts:

@@ -210,13 +210,7 @@ def test_plan_cli_on_a_multi_part_builtin(tmp_path, capsys):
     assert plan["sequence"]["order"][0] == "lid" and plan["sequence"]["remaining"] == ["base"]
     captured = capsys.readouterr()
     assert "order: lid ->" in captured.out
-    # a progress line on stderr for each removal, in the plan's order, each with its time
-    removed = re.findall(r"^\[ *[0-9.]+ s\] removed (\S+) in \d+ action\(s\): (\d+) of (\d+) out", captured.err, re.M)
-    assert [r[0] for r in removed] == plan["sequence"]["order"]
-    assert [int(r[1]) for r in removed] == list(range(1, len(removed) + 1))
-    assert {int(r[2]) for r in removed} == {len(plan["parts"]) - 1}
-    assert main(["plan", "builtin:box_with_lid", "--device", "cpu", "--quiet", "--no-assembly", "--out", str(out)]) == EXIT_OK
-    assert capsys.readouterr().err == ""
+    assert captured.err == ""  # stderr is no terminal here: no live line
 
 
 def test_cache_command_reports_prunes_and_clears(tmp_path, monkeypatch, capsys):
@@ -339,3 +333,60 @@ def test_optional_extras_are_the_projects():
     declared = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]
     for extra, dist, _ in OPTIONAL_EXTRAS:
         assert [re.match(r"[\w.-]+", r).group(0) for r in declared[extra]] == [dist]
+
+
+def test_plan_shows_a_live_line_on_a_terminal(tmp_path):
+    """On a terminal (a pseudo-terminal here) ``asmwarp plan`` redraws one status line on stderr:
+    the parts out of the total, what it does (the probe, each removal), the time spent and the
+    budget left; it erases the line before the summary, and --quiet draws none."""
+    import os
+    import pty
+
+    def run(*extra):
+        leader, follower = pty.openpty()
+        argv = [sys.executable, "-m", "asmwarp.cli", "plan", "builtin:box_with_lid", "--device", "cpu",
+                "--no-assembly", "--out", str(tmp_path / "plan.json"), *extra]
+        proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=follower, stdin=subprocess.DEVNULL)
+        os.close(follower)
+        seen = b""
+        while True:
+            try:
+                chunk = os.read(leader, 4096)
+            except OSError:  # the child closed its end
+                break
+            if not chunk:
+                break
+            seen += chunk
+        out, _ = proc.communicate(timeout=300)
+        os.close(leader)
+        assert proc.returncode == EXIT_OK, seen.decode(errors="replace")
+        return seen.decode(errors="replace"), out.decode()
+
+    err, out = run()
+    lines = err.split("\r\x1b[K")
+    assert any(re.match(r"\[\d+\.\d s, \d+ s left\] 0 of 3 parts out; probing 3 part\(s\) at depth 1", x) for x in lines)
+    assert any(re.match(r"\[\d+\.\d s, \d+ s left\] 1 of 3 parts out; removed lid in 1 action\(s\)", x) for x in lines)
+    assert err.rstrip("\r\n").endswith("\r\x1b[K")  # the line is erased before the summary
+    assert "success: removed 3 of 4 parts" in out
+    quiet, _ = run("--quiet")
+    assert "\x1b[K" not in quiet
+
+
+def test_units_given_for_a_folder_reach_the_plan_and_the_usd_stage(tmp_path, capsys):
+    """A folder of meshes names no unit: ``--units mm`` records 0.001 m per unit in the plan, and
+    the USD export takes its metersPerUnit from there; an unknown name is bad input."""
+    pytest.importorskip("pxr")
+    from pxr import Usd, UsdGeom
+
+    src = write_peg_folder(tmp_path / "peg")
+    out = tmp_path / "plan.json"
+    argv = ["plan-path", str(src), "--part", "peg", "--device", "cpu", "--out", str(out)]
+    assert main(argv + ["--units", "mm"]) == EXIT_OK
+    plan = json.loads(out.read_text())
+    assert (plan["assembly"]["units"], plan["assembly"]["meters_per_unit"]) == ("mm", 1e-3)
+    assert main(["export-usd", str(out), "--out", str(tmp_path / "peg.usda")]) == EXIT_OK
+    assert UsdGeom.GetStageMetersPerUnit(Usd.Stage.Open(str(tmp_path / "peg.usda"))) == pytest.approx(1e-3)
+    capsys.readouterr()
+    out.unlink()
+    assert main(argv + ["--units", "furlong"]) == EXIT_BAD_INPUT
+    assert "--units furlong: is not a length unit" in capsys.readouterr().err and not out.exists()

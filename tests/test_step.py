@@ -174,6 +174,9 @@ def test_the_plan_keeps_the_files_unit_and_usd_export_uses_it(tmp_path, joint):
     argv = ["export-usd", str(tmp_path / "plan.json"), "--out", str(tmp_path / "b.usda"), "--meters-per-unit", "0.0254"]
     assert main(argv) == EXIT_OK
     assert UsdGeom.GetStageMetersPerUnit(Usd.Stage.Open(str(tmp_path / "b.usda"))) == pytest.approx(0.0254)
+    # --units may not contradict the file: it is for inputs that name no unit
+    assert main(["plan", str(gen.FIXTURE), "--units", "inch", "--out", str(tmp_path / "p.json")]) == EXIT_BAD_INPUT
+    assert not (tmp_path / "p.json").exists()
 
 
 def test_parts_overlapping_inside_a_subassembly_move_as_it(tmp_path):
