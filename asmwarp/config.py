@@ -157,11 +157,11 @@ class SimConfig:
     batch's worlds, their lanes and the GPU's SMs (``asmwarp.kernels.rollout.resident_blocks``:
     the fewest that hold the threads the batch puts on each SM). More caps its registers per
     thread (222 at 1, 128 at 2, 80 at 3) so that more worlds share an SM, and spills the rest to
-    local memory: 1.56-1.71x the contact rate of 1 from 264 worlds up, 0.81-0.95x below one
-    world per SM (H100, 2026-12-21), where the per-launch choice keeps 1. The same source but for
-    its launch bounds, and bit-identical trajectories (a CUDA test). A build a GPU has not run
-    before compiles on first use, as every kernel does. Ignored on the CPU and by the
-    coupled-bodies kernel."""
+    local memory: faster from a few hundred worlds up, slower below one world per SM, where the
+    per-launch choice keeps 1 (measured in ``benchmarks/RESULTS.md``, "register cap"). The same
+    source but for its launch bounds, and bit-identical trajectories (a CUDA test). A build a
+    GPU has not run before compiles on first use, as every kernel does. Ignored on the CPU and by
+    the coupled-bodies kernel."""
 
     saved_states: int = 10
     """States saved per planning step [-] (``StepResult.traj_pos/traj_rot``): every

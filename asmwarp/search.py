@@ -478,8 +478,8 @@ class PlannerBkRrt:
     nearest tree node by one planning step under a random action. Batches of ``max_worlds``
     extensions are simulated together; by default one per action of the action set on every
     device, not a GPU's wide default: each batch extends the tree as it stood before the batch,
-    so a wider one mostly adds nodes for the host to check (on an H100 batches of 1024 ran 45-72x
-    the steps of the CPU's 12 for the same plans, and took 5-15x as long)."""
+    so a wider one mostly adds nodes for the host to check (``benchmarks/RESULTS.md``: batches of
+    1024 took many times the steps and the time of 12 for the same plans)."""
 
     name = "bk-rrt"
 

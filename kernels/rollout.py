@@ -71,12 +71,11 @@ MIN_PIVOT = wp.constant(1.0e-30)
 this only keeps round-off from taking the square root of a negative number."""
 BLOCKS_PER_SM = (1, 2, 3)
 """Resident blocks per SM the tiled one-body rollout kernel is built for (``launch_bounds``
-(MAX_LANES, k)): 1 leaves its 222 registers per thread (one 256-lane world per H100 SM); 2 caps
-them at 128 and 3 at 80 (sm_90 cubins: 280 and 472 bytes more stack per thread, spilled to
-local memory). The same source in every variant, and bit-identical trajectories (CUDA test, H100
-2026-12-21). Measured there (bench_sim, 256 lanes): 2 and 3 take 1.62x and 1.55x the contact rate
-of 1 at 1024 worlds, 1.64x and 1.70x at 8192, but 0.95x and 0.81x at 96 worlds, fewer than the
-132 SMs, where the extra blocks find no world to run and only the spills remain."""
+(MAX_LANES, k)): 1 leaves its 222 registers per thread (one 256-lane world per SM); 2 caps them
+at 128 and 3 at 80 (sm_90 cubins: 280 and 472 bytes more stack per thread, spilled to local
+memory). The same source in every variant, and bit-identical trajectories (a CUDA test). More
+blocks win where there are more worlds than SMs and lose below, where the extra blocks find no
+world to run and only the spills remain (``benchmarks/RESULTS.md``, "register cap")."""
 BLOCKS_PER_SM_AUTO = 0
 """``SimConfig.cuda_blocks_per_sm`` value that picks the build per launch (``resident_blocks``)."""
 
