@@ -79,15 +79,19 @@ DIGITS = "0123456789"
 """The characters of an instance number at the end of a part name (``item_name``)."""
 
 PAGE_CSS = """
-body { font-family: sans-serif; max-width: 60em; margin: 2em auto; color: #222; }
-table { border-collapse: collapse; margin: 1em 0; }
+body { font-family: sans-serif; max-width: 60em; margin: 2em auto; padding: 0 1em; color: #222;
+       overflow-wrap: anywhere; }
+table { border-collapse: collapse; margin: 1em 0; display: block; max-width: 100%; overflow-x: auto; }
 th, td { border: 1px solid #bbb; padding: 0.3em 0.6em; text-align: left; }
 .step { border-top: 1px solid #ccc; padding: 1em 0; overflow: hidden; }
-.step img { float: left; margin-right: 1.5em; border: 1px solid #ddd; }
+.step img { float: left; margin-right: 1.5em; border: 1px solid #ddd; max-width: 100%; height: auto; }
 .note { color: #555; font-size: 0.9em; }
 .warning { color: #a00; }
+@media (max-width: 40em) { body { margin: 1em auto; } .step img { float: none; margin: 0 0 0.5em 0; } }
 """
-"""Style of ``index.html``, inside the page so that it needs no other file."""
+"""Style of ``index.html``, inside the page so that it needs no other file. On a phone's width
+(under 40em) pictures stack above their text and shrink to the page, long names wrap, and a
+wide table scrolls within itself: nothing runs past the right edge."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -645,6 +649,7 @@ def page(sheet: InstructionSheet, config: InstructionsConfig = InstructionsConfi
                     f"<h2>Step {step.number}: {e(names)}</h2><p class=\"directions\">{e(step.directions)}</p>{warning}"
                     f"<p>Touches: {e(', '.join(step.touches) or 'nothing placed')}.</p></div>")
     return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
+            "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">"
             f"<meta name=\"generator\" content=\"{GENERATOR}\"><title>{e(sheet.title)}</title>"
             f"<style>{PAGE_CSS}</style></head>\n<body>\n" + "\n".join(body) + "\n</body></html>\n")
 

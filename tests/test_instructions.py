@@ -203,6 +203,50 @@ def test_page_works_offline(sheet, stack):
         assert np.sum(np.all(np.abs(pixels - arrow) <= 2, axis=1)) > CONFIG.arrow_head_length
 
 
+SCREENS = {"desktop": (1280, 900), "phone": (390, 844)}
+"""Viewports of the browser test [CSS px]: a desktop window and a phone's width."""
+INK = 0.01
+"""Least share of a screenshot's pixels that are not the page's white for it to show a page [-]."""
+
+
+def test_the_sheet_in_a_browser_at_desktop_and_phone_width(sheet, stack, tmp_path):
+    """Headless Chromium (``tests/browser.py``, the network off) opens ``index.html`` from disk:
+    every picture loads, no console error, every step is there, and at a phone's 390 px nothing
+    runs past the right edge (the page's scroll width is its client width); a screenshot at each
+    width shows the page, not a blank."""
+    from browser import Browser, find_browser
+
+    executable = find_browser()
+    if executable is None:
+        pytest.skip("no Chromium on PATH (.ci/run installs the distribution's chromium)")
+    out, _ = sheet
+    _, plan = stack
+    browser = Browser(executable)
+    try:
+        for name, (width, height) in SCREENS.items():
+            browser.open((out / HTML_FILE).resolve().as_uri(), width=width, height=height)
+            page = json.loads(browser.evaluate(
+                "JSON.stringify({images: document.images.length, loaded: [...document.images].filter("
+                "i => i.complete && i.naturalWidth > 0).length, steps: document.querySelectorAll('.step').length, "
+                "scroll: document.documentElement.scrollWidth, client: document.documentElement.clientWidth})"))
+            assert page["images"] == page["loaded"] == len(plan["assembly_steps"]), (name, page)
+            assert page["steps"] == len(plan["assembly_steps"]), (name, page)
+            # the page lays out at the window's width (a desktop's scroll bar takes its share; a
+            # phone lays out at 390, not at the 980 of a page without a viewport) and fits it
+            assert page["client"] <= width and page["scroll"] <= page["client"], (name, page)
+            if name == "phone":
+                assert page["client"] == width, page
+            assert browser.errors() == [], name
+            shot = tmp_path / f"{name}.png"
+            shot.write_bytes(browser.screenshot())
+            with Image.open(shot) as image:
+                assert image.size == (width, height)
+                pixels = np.asarray(image.convert("L"))
+            assert np.mean(pixels < 240) > INK, name
+    finally:
+        browser.close()
+
+
 def test_rewrite_replaces_an_earlier_sheet_and_refuses_other_folders(sheet, stack, tmp_path):
     asm, plan = stack
     out = tmp_path / "sheet"
