@@ -49,16 +49,16 @@ from asmwarp.kernels.render import Camera
 from asmwarp.parts import repeated_name
 from asmwarp.render import (
     RenderConfig,
-    _box_centres,
-    _box_corners,
-    _load,
-    _part_meshes,
-    _plan_steps,
-    _render_views,
-    _rgb255,
-    _step_colors,
+    box_centres,
+    box_corners,
     frame_camera,
+    load_plan_and_assembly,
     part_colors,
+    part_meshes,
+    plan_steps,
+    render_views,
+    rgb255,
+    step_colors,
 )
 
 GENERATOR = "asmwarp instructions"
@@ -492,7 +492,7 @@ def instruction_sheet(plan: dict, assembly: Assembly, *, source: str = "<plan>",
     if not isinstance(raw, list) or not raw:
         raise InputError(source, "has no assembly_steps (plan it with 'asmwarp plan', without --no-assembly)")
     # parts, frames and action spans are checked as the pictures read them; axes here
-    _plan_steps(plan, assembly, "assembly", source)
+    plan_steps(plan, assembly, "assembly", source)
     for number, step in enumerate(raw, start=1):
         for k, action in enumerate(step.get("actions") or []):
             if action.get("kind") in ("force", "torque") and not _is_axis(action.get("axis")):
@@ -533,7 +533,7 @@ def _arrow(draw: ImageDraw.ImageDraw, pixels: np.ndarray, config: InstructionsCo
     pixels = pixels[np.isfinite(pixels).all(axis=1)]
     if len(pixels) < 2 or np.linalg.norm(np.diff(pixels, axis=0), axis=1).sum() < config.min_arrow_length:
         return
-    color = _rgb255(config.arrow_color)
+    color = rgb255(config.arrow_color)
     tip = pixels[-1]
     # the head points along the last stretch at least a head's length long (the last frames
     # of an insertion may move by a pixel or less)
@@ -566,25 +566,25 @@ def render_steps(plan: dict, assembly: Assembly, sheet: InstructionSheet, *, sou
         ``render.label_height`` is 0).
     """
     rc = config.render
-    steps = _plan_steps(plan, assembly, "assembly", source)
-    corners = _box_corners(assembly)
+    steps = plan_steps(plan, assembly, "assembly", source)
+    corners = box_corners(assembly)
     points = [corners[..., :3].reshape(-1, 3)]
     for info, step in zip(sheet.steps, steps):
         pose = step.poses[info.approach_frame]
         points.append(np.einsum("pij,pkj->pki", pose[step.moving], corners[step.moving])[..., :3].reshape(-1, 3))
     camera: Camera = frame_camera(np.concatenate(points), rc, rc.panel_width, rc.view_height)
     colors = part_colors(assembly, rc)
-    views = _render_views(
-        _part_meshes(assembly, device),
+    views = render_views(
+        part_meshes(assembly, device),
         np.stack([s.poses[info.approach_frame] for info, s in zip(sheet.steps, steps)]),
-        np.stack([_step_colors(s, colors, rc) for s in steps]),
+        np.stack([step_colors(s, colors, rc) for s in steps]),
         np.stack([s.visible for s in steps]),
         camera, rc, device=device,
     )
-    centres = _box_centres(assembly)
+    centres = box_centres(assembly)
     images = []
     for info, step, view in zip(sheet.steps, steps, views):
-        image = Image.new("RGB", (rc.panel_width, rc.panel_height), _rgb255(rc.background))
+        image = Image.new("RGB", (rc.panel_width, rc.panel_height), rgb255(rc.background))
         image.paste(Image.fromarray(view), (0, rc.label_height))
         moving = np.flatnonzero(step.moving)
         # a group moves as one body: the mean of its members' centres moves with its first member
@@ -713,7 +713,7 @@ def write_instructions(plan: dict | str | os.PathLike, assembly: Assembly | None
         InputError: the plan has no assembly steps or is malformed, or ``out_dir`` is something
             else than an earlier sheet, naming the file and the reason.
     """
-    plan, assembly, source = _load(plan, assembly)
+    plan, assembly, source = load_plan_and_assembly(plan, assembly)
     out_dir = Path(out_dir)
     _check_destination(out_dir)
     sheet = instruction_sheet(plan, assembly, source=source, config=config)

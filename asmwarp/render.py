@@ -140,7 +140,7 @@ def part_colors(assembly: Assembly, config: RenderConfig) -> np.ndarray:
     return palette[np.arange(len(assembly.parts)) % len(palette)]
 
 
-def _part_meshes(assembly: Assembly, device: str) -> list[wp.Mesh]:
+def part_meshes(assembly: Assembly, device: str) -> list[wp.Mesh]:
     """One ``wp.Mesh`` per part, in its assembled-state coordinates."""
     return [
         wp.Mesh(
@@ -151,7 +151,7 @@ def _part_meshes(assembly: Assembly, device: str) -> list[wp.Mesh]:
     ]
 
 
-def _box_corners(assembly: Assembly) -> np.ndarray:
+def box_corners(assembly: Assembly) -> np.ndarray:
     """(nparts, 8, 4) homogeneous corners of each part's bounding box [unit]."""
     bounds = np.array([p.mesh.bounds for p in assembly.parts])
     pick = np.array([[(c >> axis) & 1 for axis in range(3)] for c in range(8)])
@@ -159,7 +159,7 @@ def _box_corners(assembly: Assembly) -> np.ndarray:
     return np.concatenate([corners, np.ones(corners.shape[:2] + (1,))], axis=2)
 
 
-def _box_centres(assembly: Assembly) -> np.ndarray:
+def box_centres(assembly: Assembly) -> np.ndarray:
     """(nparts, 3) centre of each part's bounding box [unit]."""
     return np.array([p.mesh.bounds.mean(axis=0) for p in assembly.parts])
 
@@ -199,7 +199,7 @@ def frame_camera(points: np.ndarray, config: RenderConfig, width: int, height: i
     return Camera(eye=tuple(centre + dist * back), target=tuple(centre), up=config.up, fov_deg=config.fov_deg)
 
 
-def _render_views(meshes: list[wp.Mesh], poses: np.ndarray, colors: np.ndarray, visible: np.ndarray,
+def render_views(meshes: list[wp.Mesh], poses: np.ndarray, colors: np.ndarray, visible: np.ndarray,
                   camera: Camera, config: RenderConfig, *, device: str) -> np.ndarray:
     """(nimage, view_height, panel_width, 3) uint8 renders: supersampled, outlined, box-filtered.
 
@@ -231,7 +231,7 @@ def _render_views(meshes: list[wp.Mesh], poses: np.ndarray, colors: np.ndarray, 
 
 
 @dataclass
-class _Step:
+class PlanStep:
     """One step of a plan, ready to draw. nparts is the assembly's part count."""
 
     number: int
@@ -250,7 +250,7 @@ class _Step:
     """(nparts,) bool: the moving parts."""
 
 
-def _load(plan: dict | str | os.PathLike, assembly: Assembly | None) -> tuple[dict, Assembly, str]:
+def load_plan_and_assembly(plan: dict | str | os.PathLike, assembly: Assembly | None) -> tuple[dict, Assembly, str]:
     """(plan dict, its assembly, the name errors give the plan)."""
     if isinstance(plan, dict):
         source = "<plan>"
@@ -260,7 +260,7 @@ def _load(plan: dict | str | os.PathLike, assembly: Assembly | None) -> tuple[di
     return plan, load_plan_assembly(plan) if assembly is None else assembly, source
 
 
-def _plan_steps(plan: dict, assembly: Assembly, phase: str, source: str) -> list[_Step]:
+def plan_steps(plan: dict, assembly: Assembly, phase: str, source: str) -> list[PlanStep]:
     """The steps of ``phase``, each with every part's pose at every frame. Raises InputError."""
     if phase not in PHASES:
         raise ValueError(f"phase must be one of {PHASES}, got {phase!r}")
@@ -321,7 +321,7 @@ def _plan_steps(plan: dict, assembly: Assembly, phase: str, source: str) -> list
                 raise InputError(source, f"{where} action {a} has no integer start_frame and end_frame")
             actions.append((span[0], span[1], str(action.get("label", action.get("kind", "?")))))
         moving = np.isin(ids, parts)
-        steps.append(_Step(number=number, parts=list(parts), status=str(step.get("status", "?")), actions=actions,
+        steps.append(PlanStep(number=number, parts=list(parts), status=str(step.get("status", "?")), actions=actions,
                            poses=poses, visible=np.isin(ids, sorted(shown)) | moving, moving=moving))
         if steps[-1].status in OK_STATUSES + (UNPLANNED,):
             shown = shown - set(parts) if phase == "disassembly" else shown | set(parts)
@@ -340,26 +340,26 @@ def plan_camera(plan: dict | str | os.PathLike, assembly: Assembly | None = None
     Raises:
         InputError: the plan or its assembly is malformed, naming the plan file and the reason.
     """
-    plan, assembly, source = _load(plan, assembly)
-    return _steps_camera(_plan_steps(plan, assembly, phase, source), assembly, config)
+    plan, assembly, source = load_plan_and_assembly(plan, assembly)
+    return _steps_camera(plan_steps(plan, assembly, phase, source), assembly, config)
 
 
 def _prepare(plan, assembly: Assembly | None, phase: str,
-             config: RenderConfig) -> tuple[Assembly, list[_Step], Camera, np.ndarray]:
+             config: RenderConfig) -> tuple[Assembly, list[PlanStep], Camera, np.ndarray]:
     """(assembly, the phase's steps, one camera framing them all, part colours) of a plan."""
-    plan, assembly, source = _load(plan, assembly)
-    steps = _plan_steps(plan, assembly, phase, source)
+    plan, assembly, source = load_plan_and_assembly(plan, assembly)
+    steps = plan_steps(plan, assembly, phase, source)
     return assembly, steps, _steps_camera(steps, assembly, config), part_colors(assembly, config)
 
 
-def _steps_camera(steps: list[_Step], assembly: Assembly, config: RenderConfig) -> Camera:
-    corners = _box_corners(assembly)
+def _steps_camera(steps: list[PlanStep], assembly: Assembly, config: RenderConfig) -> Camera:
+    corners = box_corners(assembly)
     points = [np.einsum("fpij,pkj->fpki", s.poses[:, s.visible], corners[s.visible])[..., :3].reshape(-1, 3)
               for s in steps]
     return frame_camera(np.concatenate(points), config, config.panel_width, config.view_height)
 
 
-def _step_colors(step: _Step, colors: np.ndarray, config: RenderConfig) -> np.ndarray:
+def step_colors(step: PlanStep, colors: np.ndarray, config: RenderConfig) -> np.ndarray:
     """(nparts, 3): the moving parts in their colour, the others grey."""
     return np.where(step.moving[:, None], colors, np.asarray(config.fixed_color, np.float64))
 
@@ -378,31 +378,31 @@ def _fit(draw: ImageDraw.ImageDraw, text: str, font, width: float) -> str:
     return text + "..."
 
 
-def _rgb255(color: Sequence[float]) -> tuple[int, int, int]:
+def rgb255(color: Sequence[float]) -> tuple[int, int, int]:
     return tuple(round(255.0 * float(c)) for c in color)
 
 
 def _panel(view: np.ndarray, label: str, config: RenderConfig) -> Image.Image:
     """A panel: the label strip above the ``view`` (view_height, panel_width, 3) uint8."""
-    panel = Image.new("RGB", (config.panel_width, config.panel_height), _rgb255(config.background))
+    panel = Image.new("RGB", (config.panel_width, config.panel_height), rgb255(config.background))
     if config.label_height:
         draw = ImageDraw.Draw(panel)
         font = _font()
         text = _fit(draw, label, font, config.panel_width - 2 * config.text_padding)
-        draw.text((config.text_padding, config.text_padding), text, fill=_rgb255(config.text_color), font=font)
+        draw.text((config.text_padding, config.text_padding), text, fill=rgb255(config.text_color), font=font)
     # pasted after the text, so that a label taller than its strip is cut there
     panel.paste(Image.fromarray(view), (0, config.label_height))
     return panel
 
 
-def _step_label(step: _Step, phase: str, count: int, labels: Sequence[str]) -> str:
+def _step_label(step: PlanStep, phase: str, count: int, labels: Sequence[str]) -> str:
     status = "" if step.status in OK_STATUSES else f" [{step.status}]"
     moves = f": {', '.join(labels)}" if labels else ""
     prefix = "" if phase == "disassembly" else "assembly "
     return f"{prefix}{step.number}/{count} {', '.join(step.parts)}{status}{moves}"
 
 
-def _draw_paths(panel: Image.Image, step: _Step, centres: np.ndarray, camera: Camera, config: RenderConfig) -> None:
+def _draw_paths(panel: Image.Image, step: PlanStep, centres: np.ndarray, camera: Camera, config: RenderConfig) -> None:
     """Draw each moving part's centre path over the panel's view."""
     if config.path_width <= 0:
         return
@@ -413,7 +413,7 @@ def _draw_paths(panel: Image.Image, step: _Step, centres: np.ndarray, camera: Ca
         # Pillow's integer coordinate c is the centre of pixel c; project's pixel c spans [c, c + 1)
         pixel = pixel[np.isfinite(pixel).all(axis=1)] - 0.5 + [0.0, config.label_height]
         if len(pixel) > 1:
-            draw.line([tuple(p) for p in pixel], fill=_rgb255(config.path_color), width=config.path_width,
+            draw.line([tuple(p) for p in pixel], fill=rgb255(config.path_color), width=config.path_width,
                       joint="curve")
 
 
@@ -450,17 +450,17 @@ def render_plan_sheet(plan: dict | str | os.PathLike, assembly: Assembly | None,
     """
     assembly, steps, camera, colors = _prepare(plan, assembly, phase, config)
     key = -1 if phase == "disassembly" else 0
-    views = _render_views(
-        _part_meshes(assembly, device),
+    views = render_views(
+        part_meshes(assembly, device),
         np.stack([s.poses[key] for s in steps]),
-        np.stack([_step_colors(s, colors, config) for s in steps]),
+        np.stack([step_colors(s, colors, config) for s in steps]),
         np.stack([s.visible for s in steps]),
         camera, config, device=device,
     )
     columns = min(len(steps), config.sheet_columns)
     rows = -(-len(steps) // columns)
-    sheet = Image.new("RGB", (columns * config.panel_width, rows * config.panel_height), _rgb255(config.background))
-    centres = _box_centres(assembly)
+    sheet = Image.new("RGB", (columns * config.panel_width, rows * config.panel_height), rgb255(config.background))
+    centres = box_centres(assembly)
     for i, (step, view) in enumerate(zip(steps, views)):
         panel = _panel(view, _step_label(step, phase, len(steps), [a[2] for a in step.actions]), config)
         _draw_paths(panel, step, centres, camera, config)
@@ -468,7 +468,7 @@ def render_plan_sheet(plan: dict | str | os.PathLike, assembly: Assembly | None,
     return _write_png(sheet, path)
 
 
-def _active_label(step: _Step, frame: int) -> list[str]:
+def _active_label(step: PlanStep, frame: int) -> list[str]:
     """[label] of the action that moved the parts into ``frame`` (start_frame < frame <=
     end_frame), or [] for a frame no action reached (the step's first)."""
     for start, end, label in step.actions:
@@ -502,10 +502,10 @@ def render_plan_gif(plan: dict | str | os.PathLike, assembly: Assembly | None, p
     if len(frames) > config.gif_max_frames:
         keep = np.unique(np.round(np.linspace(0, len(frames) - 1, config.gif_max_frames)).astype(int))
         frames = [frames[k] for k in keep]
-    views = _render_views(
-        _part_meshes(assembly, device),
+    views = render_views(
+        part_meshes(assembly, device),
         np.stack([s.poses[f] for s, f in frames]),
-        np.stack([_step_colors(s, colors, config) for s, _ in frames]),
+        np.stack([step_colors(s, colors, config) for s, _ in frames]),
         np.stack([s.visible for s, _ in frames]),
         camera, config, device=device,
     )
@@ -529,7 +529,7 @@ def exploded_poses(assembly: Assembly, factor: float) -> np.ndarray:
     """(nparts, 4, 4) translations that push each part's bounding-box centre away from the
     assembly's bounding-box centre by ``factor`` [-] times their offset."""
     poses = np.tile(np.eye(4), (len(assembly.parts), 1, 1))
-    poses[:, :3, 3] = factor * (_box_centres(assembly) - assembly.bounds().mean(axis=0))
+    poses[:, :3, 3] = factor * (box_centres(assembly) - assembly.bounds().mean(axis=0))
     return poses
 
 
@@ -547,20 +547,20 @@ def render_exploded(assembly: Assembly, path: str | os.PathLike, *, config: Rend
         ``path``.
     """
     poses = exploded_poses(assembly, config.explode_factor)
-    corners = np.einsum("pij,pkj->pki", poses, _box_corners(assembly))[..., :3].reshape(-1, 3)
+    corners = np.einsum("pij,pkj->pki", poses, box_corners(assembly))[..., :3].reshape(-1, 3)
     camera = frame_camera(corners, config, config.panel_width, config.view_height)
     nparts = len(assembly.parts)
-    view = _render_views(_part_meshes(assembly, device), poses[None], part_colors(assembly, config)[None],
+    view = render_views(part_meshes(assembly, device), poses[None], part_colors(assembly, config)[None],
                          np.ones((1, nparts), bool), camera, config, device=device)[0]
     panel = _panel(view, assembly.name, config)
     draw = ImageDraw.Draw(panel)
     font = _font()
-    centres = _box_centres(assembly) + poses[:, :3, 3]
+    centres = box_centres(assembly) + poses[:, :3, 3]
     pixels, _ = camera.project(centres, config.panel_width, config.view_height)
     for part, (x, y) in zip(assembly.parts, pixels - 0.5 + [0.0, config.label_height]):
         box = draw.textbbox((x, y), part.id, font=font, anchor="mm")
-        draw.rectangle(box, fill=_rgb255(config.background))
-        draw.text((x, y), part.id, fill=_rgb255(config.text_color), font=font, anchor="mm")
+        draw.rectangle(box, fill=rgb255(config.background))
+        draw.text((x, y), part.id, fill=rgb255(config.text_color), font=font, anchor="mm")
     return _write_png(panel, path)
 
 
