@@ -34,7 +34,7 @@ import os
 import shutil
 import tempfile
 import uuid
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -45,7 +45,6 @@ from scipy.spatial.transform import Rotation
 from asmwarp.assembly import Assembly, InputError
 from asmwarp.check import OK_STATUSES, UNPLANNED
 from asmwarp.io import atomic_write_bytes
-from asmwarp.kernels.render import Camera
 from asmwarp.parts import repeated_name
 from asmwarp.render import (
     RenderConfig,
@@ -131,6 +130,22 @@ class InstructionsConfig:
     min_travel: float = 0.05
     """A turn whose part's centre travels farther than this fraction of the part's bounding-box
     diagonal says where it travels (a nut screwed down a thread) [-]."""
+    view_directions: tuple[tuple[float, float, float], ...] = ((1.0, -1.5, 1.0), (1.0, -1.5, -1.0),
+                                                              (-1.0, 1.5, 1.0), (-1.0, 1.5, -1.0))
+    """World directions from the assembly towards the camera, tried in turn for a step whose new
+    part is less than ``min_visible_share`` visible [-]: the render's own, then from below, from
+    behind, from behind and below."""
+    min_visible_share: float = 0.5
+    """A picture shows its new part when at least this share of it is visible [-]."""
+    see_through: float = 0.35
+    """Weight of the parts in front where none of the views shows the new part [-]: the picture
+    is this much the full render and the rest the render without them."""
+    inset_share: float = 0.05
+    """A new part covering less than this share of its picture gets a close-up inset [-]."""
+    inset_width: float = 0.4
+    """Width of the inset, as a share of the picture's [-]."""
+    inset_margin: float = 0.5
+    """Margin around the new part in the inset, as a share of its extent [-]."""
 
     def __post_init__(self):
         if self.touch_tolerance < 0.0 or self.bom_rtol < 0.0:
@@ -437,10 +452,27 @@ class InstructionStep:
     """File name of the picture, in the sheet's folder."""
     approach_frame: int
     """The frame pictured: where the final approach begins (the first force or torque action)."""
+    view: int = 0
+    """Index of the ``InstructionsConfig.view_directions`` the picture is drawn from."""
+    visible_share: float = 1.0
+    """The new part's pixels in its picture over its pixels drawn alone from the same view [-]."""
+    see_through: bool = False
+    """The parts in front of it are drawn see-through (no view showed half of it)."""
+    inset: bool = False
+    """The picture has a close-up inset of where it goes (it covers little of the picture)."""
 
     @property
     def directions(self) -> str:
         return sentence(self.motions)
+
+    @property
+    def view_note(self) -> str:
+        """How the picture shows the new part, in words."""
+        extras = ([f"seen from view {self.view + 1}"] if self.view else []) + \
+            (["the parts in front of it see-through"] if self.see_through else []) + \
+            (["a close-up of where it goes at the top right"] if self.inset else [])
+        return f"Picture: {round(100 * self.visible_share)}% of the new part in view" + \
+            "".join(f"; {e}" for e in extras) + "."
 
 
 @dataclass
@@ -554,12 +586,18 @@ def _arrow(draw: ImageDraw.ImageDraw, pixels: np.ndarray, config: InstructionsCo
 
 def render_steps(plan: dict, assembly: Assembly, sheet: InstructionSheet, *, source: str = "<plan>",
                  config: InstructionsConfig = InstructionsConfig(), device: str = "cpu") -> list[Image.Image]:
-    """One picture per step of ``sheet``, all rendered in one batch from one camera.
+    """One picture per step of ``sheet``, each showing its step.
 
     Each shows the parts placed before the step in ``render.fixed_color``, the new part in its
     palette colour at the step's approach frame, and an arrow along the path of its
-    bounding-box centre from there to its assembled pose. The camera frames every part in its
-    assembled pose and every new part at its approach frame.
+    bounding-box centre from there to its assembled pose. Every camera frames every part in its
+    assembled pose and every new part at its approach frame. The new part's visible share is
+    its pixels in the picture over its pixels drawn alone from the same view (the ray caster's
+    part index per pixel); where it is below ``min_visible_share`` from the first of
+    ``view_directions``, the others are tried and the best is kept, and where even that one
+    hides it, the parts in front of it are drawn see-through. A new part that covers less than
+    ``inset_share`` of its picture gets a close-up inset. Each step of ``sheet`` records its
+    view, share, see-through and inset.
 
     Returns:
         ``panel_width`` x ``panel_height`` RGB images (the render fills the panel when
@@ -572,30 +610,71 @@ def render_steps(plan: dict, assembly: Assembly, sheet: InstructionSheet, *, sou
     for info, step in zip(sheet.steps, steps):
         pose = step.poses[info.approach_frame]
         points.append(np.einsum("pij,pkj->pki", pose[step.moving], corners[step.moving])[..., :3].reshape(-1, 3))
-    camera: Camera = frame_camera(np.concatenate(points), rc, rc.panel_width, rc.view_height)
+    points = np.concatenate(points)
     colors = part_colors(assembly, rc)
-    views = render_views(
-        part_meshes(assembly, device),
-        np.stack([s.poses[info.approach_frame] for info, s in zip(sheet.steps, steps)]),
-        np.stack([step_colors(s, colors, rc) for s in steps]),
-        np.stack([s.visible for s in steps]),
-        camera, rc, device=device,
-    )
+    meshes = part_meshes(assembly, device)
+    poses = np.stack([s.poses[info.approach_frame] for info, s in zip(sheet.steps, steps)])
+    shade = np.stack([step_colors(s, colors, rc) for s in steps])
+    shown = np.stack([s.visible for s in steps])
+    moving = np.stack([s.moving for s in steps])
+    chosen: list[tuple | None] = [None] * len(steps)  # (share, view index, camera, image, parts seen, alone mask)
+    for v, direction in enumerate(config.view_directions):
+        todo = [k for k, c in enumerate(chosen) if c is None or c[0] < config.min_visible_share]
+        if not todo:
+            break
+        camera = frame_camera(points, replace(rc, view_direction=direction), rc.panel_width, rc.view_height)
+        seen: list[np.ndarray] = []
+        alone: list[np.ndarray] = []
+        images = render_views(meshes, poses[todo], shade[todo], shown[todo], camera, rc, device=device, parts_seen=seen)
+        render_views(meshes, poses[todo], shade[todo], shown[todo] & moving[todo], camera, rc, device=device,
+                     parts_seen=alone)
+        for k, image, index, solo in zip(todo, images, seen, alone):
+            mask = solo >= 0
+            share = float(np.isin(index[mask], np.flatnonzero(moving[k])).mean()) if mask.any() else 0.0
+            if chosen[k] is None or share > chosen[k][0]:
+                chosen[k] = (share, v, camera, image, index, mask)
     centres = box_centres(assembly)
-    images = []
-    for info, step, view in zip(sheet.steps, steps, views):
+    pictures = []
+    for k, (info, step) in enumerate(zip(sheet.steps, steps)):
+        share, v, camera, view, index, mask = chosen[k]
+        info.view, info.visible_share = v, share
+        if share < config.min_visible_share:  # the parts in front of it, see-through
+            front = np.setdiff1d(np.unique(index[mask]), np.flatnonzero(step.moving))
+            hidden = shown[k].copy()
+            hidden[front[front >= 0]] = False
+            behind = render_views(meshes, poses[k:k + 1], shade[k:k + 1], hidden[None], camera, rc, device=device)[0]
+            view = np.round(config.see_through * view + (1.0 - config.see_through) * behind).astype(np.uint8)
+            info.see_through = True
         image = Image.new("RGB", (rc.panel_width, rc.panel_height), rgb255(rc.background))
         image.paste(Image.fromarray(view), (0, rc.label_height))
-        moving = np.flatnonzero(step.moving)
+        parts = np.flatnonzero(step.moving)
         # a group moves as one body: the mean of its members' centres moves with its first member
-        centre = centres[moving].mean(axis=0)
-        path = step.poses[info.approach_frame:, moving[0]]
+        centre = centres[parts].mean(axis=0)
+        path = step.poses[info.approach_frame:, parts[0]]
         world = path[:, :3, :3] @ centre + path[:, :3, 3]
         pixels, _ = camera.project(world, rc.panel_width, rc.view_height)
         # Pillow's integer coordinate c is the centre of pixel c; project's pixel c spans [c, c + 1)
         _arrow(ImageDraw.Draw(image), pixels - 0.5 + [0.0, rc.label_height], config)
-        images.append(image)
-    return images
+        if 0 < mask.mean() < config.inset_share:
+            _inset(image, mask, rc.label_height, config)
+            info.inset = True
+        pictures.append(image)
+    return pictures
+
+
+def _inset(image: Image.Image, mask: np.ndarray, top: int, config: InstructionsConfig) -> None:
+    """Paste a close-up of the region around ``mask`` (the new part's pixels, drawn alone) into
+    the picture's top right corner, framed, ``inset_width`` of the picture wide."""
+    rows, cols = np.nonzero(mask)
+    cy, cx = 0.5 * (rows.min() + rows.max()) + top, 0.5 * (cols.min() + cols.max())
+    half = max(rows.max() - rows.min(), cols.max() - cols.min(), 2) * (0.5 + config.inset_margin)
+    aspect = image.height / image.width
+    box = (int(cx - half), int(cy - half * aspect), int(cx + half), int(cy + half * aspect))
+    width = int(config.inset_width * image.width)
+    close = image.crop(box).resize((width, max(1, int(width * aspect))), Image.Resampling.LANCZOS)
+    x0 = image.width - close.width - 2
+    image.paste(close, (x0, 2))
+    ImageDraw.Draw(image).rectangle((x0 - 1, 1, image.width - 2, 2 + close.height), outline=rgb255(config.arrow_color))
 
 
 def _size_text(size: tuple[float, ...]) -> str:
@@ -619,7 +698,8 @@ def markdown(sheet: InstructionSheet) -> str:
     lines += [f"Start with: {', '.join(sheet.base) or 'nothing'}.", ""]
     for step in sheet.steps:
         names = ", ".join(_part_label(p, i, sheet.bom) for p, i in zip(step.parts, step.items))
-        lines += [f"## Step {step.number}: {names}", "", f"![Step {step.number}]({step.image})", "", step.directions, ""]
+        lines += [f"## Step {step.number}: {names}", "", f"![Step {step.number}]({step.image})", "", step.view_note, "",
+                  step.directions, ""]
         if step.status not in OK_STATUSES:
             lines += [f"Warning: the plan did not find this step ({step.status}).", ""]
         lines += [f"Touches: {', '.join(step.touches) or 'nothing placed'}.", ""]
@@ -646,7 +726,8 @@ def page(sheet: InstructionSheet, config: InstructionsConfig = InstructionsConfi
                    if step.status not in OK_STATUSES else "")
         body.append(f"<div class=\"step\" id=\"step-{step.number}\"><img src=\"{e(step.image)}\" width=\"{rc.panel_width}\" "
                     f"height=\"{rc.panel_height}\" alt=\"Step {step.number}: {e(names)}\">"
-                    f"<h2>Step {step.number}: {e(names)}</h2><p class=\"directions\">{e(step.directions)}</p>{warning}"
+                    f"<h2>Step {step.number}: {e(names)}</h2><p class=\"note\">{e(step.view_note)}</p>"
+                    f"<p class=\"directions\">{e(step.directions)}</p>{warning}"
                     f"<p>Touches: {e(', '.join(step.touches) or 'nothing placed')}.</p></div>")
     return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
             "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">"

@@ -200,11 +200,13 @@ def frame_camera(points: np.ndarray, config: RenderConfig, width: int, height: i
 
 
 def render_views(meshes: list[wp.Mesh], poses: np.ndarray, colors: np.ndarray, visible: np.ndarray,
-                  camera: Camera, config: RenderConfig, *, device: str) -> np.ndarray:
+                  camera: Camera, config: RenderConfig, *, device: str, parts_seen: list | None = None) -> np.ndarray:
     """(nimage, view_height, panel_width, 3) uint8 renders: supersampled, outlined, box-filtered.
 
     poses: (nimage, nparts, 4, 4) part -> world; colors: (nimage, nparts, 3); visible:
     (nimage, nparts) bool. Launches batch as many whole images as ``max_batch_pixels`` allows.
+    ``parts_seen``, when given, gets each image's (view_height, panel_width) int32 map of the
+    part seen at each pixel (the ray caster's part index at the first supersample; -1: none).
     """
     ss = config.supersample
     width, height = config.panel_width, config.view_height
@@ -217,6 +219,8 @@ def render_views(meshes: list[wp.Mesh], poses: np.ndarray, colors: np.ndarray, v
         rgb, index = render(meshes, poses[sl], colors[sl], camera, width * ss, height * ss, visible=visible[sl],
                             light=config.light, ambient=config.ambient, diffuse=config.diffuse,
                             background=config.background, device=device)
+        if parts_seen is not None:
+            parts_seen.extend(index[:, ::ss, ::ss])
         edge = np.zeros(index.shape, bool)
         edge[:, :, :-1] |= index[:, :, :-1] != index[:, :, 1:]
         edge[:, :-1, :] |= index[:, :-1, :] != index[:, 1:, :]

@@ -32,6 +32,7 @@ from asmwarp.instructions import (
     InstructionsConfig,
     add_arguments,
     bill_of_materials,
+    instruction_sheet,
     run_cli,
     step_motions,
     write_instructions,
@@ -245,6 +246,42 @@ def test_the_sheet_in_a_browser_at_desktop_and_phone_width(sheet, stack, tmp_pat
             assert np.mean(pixels < 240) > INK, name
     finally:
         browser.close()
+
+
+def test_a_part_entering_from_below_a_plate_is_shown(tmp_path):
+    """A headed pin goes up into a plate from below: from the render's own view (above) the plate
+    hides it whole, so the picture is drawn from below, where all of it shows (its share: its
+    pixels in the picture over its pixels alone, from the ray caster's part index); with the
+    view from above only, the plate is drawn see-through. The pin covers under a twentieth of
+    the panel, so it also gets a close-up inset. The sheet says so."""
+    from dataclasses import replace
+
+    from asmwarp.instructions import render_steps
+
+    def fine(m):
+        return trimesh.Trimesh(*trimesh.remesh.subdivide_to_size(m.vertices, m.faces, 0.5))
+
+    plate = trimesh.boolean.difference([trimesh.creation.box(bounds=[[-4, -4, 0], [4, 4, 1]]),
+                                        trimesh.creation.cylinder(0.6, 4.0, sections=32)], engine="manifold")
+    pin = trimesh.boolean.union([trimesh.creation.cylinder(0.5, 2.0, sections=32).apply_translation([0, 0, 0.2]),
+                                 trimesh.creation.cylinder(1.0, 0.5, sections=32).apply_translation([0, 0, -1.05])],
+                                engine="manifold")
+    asm = assembly_from_meshes("under", {"plate": fine(plate), "pin": fine(pin)})
+    plan = plan_assembly(asm, rng=np.random.default_rng(0), seed=0, device="cpu", assemble=True)
+    assert plan["status"] == "success" and plan["assembly_steps"][0]["parts"] == ["pin"]
+    files = write_instructions(plan, asm, tmp_path / "sheet", config=CONFIG, device="cpu")
+    sheet = instruction_sheet(plan, asm)
+    render_steps(plan, asm, sheet, config=CONFIG, device="cpu")
+    (step,) = sheet.steps
+    assert step.visible_share >= CONFIG.min_visible_share and step.view != 0 and not step.see_through
+    assert step.inset
+    assert f"Picture: {round(100 * step.visible_share)}% of the new part in view" in (tmp_path / "sheet" / MARKDOWN_FILE).read_text()
+    assert len([f for f in files if f.suffix == ".png"]) == 1
+    above = replace(CONFIG, view_directions=CONFIG.view_directions[:1])
+    sheet = instruction_sheet(plan, asm, config=above)
+    render_steps(plan, asm, sheet, config=above, device="cpu")
+    (step,) = sheet.steps
+    assert step.visible_share < CONFIG.min_visible_share and step.see_through
 
 
 def test_rewrite_replaces_an_earlier_sheet_and_refuses_other_folders(sheet, stack, tmp_path):
