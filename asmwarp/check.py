@@ -47,6 +47,7 @@ from scipy.spatial.transform import Rotation
 
 from asmwarp.assembly import Assembly, InputError, load_assembly
 from asmwarp.config import CheckConfig, SimConfig
+from asmwarp.parts import BUILTIN_PREFIX
 
 RIGID_TOLERANCE = 1e-5
 """Largest entry of |R^T R - I|, |det R - 1| and |last row - (0 0 0 1)| of a rigid frame [-]; the
@@ -1044,18 +1045,10 @@ def load_plan_assembly(plan: dict, override: str | os.PathLike | None = None) ->
     source = info.get("source") if isinstance(info, dict) else None
     if not isinstance(source, str) or not source:
         raise InputError("<plan>", "names no assembly source (assembly.source); pass the assembly folder explicitly")
-    if source.startswith("builtin:"):
-        name = source[len("builtin:") :]
-        try:
-            from asmwarp.fixtures import builtin
-        except ImportError as exc:
-            raise InputError(source, f"built-in assemblies are unavailable ({exc})") from exc
-        try:
-            return builtin(name)
-        except InputError:
-            raise
-        except (KeyError, ValueError) as exc:
-            raise InputError(source, f"is not a known built-in assembly ({exc})") from exc
+    if source.startswith(BUILTIN_PREFIX):
+        from asmwarp.fixtures import builtin_assembly
+
+        return builtin_assembly(source)
     path = Path(source)
     if not path.exists():
         raise InputError(

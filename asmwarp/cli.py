@@ -17,11 +17,11 @@ import numpy as np
 
 from asmwarp.assembly import InputError
 from asmwarp.live import LiveLine
+from asmwarp.parts import BUILTIN_PREFIX
 
 EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
-BUILTIN_PREFIX = "builtin:"
 ASSEMBLY_HELP = ("assembly folder (one mesh per part), a USD or STEP file (every Mesh or solid is a part), "
                  "or builtin:NAME")
 
@@ -61,14 +61,9 @@ def _read(spec: str, *, allow_open: bool):
     from asmwarp.assembly import load_assembly
 
     if spec.startswith(BUILTIN_PREFIX):
-        from asmwarp.fixtures import BUILTIN, builtin
+        from asmwarp.fixtures import builtin_assembly
 
-        name = spec[len(BUILTIN_PREFIX):]
-        if name not in BUILTIN:
-            raise InputError(spec, f"no such built-in assembly (have: {', '.join(sorted(BUILTIN))})")
-        asm = builtin(name)
-        asm.meta["builtin"] = name
-        return asm
+        return builtin_assembly(spec)
     return load_assembly(spec, allow_open=allow_open)
 
 

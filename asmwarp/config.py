@@ -12,6 +12,12 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any, Sequence
 
+PAPER_PATH_TIME = 120.0
+"""Budget of one path search inside a sequence [s]; paper §6.3. The one definition that
+``SearchConfig.max_time``, ``SequenceConfig.path_time`` and ``BenchConfig.path_time`` default to."""
+PAPER_SEQUENCE_TIME = 7200.0
+"""Budget of a whole disassembly sequence [s]; paper §6.3."""
+
 
 @dataclass(frozen=True, kw_only=True)
 class SdfConfig:
@@ -220,7 +226,7 @@ class SearchConfig:
     stall_patience: int = 2
     """Consecutive slow steps that end a push which has already moved [-] (a rattling screw jams
     for a step now and then); a push that does not move in its first step ends at once."""
-    max_time: float = 120.0
+    max_time: float = PAPER_PATH_TIME
     """Wall-clock budget of one path search [s]; paper §6.3 (120 s per path)."""
     max_depth: int | None = None
     """Maximum number of pushes along a path [-]; None means unlimited (paper Alg. 1 d_max)."""
@@ -419,9 +425,9 @@ class SequencePlanner:
 class SequenceConfig:
     """Disassembly sequence planning (paper §4.3, Algorithm 2)."""
 
-    path_time: float = 120.0
+    path_time: float = PAPER_PATH_TIME
     """Budget of one path search [s]; paper §6.3."""
-    sequence_time: float = 7200.0
+    sequence_time: float = PAPER_SEQUENCE_TIME
     """Budget of the whole sequence [s]; paper §6.3."""
     keep_base: bool = True
     """The largest part (by volume) stays in place as the base, the frame the others come off;
@@ -441,7 +447,7 @@ class SequenceConfig:
     a different action on each part, integrated together (paper §6.4, ``asmwarp.interlock``).
     Pairs only: the joint actions grow as 12^m (132 per node with rotation), so it is off by
     default: one pair's search costs about as much as 100 single-part searches."""
-    interlock_time: float = 120.0
+    interlock_time: float = PAPER_PATH_TIME
     """Budget of one pair's interlocking search [s]; its own, as it launches ~11x the worlds of a
     single-part search per node; the default is ``path_time``'s (the paper gives none)."""
 
@@ -454,9 +460,9 @@ class BenchConfig:
     """Budget of a two-part assembly's path search [s]; paper §6.2."""
     rotational_time: float = 600.0
     """Budget of a rotational assembly's path search [s]; paper §6.2."""
-    sequence_time: float = 7200.0
+    sequence_time: float = PAPER_SEQUENCE_TIME
     """Budget of a multi-part assembly's whole sequence [s]; paper §6.3."""
-    path_time: float = 120.0
+    path_time: float = PAPER_PATH_TIME
     """Budget of one path search inside a sequence [s]; paper §6.3."""
     medium_parts: int = 10
     """Smallest part count of a 'medium' multi-part assembly [-]; paper §6.3 (small is 3-9)."""

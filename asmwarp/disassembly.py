@@ -25,6 +25,7 @@ from asmwarp.assembly import Assembly
 from asmwarp.check import CheckDeadline, StepVerifier
 from asmwarp.config import CheckConfig, PlanConfig, SimConfig
 from asmwarp.io import PLAN_SCHEMA
+from asmwarp.parts import BUILTIN_PREFIX
 from asmwarp.planners import PLANNERS, run_planner
 from asmwarp.prepare import overlaps_at_rest, refuse_overlaps
 from asmwarp.search import Budget, PathResult, PlanStatus, RemovalProblem, Segment
@@ -294,7 +295,7 @@ def removal_plan(assembly: Assembly, steps: list[RemovalResult], *, planner: str
         else:
             status = "failure"
     src = assembly.source
-    source = str(src.resolve()) if src is not None else f"builtin:{assembly.meta.get('builtin', assembly.name)}"
+    source = str(src.resolve()) if src is not None else f"{BUILTIN_PREFIX}{assembly.meta.get('builtin', assembly.name)}"
     plan = {
         "schema": PLAN_SCHEMA,
         "assembly": {"name": assembly.name, "source": source},

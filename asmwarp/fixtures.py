@@ -38,7 +38,8 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
-from asmwarp.assembly import Assembly, assembly_from_meshes
+from asmwarp.assembly import Assembly, InputError, assembly_from_meshes
+from asmwarp.parts import BUILTIN_PREFIX
 
 MAX_EDGE = 0.5
 """Longest mesh edge of a fixture part [unit] (paper App. B.1 step 9)."""
@@ -1402,6 +1403,18 @@ def builtin(name: str) -> Assembly:
     except KeyError:
         raise KeyError(f"no built-in assembly {name!r} (known: {', '.join(sorted(BUILTIN))})") from None
     return factory()
+
+
+def builtin_assembly(source: str) -> Assembly:
+    """The assembly a ``builtin:NAME`` source names (the command line's input, a plan's
+    ``assembly.source``), with ``meta["builtin"]`` set so that a plan names it the same way.
+    Raises InputError naming the source and the known names."""
+    name = source[len(BUILTIN_PREFIX):] if source.startswith(BUILTIN_PREFIX) else source
+    if name not in BUILTIN:
+        raise InputError(source, f"no such built-in assembly (have: {', '.join(sorted(BUILTIN))})")
+    asm = BUILTIN[name]()
+    asm.meta["builtin"] = name
+    return asm
 
 
 def apply_path_pose(removal: dict, fraction: float = 1.0) -> np.ndarray:

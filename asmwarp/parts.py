@@ -14,6 +14,9 @@ import trimesh
 
 from asmwarp.errors import InputError
 
+BUILTIN_PREFIX = "builtin:"
+"""An assembly source ``builtin:NAME`` names a fixture built in code (``fixtures.builtin_assembly``)."""
+
 LENGTH_UNITS = {"km": 1e3, "m": 1.0, "dm": 0.1, "cm": 1e-2, "mm": 1e-3, "um": 1e-6, "inch": 0.0254, "ft": 0.3048}
 """Length unit name -> metres per unit [m]: what ``--units`` accepts for an input that names
 none (a folder of meshes), and the names the STEP reader gives."""
