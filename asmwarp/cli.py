@@ -113,9 +113,11 @@ def cmd_plan_path(args) -> int:
     config = _plan_config(args)
     scene = Scene.build(asm, sim=config.sim, sdf=config.sdf, device=device)
     with LiveLine(config.search.max_time, enabled=not args.quiet) as live:
-        live.update(f"searching {'+'.join(args.part)} ({args.planner}{', with torques' if args.rotation else ''})")
+        doing = f"searching {'+'.join(args.part)} ({args.planner}{', with torques' if args.rotation else ''})"
+        live.update(doing)
         result = plan_part_removal(asm, args.part, rotation=args.rotation, planner=args.planner, config=config,
-                                   rng=np.random.default_rng(args.seed), device=device, scene=scene)
+                                   rng=np.random.default_rng(args.seed), device=device, scene=scene,
+                                   progress=lambda news: live.update(f"{doing}: {news}"))
     plan = removal_plan(asm, [result], planner=args.planner, config=config, seed=args.seed, device=device,
                         time_s=time.perf_counter() - t0, scene=scene)
     atomic_write_json(args.out, plan)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
@@ -241,7 +242,7 @@ def plan_part_removal(assembly: Assembly, part_ids, *, rotation: bool = False, p
                       config: PlanConfig = PlanConfig(), rng: np.random.Generator,
                       device: str | None = None, removed=(), scene: Scene | None = None,
                       max_depth: int | None = None, max_time: float | None = None,
-                      gate: StrictGate | None = None) -> RemovalResult:
+                      gate: StrictGate | None = None, progress: Callable[[str], None] | None = None) -> RemovalResult:
     """Search for a path that takes ``part_ids`` out of the assembly.
 
     Args:
@@ -259,6 +260,7 @@ def plan_part_removal(assembly: Assembly, part_ids, *, rotation: bool = False, p
         max_time: overrides ``config.search.max_time`` [s].
         gate: the strict re-check of ``scene`` to reuse (its geometry stays cached); default a
             new one.
+        progress: told how far a BFS has got after each batch (``Budget.report``).
 
     Returns:
         A RemovalResult with frames in the input assembly's units and frame.
@@ -275,7 +277,7 @@ def plan_part_removal(assembly: Assembly, part_ids, *, rotation: bool = False, p
     gate = gate if gate is not None and gate.scene is scene else StrictGate(scene)
     problem = gate.problem(moving, absent, search, rotation=rotation)
     budget = Budget(seconds=search.max_time if max_time is None else max_time,
-                    expansions=search.max_expansions)
+                    expansions=search.max_expansions, report=progress)
     depth = search.max_depth if max_depth is None else max_depth
     path = run_planner(planner, problem, rng, budget, max_depth=depth)
     result = removal_result(scene, problem, path)

@@ -66,6 +66,9 @@ class Budget:
     seconds: float | None = None
     expansions: int | None = None
     start: float = field(default_factory=time.perf_counter)
+    report: Callable[[str], None] | None = None
+    """Told, in a few words, how far a BFS has got after each of its batches (the depth reached
+    and the nodes expanded), for a live status line; None: nobody asks."""
 
     def elapsed(self) -> float:
         return time.perf_counter() - self.start
@@ -376,6 +379,9 @@ class PlannerBfs:
                 if self._advance(s, push, step, k):
                     still.append((s, push))
             active = [(s, p) for s, p in still if not s.done]
+            if budget.report is not None:
+                depth = max(s.result.depth_reached for s in searches)
+                budget.report(f"depth {depth} reached, {sum(s.result.nodes_expanded for s in searches)} nodes expanded")
         out = []
         for s in searches:
             if not s.done:

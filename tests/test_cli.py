@@ -338,14 +338,15 @@ def test_optional_extras_are_the_projects():
 def test_plan_shows_a_live_line_on_a_terminal(tmp_path):
     """On a terminal (a pseudo-terminal here) ``asmwarp plan`` redraws one status line on stderr:
     the parts out of the total, what it does (the probe, each removal), the time spent and the
-    budget left; it erases the line before the summary, and --quiet draws none."""
+    budget left; it erases the line before the summary, and --quiet draws none. ``plan-path``'s
+    line names the part searched and the depth its BFS has reached."""
     import os
     import pty
 
-    def run(*extra):
+    def run(*extra, command=("plan", "builtin:box_with_lid", "--no-assembly")):
         leader, follower = pty.openpty()
-        argv = [sys.executable, "-m", "asmwarp.cli", "plan", "builtin:box_with_lid", "--device", "cpu",
-                "--no-assembly", "--out", str(tmp_path / "plan.json"), *extra]
+        argv = [sys.executable, "-m", "asmwarp.cli", *command, "--device", "cpu", "--out", str(tmp_path / "plan.json"),
+                *extra]
         proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=follower, stdin=subprocess.DEVNULL)
         os.close(follower)
         seen = b""
@@ -370,6 +371,9 @@ def test_plan_shows_a_live_line_on_a_terminal(tmp_path):
     assert "success: removed 3 of 4 parts" in out
     quiet, _ = run("--quiet")
     assert "\x1b[K" not in quiet
+    err, _ = run(command=("plan-path", "builtin:l_channel", "--part", "slider"))
+    assert any(re.match(r"\[\d+\.\d s, \d+ s left\] searching slider \(bfs\): depth [12] reached, \d+ nodes expanded", x)
+               for x in err.split("\r\x1b[K"))
 
 
 def test_units_given_for_a_folder_reach_the_plan_and_the_usd_stage(tmp_path, capsys):
