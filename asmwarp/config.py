@@ -186,6 +186,14 @@ class SimConfig:
         return self.dt * self.substeps
 
 
+class StallMeasure:
+    """Names of ``SearchConfig.stall_measure``."""
+
+    AXIS = "axis"
+    MOTION = "motion"
+    ALL = (AXIS, MOTION)
+
+
 class DisassembledTest:
     """Names of the tests for "this part is out" (see ``SearchConfig.disassembled``)."""
 
@@ -223,6 +231,10 @@ class SearchConfig:
     before its contact force acts (a torque of 300 rad/s^2 swings a tip 2 units out at 60
     unit/s by the end of a step, 0.06 unit a substep); the rest of the margin is left for the
     SDF's interpolation error, as in ``geometric_margin_fraction``."""
+    stall_measure: str = StallMeasure.AXIS
+    """How a push's progress is measured against ``stall_ratio`` (``StallMeasure``): 'axis',
+    along the action (this project's rule); 'motion', any translation or turn (a push deflected
+    by a curved channel keeps going)."""
     stall_patience: int = 2
     """Consecutive slow steps that end a push which has already moved [-] (a rattling screw jams
     for a step now and then); a push that does not move in its first step ends at once."""
@@ -281,6 +293,9 @@ class SearchConfig:
     (motion-planners' RRT_SMOOTHING)."""
 
     def __post_init__(self):
+        if self.stall_measure not in StallMeasure.ALL:
+            raise ValueError(f"SearchConfig.stall_measure must be one of {', '.join(StallMeasure.ALL)}, "
+                             f"got {self.stall_measure!r}")
         if not (self.force > 0.0 and self.torque > 0.0):
             raise ValueError(f"SearchConfig.force and torque must be positive accelerations, got {self.force} and "
                              f"{self.torque}")

@@ -35,7 +35,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from asmwarp.actions import Action, action_set, random_action, wrench
-from asmwarp.config import SearchConfig
+from asmwarp.config import SearchConfig, StallMeasure
 from asmwarp.separation import SeparationTest
 from asmwarp.similarity import StateIndex, quat_distance
 from asmwarp.simulation import BatchSim, Scene, WorldSpec, default_worlds, pose_matrix
@@ -212,14 +212,20 @@ class RemovalProblem:
         return action.magnitude * self.free_factor
 
     def progress(self, action: Action, pos0, rot0, pos1, rot1, share: float = 1.0) -> float:
-        """Motion of one planning step along the action, as a fraction of free flight [-]; of the
-        free flight of its first ``share`` (``kept_step``) where the step was cut."""
+        """Motion of one planning step as a fraction of free flight [-]; of the free flight of
+        its first ``share`` (``kept_step``) where the step was cut. ``SearchConfig.stall_measure``
+        'axis' (the default): along the action only; 'motion': the larger of the translation's
+        and the rotation's length over a force's and a torque's free flight, so that a push a
+        channel deflects sideways, or turns, still moves."""
         axis = np.asarray(action.axis)
+        turn = (Rotation.from_quat(rot1) * Rotation.from_quat(rot0).inv()).as_rotvec()
+        shift = np.asarray(pos1) - np.asarray(pos0)
+        if self.config.stall_measure == StallMeasure.MOTION:
+            free = self.free_factor * share
+            return max(float(np.linalg.norm(shift)) / (self.config.force * free),
+                       float(np.linalg.norm(turn)) / (self.config.torque * free))
         free = self.free_motion(action, rot0) * share
-        if action.kind == "torque":
-            dq = Rotation.from_quat(rot1) * Rotation.from_quat(rot0).inv()
-            return float(dq.as_rotvec() @ axis) / free
-        return float((np.asarray(pos1) - np.asarray(pos0)) @ axis) / free
+        return float((turn if action.kind == "torque" else shift) @ axis) / free
 
     def touched(self, excess_row: np.ndarray) -> set[int]:
         return {int(i) for i in np.nonzero(excess_row > 0.0)[0]}

@@ -294,6 +294,31 @@ def test_a_plan_names_the_pairs_that_overlap_at_rest(device, capsys, tmp_path):
     assert plan["overlaps_at_rest"] == []
 
 
+def test_stall_measure_counts_a_deflected_push_as_moving():
+    """Closed form: a planning step of a +z push that a channel turns into 0.3 unit along +x and
+    0.2 rad about z makes no progress along its axis, and under stall_measure 'motion' the
+    larger of 0.3 over a force's free flight and 0.2 over a torque's."""
+    from scipy.spatial.transform import Rotation
+
+    from asmwarp.actions import action_set
+    from asmwarp.config import SearchConfig
+    from asmwarp.search import RemovalProblem
+
+    asm = fixtures.peg_in_hole()
+    scene = Scene.build(asm, device="cpu")
+    up = next(a for a in action_set(SearchConfig(), rotation=False) if a.label == "+z")
+    start, rest = np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0])
+    turned = Rotation.from_rotvec([0.0, 0.0, 0.2]).as_quat()
+    for measure in ("axis", "motion"):
+        problem = RemovalProblem(scene, (asm.index("peg"),), (), SearchConfig(stall_measure=measure), rotation=False)
+        moved = problem.progress(up, start, rest, np.array([0.3, 0.0, 0.0]), turned)
+        free = problem.free_factor
+        expected = 0.0 if measure == "axis" else max(0.3 / (100.0 * free), 0.2 / (300.0 * free))
+        assert moved == pytest.approx(expected, abs=1e-12), measure
+    with pytest.raises(ValueError, match="stall_measure"):
+        SearchConfig(stall_measure="sideways")
+
+
 def test_frames_follow_a_curved_motion():
     """The saved states of a motion whose centre runs along a circle: the frames kept are the
     step ends plus enough of the saved states that the straight chords between frames stay
