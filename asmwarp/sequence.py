@@ -535,7 +535,8 @@ def plan_assembly(assembly: Assembly, *, planner: str = PlannerBfs.name,
         assemble: add ``assembly_steps``.
         start_poses: part id -> (4, 4) start pose for the assembly steps (default: rings around
             the assembly, ``asmwarp.reverse.default_start_poses``).
-        progress: ``plan_sequence``'s news lines (three parts or more).
+        progress: ``plan_sequence``'s news lines (three parts or more); for two, how far the
+            one path search has got (``Budget.report``).
         rigid: ``plan_sequence``'s rigid-group patterns (three parts or more).
 
     The plan's status is the disassembly's ('success', 'failure' or 'timeout'), except that a
@@ -548,8 +549,9 @@ def plan_assembly(assembly: Assembly, *, planner: str = PlannerBfs.name,
         t0 = time.perf_counter()
         volume = [abs(float(b.mass)) for b in scene.bodies]
         moving = assembly.part_ids[int(np.argmin(volume))]
+        news = None if progress is None else (lambda text: progress(f"searching {moving}: {text}"))
         result = plan_part_removal(assembly, moving, rotation=rotation, planner=planner, config=config, rng=rng,
-                                   device=scene.device, scene=scene)
+                                   device=scene.device, scene=scene, progress=news)
         plan = removal_plan(assembly, [result], planner=planner, config=config, seed=seed, device=scene.device,
                             time_s=time.perf_counter() - t0, scene=scene)
         if assemble and result.success:

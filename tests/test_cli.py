@@ -339,7 +339,7 @@ def test_plan_shows_a_live_line_on_a_terminal(tmp_path):
     """On a terminal (a pseudo-terminal here) ``asmwarp plan`` redraws one status line on stderr:
     the parts out of the total, what it does (the probe, each removal), the time spent and the
     budget left; it erases the line before the summary, and --quiet draws none. ``plan-path``'s
-    line names the part searched and the depth its BFS has reached."""
+    line, and ``plan``'s for two parts, names the part searched and the depth its BFS has reached."""
     import os
     import pty
 
@@ -373,6 +373,9 @@ def test_plan_shows_a_live_line_on_a_terminal(tmp_path):
     assert "\x1b[K" not in quiet
     err, _ = run(command=("plan-path", "builtin:l_channel", "--part", "slider"))
     assert any(re.match(r"\[\d+\.\d s, \d+ s left\] searching slider \(bfs\): depth [12] reached, \d+ nodes expanded", x)
+               for x in err.split("\r\x1b[K"))
+    err, _ = run(command=("plan", "builtin:l_channel", "--no-assembly"))  # two parts: one path search
+    assert any(re.match(r"\[\d+\.\d s, \d+ s left\] searching slider: depth [12] reached, \d+ nodes expanded", x)
                for x in err.split("\r\x1b[K"))
 
 
