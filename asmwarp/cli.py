@@ -128,11 +128,11 @@ def cmd_plan_path(args) -> int:
           f"{plan['time_s']:.2f} s (setup {scene.timings['build_s']:.2f} s) -> {args.out}")
     if not result.success:
         print(f"  blocking parts per action: {json.dumps(result.blocking)}")
-    _print_overlaps(plan)
+    _print_input_notes(plan)
     return EXIT_OK if result.success else EXIT_FAILED
 
 
-def _print_overlaps(plan: dict) -> None:
+def _print_input_notes(plan: dict) -> None:
     """Name the rigid groups (``sequence.rigid_groups``), the solids whose open seams were closed
     (``assembly.repaired``) and the pairs that overlap at rest (``overlaps_at_rest``), and what
     was done about each."""
@@ -148,6 +148,7 @@ def _print_overlaps(plan: dict) -> None:
 
 
 def cmd_plan(args) -> int:
+    from asmwarp.check import OK_STATUSES
     from asmwarp.config import SequenceConfig
     from asmwarp.io import atomic_write_json
     from asmwarp.sequence import plan_assembly
@@ -176,12 +177,12 @@ def cmd_plan(args) -> int:
                              progress=live.update, rigid=args.rigid)
     atomic_write_json(args.out, plan)
     _export_usd(plan, asm, args.usd)
-    removed = [pid for s in plan["disassembly"] if s["status"] in ("success", "already_free") for pid in s["parts"]]
+    removed = [pid for s in plan["disassembly"] if s["status"] in OK_STATUSES for pid in s["parts"]]
     print(f"{plan['status']}: removed {len(removed)} of {len(asm.parts)} parts in {plan['time_s']:.2f} s "
           f"({plan['planner']}) -> {args.out}")
     seq_info = plan.get("sequence")
     if seq_info is not None:
-        steps = ["+".join(s["parts"]) for s in plan["disassembly"] if s["status"] in ("success", "already_free")]
+        steps = ["+".join(s["parts"]) for s in plan["disassembly"] if s["status"] in OK_STATUSES]
         print(f"  order: {' -> '.join(steps)}; left: {', '.join(seq_info['remaining'])} "
               f"({seq_info['attempts']} path searches, {seq_info['probes']} batched probes)")
         for pid, why in seq_info["reasons"].items():
@@ -194,7 +195,7 @@ def cmd_plan(args) -> int:
               f"[{', '.join(a.get('label', '?') for a in step['actions'])}]")
         if step.get("blocking"):
             print(f"  blocking parts per action: {json.dumps(step['blocking'])}")
-    _print_overlaps(plan)
+    _print_input_notes(plan)
     for step in plan.get("assembly_steps", []):
         if step["status"] != "success":
             why = step.get("reason") or "no collision-free path from its start pose"
@@ -552,6 +553,11 @@ def build_parser() -> argparse.ArgumentParser:
         if device:
             p.add_argument("--device", default=None, help="cpu, cuda or cuda:N (default: cuda when present, else cpu)")
 
+    def run_options(p):  # plan and plan-path
+        p.add_argument("--quiet", action="store_true", help="no live status line on a terminal's stderr")
+        p.add_argument("--units", default=None, help="length unit of an input that names none (a folder of meshes: "
+                       "mm, cm, m, inch, ...), recorded in the plan for the USD export and the sheet")
+
     def sim_options(p):
         p.add_argument("--cpu-threads", type=int, default=None,
                        help="host threads of a CPU planning step and SDF build (default 0: every core this process may use)")
@@ -581,9 +587,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-worlds", type=int, default=None, help="worlds per batch (default: one node's actions on "
                    "the CPU, a GPU's width on CUDA)")
     p.add_argument("--strict", action="store_true", help="stricter 'disassembled' test (bounding boxes apart)")
-    p.add_argument("--quiet", action="store_true", help="no live status line on a terminal's stderr")
-    p.add_argument("--units", default=None, help="length unit of an input that names none (a folder of meshes: "
-                   "mm, cm, m, inch, ...), recorded in the plan for the USD export and the sheet")
+    run_options(p)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="plan file (JSON, schema asmwarp.plan/1)")
     p.add_argument("--usd", default=None, help="also write the plan as an animated USD stage (.usda text, "
@@ -616,9 +620,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rigid", action="append", default=[], metavar="PATTERN",
                    help="move the parts of each sub-assembly of a STEP product tree whose name matches this glob "
                         "as one body (a bought bearing); with no tree, the part ids that match; repeatable")
-    p.add_argument("--quiet", action="store_true", help="no live status line on a terminal's stderr")
-    p.add_argument("--units", default=None, help="length unit of an input that names none (a folder of meshes: "
-                   "mm, cm, m, inch, ...), recorded in the plan for the USD export and the sheet")
+    run_options(p)
     p.add_argument("--strict", action="store_true", help="stricter 'disassembled' test (bounding boxes apart)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="plan file (JSON, schema asmwarp.plan/1)")

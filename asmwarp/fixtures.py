@@ -1412,7 +1412,7 @@ def builtin_assembly(source: str) -> Assembly:
     name = source[len(BUILTIN_PREFIX):] if source.startswith(BUILTIN_PREFIX) else source
     if name not in BUILTIN:
         raise InputError(source, f"no such built-in assembly (have: {', '.join(sorted(BUILTIN))})")
-    asm = BUILTIN[name]()
+    asm = builtin(name)
     asm.meta["builtin"] = name
     return asm
 

@@ -45,6 +45,7 @@ from scipy.spatial.transform import Rotation
 from asmwarp.assembly import Assembly, InputError
 from asmwarp.check import OK_STATUSES, UNPLANNED
 from asmwarp.io import atomic_write_bytes
+from asmwarp.kernels.render import Camera
 from asmwarp.parts import repeated_name
 from asmwarp.render import (
     RenderConfig,
@@ -584,6 +585,23 @@ def _arrow(draw: ImageDraw.ImageDraw, pixels: np.ndarray, config: InstructionsCo
     draw.polygon([tuple(tip), tuple(wings[0]), tuple(wings[1])], fill=color)
 
 
+@dataclass
+class _View:
+    """The best picture of one step found so far (``render_steps``)."""
+
+    share: float
+    """The new part's visible share [-]."""
+    view: int
+    """Index of its ``InstructionsConfig.view_directions``."""
+    camera: Camera
+    image: np.ndarray
+    """(view_height, panel_width, 3) uint8 render."""
+    seen: np.ndarray
+    """(view_height, panel_width) part index at each pixel (-1: none)."""
+    alone: np.ndarray
+    """(view_height, panel_width) bool: the new part's pixels drawn alone."""
+
+
 def render_steps(plan: dict, assembly: Assembly, sheet: InstructionSheet, *, source: str = "<plan>",
                  config: InstructionsConfig = InstructionsConfig(), device: str = "cpu") -> list[Image.Image]:
     """One picture per step of ``sheet``, each showing its step.
@@ -617,9 +635,9 @@ def render_steps(plan: dict, assembly: Assembly, sheet: InstructionSheet, *, sou
     shade = np.stack([step_colors(s, colors, rc) for s in steps])
     shown = np.stack([s.visible for s in steps])
     moving = np.stack([s.moving for s in steps])
-    chosen: list[tuple | None] = [None] * len(steps)  # (share, view index, camera, image, parts seen, alone mask)
+    chosen: list[_View | None] = [None] * len(steps)
     for v, direction in enumerate(config.view_directions):
-        todo = [k for k, c in enumerate(chosen) if c is None or c[0] < config.min_visible_share]
+        todo = [k for k, c in enumerate(chosen) if c is None or c.share < config.min_visible_share]
         if not todo:
             break
         camera = frame_camera(points, replace(rc, view_direction=direction), rc.panel_width, rc.view_height)
@@ -631,13 +649,14 @@ def render_steps(plan: dict, assembly: Assembly, sheet: InstructionSheet, *, sou
         for k, image, index, solo in zip(todo, images, seen, alone):
             mask = solo >= 0
             share = float(np.isin(index[mask], np.flatnonzero(moving[k])).mean()) if mask.any() else 0.0
-            if chosen[k] is None or share > chosen[k][0]:
-                chosen[k] = (share, v, camera, image, index, mask)
+            if chosen[k] is None or share > chosen[k].share:
+                chosen[k] = _View(share, v, camera, image, index, mask)
     centres = box_centres(assembly)
     pictures = []
     for k, (info, step) in enumerate(zip(sheet.steps, steps)):
-        share, v, camera, view, index, mask = chosen[k]
-        info.view, info.visible_share = v, share
+        share, camera, view, index, mask = (chosen[k].share, chosen[k].camera, chosen[k].image, chosen[k].seen,
+                                            chosen[k].alone)
+        info.view, info.visible_share = chosen[k].view, share
         if share < config.min_visible_share:  # the parts in front of it, see-through
             front = np.setdiff1d(np.unique(index[mask]), np.flatnonzero(step.moving))
             hidden = shown[k].copy()

@@ -221,8 +221,7 @@ class PlannerInterlock:
 
     @staticmethod
     def _advance(problem: InterlockProblem, indices: tuple[StateIndex, StateIndex], nodes: list[_Node], pen_of: dict,
-                 queue: list,
-                 result: PathResult, push: Push, step, k: int, deadline: float | None = None) -> str:
+                 queue: list, result: PathResult, push: Push, step, k: int, deadline: float | None = None) -> str:
         """Process world ``k``'s planning step for ``push``: 'success', 'going', 'ended', or
         'unjudged' (a candidate whose strict check did not finish by ``deadline``). ``indices``
         are every push's states and the tree's nodes (``search.ended_state_is_new``)."""

@@ -19,7 +19,7 @@ BUILTIN_PREFIX = "builtin:"
 
 LENGTH_UNITS = {"km": 1e3, "m": 1.0, "dm": 0.1, "cm": 1e-2, "mm": 1e-3, "um": 1e-6, "inch": 0.0254, "ft": 0.3048}
 """Length unit name -> metres per unit [m]: what ``--units`` accepts for an input that names
-none (a folder of meshes), and the names the STEP reader gives."""
+none (a folder of meshes); the common ones of the names the STEP reader gives."""
 
 FLAT_RATIO = 1e-9
 """A mesh whose thinnest principal spread is below this fraction of its widest is flat."""

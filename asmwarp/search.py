@@ -217,15 +217,17 @@ class RemovalProblem:
         'axis' (the default): along the action only; 'motion': the larger of the translation's
         and the rotation's length over a force's and a torque's free flight, so that a push a
         channel deflects sideways, or turns, still moves."""
-        axis = np.asarray(action.axis)
-        turn = (Rotation.from_quat(rot1) * Rotation.from_quat(rot0).inv()).as_rotvec()
+        motion = self.config.stall_measure == StallMeasure.MOTION
         shift = np.asarray(pos1) - np.asarray(pos0)
-        if self.config.stall_measure == StallMeasure.MOTION:
+        # the turn is needed for a torque or for the motion measure only (the host's hot loop)
+        turn = (Rotation.from_quat(rot1) * Rotation.from_quat(rot0).inv()).as_rotvec() \
+            if motion or action.kind == "torque" else None
+        if motion:
             free = self.free_factor * share
             return max(float(np.linalg.norm(shift)) / (self.config.force * free),
                        float(np.linalg.norm(turn)) / (self.config.torque * free))
-        free = self.free_motion(action, rot0) * share
-        return float((turn if action.kind == "torque" else shift) @ axis) / free
+        moved = turn if action.kind == "torque" else shift
+        return float(moved @ np.asarray(action.axis)) / (self.free_motion(action, rot0) * share)
 
     def touched(self, excess_row: np.ndarray) -> set[int]:
         return {int(i) for i in np.nonzero(excess_row > 0.0)[0]}

@@ -17,8 +17,9 @@ assembly changes. Parts are queued smallest first (by volume). When every remain
 set aside, groups are tried as rigid sub-assemblies (paper §6.4): first every set that the
 directional blocking graph lets out along a force direction (a part with all that pushed back on
 its push that way, and on theirs: no blocker is left outside it), of any size, then the other
-connected groups of 2..``max_group`` parts; with ``interlock`` a pair that does not come out so is then tried as an
-interlocking move, a different action per member integrated together (``asmwarp.interlock``).
+connected groups of 2..``max_group`` parts; with ``interlock`` a pair that does not come out so
+is then tried as an interlocking move, a different action per member integrated together
+(``asmwarp.interlock``). A rigid group (``asmwarp.rigid``) is one unit of the queue throughout.
 
 Blocking: every failed push records the parts that pushed back; the plan's precedence graph
 lists, for each removed part, the blockers that were removed before it, and a plan that stops
@@ -304,18 +305,23 @@ class _Planner:
         groups = set()
         for label in sorted(self.forces):
             for start in sorted(remaining):
-                group, todo = {start}, [start]
-                while todo and group is not None:
-                    for b in self.parts[todo.pop()].blocking.get(label, ()):
-                        if b == self.base:
-                            group = None
-                            break
-                        if b in remaining and b not in group:
-                            group.add(b)
-                            todo.append(b)
+                group = self._reach(start, label, remaining)
                 if group is not None and 1 < len(group) < len(remaining) + (self.base is not None):
                     groups.add(tuple(sorted(group)))
         return sorted(groups, key=lambda g: (len(g), g))
+
+    def _reach(self, start: int, label: str, remaining: set[int]) -> set[int] | None:
+        """The remaining units that ``start`` reaches along direction ``label``'s blocking edges
+        (itself included), or None where they reach the base."""
+        group, todo = {start}, [start]
+        while todo:
+            for b in self.parts[todo.pop()].blocking.get(label, ()):
+                if b == self.base:
+                    return None
+                if b in remaining and b not in group:
+                    group.add(b)
+                    todo.append(b)
+        return group
 
     def _move_rigid(self, groups: list[tuple[int, ...]]) -> bool:
         """Search the removal of each group as one rigid body (one batch per mode, translation
