@@ -108,15 +108,15 @@ class SimConfig:
     collision_margin: float = 0.01
     """Penetration allowed beyond each pair's initial penetration [unit]; paper Table 6 and
     App. B.1: the adaptive threshold is max(initial penetration, 0) + this."""
-    dead_zone_fraction: float = 0.0
-    """Contact force acts on penetration beyond max(initial penetration, 0) + this fraction of
-    ``collision_margin`` [-]. At 0 (the paper's penalty, which acts from first contact) CAD
-    overlap at rest still launches nothing, since no point starts deeper than its pair's initial
-    penetration (the official code's col_th offsets the SDF the same way), and the whole margin
-    is left for what the SDF cannot see: the overshoot of an impact (about velocity x dt) and
-    the grid's interpolation error, which the strict check (``asmwarp.check``) does not forgive.
-    A larger fraction lets contacts rest that much deeper, where they cost the strict check its
-    exact-distance queries at every pose."""
+    dead_zone_fraction: float = 0.5
+    """Contact force acts on a point's penetration beyond its depth at rest plus this fraction of
+    ``collision_margin`` [-]. A deviation from the paper's penalty, which acts from first contact
+    (0): a grid's interpolation error (up to ``SdfConfig.max_error`` at contact points) varies
+    along a face, so a part that slides along a zero-clearance face reads points sinking by that
+    much and, with no dead zone, stalls in its first planning step (the beam kit's slots, a toy
+    table's legs); half the margin lets them slide, and the strict check (``asmwarp.check``,
+    exact distances) still holds every point to its depth at rest plus the whole margin. Measured
+    over whole datasets in the README ("Each point has its own limit")."""
     contact_skin: float = 0.0025
     """Contact acts this far before each part's SDF surface [unit] (``Model.contact_skin``; rest
     depths are measured to the same skin, so parts in contact at rest launch nothing). A

@@ -15,7 +15,7 @@ With ``--folders FOLDER:PART ...``, also assembly folders (meshes that are not w
 accepted), each with its moving part, planned with torques.
 
 Usage: python benchmarks/bench_strict.py [--fixtures rotated_peg,twist_lock] [--folders DIR:PART ...]
-[--variants "default;dead_zone_fraction=0.5"] [--out results.json]
+[--variants "default;dead_zone_fraction=0"] [--out results.json]
 """
 
 from __future__ import annotations
@@ -31,8 +31,8 @@ from report import emit, machine_meta, warm_up, write_doc
 FIXTURES = {"rotated_peg": ("peg_in_hole", "peg", True, False), "rotated_washer": ("washer_on_shaft", "washer", True, False),
             "twist_lock": ("twist_lock", "key", False, True)}
 """Name -> (fixture maker, moving part, turned by ``fixtures.rotated`` with seed 7, torques)."""
-VARIANTS = "default;dead_zone_fraction=0.5;contact_edge=0.5,contact_skin=0"
-"""The default ``--variants``: the defaults, the old dead zone, and neither the dense contact
+VARIANTS = "default;dead_zone_fraction=0;contact_edge=0.5,contact_skin=0"
+"""The default ``--variants``: the defaults, no dead zone (the paper's penalty), and neither the dense contact
 band nor the skin."""
 ROTATION_SEED = 7
 """The random rotation of the fixtures (tests/test_plan.py's)."""

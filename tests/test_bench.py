@@ -138,8 +138,8 @@ def test_resuming_with_other_settings_is_refused_and_writes_nothing(bench_run, t
     assert settings_differ(replace(task, grid_precision=GridPrecision.FLOAT16), record) == [
         "grid_precision: float32 in the log vs float16 now"]
     # planner overrides shape a result too; a record older than them was made with none
-    assert settings_differ(replace(task, overrides=("sim.dead_zone_fraction=0.5",)), record) == [
-        "overrides: [] in the log vs ['sim.dead_zone_fraction=0.5'] now"]
+    assert settings_differ(replace(task, overrides=("sim.dead_zone_fraction=0",)), record) == [
+        "overrides: [] in the log vs ['sim.dead_zone_fraction=0'] now"]
     older.write_text(json.dumps({k: v for k, v in record.items() if k != "overrides"}))
     assert settings_differ(task, read_result(older)) == []
     with pytest.raises(InputError, match="--set.*SimConfig has no field 'dead_zone'"):

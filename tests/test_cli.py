@@ -69,9 +69,9 @@ def test_set_changes_the_planner_and_the_plan_records_it(tmp_path):
     argv = ["plan-path", str(src), "--part", "peg", "--device", "cpu", "--out", str(out)]
     assert main(argv + ["--set", "search.max_depth=0"]) == EXIT_FAILED
     assert json.loads(out.read_text())["disassembly"][0]["status"] == "exhausted"
-    assert main(argv + ["--set", "sim.dead_zone_fraction=0.5", "--set", "search.max_depth=3"]) == EXIT_OK
+    assert main(argv + ["--set", "sim.dead_zone_fraction=0.25", "--set", "search.max_depth=3"]) == EXIT_OK
     plan = json.loads(out.read_text())
-    assert plan["config"]["sim"]["dead_zone_fraction"] == 0.5 and plan["config"]["search"]["max_depth"] == 3
+    assert plan["config"]["sim"]["dead_zone_fraction"] == 0.25 and plan["config"]["search"]["max_depth"] == 3
     assert main(["check", str(out)]) == EXIT_OK
 
 

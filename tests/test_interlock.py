@@ -100,7 +100,10 @@ def test_one_body_world_matches_the_single_body_kernel(peg):
     of the twelve actions reaches the same first saved state (0.01 s). Over a whole step the
     torques are compared no further: a peg turned against its hole's wall rattles, and the two
     kernels' float32 sums, taken in another order, part faster than the contacts' stiffness
-    lets them settle."""
+    lets them settle. For the same reason the blocked pushes are compared with no dead zone:
+    with one, a peg pushed into the wall sinks into it and drifts sideways along it, and the
+    sums' order parts the two kernels' drift by 3.5e-4 units over the step."""
+    peg = Scene.build(peg.assembly, sim=SimConfig(dead_zone_fraction=0.0), device=peg.device)
     moving = (peg.part_ids.index("peg"),)
     worlds = [WorldSpec(moving=moving, force=a.force, torque=a.torque)
               for a in action_set(SearchConfig(), rotation=True)]

@@ -611,31 +611,38 @@ def test_a_push_does_not_deepen_an_overlap_at_rest(sunk_bar):
                      rot, *out, lanes=lanes_for(d), prefix=False)
     excess = out[1].numpy().max(axis=1)
     assert list(excess > 0.0) == [False, False, False, True]
-    assert excess[3] == pytest.approx(sunk, abs=5e-3)  # the overhang sunk to the cube's top (no skin in the pose test)
+    # the overhang sunk to the cube's top (no skin in the pose test), less the allowance of its limit
+    assert excess[3] == pytest.approx(sunk - scene.model.contact_allowance, abs=5e-3)
 
 
 def test_an_impact_is_seen_in_its_saved_state_and_the_step_is_cut_before_it(device):
-    """A cube pushed from rest at 100 unit/s^2 across a 0.45-unit gap meets the wall at substep
-    n with a h^2 n (n + 1) / 2 = 0.45 (n = 94) at about a h n = 9.4 unit/s: one substep of
-    travel (0.0094 unit) happens before contact can push back, so the overshoot shows in the
-    last saved state's excess only, and a planner keeps the nine saved states before it."""
+    """A cube pushed from rest at 100 unit/s^2 moves a h^2 k (k + 1) / 2 in k substeps. The gap
+    to the wall is set so that its face passes the depth where contact starts acting (its limit:
+    the dead zone less the skin, past the wall's surface) only in substep n = 95, at about
+    a h n = 9.5 unit/s, by 0.9 of that substep's travel: that much overshoot happens before
+    contact can push back, so it shows in the last saved state's excess only, and a planner
+    keeps the nine saved states before it."""
     from asmwarp.search import RemovalProblem
+    from asmwarp.simulation import POSE_ROUND_OFF
 
-    gap_sim = 0.45
-    gap = gap_sim * 4.0 / (SimConfig().box_size - gap_sim)  # the input gap that scales to gap_sim
+    sim = SimConfig()
+    n = 95
+    travel = lambda k: FORCE * sim.dt ** 2 * k * (k + 1) / 2  # noqa: E731
+    engage = sim.dead_zone_fraction * sim.collision_margin + POSE_ROUND_OFF - sim.contact_skin
+    gap_sim = travel(n - 1) - engage + 0.1 * (travel(n) - travel(n - 1))
+    gap = gap_sim * 4.0 / (sim.box_size - gap_sim)  # the input gap that scales to gap_sim
     wall = trimesh.creation.box(bounds=[[-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]])
     cube = trimesh.creation.box(bounds=[[1.0 + gap, -1.0, -1.0], [3.0 + gap, 1.0, 1.0]])
     scene = Scene.build(assembly_from_meshes("wall", {"wall": wall, "cube": cube}), device=device)
     assert (1.0 + gap - 1.0) * scene.scale == pytest.approx(gap_sim)
-    sim = scene.sim
-    n = int(np.ceil((np.sqrt(1.0 + 8.0 * gap_sim / (FORCE * sim.dt ** 2)) - 1.0) / 2.0))  # first substep past the gap
-    assert n == 95
+    assert scene.model.contact_allowance == pytest.approx(engage + sim.contact_skin)
     r = push(scene, "cube", (-FORCE, 0.0, 0.0), steps=1)[0]
     every = sim.substeps // sim.saved_states
     hit = (n - 1) // every  # the saved interval of the impact
     np.testing.assert_array_equal(r.traj_excess[0, :hit], 0.0)
     speed = FORCE * sim.dt * n
-    assert 0.5 * speed * sim.dt < r.traj_excess[0, hit] <= speed * sim.dt
+    assert r.traj_excess[0, hit] == pytest.approx(travel(n) - gap_sim - engage, abs=2e-4)
+    assert r.traj_excess[0, hit] <= speed * sim.dt
     problem = RemovalProblem(scene, (scene.part_ids.index("cube"),), (), SearchConfig(), rotation=False)
     assert problem.overshoot_limit < r.traj_excess[0, hit]
     pos, rot, sub_pos, sub_rot, share = problem.kept_step(r, 0)
