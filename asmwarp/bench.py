@@ -46,7 +46,7 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Sequence
 
-from asmwarp.config import BenchConfig, GridPrecision, PlanConfig, SequencePlanner
+from asmwarp.config import BenchConfig, GridPrecision, PlanConfig, SequenceConfig, SequencePlanner, apply_overrides
 from asmwarp.config import cpu_threads as resolve_threads
 from asmwarp.io import TEMP_SUFFIX
 
@@ -109,7 +109,7 @@ class Task:
     grid_precision: str = GridPrecision.FLOAT32
     """Storage of the task's SDF grids in its planning steps (``SimConfig.grid_precision``)."""
     overrides: tuple[str, ...] = ()
-    """``SECTION.FIELD=VALUE`` changes to the planner's configuration (``PlanConfig.with_overrides``);
+    """``SECTION.FIELD=VALUE`` changes to the planner's configuration (``asmwarp.config.apply_overrides``);
     the independent check after the plan keeps the defaults."""
 
 
@@ -247,7 +247,7 @@ def run_task(task: Task) -> dict:
 
     from asmwarp.assembly import load_assembly
     from asmwarp.check import PLAN_OK_STATUSES, check_plan
-    from asmwarp.config import PlanConfig, SearchConfig, SequenceConfig, SimConfig
+    from asmwarp.config import SearchConfig, SimConfig
     from asmwarp.io import atomic_write_json
     from asmwarp.sequence import plan_assembly
 
@@ -256,10 +256,11 @@ def run_task(task: Task) -> dict:
     try:
         assembly = load_assembly(task.item.path, allow_open=task.allow_open)
         two_part = len(assembly.parts) == 2
-        config = PlanConfig(sim=SimConfig(cpu_threads=task.cpu_threads, grid_precision=task.grid_precision),
-                            search=SearchConfig(max_time=task.max_time if two_part else task.path_time)
-                            ).with_overrides(task.overrides)
-        seq = SequenceConfig(path_time=task.path_time, sequence_time=task.max_time)
+        config, seq = apply_overrides(
+            task.overrides,
+            PlanConfig(sim=SimConfig(cpu_threads=task.cpu_threads, grid_precision=task.grid_precision),
+                       search=SearchConfig(max_time=task.max_time if two_part else task.path_time)),
+            SequenceConfig(path_time=task.path_time, sequence_time=task.max_time))
         plan = plan_assembly(assembly, planner=task.planner, seq_planner=task.seq_planner, rotation=task.rotation,
                              config=config, seq=seq, rng=np.random.default_rng(task.seed), seed=task.seed,
                              device=task.device, assemble=False)
@@ -501,7 +502,7 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
         grid_precision: storage of every plan's SDF grids (``SimConfig.grid_precision``).
         redo_errors: run the tasks whose record is an error again, replacing those records.
         overrides: ``SECTION.FIELD=VALUE`` changes to every planner's configuration
-            (``PlanConfig.with_overrides``); the check after each plan keeps the defaults.
+            (``asmwarp.config.apply_overrides``); the check after each plan keeps the defaults.
 
     Raises:
         InputError: a bad planner, executor, precision or override, or a log folder holding results made
@@ -525,7 +526,7 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
     if grid_precision not in GridPrecision.ALL:
         raise InputError(f"--grid-precision {grid_precision}", f"is not a grid precision (have: {', '.join(GridPrecision.ALL)})")
     try:
-        PlanConfig().with_overrides(overrides)
+        apply_overrides(overrides, PlanConfig(), SequenceConfig())
     except ValueError as exc:
         raise InputError("--set", str(exc)) from None
     t0 = time.perf_counter()

@@ -73,8 +73,11 @@ def _device(arg: str | None) -> str:
     return resolve_device(arg)
 
 
-def _plan_config(args):
-    from asmwarp.config import PlanConfig, SearchConfig, SimConfig
+def _plan_config(args, seq=None):
+    """The ``PlanConfig`` of a command's arguments and ``--set`` items; with ``seq`` (a
+    ``SequenceConfig``), the pair (PlanConfig, SequenceConfig), ``--set`` then also taking the
+    sequence section."""
+    from asmwarp.config import PlanConfig, SearchConfig, SimConfig, apply_overrides
 
     threads = getattr(args, "cpu_threads", None)
     if threads is not None and threads < 0:
@@ -93,9 +96,10 @@ def _plan_config(args):
         changes["disassembled"] = "strict"
     config = PlanConfig(sim=sim, search=search.replace(**changes))
     try:
-        return config.with_overrides(getattr(args, "set", ()))
+        config, changed = apply_overrides(getattr(args, "set", ()), config, seq)
     except ValueError as exc:
         raise InputError("--set", str(exc)) from None
+    return config if seq is None else (config, changed)
 
 
 def cmd_plan_path(args) -> int:
@@ -158,10 +162,10 @@ def cmd_plan(args) -> int:
     asm = _load(args.assembly, allow_open=args.allow_open, units=args.units)
     device = _device(args.device)
     args.max_time = args.path_time  # a two-part assembly is one path search
-    config = _plan_config(args)
-    seq = SequenceConfig(path_time=args.path_time, sequence_time=args.sequence_time,
-                         batched_probe=not args.no_batched_probe, keep_base=not args.all_move,
-                         interlock=args.interlock, interlock_time=args.interlock_time)
+    config, seq = _plan_config(args, SequenceConfig(
+        path_time=args.path_time, sequence_time=args.sequence_time, batched_probe=not args.no_batched_probe,
+        keep_base=not args.all_move, queue_order=args.queue_order, interlock=args.interlock,
+        interlock_time=args.interlock_time))
     start = None
     if args.start_poses:
         from asmwarp.reverse import read_start_poses
@@ -542,7 +546,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--verbose", action="store_true", help="show Warp's messages")
     parser.add_argument("--version", action="version", version=f"asmwarp {package_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
-    from asmwarp.config import GridPrecision, SequenceConfig
+    from asmwarp.config import QUEUE_ORDERS, GridPrecision, SequenceConfig
     from asmwarp.planners import PLANNERS
 
     planners = sorted(PLANNERS)
@@ -565,8 +569,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="storage of the SDF grids the planning steps read: float16 halves their memory "
                             "(default float32)")
         p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
-                       help="change a planner parameter, SECTION.FIELD=VALUE with SECTION sim, sdf or search (for "
-                       "example sim.dead_zone_fraction=0.5; repeatable; the check keeps the defaults)")
+                       help="change a planner parameter, SECTION.FIELD=VALUE with SECTION sim, sdf or search, and "
+                       "sequence on plan (for example sim.dead_zone_fraction=0; repeatable; the check keeps the "
+                       "defaults)")
 
     p = sub.add_parser("demo", help="run the main job on a built-in example and check the plan")
     p.add_argument("--example", default="peg_in_hole", help="built-in assembly (default peg_in_hole)")
@@ -610,6 +615,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-worlds", type=int, default=None, help="worlds per batch")
     p.add_argument("--no-batched-probe", action="store_true", help="probe parts one at a time at depth 1")
     p.add_argument("--all-move", action="store_true", help="let the largest part move too (no fixed base)")
+    p.add_argument("--queue-order", choices=QUEUE_ORDERS, default=seq.queue_order,
+                   help="the order parts first enter the sequence planner's queue: smallest first, or shuffled "
+                        "with --seed as the official code does (default %(default)s)")
     p.add_argument("--interlock", action="store_true", help="when no part nor rigid pair comes out, try pairs "
                    "with a different action on each part (paper §6.4; 138 joint actions per node, so slow on a CPU)")
     p.add_argument("--interlock-time", type=float, default=seq.interlock_time,
@@ -691,8 +699,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--redo-errors", action="store_true", help="on resume, run the tasks recorded as errors again "
                    "(after fixing their input) and keep the rest")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
-                   help="change a planner parameter, SECTION.FIELD=VALUE with SECTION sim, sdf or search (for "
-                   "example sim.dead_zone_fraction=0.5; repeatable; the check keeps the defaults)")
+                   help="change a planner parameter, SECTION.FIELD=VALUE with SECTION sim, sdf, search or sequence "
+                   "(for example sim.dead_zone_fraction=0 or sequence.queue_order=shuffled; repeatable; the check "
+                   "keeps the defaults)")
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("report", help="tables (paper Tables 2-4, Markdown and CSV) and plots of 'asmwarp bench' logs")

@@ -382,27 +382,34 @@ class PlanConfig:
         return {"sim": config_to_dict(self.sim), "sdf": config_to_dict(self.sdf),
                 "search": config_to_dict(self.search)}
 
-    def with_overrides(self, items: Sequence[str]) -> "PlanConfig":
-        """A copy with fields set from ``SECTION.FIELD=VALUE`` strings (``sim.dead_zone_fraction=0.5``),
-        SECTION one of sim, sdf, search. A value is read as the field's default is typed (a
-        number, a bool as true/false, a string), and 'none' sets an optional field to None.
-        Raises ValueError naming the item for an unknown section or field or a bad value."""
-        changes: dict[str, dict[str, Any]] = {}
-        for item in items:
-            key, sep, text = item.partition("=")
-            section, dot, name = key.strip().partition(".")
-            if not sep or not dot:
-                raise ValueError(f"{item!r} is not SECTION.FIELD=VALUE (for example sim.dead_zone_fraction=0.5)")
-            if section not in ("sim", "sdf", "search"):
-                raise ValueError(f"{item!r}: no section {section!r} (have sim, sdf, search)")
-            current = getattr(self, section)
-            fields = {f.name: f for f in dataclasses.fields(current)}
-            if name not in fields:
-                raise ValueError(f"{item!r}: {type(current).__name__} has no field {name!r}")
-            changes.setdefault(section, {})[name] = _parse_value(item, text.strip(), getattr(current, name),
-                                                                 fields[name].type)
-        return dataclasses.replace(self, **{section: dataclasses.replace(getattr(self, section), **values)
-                                            for section, values in changes.items()})
+
+def apply_overrides(items: Sequence[str], plan: PlanConfig,
+                    seq: "SequenceConfig | None" = None) -> tuple[PlanConfig, "SequenceConfig | None"]:
+    """Copies of ``plan`` and ``seq`` with fields set from ``SECTION.FIELD=VALUE`` strings
+    (``sim.dead_zone_fraction=0``), SECTION one of sim, sdf, search, and sequence where ``seq``
+    is given. A value is read as the field's default is typed (a number, a bool as true/false, a
+    string), and 'none' sets an optional field to None. Raises ValueError naming the item for an
+    unknown section or field or a bad value."""
+    configs: dict[str, Any] = {"sim": plan.sim, "sdf": plan.sdf, "search": plan.search}
+    if seq is not None:
+        configs["sequence"] = seq
+    changes: dict[str, dict[str, Any]] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        section, dot, name = key.strip().partition(".")
+        if not sep or not dot:
+            raise ValueError(f"{item!r} is not SECTION.FIELD=VALUE (for example sim.dead_zone_fraction=0)")
+        if section not in configs:
+            raise ValueError(f"{item!r}: no section {section!r} (have {', '.join(configs)})")
+        current = configs[section]
+        fields = {f.name: f for f in dataclasses.fields(current)}
+        if name not in fields:
+            raise ValueError(f"{item!r}: {type(current).__name__} has no field {name!r}")
+        changes.setdefault(section, {})[name] = _parse_value(item, text.strip(), getattr(current, name),
+                                                             fields[name].type)
+    new = {section: dataclasses.replace(configs[section], **values) for section, values in changes.items()}
+    seq = new.pop("sequence", seq)
+    return dataclasses.replace(plan, **new), seq
 
 
 def _parse_value(item: str, text: str, default: Any, annotation: str) -> Any:
@@ -436,6 +443,10 @@ class SequencePlanner:
     ALL = (RANDOM, QUEUE, PROG_QUEUE)
 
 
+QUEUE_ORDERS = ("volume", "shuffled")
+"""``SequenceConfig.queue_order``'s values."""
+
+
 @dataclass(frozen=True, kw_only=True)
 class SequenceConfig:
     """Disassembly sequence planning (paper §4.3, Algorithm 2)."""
@@ -447,6 +458,10 @@ class SequenceConfig:
     keep_base: bool = True
     """The largest part (by volume) stays in place as the base, the frame the others come off;
     False lets every part move, so that any one part may be the one left."""
+    queue_order: str = "volume"
+    """The order parts first enter the queue: 'volume', smallest first (this project's default),
+    or 'shuffled', a random order drawn from the plan's generator, as the official code shuffles
+    its queue (``QUEUE_ORDERS``). The base, where one is kept, is the largest part either way."""
     batched_probe: bool = True
     """Probe every remaining part's depth-1 pushes in one batch of worlds (prog-queue), instead
     of one part after another; both find the same removable set."""
@@ -465,6 +480,10 @@ class SequenceConfig:
     interlock_time: float = PAPER_PATH_TIME
     """Budget of one pair's interlocking search [s]; its own, as it launches ~11x the worlds of a
     single-part search per node; the default is ``path_time``'s (the paper gives none)."""
+
+    def __post_init__(self):
+        if self.queue_order not in QUEUE_ORDERS:
+            raise ValueError(f"queue_order {self.queue_order!r}: use one of {', '.join(QUEUE_ORDERS)}")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -90,13 +90,16 @@ class SequenceResult:
     time_s: float = 0.0
     planner: str = SequencePlanner.PROG_QUEUE
     path_planner: str = PlannerBfs.name
+    queue_order: str = "volume"
+    """``SequenceConfig.queue_order``: how the parts first entered the queue."""
 
     @property
     def order(self) -> list[str]:
         return [pid for s in self.steps for pid in s.parts]
 
     def to_dict(self) -> dict:
-        return {"planner": self.planner, "path_planner": self.path_planner, "status": self.status,
+        return {"planner": self.planner, "path_planner": self.path_planner, "queue_order": self.queue_order,
+                "status": self.status,
                 "order": self.order, "remaining": self.remaining,
                 "reasons": self.reasons, "blocked_by": self.blocked_by, "blocking_cycles": self.cycles,
                 "rigid_groups": self.rigid,
@@ -154,6 +157,8 @@ class _Planner:
         volume = {u: sum(abs(float(scene.bodies[m].mass)) for m in ms) for u, ms in self.members.items()}
         order = sorted(self.members, key=lambda u: (volume[u], scene.part_ids[u]))
         self.base = order.pop() if seq.keep_base else None
+        if seq.queue_order == "shuffled":
+            order = [order[k] for k in rng.permutation(len(order))]
         self.parts = {i: _Part(i) for i in order}
         self.queue: deque[int] = deque(order)
         self.forces = {a.label for a in action_set(config.search, rotation=False)}
@@ -484,7 +489,7 @@ def plan_sequence(assembly: Assembly, *, seq_planner: str = SequencePlanner.PROG
         blocked_by=blocked_by, cycles=blocking_cycles(blocked_by, [ids[i] for i in remaining]),
         rigid=[g.to_dict() for g in groups],
         precedence=precedence, attempts=run.attempts, probes=run.probes, sim_steps=run.sim_steps,
-        time_s=time.perf_counter() - t0, planner=seq_planner, path_planner=planner,
+        time_s=time.perf_counter() - t0, planner=seq_planner, path_planner=planner, queue_order=seq.queue_order,
     )
 
 

@@ -107,6 +107,8 @@ def test_check_rejects_a_tampered_plan(tmp_path, capsys):
         (["plan-path", "{peg}", "--part", "peg", "--set", "search.max_depth=two"], "'two' is not a int"),
         (["plan-path", "{peg}", "--part", "peg", "--set", "search.force"], "is not SECTION.FIELD=VALUE"),
         (["plan-path", "{peg}", "--part", "peg", "--set", "search.force=0"], "must be positive"),
+        (["plan-path", "{peg}", "--part", "peg", "--set", "sequence.queue_order=shuffled"], "no section 'sequence'"),
+        (["plan", "{peg}", "--set", "sequence.queue_order=sorted"], "queue_order 'sorted': use one of volume"),
     ],
 )
 def test_bad_input_exits_2_naming_the_file_and_writes_nothing(tmp_path, capsys, argv_tail, reason):
@@ -135,7 +137,7 @@ def test_bad_input_exits_2_naming_the_file_and_writes_nothing(tmp_path, capsys, 
              "open": opened, "garbage": tmp_path / "garbage.json", "overlap": overlap, "duplicate": duplicate}
     out = tmp_path / "out.json"
     argv = [a.format(**paths) for a in argv_tail]
-    if argv[0] == "plan-path":
+    if argv[0] in ("plan", "plan-path"):
         argv += ["--out", str(out)]
     assert main(argv) == EXIT_BAD_INPUT
     err = capsys.readouterr().err

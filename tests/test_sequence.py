@@ -95,6 +95,31 @@ def test_same_seed_gives_the_same_sequence(scenes, device):
             np.testing.assert_array_equal(sa.frames[-1][sa.parts[0]], sb.frames[-1][sb.parts[0]])
 
 
+def test_a_shuffled_queue_takes_parts_in_the_generators_order(device):
+    """``queue_order='shuffled'`` (the official code's queue): the parts enter the queue in the
+    order the plan's generator draws from the smallest-first one. On a peg board every peg comes
+    out in the first batched probe, in queue order, and the plate after them, so the removal
+    order is that draw; the same seed gives it again, and the plan passes the check."""
+    asm = fixtures.peg_board(pegs=3, cols=3)
+    scene = Scene.build(asm, device=device)
+    base = asm.meta["sequence"]["base"]
+    by_volume = sorted((abs(float(b.mass)), b.id) for b in scene.bodies)
+    queue = [pid for _, pid in by_volume if pid != base]
+    seed = 3
+    drawn = [queue[k] for k in np.random.default_rng(seed).permutation(len(queue))]
+    expected = [p for p in drawn if p != "plate"] + ["plate"]
+    seq = SequenceConfig(path_time=60.0, sequence_time=600.0, queue_order="shuffled")
+    result, plan_dict = plan(asm, scene, device, seq=seq, seed=seed)
+    assert result.status == "success" and result.order == expected
+    assert expected != [p for p in queue if p != "plate"] + ["plate"]  # the draw is not the volume order
+    assert plan_dict["sequence"]["queue_order"] == "shuffled"
+    assert check_plan(plan_dict, asm, CHECK).valid
+    again, _ = plan(asm, scene, device, seq=seq, seed=seed)
+    assert again.order == expected
+    volume, _ = plan(asm, scene, device, seed=seed)
+    assert volume.order == [p for p in queue if p != "plate"] + ["plate"]
+
+
 @pytest.mark.parametrize("name", ["pinned_plate", "stack", "box_with_lid"])
 def test_batched_probe_matches_the_part_by_part_loop(scenes, name):
     """All parts' depth-1 pushes in one batch of worlds find the same removable set as one
