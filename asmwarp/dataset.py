@@ -15,8 +15,9 @@ plus ``truth.json``. The kinds and their categories mirror the paper's:
   both twisted extrusions), ``puzzle`` (a twisted bar in a twisted slot, and a twist lock whose
   key turns before it comes out), ``others`` (a ring on a curved tube).
 - ``multi-part`` (§6.3), by size class: ``small`` (3-9 parts: stacks, lidded boxes, pinned
-  plates, bolted flanges), ``medium`` (10-49: peg boards, bolted flanges) and ``large`` (50+:
-  the same with more pegs and bolts).
+  plates, bolted flanges), ``medium`` (10-49: peg boards, bolted flanges, lattices of
+  cross-halved beams that come apart only layer by layer from the top) and ``large`` (50+: the
+  same with more pegs, bolts and layers).
 
 Item ``i`` of a kind goes to ``OUT/KIND/NNNNN_LABEL`` with ``NNNNN`` = ``i`` zero-padded to five
 digits, and ``LABEL`` the category (two-part) or ``CATEGORY-FAMILY`` (``rotational/00001_puzzle-
@@ -425,6 +426,8 @@ PINNED_POSTS = (1, 3)
 """Posts of ``pinned_plate`` [-]."""
 PEG_BOARD_CLEARANCE = 0.1
 """``peg_board``'s clearance cap [pitch]."""
+LATTICE_BEAMS = (4, 6)
+"""Beams a layer of ``beam_lattice`` [-]: with layers = parts / beams, 80 parts stack within the box."""
 FLANGE_CLEARANCE = 0.3
 """``bolted_flange``'s clearance cap [bolt radius]."""
 
@@ -435,6 +438,10 @@ def _box_cap(params: dict) -> float:
 
 def _board_cap(params: dict) -> float:
     return PEG_BOARD_CLEARANCE * params["pitch"]
+
+
+def _lattice_cap(params: dict) -> float:
+    return fx.beam_lattice_clearance_limit(params["beams"])
 
 
 def _flange_cap(params: dict) -> float:
@@ -459,6 +466,12 @@ def _draw_peg_board(rng, config, parts):
     cols = math.ceil(math.sqrt(pegs))
     pitch = _uniform(rng, config.fill) * fx.peg_board_pitch_limit(pegs, cols)
     return {"pegs": pegs, "cols": cols, "pitch": pitch, "clearance": _clearance(rng, config)}
+
+
+def _draw_lattice(rng, config, parts):
+    beams = _integer(rng, LATTICE_BEAMS)
+    layers = _count(rng, parts, 1, parts[1], per=beams, fixed=1)
+    return {"layers": layers, "beams": beams, "clearance": _clearance(rng, config)}
 
 
 def _draw_flange(rng, config, parts):
@@ -489,9 +502,11 @@ RECIPES: dict[str, dict[str, tuple[Recipe, ...]]] = {
                   Recipe("small", "pinned-plate", fx.pinned_plate, _draw_pinned_plate, _box_cap),
                   Recipe("small", "flange", fx.bolted_flange, _draw_flange, _flange_cap)),
         "medium": (Recipe("medium", "peg-board", fx.peg_board, _draw_peg_board, _board_cap),
-                   Recipe("medium", "flange", fx.bolted_flange, _draw_flange, _flange_cap)),
+                   Recipe("medium", "flange", fx.bolted_flange, _draw_flange, _flange_cap),
+                   Recipe("medium", "lattice", fx.beam_lattice, _draw_lattice, _lattice_cap)),
         "large": (Recipe("large", "peg-board", fx.peg_board, _draw_peg_board, _board_cap),
-                  Recipe("large", "flange", fx.bolted_flange, _draw_flange, _flange_cap)),
+                  Recipe("large", "flange", fx.bolted_flange, _draw_flange, _flange_cap),
+                  Recipe("large", "lattice", fx.beam_lattice, _draw_lattice, _lattice_cap)),
     },
 }
 """Kind -> category -> its families, in the order they take turns."""

@@ -1285,6 +1285,78 @@ def mortise_frame(*, clearance: float = 0.03) -> Assembly:
     return _finish("mortise_frame", solids, meta)
 
 
+LATTICE_SECTION = 0.15
+"""``beam_lattice``: half a beam's section, per pitch [-]."""
+
+
+def beam_lattice_clearance_limit(beams: int, length: float = 9.0) -> float:
+    """``beam_lattice``'s largest clearance for ``beams`` beams a layer over ``length`` [unit]: an
+    eighth of a beam's section (a notch is a quarter of it deep)."""
+    return LATTICE_SECTION * length / beams / 4.0
+
+
+def beam_lattice(*, layers: int = 4, beams: int = 3, length: float = 9.0, clearance: float = 0.05) -> Assembly:
+    """Layers of square beams crossing at right angles and cross-halved into each other, on a base
+    plate, like the logs of a log cabin: an interlocking stack of ``layers`` x ``beams`` parts
+    (issue 30's large assembly that is not a peg board).
+
+    Even layers run along x, odd ones along y, ``beams`` to a layer at a pitch of ``length`` /
+    ``beams``; a beam's section is w = 0.3 pitch square, and each layer sits half a beam (s = w / 2)
+    above the one below. Wherever two beams of neighbouring layers cross, each is notched a
+    quarter of its height (s / 2), the lower one from the top and the upper one from the bottom,
+    so that each stands in the other's notch: the pair can part only vertically. A beam is thus
+    held upwards by every beam of the layer above, and sideways and along its axis by the
+    layers above and below: only the top layer comes off (+z), then the next. Every gap is
+    ``clearance`` [unit] (0 < clearance <= s / 4).
+
+    Part ids "base" and "L{layer}_b{beam}" (zero-padded). Truth (``meta["sequence"]``): layer by
+    layer from the top, each beam (+z) after every beam of the layer above it; the base stays.
+    """
+    if int(layers) != layers or layers < 1 or int(beams) != beams or beams < 1:
+        raise ValueError("need integers layers >= 1 and beams >= 1")
+    layers, beams = int(layers), int(beams)
+    pitch = length / beams
+    half = LATTICE_SECTION * pitch  # s: half a beam's section, and the rise from one layer to the next
+    limit = beam_lattice_clearance_limit(beams, length)
+    if not 0 < clearance <= limit:
+        raise ValueError(f"need 0 < clearance <= {limit:g} (an eighth of a beam's section)")
+    c = clearance
+    centres = [(j - (beams - 1) / 2.0) * pitch for j in range(beams)]
+    ends = (-length / 2.0, length / 2.0)
+    z0 = [k * (half + c) for k in range(layers)]  # each layer's bottom
+
+    def box(k: int, along: tuple[float, float], across: tuple[float, float], z: tuple[float, float]) -> mf.Manifold:
+        """A box spanning ``along`` the axis of layer k's beams and ``across`` it."""
+        (a0, a1), (b0, b1) = along, across
+        return _box((a0, b0, z[0]), (a1, b1, z[1])) if k % 2 == 0 else _box((b0, a0, z[0]), (b1, a1, z[1]))
+
+    def beam(k: int, at: float) -> mf.Manifold:
+        top = z0[k] + 2.0 * half
+        solid = box(k, ends, (at - half, at + half), (z0[k], top))
+        for x in centres:  # a notch wherever a beam of the layer above or below crosses it
+            if k + 1 < layers:
+                solid -= box(k, (x - half - c, x + half + c), (at - 2 * half, at + 2 * half), (z0[k] + 1.5 * half, top + 1))
+            if k > 0:
+                solid -= box(k, (x - half - c, x + half + c), (at - 2 * half, at + 2 * half), (z0[k] - 1, z0[k] + 0.5 * half))
+        return solid
+
+    digits = len(str(layers - 1))
+    ids = {(k, j): f"L{k:0{digits}d}_b{j}" for k in range(layers) for j in range(beams)}
+    solids: dict[str, mf.Manifold] = {pid: beam(k, centres[j]) for (k, j), pid in ids.items()}
+    solids["base"] = _box((ends[0], ends[0], -c - 2.0 * half), (ends[1], ends[1], -c))
+    order = [ids[k, j] for k in reversed(range(layers)) for j in range(beams)]
+    precedence = {ids[k, j]: [ids[k + 1, i] for i in range(beams)] if k + 1 < layers else []
+                  for k in range(layers) for j in range(beams)}
+    # a beam rises by s to clear the layer below; the bottom layer is clear of the plate at once
+    travel = {ids[k, j]: (half + c if k else c) for k in range(layers) for j in range(beams)}
+    meta = {
+        "generator": "beam_lattice",
+        "params": {"layers": layers, "beams": beams, "length": length, "clearance": clearance},
+        **_sequence_meta(order, precedence, "base", {p: [0.0, 0.0, 1.0] for p in order}, travel),
+    }
+    return _finish("beam_lattice", solids, meta)
+
+
 FLANGE_WASHER = 2.0
 """``bolted_flange``: outer radius of a washer, and the flanges' reach beyond one, per bolt radius [-]."""
 FLANGE_CIRCLE = 6.0

@@ -1,12 +1,13 @@
 """Sequence planning benchmark (paper §6.3, Table 4 layout): time per removed part and success for
 random, queue and prog-queue (batched probe, and part by part) on synthetic assemblies of 5, 10,
-20 and 50 parts and on the multi-part assemblies under ../shared/data, each followed by its assembly
+20 and 50 parts (and ``--lattices``: beam lattices, whose growth exponent of search time
+against part count it prints) and on the multi-part assemblies under ../shared/data, each followed by its assembly
 paths (Alg. 3; ``assembly_s``, not in ``search_s``) unless ``--no-assemble``.
 
 Every successful sequence is re-checked by the independent checker (``CheckConfig`` with 500
 surface samples per part) before it counts; a sequence that fails the check counts as a failure.
 
-    python benchmarks/bench_sequence.py [--device cpu] [--sizes 5,10,20,50] [--planners ...]
+    python benchmarks/bench_sequence.py [--device cpu] [--sizes 5,10,20,50] [--lattices 2x5,10x5] [--planners ...]
         [--no-data] [--no-assemble] [--sequence-time 600] [--world-caps 0,96,1024] [--out bench_out/bench_sequence.json]
 
 ``--world-caps`` runs every case and planner once per cap on ``SearchConfig.max_worlds`` (0: the
@@ -75,7 +76,9 @@ def peg_board(parts: int):
     return assembly_from_meshes(f"peg_board_{parts}", fine, generator="bench_sequence.peg_board")
 
 
-def synthetic(sizes: list[int]):
+def synthetic(sizes: list[int], lattices: list[tuple[int, int]]):
+    """Stacks and peg boards of ``sizes`` parts, and ``fixtures.beam_lattice`` of each (layers,
+    beams) of ``lattices``: cross-halved beams that come apart only layer by layer."""
     from asmwarp import fixtures
 
     out = []
@@ -83,7 +86,19 @@ def synthetic(sizes: list[int]):
         if n <= 10:
             out.append(("stack", f"stack_{n}", fixtures.stack(layers=n)))
         out.append(("peg_board", f"peg_board_{n}", peg_board(n)))
+    for layers, beams in lattices:
+        out.append(("lattice", f"lattice_{layers}x{beams}", fixtures.beam_lattice(layers=layers, beams=beams)))
     return out
+
+
+def growth_exponent(rows: list[dict], kind: str, key: str = "search_s") -> float | None:
+    """k of ``key`` ~ parts^k, least squares on the logs over the successful rows of ``kind``
+    (None with fewer than two sizes)."""
+    ok = [(r["parts"], r[key]) for r in rows if r["kind"] == kind and r["success"] and r[key] > 0]
+    if len({p for p, _ in ok}) < 2:
+        return None
+    parts, cost = np.log([p for p, _ in ok]), np.log([c for _, c in ok])
+    return float(np.polyfit(parts, cost, 1)[0])
 
 
 def data_cases():
@@ -135,6 +150,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--sizes", default="5,10,20,50", help="synthetic assembly sizes [parts]")
+    ap.add_argument("--lattices", default="", help="beam lattices as LAYERSxBEAMS, comma-separated (e.g. 2x5,10x5,20x5)")
     ap.add_argument("--planners", default=",".join(PLANNERS))
     ap.add_argument("--no-data", action="store_true", help="skip ../shared/data multi-part assemblies")
     ap.add_argument("--path-time", type=float, default=120.0, help="[s] per path (paper: 120)")
@@ -148,7 +164,8 @@ def main(argv=None) -> int:
 
     wp.config.log_level = wp.LOG_ERROR
     emit("sequence.warmup_s", warm_up(args.device))
-    cases = synthetic([int(s) for s in args.sizes.split(",") if s])
+    lattices = [tuple(int(v) for v in item.split("x")) for item in args.lattices.split(",") if item]
+    cases = synthetic([int(s) for s in args.sizes.split(",") if s], lattices)
     if not args.no_data and DATA.is_dir():
         cases += data_cases()
     caps = [int(c) for c in args.world_caps.split(",") if c]
@@ -187,6 +204,11 @@ def main(argv=None) -> int:
               f"{'yes' if r['success'] else 'NO'} | {r['removed']} | {r['total_s']:.1f} | {r['assembly_s']:.2f} | {r['per_part_s']:.2f} | "
               f"{r['cap_ratio']:.2f} | {r['attempts']} | {r['probes']} |")
 
+    for kind in sorted({r["kind"] for r in rows}):
+        exponent = growth_exponent(rows, kind)
+        if exponent is not None:
+            emit(f"sequence.{kind}.search_s_exponent", exponent)
+            print(f"# {kind}: search time grows as parts^{exponent:.2f} (the bar: at most 2)")
     out = Path(args.out)
     write_doc(out, {"meta": machine_meta(args.device), "metrics": RESULTS, "records": rows, "refused": refused})
     print(f"# wrote {out}")

@@ -393,3 +393,36 @@ def test_twist_lock_stop_holds_the_bit_in_line(angle_deg):
     assert pair.separated(lifts[-1])
     assert not any(pair.collides(pose) for pose in path_poses(removal, 60))
     assert 0.99 * c <= pair.distance() <= 1.02 * c
+
+
+def test_beam_lattice_comes_apart_only_from_the_top():
+    """Exact geometry of a 3-layer lattice of 2 beams a layer: every pair of parts is apart by at
+    least the clearance; a top beam lifts straight out and is held in every other direction by
+    the layer below; a middle beam is held in all six directions until the top layer is gone, and
+    then lifts out by its documented travel; a bottom beam cannot leave through the plate."""
+    c = 0.05
+    asm = fx.beam_lattice(layers=3, beams=2, clearance=c)
+    meshes = {p.id: p.mesh for p in asm.parts}
+    assert all(m.is_volume for m in meshes.values())
+    for a, b in [("L2_b0", "L1_b0"), ("L1_b0", "L0_b1"), ("L2_b0", "L0_b0"), ("L0_b0", "base")]:
+        assert 0.9 * c <= Pair(meshes[a], meshes[b]).distance() <= 2.02 * c, (a, b)
+    seq = asm.meta["sequence"]
+    assert seq["precedence"]["L1_b0"] == ["L2_b0", "L2_b1"] and seq["precedence"]["L2_b0"] == []
+
+    def against(moving: str, gone: tuple[str, ...] = ()) -> Pair:
+        rest = [m for pid, m in meshes.items() if pid != moving and pid not in gone]
+        return Pair(trimesh.util.concatenate(rest), meshes[moving], samples=1500)
+
+    axes = [np.array(v, float) for v in ((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1))]
+    reach = 1.0  # well past any notch or gap [unit]
+    top = against("L2_b0")
+    up = seq["travel"]["L2_b0"]
+    assert not any(top.collides(shift(s * axes[4])) for s in np.linspace(0.0, up + reach, 24))
+    assert all(blocked_straight(top, d, reach, 0.05) for d in axes[:4] + axes[5:])
+    middle = against("L1_b0")
+    assert all(blocked_straight(middle, d, reach, 0.05) for d in axes)
+    freed = against("L1_b0", gone=("L2_b0", "L2_b1"))
+    lift = seq["travel"]["L1_b0"]
+    assert not any(freed.collides(shift(s * axes[4])) for s in np.linspace(0.0, lift + reach, 24))
+    assert freed.collides(shift(0.5 * lift * axes[0])) and blocked_straight(freed, axes[0], reach, 0.05)
+    assert blocked_straight(against("L0_b0"), axes[5], reach, 0.05)

@@ -95,6 +95,17 @@ def test_same_seed_gives_the_same_sequence(scenes, device):
             np.testing.assert_array_equal(sa.frames[-1][sa.parts[0]], sb.frames[-1][sb.parts[0]])
 
 
+def test_a_beam_lattice_comes_apart_layer_by_layer(device):
+    """Cross-halved beams (``fixtures.beam_lattice``): each beam only after every beam of the layer
+    above it, and the plan passes the check."""
+    asm = fixtures.beam_lattice(layers=2, beams=2)
+    scene = Scene.build(asm, device=device)
+    result, plan_dict = plan(asm, scene, device)
+    assert result.status == "success" and result.remaining == ["base"]
+    assert respects_truth(result.order, asm.meta["sequence"])
+    assert check_plan(plan_dict, asm, CHECK).valid
+
+
 def test_a_shuffled_queue_takes_parts_in_the_generators_order(device):
     """``queue_order='shuffled'`` (the official code's queue): the parts enter the queue in the
     order the plan's generator draws from the smallest-first one. On a peg board every peg comes
