@@ -546,7 +546,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--verbose", action="store_true", help="show Warp's messages")
     parser.add_argument("--version", action="version", version=f"asmwarp {package_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
-    from asmwarp.config import QUEUE_ORDERS, GridPrecision, SequenceConfig
+    from asmwarp.config import GridPrecision, QueueOrder, SequenceConfig
     from asmwarp.planners import PLANNERS
 
     planners = sorted(PLANNERS)
@@ -615,7 +615,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-worlds", type=int, default=None, help="worlds per batch")
     p.add_argument("--no-batched-probe", action="store_true", help="probe parts one at a time at depth 1")
     p.add_argument("--all-move", action="store_true", help="let the largest part move too (no fixed base)")
-    p.add_argument("--queue-order", choices=QUEUE_ORDERS, default=seq.queue_order,
+    p.add_argument("--queue-order", choices=QueueOrder.ALL, default=seq.queue_order,
                    help="the order parts first enter the sequence planner's queue: smallest first, or shuffled "
                         "with --seed as the official code does (default %(default)s)")
     p.add_argument("--interlock", action="store_true", help="when no part nor rigid pair comes out, try pairs "

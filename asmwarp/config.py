@@ -443,8 +443,14 @@ class SequencePlanner:
     ALL = (RANDOM, QUEUE, PROG_QUEUE)
 
 
-QUEUE_ORDERS = ("volume", "shuffled")
-"""``SequenceConfig.queue_order``'s values."""
+class QueueOrder:
+    """Names of ``SequenceConfig.queue_order``: the order parts first enter the sequence queue."""
+
+    VOLUME = "volume"
+    """Smallest first (this project's default)."""
+    SHUFFLED = "shuffled"
+    """A random order drawn from the plan's generator, as the official code shuffles its queue."""
+    ALL = (VOLUME, SHUFFLED)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -458,10 +464,10 @@ class SequenceConfig:
     keep_base: bool = True
     """The largest part (by volume) stays in place as the base, the frame the others come off;
     False lets every part move, so that any one part may be the one left."""
-    queue_order: str = "volume"
-    """The order parts first enter the queue: 'volume', smallest first (this project's default),
-    or 'shuffled', a random order drawn from the plan's generator, as the official code shuffles
-    its queue (``QUEUE_ORDERS``). The base, where one is kept, is the largest part either way."""
+    queue_order: str = QueueOrder.VOLUME
+    """The order parts first enter the queue (``QueueOrder``): 'volume', smallest first, or
+    'shuffled', drawn from the plan's generator. The base, where one is kept, is the largest part
+    either way."""
     batched_probe: bool = True
     """Probe every remaining part's depth-1 pushes in one batch of worlds (prog-queue), instead
     of one part after another; both find the same removable set."""
@@ -482,8 +488,8 @@ class SequenceConfig:
     single-part search per node; the default is ``path_time``'s (the paper gives none)."""
 
     def __post_init__(self):
-        if self.queue_order not in QUEUE_ORDERS:
-            raise ValueError(f"queue_order {self.queue_order!r}: use one of {', '.join(QUEUE_ORDERS)}")
+        if self.queue_order not in QueueOrder.ALL:
+            raise ValueError(f"queue_order {self.queue_order!r}: use one of {', '.join(QueueOrder.ALL)}")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -38,7 +38,7 @@ import numpy as np
 from asmwarp.actions import action_set
 from asmwarp.assembly import Assembly
 from asmwarp.check import DISASSEMBLED, PLAN_OK_STATUSES, check_plan
-from asmwarp.config import PlanConfig, SequenceConfig, SequencePlanner
+from asmwarp.config import PlanConfig, QueueOrder, SequenceConfig, SequencePlanner
 from asmwarp.disassembly import RemovalResult, StrictGate, removal_plan, removal_result
 from asmwarp.errors import InputError
 from asmwarp.planners import PLANNERS, run_planner
@@ -90,7 +90,7 @@ class SequenceResult:
     time_s: float = 0.0
     planner: str = SequencePlanner.PROG_QUEUE
     path_planner: str = PlannerBfs.name
-    queue_order: str = "volume"
+    queue_order: str = QueueOrder.VOLUME
     """``SequenceConfig.queue_order``: how the parts first entered the queue."""
 
     @property
@@ -157,7 +157,7 @@ class _Planner:
         volume = {u: sum(abs(float(scene.bodies[m].mass)) for m in ms) for u, ms in self.members.items()}
         order = sorted(self.members, key=lambda u: (volume[u], scene.part_ids[u]))
         self.base = order.pop() if seq.keep_base else None
-        if seq.queue_order == "shuffled":
+        if seq.queue_order == QueueOrder.SHUFFLED:
             order = [order[k] for k in rng.permutation(len(order))]
         self.parts = {i: _Part(i) for i in order}
         self.queue: deque[int] = deque(order)
