@@ -8,9 +8,10 @@ prog-queue (the paper's): every part starts at BFS depth 1; a part that fails co
 end of the queue with depth + 1. Translation is tried first, then rotation when enabled. With
 ``batched_probe`` every queued part is probed at depth 1 in one batch of worlds (their first
 pushes are independent), again after each removal, and deeper search is spent only on parts
-that moved: a part whose every first push stalled at once is blocked until another part is
-removed. Every probe of a batch is made with all its parts present, so once a part has come out,
-the failures after it in the batch are stale (a cover pushed against the screws that just came
+that moved: a part whose every first push stalled at once is blocked until a part that pushed
+back on it is removed (the same pushes end the same way while those stay). Every probe of a
+batch is made with all its parts present, so once a part has come out, the failures after it in
+the batch that it pushed back on are stale (a cover pushed against the screws that just came
 out): they are probed again, with the next batch, not set aside. A part whose search
 tree was exhausted below its depth limit, or that timed out, is likewise set aside until the
 assembly changes. Parts are queued smallest first (by volume). When every remaining part is
@@ -114,7 +115,11 @@ class _Part:
     depth: int = 1
     set_aside: bool = False
     probed: bool = False
-    """Its depth-1 pushes were probed in the assembly as it is now."""
+    """Its depth-1 pushes were probed with every part that pushed back on them as it is now."""
+    held: bool = False
+    """Set aside because every first push stalled at once, against ``blockers`` only: the same
+    pushes end the same way until one of them is removed (the physics is deterministic and no
+    other part touched it), so only such a removal makes it worth another try."""
     blockers: set = field(default_factory=set)
     blocking: dict = field(default_factory=dict)
     """Force action label -> the parts that pushed back on its latest first push that way (the
@@ -196,8 +201,9 @@ class _Planner:
                 self.sim_steps += res.sim_steps
                 prev = out.get(i)
                 out[i] = (prob, res)
-                if prev is not None:  # keep the translation result's blockers too
+                if prev is not None:  # keep the translation result's blockers and depth too
                     res.blocking = {**prev[1].blocking, **res.blocking}
+                    res.depth_reached = max(res.depth_reached, prev[1].depth_reached)
             todo = [i for i in todo if out[i][1].status not in (PlanStatus.SUCCESS, PlanStatus.ALREADY_FREE)]
         return out
 
@@ -221,8 +227,16 @@ class _Planner:
             self.removed.extend(self.members[u])
             self.queue.remove(u)
         self._tell(f"removed {'+'.join(self.name(u) for u in units)} in {len(path.segments)} action(s)")
+        gone = set(units)
         for p in self.parts.values():
-            p.set_aside = p.probed = False  # the assembly changed: every part is worth another try
+            # a part's depth-1 probe stands while every part that pushed back on it stays (its
+            # first pushes end the same way); one held only by them stays aside; any other part
+            # set aside is worth another try, deeper, now that the assembly changed
+            touched = bool(p.blockers & gone)
+            if touched or not p.held:
+                p.set_aside = p.held = False
+            if touched:
+                p.probed = False
 
     def _tell(self, doing: str) -> None:
         """Pass ``progress`` a line: the parts out of those that can come out, then ``doing``."""
@@ -244,7 +258,8 @@ class _Planner:
         if path.status == PlanStatus.TIMEOUT:
             part.set_aside, part.reason = True, f"path search timed out at depth {part.depth} (blocked by {names})"
         elif path.depth_reached == 0:
-            part.set_aside, part.reason = True, f"blocked by {names} in every direction"
+            # held only by the parts that pushed back (with none recorded, by nothing known)
+            part.set_aside, part.held, part.reason = True, bool(part.blockers), f"blocked by {names} in every direction"
         elif max_depth is None or path.depth_reached < max_depth:
             part.set_aside, part.reason = True, f"search exhausted at depth {path.depth_reached} (blocked by {names})"
         else:
@@ -386,25 +401,27 @@ class _Planner:
         """Depth-1 pushes of several parts in one batch, all made with every part present;
         removes every part that came out.
 
-        A failure is stale once a part has come out before it in this batch: it was pushed
-        against a part that is gone (a cover against the screws over it), so it is not set
-        aside; it keeps the contacts it saw (they did push back, so they stay its blockers for
-        the precedence graph) and is probed again, with the next batch, in the new state. A
-        success stands: its path was free with every probed part present, so it stays free
-        without them."""
+        A failure is stale once a part that pushed back on it has come out before it in this
+        batch: it was pushed against a part that is gone (a cover against the screws over it),
+        so it is not set aside; it keeps the contacts it saw (they did push back, so they stay
+        its blockers for the precedence graph) and is probed again, with the next batch, in the
+        new state. A failure that touched none of the parts removed stands: its pushes (all of
+        them first pushes, every contact recorded) end the same way without them. A success
+        stands: its path was free with every probed part present, so it stays free without
+        them."""
         self.probes += 1
         self.attempts += len(parts)
         self._tell(f"probing {len(parts)} part(s) at depth 1")
         found = self._search(parts, 1)
-        removed = False
+        gone: set[int] = set()
         for i in parts:
             if self._done():
                 break
             problem, path = found[i]
             if path.status in (PlanStatus.SUCCESS, PlanStatus.ALREADY_FREE):
                 self._remove(i, problem, path)
-                removed = True
-            elif removed:
+                gone.add(i)
+            elif {self.unit_of[b] for touched in path.blocking.values() for b in touched} & gone:
                 # _remove has reset its flags: the run loop probes it again
                 self._saw(i, path)
             else:

@@ -96,13 +96,18 @@ def test_same_seed_gives_the_same_sequence(scenes, device):
 
 
 def test_a_beam_lattice_comes_apart_layer_by_layer(device):
-    """Cross-halved beams (``fixtures.beam_lattice``): each beam only after every beam of the layer
-    above it, and the plan passes the check."""
-    asm = fixtures.beam_lattice(layers=2, beams=2)
+    """Cross-halved beams (``fixtures.beam_lattice``), three layers of one: each beam only after
+    the one above it, and the plan passes the check. The probes are spent only where a removal
+    touched: the first probes all three and takes the top; the middle one, which the top pushed
+    back on, is probed again and comes out; the bottom one, held by the middle one and the plate
+    alone, waits until the middle one is gone (not re-probed after the top's removal): 3 + 1 + 1
+    path searches in 3 probes."""
+    asm = fixtures.beam_lattice(layers=3, beams=1)
     scene = Scene.build(asm, device=device)
     result, plan_dict = plan(asm, scene, device)
-    assert result.status == "success" and result.remaining == ["base"]
+    assert result.status == "success" and result.order == ["L2_b0", "L1_b0", "L0_b0"]
     assert respects_truth(result.order, asm.meta["sequence"])
+    assert result.probes == 3 and result.attempts == 5
     assert check_plan(plan_dict, asm, CHECK).valid
 
 
