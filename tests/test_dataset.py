@@ -29,9 +29,15 @@ from test_fixtures import Pair
 
 COUNTS = {"two-part": 6, "rotational": 5, "multi-part": 7}
 """Items generated per kind: one of every family (the multi-part flange of the small class,
-item 9, is built on its own to spare the three items before it)."""
+item 9, and the lattices, items 7 and 8, are built on their own, to spare the items before them
+and to keep the lattices small)."""
 SMALL_FLANGE = 9
 """Index of the first small bolted flange in the multi-part round-robin."""
+LATTICES = (7, 8)
+"""Indices of the first medium and large beam lattices in the multi-part round-robin."""
+FEW_PARTS = ds.DatasetConfig(medium_parts=(10, 13), large_parts=(13, 17))
+"""Part counts that build ``LATTICES`` small enough for the pairwise checks below (their family's
+geometry at 11-16 parts rather than up to 80)."""
 SEED = 1
 """A seed whose first multi-part item, planned below, is a 3-part stack."""
 EMPTY = 1e-9
@@ -58,6 +64,8 @@ def out(tmp_path_factory) -> Path:
     for kind, count in COUNTS.items():
         ds.generate_dataset(root, kind=kind, count=count, seed=SEED)
     ds.write_item(ds.build_item("multi-part", SMALL_FLANGE, SEED), root / "multi-part")
+    for index in LATTICES:
+        ds.write_item(ds.build_item("multi-part", index, SEED, FEW_PARTS), root / "multi-part")
     return root
 
 
@@ -158,12 +166,12 @@ def test_a_generated_item_loads_with_its_truth(out):
 
 
 def test_truth_is_consistent(out):
-    config = ds.DatasetConfig()
-    classes = {"small": config.small_parts, "medium": config.medium_parts, "large": config.large_parts}
     for folder in items(out):
         truth = ds.read_truth(folder)
         ds.check_truth(truth)
         kind = folder.parent.name
+        config = FEW_PARTS if kind == "multi-part" and truth["index"] in LATTICES else ds.DatasetConfig()
+        classes = {"small": config.small_parts, "medium": config.medium_parts, "large": config.large_parts}
         assert truth["kind"] == kind and folder.name == ds.item_name(kind, truth["index"])
         assert truth["seed"] == SEED and truth["config"] == json.loads(json.dumps(config_to_dict(config)))
         assert truth["parts"] == sorted(meshes(folder))
@@ -240,7 +248,7 @@ def test_screws_and_puzzles_cannot_be_pushed_straight_out(out):
     assert checked == 4
 
 
-@pytest.mark.parametrize("index", [6, SMALL_FLANGE])  # a pinned plate, a bolted flange
+@pytest.mark.parametrize("index", [6, SMALL_FLANGE, LATTICES[0]])  # a pinned plate, a bolted flange, a lattice
 def test_multi_part_order_removes_every_part(out, index):
     folder = out / "multi-part" / ds.item_name("multi-part", index)
     truth = ds.read_truth(folder)
