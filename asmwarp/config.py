@@ -108,15 +108,16 @@ class SimConfig:
     collision_margin: float = 0.01
     """Penetration allowed beyond each pair's initial penetration [unit]; paper Table 6 and
     App. B.1: the adaptive threshold is max(initial penetration, 0) + this."""
-    dead_zone_fraction: float = 0.5
+    dead_zone_fraction: float = 0.25
     """Contact force acts on a point's penetration beyond its depth at rest plus this fraction of
     ``collision_margin`` [-]. A deviation from the paper's penalty, which acts from first contact
     (0): a grid's interpolation error (up to ``SdfConfig.max_error`` at contact points) varies
     along a face, so a part that slides along a zero-clearance face reads points sinking by that
     much and, with no dead zone, stalls in its first planning step (the beam kit's slots, a toy
-    table's legs); half the margin lets them slide, and the strict check (``asmwarp.check``,
-    exact distances) still holds every point to its depth at rest plus the whole margin. Measured
-    over whole datasets in the README ("Each point has its own limit")."""
+    table's legs drawn into its top). Half the margin solves as much on the datasets but leaves
+    the impact cut (``SearchConfig.overshoot_fraction``) no room for the grid's error at a stop
+    (the twist lock); the strict check (``asmwarp.check``, exact distances) still holds every
+    point to its depth at rest plus the whole margin. Measured in the README ("A dead zone")."""
     contact_skin: float = 0.0025
     """Contact acts this far before each part's SDF surface [unit] (``Model.contact_skin``; rest
     depths are measured to the same skin, so parts in contact at rest launch nothing). A
