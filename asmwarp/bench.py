@@ -46,7 +46,16 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Sequence
 
-from asmwarp.config import BenchConfig, GridPrecision, PlanConfig, SequenceConfig, SequencePlanner, apply_overrides
+from asmwarp.config import (
+    BenchConfig,
+    GridPrecision,
+    PlanConfig,
+    SearchConfig,
+    SequenceConfig,
+    SequencePlanner,
+    SimConfig,
+    apply_overrides,
+)
 from asmwarp.config import cpu_threads as resolve_threads
 from asmwarp.io import TEMP_SUFFIX
 
@@ -247,7 +256,6 @@ def run_task(task: Task) -> dict:
 
     from asmwarp.assembly import load_assembly
     from asmwarp.check import PLAN_OK_STATUSES, check_plan
-    from asmwarp.config import SearchConfig, SimConfig
     from asmwarp.io import atomic_write_json
     from asmwarp.sequence import plan_assembly
 

@@ -74,9 +74,8 @@ def _device(arg: str | None) -> str:
 
 
 def _plan_config(args, seq=None):
-    """The ``PlanConfig`` of a command's arguments and ``--set`` items; with ``seq`` (a
-    ``SequenceConfig``), the pair (PlanConfig, SequenceConfig), ``--set`` then also taking the
-    sequence section."""
+    """(PlanConfig, SequenceConfig or None): a command's arguments with its ``--set`` items
+    applied, to ``seq`` too where the command plans a sequence (``apply_overrides``)."""
     from asmwarp.config import PlanConfig, SearchConfig, SimConfig, apply_overrides
 
     threads = getattr(args, "cpu_threads", None)
@@ -96,10 +95,9 @@ def _plan_config(args, seq=None):
         changes["disassembled"] = "strict"
     config = PlanConfig(sim=sim, search=search.replace(**changes))
     try:
-        config, changed = apply_overrides(getattr(args, "set", ()), config, seq)
+        return apply_overrides(getattr(args, "set", ()), config, seq)
     except ValueError as exc:
         raise InputError("--set", str(exc)) from None
-    return config if seq is None else (config, changed)
 
 
 def cmd_plan_path(args) -> int:
@@ -114,7 +112,7 @@ def cmd_plan_path(args) -> int:
         if pid not in asm.part_ids:
             raise InputError(args.assembly, f"has no part {pid!r} (parts: {', '.join(asm.part_ids)})")
     device = _device(args.device)
-    config = _plan_config(args)
+    config, _ = _plan_config(args)
     scene = Scene.build(asm, sim=config.sim, sdf=config.sdf, device=device)
     with LiveLine(config.search.max_time, enabled=not args.quiet) as live:
         doing = f"searching {'+'.join(args.part)} ({args.planner}{', with torques' if args.rotation else ''})"
@@ -352,7 +350,7 @@ def cmd_simulate(args) -> int:
     if args.part not in asm.part_ids:
         raise InputError(args.assembly, f"has no part {args.part!r} (parts: {', '.join(asm.part_ids)})")
     device = _device(args.device)
-    config = _plan_config(args)
+    config, _ = _plan_config(args)
     scene = Scene.build(asm, sim=config.sim, sdf=config.sdf, device=device)
     _print_scene(scene)
     moving = (asm.index(args.part),)

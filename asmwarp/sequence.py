@@ -14,7 +14,8 @@ batch is made with all its parts present, so once a part has come out, the failu
 the batch that it pushed back on are stale (a cover pushed against the screws that just came
 out): they are probed again, with the next batch, not set aside. A part whose search
 tree was exhausted below its depth limit, or that timed out, is likewise set aside until the
-assembly changes. Parts are queued smallest first (by volume). When every remaining part is
+assembly changes. Parts are queued smallest first (by volume), or shuffled
+(``SequenceConfig.queue_order``). When every remaining part is
 set aside, groups are tried as rigid sub-assemblies (paper §6.4): first every set that the
 directional blocking graph lets out along a force direction (a part with all that pushed back on
 its push that way, and on theirs: no blocker is left outside it), of any size, then the other
@@ -243,11 +244,15 @@ class _Planner:
         total = self.scene.nparts - (len(self.members[self.base]) if self.base is not None else 0)
         self.progress(f"{len(self.removed)} of {total} parts out; {doing}")
 
+    def _pushed_back(self, i: int, path: PathResult) -> set[int]:
+        """The units that pushed back on unit i's failed first pushes of ``path``."""
+        return {self.unit_of[b] for parts in path.blocking.values() for b in parts} - {i}
+
     def _saw(self, i: int, path: PathResult) -> None:
         """Keep the parts that pushed back on part i's failed first pushes."""
         part = self.parts[i]
         unit = self.unit_of
-        part.blockers |= {unit[b] for parts in path.blocking.values() for b in parts} - {i}
+        part.blockers |= self._pushed_back(i, path)
         part.blocking.update({label: {unit[b] for b in parts} - {i} for label, parts in path.blocking.items()
                               if label in self.forces})
 
@@ -421,7 +426,7 @@ class _Planner:
             if path.status in (PlanStatus.SUCCESS, PlanStatus.ALREADY_FREE):
                 self._remove(i, problem, path)
                 gone.add(i)
-            elif {self.unit_of[b] for touched in path.blocking.values() for b in touched} & gone:
+            elif self._pushed_back(i, path) & gone:
                 # _remove has reset its flags: the run loop probes it again
                 self._saw(i, path)
             else:
