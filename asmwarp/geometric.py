@@ -17,7 +17,8 @@ What runs where:
   - ``rrt-connect``: OMPL's RRTConnect, from the start and from that random disassembled state.
   - ``birrt``: the official code's BiRRT (caelan/motion-planners) is RRT-Connect followed by
     ``shortcut_steps`` random shortcuts; here OMPL's RRTConnect, then OMPL's PathSimplifier
-    ``reduceVertices`` for as many steps. Of OMPL's other bidirectional planners, BiTRRT has no
+    ``reduceVertices`` for as many steps; where the strict check rejects the shortened path, the
+    path before shortcuts is the candidate. Of OMPL's other bidirectional planners, BiTRRT has no
     Python binding in OMPL 2.0, and the bound (L)BKPIECE1 are no RRT.
   - ``trrt``: targetless RRT (Aguinaga et al. 2008; paper App. C), our own, as the official
     code: with probability ``goal_bias`` (and on the first iteration) the tree extends from the
@@ -26,7 +27,8 @@ What runs where:
     its first invalid one becomes a node.
   - ``matevec-trrt``: straight lines along the mating vectors first (the official code's: the
     face normals of the moving and the fixed parts, merged greedily when their dot product
-    exceeds ``mating_merge_dot``), shortest escape first; T-RRT when no line works. Lines are
+    exceeds ``mating_merge_dot``), shortest escape first, each held to the strict check where the
+    problem has one (a rejected line gives way to the next); T-RRT when no line works. Lines are
     tried with rotation too: a translation is a motion of SE(3).
 Distances between states are ``|dp| + r * angle`` (r: the moving vertices' largest distance
 from the centre of mass), which bounds how far any point of the body moves.
@@ -47,7 +49,7 @@ from scipy.spatial.transform import Rotation
 
 from asmwarp.actions import Action
 from asmwarp.config import DisassembledTest
-from asmwarp.search import IDENTITY_QUAT, Budget, PathResult, PlanStatus, RemovalProblem, Segment
+from asmwarp.search import IDENTITY_QUAT, Budget, PathResult, PlanStatus, RemovalProblem, Segment, hold_to_check
 from asmwarp.simulation import POSE_ROUND_OFF, lanes_for
 
 STRAIGHT_TOLERANCE = 1e-6
@@ -347,14 +349,28 @@ class PlannerOmpl:
             status = PlanStatus.ERROR
         pos, rot = [np.zeros(3)], [IDENTITY_QUAT.copy()]
         if ss.haveSolutionPath():  # exact, or the approximate branch nearest the goal
-            path = og.PathGeometric(ss.getSolutionPath())
-            if found and self.shortcut:
-                # any two waypoints may be joined (range ratio 1), as motion-planners' smoothing
-                og.PathSimplifier(si, goal_region).reduceVertices(path, problem.config.shortcut_steps, 0, 1.0)
-            read = [states.read(path.getState(i)) for i in range(path.getStateCount())]
-            pos, rot = [p for p, _ in read], [q for _, q in read]
-        return path_result(collider, status, pos, rot, self.name, budget, expansions=validator.calls,
-                           tried=[self.name])
+            pos, rot = _read_path(states, og.PathGeometric(ss.getSolutionPath()))
+        result = path_result(collider, status, pos, rot, self.name, budget, expansions=validator.calls,
+                             tried=[self.name])
+        if not (found and self.shortcut):
+            return result
+        # any two waypoints may be joined (range ratio 1), as motion-planners' smoothing; a
+        # shortcut grazes more than the path it cuts, so where the strict check rejects the
+        # shortened path the path as planned is the candidate
+        path = og.PathGeometric(ss.getSolutionPath())
+        og.PathSimplifier(si, goal_region).reduceVertices(path, problem.config.shortcut_steps, 0, 1.0)
+        short = path_result(collider, status, *_read_path(states, path), self.name, budget,
+                            expansions=validator.calls, tried=[self.name])
+        if hold_to_check(problem, short, budget) or short.status != PlanStatus.REJECTED:
+            return short
+        result.rejected = short.rejected
+        return result
+
+
+def _read_path(states: _OmplStates, path) -> tuple[list, list]:
+    """The waypoints of an OMPL ``PathGeometric``: positions and quaternions."""
+    read = [states.read(path.getState(i)) for i in range(path.getStateCount())]
+    return [p for p, _ in read], [q for _, q in read]
 
 
 @functools.cache
@@ -596,6 +612,7 @@ class PlannerMateVecTrrt:
         vectors = mating_vectors(problem)
         lengths = np.array([escape_length(problem, v) for v in vectors])
         tried = []
+        rejected = 0
         start_p, start_r = np.zeros(3), IDENTITY_QUAT.copy()
         for k in np.argsort(lengths, kind="stable"):
             if budget.out_of_time() or budget.out_of_expansions(len(tried)):
@@ -605,11 +622,19 @@ class PlannerMateVecTrrt:
             label = "mating ({:+.3f}, {:+.3f}, {:+.3f})".format(*v)
             tried.append(label)
             pos, rot = collider.edge_prefix(start_p, start_r, v * lengths[k], start_r)
-            for j in range(len(pos)):
-                if problem.separated(problem.pose(pos[j], rot[j])):
-                    return path_result(collider, PlanStatus.SUCCESS, [start_p, pos[j]], [start_r, rot[j]],
-                                       "mating vector", budget, expansions=len(tried), tried=tried)
-        return PlannerTrrt().grow(problem, collider, rng, budget, tried=tried)
+            out = next((j for j in range(len(pos)) if problem.separated(problem.pose(pos[j], rot[j]))), None)
+            if out is None:
+                continue
+            line = path_result(collider, PlanStatus.SUCCESS, [start_p, pos[out]], [start_r, rot[out]],
+                               "mating vector", budget, expansions=len(tried), tried=tried)
+            # a line the strict check rejects gives way to the next one
+            if hold_to_check(problem, line, budget) or line.status != PlanStatus.REJECTED:
+                line.rejected = rejected
+                return line
+            rejected += 1
+        result = PlannerTrrt().grow(problem, collider, rng, budget, tried=tried)
+        result.rejected += rejected
+        return result
 
 
 GEOMETRIC_PLANNERS = {p.name: p for p in (PlannerRrt, PlannerRrtConnect, PlannerBiRrt, PlannerTrrt,

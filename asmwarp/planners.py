@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from asmwarp.geometric import GEOMETRIC_PLANNERS
-from asmwarp.search import Budget, PathResult, PlannerBfs, PlannerBkRrt, PlanStatus, RemovalProblem
+from asmwarp.search import Budget, PathResult, PlannerBfs, PlannerBkRrt, PlanStatus, RemovalProblem, hold_to_check
 
 PLANNERS = {PlannerBfs.name: PlannerBfs, PlannerBkRrt.name: PlannerBkRrt, **GEOMETRIC_PLANNERS}
 """Path planner name -> class (``run(problem, rng, budget, max_depth=...) -> PathResult``)."""
@@ -19,15 +19,21 @@ PLANNERS = {PlannerBfs.name: PlannerBfs, PlannerBkRrt.name: PlannerBkRrt, **GEOM
 def run_planner(name: str, problem: RemovalProblem, rng: np.random.Generator, budget: Budget,
                 max_depth: int | None = None) -> PathResult:
     """Run the planner ``name`` of ``PLANNERS`` on one problem, and hold a successful path that
-    the planner did not re-check itself to ``problem.accept``: a rejected one ends ``REJECTED``,
-    one whose check did not finish within the budget ``TIMEOUT``."""
-    result = PLANNERS[name]().run(problem, rng, budget, max_depth=max_depth)
-    if result.status == PlanStatus.SUCCESS and problem.accept is not None and not result.verified:
-        valid, _ = problem.accept(result.segments, budget.deadline())
-        result.verified = valid is not None
-        if valid is None:
-            result.status = PlanStatus.TIMEOUT
-        elif not valid:
-            result.status = PlanStatus.REJECTED
-            result.rejected += 1
-    return result
+    the planner did not re-check itself to ``problem.accept``. A rejected candidate is dropped and
+    the planner runs again, drawing on the same ``rng``, for what is left of the budget (its time
+    and expansions); the last run's result is returned, ``REJECTED`` when its path failed the
+    check, ``TIMEOUT`` when the check did not finish within the budget. ``rejected`` and
+    ``nodes_expanded`` count over every run."""
+    rejected = expanded = 0
+    left = budget
+    while True:
+        result = PLANNERS[name]().run(problem, rng, left, max_depth=max_depth)
+        expanded += result.nodes_expanded
+        hold_to_check(problem, result, budget)
+        rejected += result.rejected
+        result.rejected, result.nodes_expanded = rejected, expanded
+        if result.status != PlanStatus.REJECTED or budget.out_of_time() or budget.out_of_expansions(expanded):
+            result.time_s = budget.elapsed()
+            return result
+        left = Budget(seconds=budget.seconds, start=budget.start, report=budget.report,
+                      expansions=None if budget.expansions is None else budget.expansions - expanded)

@@ -88,6 +88,22 @@ class Budget:
         return self.expansions is not None and expanded >= self.expansions
 
 
+def hold_to_check(problem: "RemovalProblem", result: "PathResult", budget: Budget) -> bool:
+    """Hold a successful path that its planner did not re-check itself to ``problem.accept``: it
+    stays ``SUCCESS`` and becomes ``verified`` when it passes, ends ``REJECTED`` (``rejected`` + 1)
+    when it fails and ``TIMEOUT`` when the check did not finish within ``budget``. Returns whether
+    the result is a success after it (a problem with no ``accept`` holds nothing)."""
+    if result.status == PlanStatus.SUCCESS and problem.accept is not None and not result.verified:
+        valid, _ = problem.accept(result.segments, budget.deadline())
+        result.verified = valid is not None
+        if valid is None:
+            result.status = PlanStatus.TIMEOUT
+        elif not valid:
+            result.status = PlanStatus.REJECTED
+            result.rejected += 1
+    return result.status == PlanStatus.SUCCESS
+
+
 @dataclass
 class Segment:
     """Part of a path driven by one action: the states after each of its planning steps."""

@@ -14,9 +14,10 @@ from asmwarp import fixtures
 from asmwarp.assembly import assembly_from_meshes
 from asmwarp.check import check_plan
 from asmwarp.config import CheckConfig, PlanConfig, SearchConfig
-from asmwarp.disassembly import plan_part_removal, removal_plan
+from asmwarp.disassembly import StrictGate, plan_part_removal, removal_plan, removal_result
 from asmwarp.geometric import Collider
-from asmwarp.search import PlanStatus, RemovalProblem
+from asmwarp.planners import run_planner
+from asmwarp.search import Budget, PlanStatus, RemovalProblem
 from asmwarp.simulation import Scene
 
 CHECK = CheckConfig()
@@ -108,9 +109,19 @@ def test_pose_penetration_of_a_turned_box_matches_exact_distances(boxes):
     np.testing.assert_allclose(pen, expected, atol=SDF_TOLERANCE)
 
 
+@pytest.fixture(scope="module")
+def wide_peg(device):
+    """The peg with five times the clearance in a third as deep a hole. For OMPL's planners the
+    default peg (0.05 clearance, 3 deep) is a narrow passage: their uniform samples cross it in 35
+    s, or not within 60 s, depending on OMPL's per-process seed, where our own cross it in 1.5 s."""
+    asm = fixtures.peg_in_hole(clearance=0.25, depth=1.0)
+    return asm, Scene.build(asm, device=device)
+
+
 @pytest.mark.parametrize("planner", GEOMETRIC)
-def test_planner_takes_the_peg_out(peg, planner, device):
-    asm, scene = peg
+def test_planner_takes_the_peg_out(request, planner, device):
+    """Every baseline's path is re-checked by the independent checker; OMPL's get the wide peg."""
+    asm, scene = request.getfixturevalue("peg" if planner in OWN else "wide_peg")
     result, plan_dict = plan(asm, "peg", scene, planner, device=device)
     assert result.status == PlanStatus.SUCCESS, result.status
     assert result.actions and all(a["kind"] == "path" for a in result.actions)
@@ -178,6 +189,32 @@ def test_ompl_planners_search_se3(peg, planner, device):
     plan_dict = removal_plan(asm, [result], planner=planner, config=config, seed=0, device=device,
                              time_s=result.time_s, scene=scene)
     assert check_plan(plan_dict, asm, CHECK).steps[0].violations == 0
+
+
+@pytest.mark.parametrize("planner", [*OWN, "birrt"])
+def test_a_rejected_candidate_gives_way_to_another(request, planner, device):
+    """The strict gate turns the first candidate down, as it does a path that grazes a part
+    between the collider's samples: MV+T-RRT goes on to its next line, BiRRT to its path before
+    shortcuts, and every planner runs again within its budget. What is reported passed the real
+    gate and the independent checker, and counts the one rejection."""
+    asm, scene = request.getfixturevalue("peg" if planner in OWN else "wide_peg")
+    gate = StrictGate(scene)
+    problem = gate.problem((asm.index("peg"),), (), SearchConfig(), rotation=False)
+    judge, calls = problem.accept, []
+
+    def accept(segments, deadline=None):
+        calls.append(len(segments))
+        return (False, 0) if len(calls) == 1 else judge(segments, deadline)
+
+    problem.accept = accept
+    path = run_planner(planner, problem, np.random.default_rng(0), Budget(seconds=60.0))
+    assert path.status == PlanStatus.SUCCESS and path.verified
+    assert path.rejected == 1 and len(calls) >= 2
+    result = removal_result(scene, problem, path)
+    plan_dict = removal_plan(asm, [result], planner=planner, config=PlanConfig(), seed=0, device=device,
+                             time_s=result.time_s, scene=scene)
+    report = check_plan(plan_dict, asm, CHECK)
+    assert report.valid, report.format()
 
 
 @pytest.mark.parametrize("planner", OWN)
