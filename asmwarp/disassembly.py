@@ -23,7 +23,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from asmwarp.assembly import Assembly
-from asmwarp.check import CheckDeadline, StepVerifier
+from asmwarp.check import StepVerifier
+from asmwarp.check_geometry import CheckDeadline
 from asmwarp.config import CheckConfig, PlanConfig, SimConfig
 from asmwarp.io import PLAN_SCHEMA
 from asmwarp.parts import BUILTIN_PREFIX

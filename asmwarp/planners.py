@@ -10,9 +10,10 @@ from __future__ import annotations
 import numpy as np
 
 from asmwarp.geometric import GEOMETRIC_PLANNERS
+from asmwarp.ompl_planners import OMPL_PLANNERS
 from asmwarp.search import Budget, PathResult, PlannerBfs, PlannerBkRrt, PlanStatus, RemovalProblem, hold_to_check
 
-PLANNERS = {PlannerBfs.name: PlannerBfs, PlannerBkRrt.name: PlannerBkRrt, **GEOMETRIC_PLANNERS}
+PLANNERS = {PlannerBfs.name: PlannerBfs, PlannerBkRrt.name: PlannerBkRrt, **OMPL_PLANNERS, **GEOMETRIC_PLANNERS}
 """Path planner name -> class (``run(problem, rng, budget, max_depth=...) -> PathResult``)."""
 
 

@@ -61,7 +61,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from asmwarp.assembly import Assembly, InputError
-from asmwarp.check import RIGID_TOLERANCE
+from asmwarp.check_geometry import RIGID_TOLERANCE
 from asmwarp.config import SimConfig
 from asmwarp.io import PLAN_SCHEMA, read_plan
 from asmwarp.parts import unique_names

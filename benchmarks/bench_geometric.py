@@ -15,7 +15,7 @@ setup and the planner, so OMPL's random goal draw too); ``check_s``, the check. 
 is timed apart: ``collide.<case>.states_per_s``, poses checked per second by one launch of
 ``pose_penetration`` over a straight line of ``KERNEL_STATES`` states out of the assembled state.
 
-OMPL seeds its generator once per process (``asmwarp.geometric.seed_ompl``), so the OMPL
+OMPL seeds its generator once per process (``asmwarp.ompl_planners.seed_ompl``), so the OMPL
 planners' runs depend on what ran before them in the process; T-RRT and MV+T-RRT depend on the
 seed only.
 

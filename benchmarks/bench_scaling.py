@@ -110,21 +110,21 @@ def peg_assembly(max_edge: float):
 
 def post_board(parts: int, b: dict = BOARD):
     """A base plate and ``parts - 1`` square posts on a grid of ``b["pitch"]``, rows centred
-    (``fixtures._grid``), each ``b["clearance"]`` above the base. Returns (assembly, id of the
+    (``fixtures.grid_centres``), each ``b["clearance"]`` above the base. Returns (assembly, id of the
     post nearest the centre). Every post comes straight up (+z); the base stays."""
     from asmwarp import fixtures
 
     check(parts >= 2, "a post board needs a base and at least one post")
     posts = parts - 1
     cols = math.ceil(math.sqrt(posts))
-    centres = fixtures._grid(posts, cols, b["pitch"])
+    centres = fixtures.grid_centres(posts, cols, b["pitch"])
     half, s, c = b["base_side"] / 2, b["post_side"] / 2, b["clearance"]
     reach = max(max(abs(x), abs(y)) for x, y in centres) + s
     check(reach <= half, f"{posts} posts at pitch {b['pitch']} do not fit the base")
-    ids = fixtures._ids("post", posts)
-    solids = {"base": fixtures._box((-half, -half, -b["base_thickness"]), (half, half, 0.0))}
+    ids = fixtures.numbered_ids("post", posts)
+    solids = {"base": fixtures.box_solid((-half, -half, -b["base_thickness"]), (half, half, 0.0))}
     for pid, (x, y) in zip(ids, centres):
-        solids[pid] = fixtures._box((x - s, y - s, c), (x + s, y + s, c + b["post_height"]))
+        solids[pid] = fixtures.box_solid((x - s, y - s, c), (x + s, y + s, c + b["post_height"]))
     moving = ids[int(np.argmin([math.hypot(x, y) for x, y in centres]))]
     order = [moving] + [p for p in ids if p != moving]
     up = [0.0, 0.0, 1.0]
@@ -132,9 +132,9 @@ def post_board(parts: int, b: dict = BOARD):
     meta = {
         "generator": "bench_scaling.post_board",
         "params": {"parts": parts, **b},
-        **fixtures._sequence_meta(order, {}, "base", {p: up for p in ids}, {p: travel for p in ids}),
+        **fixtures.sequence_meta(order, {}, "base", {p: up for p in ids}, {p: travel for p in ids}),
     }
-    return fixtures._finish(f"post_board_{parts}", solids, meta), moving
+    return fixtures.finish_assembly(f"post_board_{parts}", solids, meta), moving
 
 
 # ------------------------------------------------------------------------------------------------

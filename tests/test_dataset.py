@@ -20,6 +20,8 @@ import pytest
 import trimesh
 
 from asmwarp import dataset as ds
+from asmwarp import dataset_recipes as dr
+from asmwarp import dataset_verify as dv
 from asmwarp.assembly import InputError, load_assembly
 from asmwarp.config import config_to_dict
 from asmwarp.fixtures import apply_path_pose
@@ -111,7 +113,7 @@ def hulls_apart(a: trimesh.Trimesh, others: list[trimesh.Trimesh]) -> bool:
 
 def test_every_family_is_generated(out):
     seen = {(t["kind"], t["category"], t["family"]) for t in map(ds.read_truth, items(out))}
-    expected = {(k, r.category, r.family) for k, cats in ds.RECIPES.items() for fams in cats.values() for r in fams}
+    expected = {(k, r.category, r.family) for k, cats in dr.RECIPES.items() for fams in cats.values() for r in fams}
     assert seen == expected
 
 
@@ -121,12 +123,12 @@ def test_parts_are_watertight_subdivided_and_in_the_box(out):
         parts = meshes(folder)
         for pid, m in parts.items():
             assert m.is_watertight and m.is_winding_consistent and m.volume > 0, (folder.name, pid)
-            assert m.edges_unique_length.max() <= config.max_edge + ds.EDGE_TOLERANCE, (folder.name, pid)
-            assert np.abs(m.bounds).max() <= config.box_size / 2 + ds.EDGE_TOLERANCE, (folder.name, pid)
+            assert m.edges_unique_length.max() <= config.max_edge + dv.EDGE_TOLERANCE, (folder.name, pid)
+            assert np.abs(m.bounds).max() <= config.box_size / 2 + dv.EDGE_TOLERANCE, (folder.name, pid)
         lo = np.min([m.bounds[0] for m in parts.values()], axis=0)
         hi = np.max([m.bounds[1] for m in parts.values()], axis=0)
         assert math.isclose(float(np.max(hi - lo)), config.box_size, rel_tol=1e-6), folder.name  # normalised
-        np.testing.assert_allclose((lo + hi) / 2, 0.0, atol=ds.EDGE_TOLERANCE)
+        np.testing.assert_allclose((lo + hi) / 2, 0.0, atol=dv.EDGE_TOLERANCE)
 
 
 def test_parts_share_no_volume(out):
@@ -308,14 +310,14 @@ def test_overlapping_parts_are_refused(tmp_path):
     a = trimesh.creation.box((1.0, 1.0, 1.0))
     b = a.copy()
     b.apply_translation((0.95, 0.0, 0.0))
-    assert ds.overlap_depth(a, b) == pytest.approx(0.05, abs=1e-3)
+    assert dv.overlap_depth(a, b) == pytest.approx(0.05, abs=1e-3)
     b.apply_translation((0.1, 0.0, 0.0))
-    assert ds.overlap_depth(a, b) == 0.0
+    assert dv.overlap_depth(a, b) == 0.0
     for pid, shift in (("a", 0.0), ("b", 0.98)):  # 0.02 deep: over the 0.01 threshold
         m = subdivide(a, ds.DatasetConfig().max_edge)
         m.apply_translation((shift, 0.0, 0.0))
         (tmp_path / f"{pid}.obj").write_bytes(ds.obj_bytes(m))
-    with pytest.raises(ds.DatasetError, match="interpenetrate"):
+    with pytest.raises(dv.DatasetError, match="interpenetrate"):
         ds.verify_item(tmp_path)
 
 

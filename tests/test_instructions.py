@@ -425,7 +425,7 @@ suffix and one whose own name ends like a suffix."""
 
 def test_item_names_drop_only_the_importers_instance_suffix():
     """The ids the STEP and USD importers make (``unique_names``) lead back to their product names."""
-    from asmwarp.instructions import item_name
+    from asmwarp.instructions_text import item_name
     from asmwarp.parts import repeated_name, unique_names
 
     products = [name for name, count in GRIPPER_PRODUCTS.items() for _ in range(count)]
