@@ -21,7 +21,7 @@ WINDING_ACCURACY = wp.constant(2.0)
 """Dipole accuracy (beta) of the fast winding number away from the surface (Warp's default)."""
 SHELL_WINDING_ACCURACY = wp.constant(1.0)
 """Beta next to the surface, where the nearby triangles dominate and are summed exactly either
-way: 2.3x faster, and the same signs as beta = 2 on the tests' shapes and real CAD parts."""
+way: faster, with the same signs as beta = 2 on the tests' shapes and real CAD parts."""
 WINDING_THRESHOLD = wp.constant(0.5)
 """Winding number above which a point is inside (Warp's default)."""
 INDEX_EPS = wp.constant(1.0e-4)
