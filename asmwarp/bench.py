@@ -31,13 +31,9 @@ when the device is CUDA.
 
 from __future__ import annotations
 
-import ctypes
 import json
 import multiprocessing
 import os
-import signal
-import sys
-import threading
 import time
 import traceback
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -58,6 +54,7 @@ from asmwarp.config import (
 )
 from asmwarp.config import cpu_threads as resolve_threads
 from asmwarp.io import TEMP_SUFFIX
+from asmwarp.workers import die_with_parent
 
 RESULT_SCHEMA = "asmwarp.bench-result/1"
 ROTATION_CATEGORIES = {"screw": "screw", "puzzle": "puzzle", "others": "others", "general": "others"}
@@ -70,13 +67,6 @@ RESUME_SETTINGS = ("max_time", "path_time", "device", "allow_open", "grid_precis
 """Task fields that shape a result: a resumed record must match the run in each (see ``run_bench``)."""
 RESUME_DEFAULTS = {"grid_precision": GridPrecision.FLOAT32, "overrides": []}
 """What a record written before the field existed was made with."""
-PR_SET_PDEATHSIG = 1
-"""Linux prctl(2) option: the signal this process gets when the thread that started it ends
-(<linux/prctl.h>)."""
-ORPHAN_EXIT_STATUS = 1
-"""Exit status of a worker that ends because its parent died (nobody is left to read it)."""
-
-
 @dataclass(frozen=True)
 class Item:
     """One assembly of a dataset."""
@@ -348,53 +338,6 @@ def _clean_temporaries(log_dir: Path) -> None:
         tmp.unlink(missing_ok=True)
 
 
-def _set_parent_death_signal() -> bool:
-    """Ask Linux to send this process SIGKILL when its parent dies; False where that fails."""
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        return libc.prctl(PR_SET_PDEATHSIG, ctypes.c_ulong(signal.SIGKILL), ctypes.c_ulong(0), ctypes.c_ulong(0),
-                          ctypes.c_ulong(0)) == 0
-    except (OSError, AttributeError):  # no libc, or no prctl in it
-        return False
-
-
-def _exit_when_parent_ends(parent: multiprocessing.process.BaseProcess) -> None:
-    """Block until ``parent`` ends, then end this process at once (no cleanup: the run is gone)."""
-    parent.join()
-    os._exit(ORPHAN_EXIT_STATUS)
-
-
-def die_with_parent(parent_pid: int, death_signal: bool = True) -> None:
-    """Initializer of a local worker: make it end when the bench process that started it dies.
-
-    A worker of a killed run would otherwise live on, idle, holding its memory and any GPU
-    context, since nothing of a SIGKILLed parent tells it to stop. Two mechanisms, either
-    enough on its own:
-
-    * Linux (``death_signal``): prctl(PR_SET_PDEATHSIG, SIGKILL), delivered by the kernel even
-      while the worker is inside a long native call. The signal follows the *thread* that
-      started the worker; the pool starts its workers from the thread that submits the tasks,
-      which lives as long as the run. A parent that died before the call (between the spawn and
-      here, while the worker imported its modules) is caught by comparing ``os.getppid()`` with
-      ``parent_pid``: the orphan has been handed to another process.
-    * Everywhere: a daemon thread that waits on multiprocessing's parent sentinel (a pipe whose
-      other end only the parent holds, on Windows the parent's process handle), which becomes
-      ready when the parent ends, and then exits the process.
-
-    Args:
-        parent_pid: ``os.getpid()`` of the process that made the pool.
-        death_signal: arm the Linux signal (off only to test the portable mechanism alone).
-    """
-    if death_signal and sys.platform.startswith("linux"):
-        _set_parent_death_signal()
-    if os.name == "posix" and os.getppid() != parent_pid:  # the parent died before the signal was armed
-        os._exit(ORPHAN_EXIT_STATUS)
-    parent = multiprocessing.parent_process()
-    if parent is not None:
-        threading.Thread(target=_exit_when_parent_ends, args=(parent,), name="asmwarp-parent-watch",
-                         daemon=True).start()
-
-
 def _pool_run(tasks: list[Task], width: int, progress: Progress, records: list[dict]) -> tuple[list[Task], list[Task]]:
     """Run tasks on a pool of ``width`` spawned processes (Warp and fork do not mix).
 
@@ -481,6 +424,28 @@ def _run_ray(todo: list[Task], progress: Progress, *, address: str | None, confi
     return records
 
 
+def _refuse_bad_settings(planner: str, seq_planner: str, executor: str, grid_precision: str,
+                        overrides: Sequence[str]) -> None:
+    """Raise InputError for an unknown planner, sequence planner, executor or grid precision, or a
+    bad ``SECTION.FIELD=VALUE`` override, before anything runs."""
+    from asmwarp.assembly import InputError
+    from asmwarp.planners import PLANNERS
+
+    if planner not in PLANNERS:
+        raise InputError(f"--planner {planner}", f"is not a planner (have: {', '.join(PLANNERS)})")
+    if seq_planner not in SequencePlanner.ALL:
+        have = ", ".join(SequencePlanner.ALL)
+        raise InputError(f"--seq-planner {seq_planner}", f"is not a sequence planner (have: {have})")
+    if executor not in ("local", "ray"):
+        raise InputError(f"--executor {executor}", "must be 'local' or 'ray'")
+    if grid_precision not in GridPrecision.ALL:
+        raise InputError(f"--grid-precision {grid_precision}", f"is not a grid precision (have: {', '.join(GridPrecision.ALL)})")
+    try:
+        apply_overrides(overrides, PlanConfig(), SequenceConfig())
+    except ValueError as exc:
+        raise InputError("--set", str(exc)) from None
+
+
 def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner: str = "bfs",
               seq_planner: str = SequencePlanner.PROG_QUEUE, rotation: bool = False, seeds: list[int] = (0,),
               max_time: float | None = None, device: str = "cpu",
@@ -521,22 +486,7 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
     Returns:
         A BenchSummary. Results are in the log folder; ``asmwarp.report`` tabulates them.
     """
-    from asmwarp.assembly import InputError
-    from asmwarp.planners import PLANNERS
-
-    if planner not in PLANNERS:
-        raise InputError(f"--planner {planner}", f"is not a planner (have: {', '.join(PLANNERS)})")
-    if seq_planner not in SequencePlanner.ALL:
-        have = ", ".join(SequencePlanner.ALL)
-        raise InputError(f"--seq-planner {seq_planner}", f"is not a sequence planner (have: {have})")
-    if executor not in ("local", "ray"):
-        raise InputError(f"--executor {executor}", "must be 'local' or 'ray'")
-    if grid_precision not in GridPrecision.ALL:
-        raise InputError(f"--grid-precision {grid_precision}", f"is not a grid precision (have: {', '.join(GridPrecision.ALL)})")
-    try:
-        apply_overrides(overrides, PlanConfig(), SequenceConfig())
-    except ValueError as exc:
-        raise InputError("--set", str(exc)) from None
+    _refuse_bad_settings(planner, seq_planner, executor, grid_precision, overrides)
     t0 = time.perf_counter()
     log = Path(log_dir)
     items = discover(dataset)

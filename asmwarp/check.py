@@ -232,29 +232,8 @@ def check_plan(plan: dict, assembly: Assembly, config: CheckConfig = CheckConfig
 
     verifier = StepVerifier(assembly, config, sim)
     units, checker, known = verifier.units, verifier.checker, verifier.known
-    asm_info = plan.get("assembly") if isinstance(plan.get("assembly"), dict) else {}
-    stated = asm_info.get("units_per_sim_unit")
-    if isinstance(stated, (int, float)) and not math.isclose(float(stated), units, rel_tol=1e-6):
-        notes.append(f"the plan states {float(stated):.6g} input units per simulation unit; the assembly's size gives "
-                     f"{units:.6g}, which the check uses")
-    cfg = plan.get("config") if isinstance(plan.get("config"), dict) else {}
-    sim_cfg = cfg.get("sim") if isinstance(cfg.get("sim"), dict) else {}
-    stated_margin = sim_cfg.get("collision_margin")
-    if isinstance(stated_margin, (int, float)) and float(stated_margin) != sim.collision_margin:
-        notes.append(f"the plan's own collision_margin {float(stated_margin):g} is not used; the check's is {sim.collision_margin:g}")
-
-    # the parts the plan is about
-    plan_parts = plan.get("parts")
-    if isinstance(plan_parts, list) and plan_parts:
-        missing = [p for p in plan_parts if p not in known]
-        for p in missing:
-            problems.append(f"plan part {p!r} is not in assembly {assembly.name!r} (parts: {', '.join(assembly.part_ids)})")
-        universe = [p for p in assembly.part_ids if p in set(plan_parts)]
-        extra = [p for p in assembly.part_ids if p not in set(plan_parts)]
-        if extra:
-            notes.append(f"assembly parts not in the plan's part list are ignored: {', '.join(extra)}")
-    else:
-        universe = list(assembly.part_ids)
+    notes.extend(_stated_tolerances(plan, units, sim))
+    universe = _plan_universe(plan, assembly, known, problems, notes)
 
     steps_out: list[StepCheck] = []
 
@@ -267,44 +246,14 @@ def check_plan(plan: dict, assembly: Assembly, config: CheckConfig = CheckConfig
         problems.append("'assembly_steps' is not a list")
         assembly_steps = []
 
-    # disassembly: parts removed by earlier steps are absent
     removed_at: dict[str, int] = {}
-    present = list(universe)
-    for i, step in enumerate(disassembly):
-        sc = verifier.check_step(step, present, "disassembly", i, removed_at)
-        steps_out.append(sc)
-        if sc.status in OK_STATUSES:
-            for p in sc.parts:
-                if p in present:
-                    present.remove(p)
-
-    # assembly: the parts no assembly step moves (the base) are in place from the start, and
-    # each step adds its parts to the fixed set of the steps after it
+    present = _disassembly_checks(verifier, disassembly, universe, removed_at, steps_out)
     placed_at: dict[str, int] = {}
-    stepped = {p for step in assembly_steps if isinstance(step, dict) for p in step.get("parts", []) or []}
-    placed: list[str] = [p for p in universe if p not in stepped] if assembly_steps else []
-    for i, step in enumerate(assembly_steps):
-        sc = verifier.check_step(step, placed, "assembly", i, placed_at)
-        steps_out.append(sc)
-        if sc.status in OK_STATUSES + (UNPLANNED,):
-            for p in sc.parts:
-                if p in known and p not in placed:
-                    placed.append(p)
+    _assembly_checks(verifier, assembly_steps, universe, placed_at, steps_out)
 
     if plan_status in PLAN_OK_STATUSES:
-        for sc in steps_out:
-            allowed = OK_STATUSES + ((UNPLANNED,) if plan_status == DISASSEMBLED and sc.kind == "assembly" else ())
-            if sc.status not in allowed:
-                problems.append(f"plan status is {plan_status} but {sc.label} has status {sc.status}")
-        if "sequence" in plan and len(present) > 1:
-            problems.append(f"plan status is {plan_status} but {len(present)} parts were never removed "
-                            f"({', '.join(present)}); a sequence leaves only its base")
-        if assembly_steps:
-            unplaced = [p for p in universe if p in removed_at and p not in placed_at]
-            if unplaced:
-                problems.append(f"plan status is {plan_status} but no assembly step places {', '.join(unplaced)}")
-        if plan_status == DISASSEMBLED and not any(sc.status == UNPLANNED for sc in steps_out):
-            notes.append("plan status is disassembled although every assembly step is planned")
+        unplaced = [p for p in universe if p in removed_at and p not in placed_at] if assembly_steps else []
+        _claimed_success(plan_status, "sequence" in plan, steps_out, present, unplaced, problems, notes)
 
     for sc in steps_out:
         problems.extend(f"{sc.label}: {p}" for p in sc.problems)
@@ -326,6 +275,85 @@ def check_plan(plan: dict, assembly: Assembly, config: CheckConfig = CheckConfig
     )
 
 
+def _disassembly_checks(verifier: StepVerifier, steps: list, universe: list[str], removed_at: dict[str, int],
+                        out: list[StepCheck]) -> list[str]:
+    """Check the disassembly steps in order, the parts removed by earlier steps absent; appends
+    their checks to ``out``, records ``removed_at`` and returns the parts left in place."""
+    present = list(universe)
+    for i, step in enumerate(steps):
+        sc = verifier.check_step(step, present, "disassembly", i, removed_at)
+        out.append(sc)
+        if sc.status in OK_STATUSES:
+            for p in sc.parts:
+                if p in present:
+                    present.remove(p)
+    return present
+
+
+def _assembly_checks(verifier: StepVerifier, steps: list, universe: list[str], placed_at: dict[str, int],
+                     out: list[StepCheck]) -> None:
+    """Check the assembly steps in order: the parts no step moves (the base) are in place from the
+    start, and each step adds its parts to the fixed set of the steps after it. Appends their
+    checks to ``out`` and records ``placed_at``."""
+    stepped = {p for step in steps if isinstance(step, dict) for p in step.get("parts", []) or []}
+    placed: list[str] = [p for p in universe if p not in stepped] if steps else []
+    for i, step in enumerate(steps):
+        sc = verifier.check_step(step, placed, "assembly", i, placed_at)
+        out.append(sc)
+        if sc.status in OK_STATUSES + (UNPLANNED,):
+            for p in sc.parts:
+                if p in verifier.known and p not in placed:
+                    placed.append(p)
+
+
+def _stated_tolerances(plan: dict, units: float, sim: SimConfig) -> list[str]:
+    """Notes on the units and the margin a plan states for itself, which the check never uses."""
+    notes = []
+    asm_info = plan.get("assembly") if isinstance(plan.get("assembly"), dict) else {}
+    stated = asm_info.get("units_per_sim_unit")
+    if isinstance(stated, (int, float)) and not math.isclose(float(stated), units, rel_tol=1e-6):
+        notes.append(f"the plan states {float(stated):.6g} input units per simulation unit; the assembly's size gives "
+                     f"{units:.6g}, which the check uses")
+    cfg = plan.get("config") if isinstance(plan.get("config"), dict) else {}
+    sim_cfg = cfg.get("sim") if isinstance(cfg.get("sim"), dict) else {}
+    stated_margin = sim_cfg.get("collision_margin")
+    if isinstance(stated_margin, (int, float)) and float(stated_margin) != sim.collision_margin:
+        notes.append(f"the plan's own collision_margin {float(stated_margin):g} is not used; the check's is {sim.collision_margin:g}")
+    return notes
+
+
+def _plan_universe(plan: dict, assembly: Assembly, known: set[str], problems: list[str], notes: list[str]) -> list[str]:
+    """The assembly's parts the plan is about, in the assembly's order: its ``parts`` list where
+    it has one (an unknown id is a problem, an assembly part not in it is ignored), else all."""
+    plan_parts = plan.get("parts")
+    if not (isinstance(plan_parts, list) and plan_parts):
+        return list(assembly.part_ids)
+    for p in plan_parts:
+        if p not in known:
+            problems.append(f"plan part {p!r} is not in assembly {assembly.name!r} (parts: {', '.join(assembly.part_ids)})")
+    extra = [p for p in assembly.part_ids if p not in set(plan_parts)]
+    if extra:
+        notes.append(f"assembly parts not in the plan's part list are ignored: {', '.join(extra)}")
+    return [p for p in assembly.part_ids if p in set(plan_parts)]
+
+
+def _claimed_success(plan_status: str, sequence: bool, steps: list[StepCheck], present: list[str],
+                     unplaced: list[str], problems: list[str], notes: list[str]) -> None:
+    """The problems of a plan that claims success: a step that did not succeed, parts a sequence
+    left besides its base (``present``), parts removed that no assembly step places."""
+    for sc in steps:
+        allowed = OK_STATUSES + ((UNPLANNED,) if plan_status == DISASSEMBLED and sc.kind == "assembly" else ())
+        if sc.status not in allowed:
+            problems.append(f"plan status is {plan_status} but {sc.label} has status {sc.status}")
+    if sequence and len(present) > 1:
+        problems.append(f"plan status is {plan_status} but {len(present)} parts were never removed "
+                        f"({', '.join(present)}); a sequence leaves only its base")
+    if unplaced:
+        problems.append(f"plan status is {plan_status} but no assembly step places {', '.join(unplaced)}")
+    if plan_status == DISASSEMBLED and not any(sc.status == UNPLANNED for sc in steps):
+        notes.append("plan status is disassembled although every assembly step is planned")
+
+
 def _check_step(
     checker: ExactChecker,
     step: Any,
@@ -336,7 +364,7 @@ def _check_step(
     known: set[str],
     deadline: float | None = None,
 ) -> StepCheck:
-    """Check one step.
+    """Check one step: its parts, its frames, the motion along them and where it ends.
 
     Args:
         checker: geometry caches and tolerances.
@@ -354,12 +382,51 @@ def _check_step(
         sc = StepCheck(index=index, kind=kind, parts=[], status="?")
         sc.problems.append(f"is not an object (got {type(step).__name__})")
         return sc
+    sc, frames, geometry_ok = _step_parts(step, index, kind, context, seen_at, known)
+    if not geometry_ok:
+        sc.time_s = time.perf_counter() - t0
+        return sc
+    moving = list(dict.fromkeys(sc.parts))
+    fixed = [p for p in context if p not in moving]
+    parsed = _parse_frames(checker, sc, frames, moving, known)
+    if not frames:
+        if sc.status == "already_free" and kind == "disassembly":
+            # nothing moved: the assembled state itself must be disassembled
+            parsed = [{p: np.eye(4) for p in moving}]
+        else:
+            sc.problems.append("has no frames")
+    # the assembled state: frame 0 of a disassembly step, the last frame of an assembly step
+    end_index = 0 if kind == "disassembly" else len(parsed) - 1
+    if frames and parsed[end_index] is not None:
+        for p, T in parsed[end_index].items():
+            if not checker.is_identity(T):
+                which = "frame 0" if kind == "disassembly" else f"last frame ({end_index})"
+                sc.problems.append(f"{which} is not the identity (assembled state) for {p!r}")
+    _check_motion(checker, sc, parsed, moving, fixed, deadline)
+    # separation at the end of the path
+    sep_index = len(parsed) - 1 if kind == "disassembly" else 0
+    sc.separation_required = kind == "disassembly" and sc.status in OK_STATUSES
+    if parsed and parsed[sep_index] is not None:
+        sc.separated, sc.separation_detail = checker.separation(parsed[sep_index], fixed)
+        if sc.separation_required and not sc.separated:
+            sc.problems.append(f"ends at frame {sep_index} not disassembled: {sc.separation_detail}")
+    elif sc.separation_required:
+        sc.problems.append("separation cannot be tested: the final frame is malformed or missing")
+    sc.time_s = time.perf_counter() - t0
+    return sc
+
+
+def _step_parts(step: dict, index: int, kind: str, context: list[str], seen_at: dict[str, int],
+                known: set[str]) -> tuple[StepCheck, list, bool]:
+    """A step's check begun from its parts, status, frames and times: the StepCheck, its frames,
+    and whether its parts are known and present, so that its geometry can be checked. Records in
+    ``seen_at`` the parts it removes (places)."""
     parts = step.get("parts")
     status = str(step.get("status", "?"))
     sc = StepCheck(index=index, kind=kind, parts=[str(p) for p in parts] if isinstance(parts, list) else [], status=status)
     if not isinstance(parts, list) or not parts:
         sc.problems.append("has no moving parts ('parts' must be a non-empty list)")
-        return sc
+        return sc, [], False
     verb = "removed" if kind == "disassembly" else "placed"
     geometry_ok = True
     for p in sc.parts:
@@ -377,7 +444,6 @@ def _check_step(
         for p in sc.parts:
             if p in known and p not in seen_at:
                 seen_at[p] = index
-
     frames = step.get("frames")
     if not isinstance(frames, list):
         sc.problems.append("has no 'frames' list")
@@ -386,14 +452,13 @@ def _check_step(
     times = step.get("times")
     if isinstance(times, list) and len(times) != len(frames):
         sc.problems.append(f"has {len(times)} times for {len(frames)} frames")
-    if not geometry_ok:
-        sc.time_s = time.perf_counter() - t0
-        return sc
+    return sc, frames, geometry_ok
 
-    moving = list(dict.fromkeys(sc.parts))
-    fixed = [p for p in context if p not in moving]
 
-    # parse and validate every frame
+def _parse_frames(checker: ExactChecker, sc: StepCheck, frames: list, moving: list[str],
+                  known: set[str]) -> list[dict[str, np.ndarray] | None]:
+    """Each frame's poses of the moving parts, None for a malformed frame (reported in ``sc``); a
+    frame may name another part only at its assembled pose."""
     parsed: list[dict[str, np.ndarray] | None] = []
     for f, frame in enumerate(frames):
         if not isinstance(frame, dict):
@@ -423,24 +488,14 @@ def _check_step(
             if T is None or not checker.is_identity(T):
                 sc.problems.append(f"frame {f}: moves {p!r}, which is not a moving part of this step")
         parsed.append(None if bad else poses)
+    return parsed
 
-    if not frames:
-        if status == "already_free" and kind == "disassembly":
-            # nothing moved: the assembled state itself must be disassembled
-            parsed = [{p: np.eye(4) for p in moving}]
-        else:
-            sc.problems.append("has no frames")
 
-    # the assembled state: frame 0 of a disassembly step, the last frame of an assembly step
-    end_index = 0 if kind == "disassembly" else len(parsed) - 1
-    if frames and parsed[end_index] is not None:
-        for p, T in parsed[end_index].items():
-            if not checker.is_identity(T):
-                which = "frame 0" if kind == "disassembly" else f"last frame ({end_index})"
-                sc.problems.append(f"{which} is not the identity (assembled state) for {p!r}")
-
-    # the motion is checked along each run of well-formed frames: a malformed frame breaks the
-    # run (it is reported above), and the runs on either side are checked on their own
+def _check_motion(checker: ExactChecker, sc: StepCheck, parsed: list[dict[str, np.ndarray] | None],
+                  moving: list[str], fixed: list[str], deadline: float | None) -> None:
+    """Walk every (moving, other) pair along each run of well-formed frames: a malformed frame
+    breaks the run (it is reported already), and the runs on either side are checked on their
+    own. Records the pairs' thresholds, the maxima and the first violation in ``sc``."""
     pivots, rigid = checker.pivots(moving, parsed)
     pairs: list[tuple[str, str]] = [(m, f) for m in moving for f in fixed]
     if not rigid:  # moving parts that share every frame keep their relative pose
@@ -467,7 +522,7 @@ def _check_step(
                        for k in range(len(run) - 1)] for m in moving}
         for st in states.values():
             fv = walk_pair(checker, st, run, {p: motions[p] for p in (st.a, st.b) if p in motions}, start, sc, budget,
-                            deadline)
+                           deadline)
             if fv is not None and (first_violation is None or (fv["frame"], fv["s"]) < (first_violation["frame"], first_violation["s"])):
                 first_violation = fv
     if budget[0] > checker.config.max_poses:
@@ -482,19 +537,6 @@ def _check_step(
             f"{_fmt(fv['threshold'])}) ({sc.violations} violation(s); worst {_fmt(sc.max_penetration)} "
             f"at frame {sc.max_frame}, {sc.max_moving_part!r} vs {sc.max_part!r})"
         )
-
-    # separation at the end of the path
-    sep_index = len(parsed) - 1 if kind == "disassembly" else 0
-    sc.separation_required = kind == "disassembly" and status in OK_STATUSES
-    if parsed and parsed[sep_index] is not None:
-        sc.separated, sc.separation_detail = checker.separation(parsed[sep_index], fixed)
-        if sc.separation_required and not sc.separated:
-            sc.problems.append(f"ends at frame {sep_index} not disassembled: {sc.separation_detail}")
-    elif sc.separation_required:
-        sc.problems.append("separation cannot be tested: the final frame is malformed or missing")
-
-    sc.time_s = time.perf_counter() - t0
-    return sc
 
 
 def load_plan_assembly(plan: dict, override: str | os.PathLike | None = None) -> Assembly:

@@ -27,9 +27,9 @@ from asmwarp.check import StepVerifier
 from asmwarp.check_geometry import CheckDeadline
 from asmwarp.config import CheckConfig, PlanConfig, SimConfig
 from asmwarp.io import PLAN_SCHEMA
+from asmwarp.overlap import overlaps_at_rest, refuse_overlaps
 from asmwarp.parts import BUILTIN_PREFIX
 from asmwarp.planners import PLANNERS, run_planner
-from asmwarp.prepare import overlaps_at_rest, refuse_overlaps
 from asmwarp.search import Budget, PathResult, PlanStatus, RemovalProblem, Segment
 from asmwarp.simulation import Scene
 

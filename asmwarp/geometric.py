@@ -38,6 +38,8 @@ from scipy.spatial.transform import Rotation
 
 from asmwarp.actions import Action
 from asmwarp.config import DisassembledTest
+from asmwarp.kernels.collide import pose_penetration
+from asmwarp.kernels.types import PART_ABSENT, PART_FIXED, PART_MOVING
 from asmwarp.search import IDENTITY_QUAT, Budget, PathResult, PlanStatus, RemovalProblem, Segment, hold_to_check
 from asmwarp.simulation import POSE_ROUND_OFF, lanes_for
 
@@ -58,7 +60,6 @@ class Collider:
     def __init__(self, problem: RemovalProblem):
         import warp as wp
 
-        from asmwarp.kernels.types import PART_ABSENT, PART_FIXED, PART_MOVING
 
         scene = problem.scene
         n = scene.nparts
@@ -94,7 +95,6 @@ class Collider:
     def _launch(self, pos: np.ndarray, rot: np.ndarray, *, prefix: bool) -> tuple[np.ndarray, int]:
         import warp as wp
 
-        from asmwarp.kernels.collide import pose_penetration
 
         n, nparts = len(pos), self.problem.scene.nparts
         d = self.device

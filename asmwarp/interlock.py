@@ -24,6 +24,7 @@ import numpy as np
 
 from asmwarp.actions import Action, action_set, wrench
 from asmwarp.config import SearchConfig
+from asmwarp.kernels.types import MAX_BODIES
 from asmwarp.search import (
     IDENTITY_QUAT,
     ROOT_OWNER,
@@ -86,7 +87,6 @@ class InterlockProblem:
 
     def __init__(self, scene: Scene, members: tuple[int, ...], absent: tuple[int, ...], config: SearchConfig,
                  *, rotation: bool):
-        from asmwarp.kernels.types import MAX_BODIES
 
         if len(members) != MAX_BODIES:
             raise ValueError(f"an interlocking move takes {MAX_BODIES} parts, not {len(members)}")

@@ -13,9 +13,9 @@ pose.
 Where a removal ends touching a placed part (a cover lying on its block, free at once once the
 screws are out: CAD faces are coincident), the exact collision test rejects that pose as the
 connection's goal, and where it ends close to one a connection glides in at a small clearance;
-the connection then ends a short straight move away (``approach_pose``), and an ``approach``
+the connection then ends a short straight move away (``asmwarp.obstacles.approach_pose``), and an ``approach``
 frame joins it to the removal's end. Every motion between two frames that this module plans is
-certified against the placed parts (``certify_motion``), as the checker moves a part between
+certified against the placed parts (``asmwarp.obstacles.certify_motion``), as the checker moves a part between
 frames: its centre of mass on a straight line, its rotation by slerp.
 
 A step whose connection is not found (a start pose inside a placed part, no free pose near the
@@ -33,7 +33,6 @@ given the same seed gives the same connection paths, later plans in the same pro
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,6 +40,7 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from asmwarp.assembly import Assembly, InputError
+from asmwarp.obstacles import Obstacles, approach_grazes, approach_pose, certify_motion, pose_of
 
 _ompl_seeded = False
 """OMPL takes a seed once per process, before its first random number."""
@@ -167,116 +167,6 @@ def read_start_poses(path) -> dict:
     return poses
 
 
-class Obstacles:
-    """The placed parts, for exact triangle collision tests (python-fcl).
-
-    Every body's bounding-volume hierarchy is built once (``geometry``) and then only moved: a
-    placed part keeps it for the later steps, and the moving body only changes its transform per
-    query. trimesh's ``in_collision_single`` rebuilds the moving one on every call, and rebuilding
-    the placed ones for every step cost most of an assembly's planning time."""
-
-    def __init__(self):
-        import fcl
-
-        self._fcl = fcl
-        self.manager = fcl.DynamicAABBTreeCollisionManager()
-        self.manager.setup()
-        self.lo = [np.inf] * 3
-        self.hi = [-np.inf] * 3
-        """Box around every placed part [input units], as floats for the per-state test."""
-        self.named: list[tuple[str, object]] = []
-        """(name, collision object) of every placed part, for ``colliding``."""
-
-    @staticmethod
-    def geometry(mesh: trimesh.Trimesh):
-        """The mesh's bounding-volume hierarchy, in its own coordinates."""
-        return trimesh.collision.mesh_to_BVH(mesh)
-
-    def body(self, geometry):
-        """A collision object of ``geometry`` to move through ``free``."""
-        return self._fcl.CollisionObject(geometry, self._fcl.Transform())
-
-    def place(self, mesh: trimesh.Trimesh, pose: np.ndarray, geometry=None, name: str = "") -> None:
-        """Add an obstacle: ``mesh`` at the 4x4 ``pose``; ``geometry``, its hierarchy if built;
-        ``name``, what ``colliding`` calls it."""
-        geometry = self.geometry(mesh) if geometry is None else geometry
-        obj = self._fcl.CollisionObject(geometry, self._fcl.Transform(pose[:3, :3], pose[:3, 3]))
-        self.manager.registerObject(obj)
-        self.manager.update()
-        self.named.append((name, obj))
-        corners = trimesh.transform_points(trimesh.bounds.corners(mesh.bounds), pose)
-        self.lo = [float(v) for v in np.minimum(self.lo, corners.min(axis=0))]
-        self.hi = [float(v) for v in np.maximum(self.hi, corners.max(axis=0))]
-
-    def free(self, body, pose: np.ndarray) -> bool:
-        """Whether the collision object ``body`` at the 4x4 ``pose`` touches no placed part."""
-        return self._free(body, self._fcl.Transform(pose[:3, :3], pose[:3, 3]))
-
-    def free_state(self, body, radius: float, state) -> bool:
-        """``free`` at an OMPL SE(3) state, for a body with no point farther than ``radius`` from
-        its origin. Most states RRT-Connect tries are far from every placed part: a ball around
-        the body that misses the placed parts' box settles them, in plain floats, with no
-        triangle test (the states and their verdicts are the same)."""
-        x, y, z = state.getX(), state.getY(), state.getZ()
-        lo, hi = self.lo, self.hi
-        dx = max(lo[0] - x, 0.0, x - hi[0])
-        dy = max(lo[1] - y, 0.0, y - hi[1])
-        dz = max(lo[2] - z, 0.0, z - hi[2])
-        if dx * dx + dy * dy + dz * dz > radius * radius:
-            return True
-        return self._free(body, self._fcl.Transform(_unit_quat(state), (x, y, z)))
-
-    def clearance(self, body, radius: float, pose: np.ndarray) -> float | None:
-        """A lower bound on the distance from the collision object ``body`` (no point farther than
-        ``radius`` from its origin) at ``pose`` to every placed part, None when it touches one:
-        the gap between the ball around it and the placed parts' box where that is positive,
-        else fcl's exact mesh distance."""
-        transform = self._fcl.Transform(pose[:3, :3], pose[:3, 3])
-        if not self._free(body, transform):
-            return None
-        x = pose[:3, 3]
-        outside = np.maximum(np.maximum(np.asarray(self.lo) - x, x - np.asarray(self.hi)), 0.0)
-        gap = float(np.linalg.norm(outside)) - radius
-        if gap > 0.0:
-            return gap
-        data = self._fcl.DistanceData()
-        self.manager.distance(body, data, self._fcl.defaultDistanceCallback)
-        return max(float(data.result.min_distance), 0.0)
-
-    def colliding(self, body, pose: np.ndarray) -> list[str]:
-        """Names of the placed parts that the collision object ``body`` at ``pose`` touches, one
-        exact test per placed part (for messages: ``free`` is the fast test)."""
-        body.setTransform(self._fcl.Transform(pose[:3, :3], pose[:3, 3]))
-        out = []
-        for name, obj in self.named:
-            if self._fcl.collide(body, obj, self._fcl.CollisionRequest(), self._fcl.CollisionResult()) > 0:
-                out.append(name)
-        return list(dict.fromkeys(out))
-
-    def _free(self, body, transform) -> bool:
-        body.setTransform(transform)
-        data = self._fcl.CollisionData()
-        self.manager.collide(body, data, self._fcl.defaultCollisionCallback)
-        return not data.result.is_collision
-
-
-def _unit_quat(state) -> tuple[float, float, float, float]:
-    """The rotation of an OMPL SE(3) state as a unit quaternion (w, x, y, z), in plain floats."""
-    r = state.rotation()
-    n = math.sqrt(r.w * r.w + r.x * r.x + r.y * r.y + r.z * r.z)
-    return r.w / n, r.x / n, r.y / n, r.z / n
-
-
-def _pose_of(state) -> np.ndarray:
-    """4x4 pose of an OMPL SE(3) state (the unit quaternion's rotation matrix, written out)."""
-    w, x, y, z = _unit_quat(state)
-    return np.array([
-        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y), state.getX()],
-        [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x), state.getY()],
-        [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y), state.getZ()],
-        [0.0, 0.0, 0.0, 1.0]])
-
-
 def _set_state(state, pose: np.ndarray) -> None:
     q = Rotation.from_matrix(pose[:3, :3]).as_quat()
     state.setXYZ(*[float(v) for v in pose[:3, 3]])
@@ -358,7 +248,7 @@ def connect(geometry, radius: float, start: np.ndarray, goal: np.ndarray, world:
             return None
         ss.simplifySolution()
         path = ss.getSolutionPath()
-        waypoints = [_pose_of(path.getState(i)) for i in range(path.getStateCount())]
+        waypoints = [pose_of(path.getState(i)) for i in range(path.getStateCount())]
         waypoints[0], waypoints[-1] = start, goal
         poses, keep = [waypoints[0]], [0]
         for a, c in zip(waypoints[:-1], waypoints[1:]):
@@ -370,56 +260,6 @@ def connect(geometry, radius: float, start: np.ndarray, goal: np.ndarray, world:
         else:
             return _thin(poses, frame_step, radius, keep=keep)
         report["grazed"] += 1
-
-
-def _interpolator(a: np.ndarray, b: np.ndarray):
-    """The checker's motion from pose ``a`` to ``b`` (4x4): the origin on a straight line, the
-    rotation by slerp. Returns (the pose at t in [0, 1], the rotation angle [rad])."""
-    rots = Rotation.from_matrix(np.stack([a[:3, :3], b[:3, :3]]))
-    turn = (rots[1] * rots[0].inv()).as_rotvec()
-    angle = float(np.linalg.norm(turn))
-
-    def at(t: float) -> np.ndarray:
-        if t <= 0.0:
-            return a
-        if t >= 1.0:
-            return b
-        pose = np.eye(4)
-        pose[:3, :3] = (Rotation.from_rotvec(t * turn) * rots[0]).as_matrix()
-        pose[:3, 3] = a[:3, 3] + t * (b[:3, 3] - a[:3, 3])
-        return pose
-
-    return at, angle
-
-
-def certify_motion(world: Obstacles, body, radius: float, a: np.ndarray, b: np.ndarray, *, step: float,
-                   graze: float, end_touches: bool = False) -> list[np.ndarray] | None:
-    """Poses along the motion from ``a`` to ``b`` (the body's origin on a straight line, its
-    rotation by slerp: the checker's motion between two frames), no point of the body moving more
-    than ``step`` between two of them, that certify it; None when it cannot be certified.
-
-    The walk measures the clearance (``Obstacles.clearance``) at a pose and advances by it, or by
-    ``graze`` where it is smaller: no point moves farther, so nothing in between goes deeper than
-    ``graze`` into a placed part, and what lies within the clearance is free. The poses measured
-    must be free (``b`` may touch, with ``end_touches``: a removal's end lying on its block); the
-    poses between them, one every ``step``, lie within their clearance."""
-    at, angle = _interpolator(a, b)
-    length = float(np.linalg.norm(b[:3, 3] - a[:3, 3])) + radius * angle  # most travel of any point
-    if length <= 0.0:
-        return [a, b] if end_touches or world.clearance(body, radius, a) is not None else None
-    out, t = [], 0.0
-    while True:
-        pose = at(t)
-        gap = world.clearance(body, radius, pose)
-        if gap is None and not (end_touches and t >= 1.0):
-            return None
-        out.append(pose)
-        if t >= 1.0:
-            return out
-        advance = min(max(gap, graze) / length, 1.0 - t)
-        inside = int(np.ceil(advance * length / step)) - 1  # poses within the clearance, every step
-        out += [at(t + advance * k / (inside + 1)) for k in range(1, inside + 1)]
-        t = 1.0 if advance >= 1.0 - t else t + advance
 
 
 def _thin(poses: list[np.ndarray], step: float, radius: float, keep=()) -> list[np.ndarray]:
@@ -441,48 +281,6 @@ def _thin(poses: list[np.ndarray], step: float, radius: float, keep=()) -> list[
     if len(poses) > 1:
         out.append(poses[-1])
     return out
-
-
-def approach_pose(world: Obstacles, body, radius: float, goal: np.ndarray, reach: float,
-                  directions: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray | None] | None:
-    """Where the connection path should end, for the collision object ``body`` (no point farther
-    than ``radius`` from its origin) whose reversed removal begins at ``goal`` (4x4).
-
-    A removal can end touching a placed part (a cover lying on its block is free where it lies
-    once the screws are out; CAD faces are coincident), where the exact collision test sees
-    contact, and any removal ends close to the parts it left, where a connection glides in at a
-    small clearance. So the connection ends a straight move away, along the first of
-    ``directions`` (unit vectors, world frame) that clears it: at the smallest move (halvings of
-    ``reach`` from 2^-12 of it) that leaves a clearance of ``reach / 4``, else the freest pose
-    within ``reach``. Returns ``(goal, None)`` when ``goal`` itself has that clearance, else
-    ``(pose, direction)``; None when no pose within ``reach`` is free."""
-    want = reach / 4.0
-    here = world.clearance(body, radius, goal)
-    if here is not None and here >= want:
-        return goal, None
-    best = (here, goal, None) if here is not None else None
-    for d in directions:
-        for k in range(12, -1, -1):
-            pose = goal.copy()
-            pose[:3, 3] = goal[:3, 3] + d * (reach * 2.0 ** -k)
-            gap = world.clearance(body, radius, pose)
-            if gap is None:
-                continue
-            if gap >= want:
-                return pose, d
-            if best is None or gap > best[0]:
-                best = (gap, pose, d)
-    return None if best is None else (best[1], best[2])
-
-
-def approach_grazes(world: Obstacles, body, radius: float, approach: tuple, goal: np.ndarray, step: float,
-                    graze: float) -> bool:
-    """Whether the straight move from ``approach_pose``'s pose back to ``goal`` (where the
-    removal ends, maybe touching) fails ``certify_motion``."""
-    pose, direction = approach
-    if direction is None:
-        return False
-    return certify_motion(world, body, radius, pose, goal, step=step, graze=graze, end_touches=True) is None
 
 
 def _approach_directions(actions: list[dict]) -> list[np.ndarray]:
@@ -507,6 +305,94 @@ def _axis_label(d: np.ndarray) -> str:
     if np.isclose(abs(d[k]), 1.0):
         return ("+" if d[k] > 0 else "-") + "xyz"[k]
     return "(" + ", ".join(f"{v:.3g}" for v in d) + ")"
+
+
+def _connection_bounds(assembly: Assembly, disassembly: list[dict], removed: list[str], start_poses: dict,
+                       config: ConnectConfig) -> np.ndarray:
+    """(2, 3) bounds of the moving body's centre [input units]: the assembly, every start pose and
+    every removal's end, grown by ``ConnectConfig.margin`` of the largest removed part. OMPL
+    bounds the state's translation, so each body is planned centred on its centre of mass, whose
+    world position that translation then is."""
+    corners = list(assembly.bounds())
+    for pid in removed:
+        m = assembly.parts[assembly.index(pid)].mesh
+        corners += list(trimesh.transform_points(trimesh.bounds.corners(m.bounds), start_poses[pid]))
+    for step in disassembly:  # where each removal ends, the start of its reversed path
+        for pid in step["parts"]:
+            m = assembly.parts[assembly.index(pid)].mesh
+            corners += list(trimesh.transform_points(trimesh.bounds.corners(m.bounds), np.asarray(step["frames"][-1][pid])))
+    pad = config.margin * max(float(np.max(assembly.parts[assembly.index(p)].mesh.extents)) for p in removed)
+    return np.array([np.min(corners, axis=0) - pad, np.max(corners, axis=0) + pad])
+
+
+def _moving_body(assembly: Assembly, step: dict) -> tuple[dict[str, np.ndarray], trimesh.Trimesh, np.ndarray]:
+    """The body a removal step's parts move as: (each member's pose relative to the first at the
+    end of the removal, the identity for a rigid group and the pair's last configuration for an
+    interlocking move, which the connection then carries as one body; the body's mesh centred on
+    its centre of mass; the 4x4 translation to that centre). It is planned about its centre of
+    mass, the point the checker moves on a straight line between two frames, so that the motion
+    OMPL plans and certifies is the one the checker checks."""
+    parts = step["parts"]
+    final = {p: np.asarray(step["frames"][-1][p], float) for p in parts}
+    rel = {p: np.linalg.inv(final[parts[0]]) @ final[p] if p != parts[0] else np.eye(4) for p in parts}
+    meshes = [assembly.parts[assembly.index(p)].mesh.copy().apply_transform(rel[p]) for p in parts]
+    body = trimesh.util.concatenate(meshes) if len(meshes) > 1 else meshes[0]
+    centre = np.eye(4)
+    centre[:3, 3] = (body if body.is_volume else body.convex_hull).center_mass
+    centred = body.copy()
+    centred.apply_translation(-centre[:3, 3])
+    return rel, centred, centre
+
+
+def _connect_step(world: Obstacles, geometry, probe, radius: float, start_pose: np.ndarray, goal: np.ndarray,
+                  removal_actions: list[dict], bounds: np.ndarray, *, config: ConnectConfig, seed: int | None,
+                  frame_step: float, graze: float) -> tuple[list[np.ndarray] | None, str, np.ndarray | None]:
+    """The connection of one body from its (centred) start pose to where its removal ends
+    (``goal``): (the path's poses, or None; why there is none; the direction of the final
+    approach move, or None where the path ends at ``goal`` itself)."""
+    hit = world.colliding(probe, start_pose)
+    if hit:
+        return None, f"its start pose collides with {', '.join(hit)}", None
+    freed = approach_pose(world, probe, radius, goal, frame_step, _approach_directions(removal_actions))
+    if freed is None:
+        return None, (f"where its removal ends it touches {', '.join(world.colliding(probe, goal)) or 'a placed part'}, "
+                      f"and no straight move of up to {frame_step:.3g} frees it"), None
+    if approach_grazes(world, probe, radius, freed, goal, frame_step, graze):
+        return None, (f"the straight move from a free pose to where its removal ends grazes "
+                      f"{', '.join(world.colliding(probe, goal)) or 'a placed part'}"), None
+    lifted, approach = freed
+    tries: dict = {}
+    path = connect(geometry, radius, start_pose, lifted, world, bounds, config=config, seed=seed,
+                   frame_step=frame_step, graze=graze, report=tries)
+    if path:
+        return path, "", approach
+    if tries["attempts"] and tries["grazed"] == tries["attempts"]:
+        return None, (f"every path RRT-Connect found from its start pose in {config.time:g} s grazes a placed "
+                      f"part (deeper than {graze:.3g} between the states it checked)"), approach
+    return None, f"no collision-free path from its start pose within {config.time:g} s (RRT-Connect)", approach
+
+
+def _assembly_actions(path: list[np.ndarray] | None, approach: np.ndarray | None, connection_frames: int,
+                      removal_actions: list[dict]) -> list[dict]:
+    """An assembly step's actions: the connection (``rrt-connect``, then the ``approach`` move
+    where there is one) over its ``connection_frames`` frames, then the removal's actions
+    reversed."""
+    actions = []
+    if path:
+        rrt_end = len(path) - 1 - (approach is not None)
+        actions.append({"kind": "path", "axis": [0.0, 0.0, 0.0], "magnitude": 0.0, "label": "rrt-connect",
+                        "start_frame": 0, "end_frame": rrt_end})
+        if approach is not None:
+            actions.append({"kind": "path", "axis": [float(v) for v in -approach], "magnitude": 0.0,
+                            "label": f"approach {_axis_label(-approach)}", "start_frame": rrt_end,
+                            "end_frame": rrt_end + 1})
+    start = connection_frames - 1
+    for a in reversed(removal_actions):
+        length = a["end_frame"] - a["start_frame"]
+        actions.append({**a, "label": f"reverse {a.get('label', '')}".strip(), "start_frame": start,
+                        "end_frame": start + length, "reversed": True})
+        start += length
+    return actions
 
 
 def assembly_steps(assembly: Assembly, disassembly: list[dict], *, start_poses: dict | None = None,
@@ -536,18 +422,7 @@ def assembly_steps(assembly: Assembly, disassembly: list[dict], *, start_poses: 
     size = float(np.max(hi - lo))
     frame_step = config.frame_step * size
     graze = config.graze * size
-    corners = [lo, hi]
-    for pid in removed:
-        m = assembly.parts[assembly.index(pid)].mesh
-        corners += list(trimesh.transform_points(trimesh.bounds.corners(m.bounds), start_poses[pid]))
-    for step in disassembly:  # where each removal ends, the start of its reversed path
-        for pid in step["parts"]:
-            m = assembly.parts[assembly.index(pid)].mesh
-            corners += list(trimesh.transform_points(trimesh.bounds.corners(m.bounds), np.asarray(step["frames"][-1][pid])))
-    pad = config.margin * max(float(np.max(assembly.parts[assembly.index(p)].mesh.extents)) for p in removed)
-    # bounds of the moving body's centre [input units]: OMPL bounds the state's translation, so each
-    # body is planned centred on its centre of mass, whose world position that translation then is
-    bounds = np.array([np.min(corners, axis=0) - pad, np.max(corners, axis=0) + pad])
+    bounds = _connection_bounds(assembly, disassembly, removed, start_poses, config)
     world = Obstacles()
     for p in assembly.part_ids:
         if p not in removed:
@@ -556,47 +431,15 @@ def assembly_steps(assembly: Assembly, disassembly: list[dict], *, start_poses: 
     for k in range(len(disassembly) - 1, -1, -1):
         step = disassembly[k]
         parts = step["parts"]
-        final = {p: np.asarray(step["frames"][-1][p], float) for p in parts}
-        # each member's pose relative to the first at the end of the removal: the identity for a
-        # rigid group, and the pair's last configuration for an interlocking move, which the
-        # connection then carries as one body
-        rel = {p: np.linalg.inv(final[parts[0]]) @ final[p] if p != parts[0] else np.eye(4) for p in parts}
-        meshes = [assembly.parts[assembly.index(p)].mesh.copy().apply_transform(rel[p]) for p in parts]
-        body = trimesh.util.concatenate(meshes) if len(meshes) > 1 else meshes[0]
+        rel, centred, centre = _moving_body(assembly, step)
         removal = [np.asarray(f[parts[0]]) for f in step["frames"]]
-        # planned about its centre of mass, the point the checker moves on a straight line between
-        # two frames, so that the motion OMPL plans and certifies is the one the checker checks
-        centre = np.eye(4)
-        centre[:3, 3] = (body if body.is_volume else body.convex_hull).center_mass
-        centred = body.copy()
-        centred.apply_translation(-centre[:3, 3])
         # a group keeps its members' relative poses: it starts where its first member's start puts it
         geometry = world.geometry(centred)
         radius = float(np.max(np.linalg.norm(centred.vertices, axis=1)))
         probe = world.body(geometry)
         start_pose, goal = start_poses[parts[0]] @ centre, removal[-1] @ centre
-        path, reason, approach = None, "", None
-        hit = world.colliding(probe, start_pose)
-        if hit:
-            reason = f"its start pose collides with {', '.join(hit)}"
-        else:
-            freed = approach_pose(world, probe, radius, goal, frame_step, _approach_directions(step["actions"]))
-            if freed is None:
-                reason = (f"where its removal ends it touches {', '.join(world.colliding(probe, goal)) or 'a placed part'}, "
-                          f"and no straight move of up to {frame_step:.3g} frees it")
-            elif approach_grazes(world, probe, radius, freed, goal, frame_step, graze):
-                reason = (f"the straight move from a free pose to where its removal ends grazes "
-                          f"{', '.join(world.colliding(probe, goal)) or 'a placed part'}")
-            else:
-                lifted, approach = freed
-                tries: dict = {}
-                path = connect(geometry, radius, start_pose, lifted, world, bounds, config=config, seed=seed,
-                               frame_step=frame_step, graze=graze, report=tries)
-                if not path and tries["attempts"] and tries["grazed"] == tries["attempts"]:
-                    reason = (f"every path RRT-Connect found from its start pose in {config.time:g} s grazes a placed "
-                              f"part (deeper than {graze:.3g} between the states it checked)")
-                elif not path:
-                    reason = f"no collision-free path from its start pose within {config.time:g} s (RRT-Connect)"
+        path, reason, approach = _connect_step(world, geometry, probe, radius, start_pose, goal, step["actions"],
+                                               bounds, config=config, seed=seed, frame_step=frame_step, graze=graze)
         if path:
             uncentre = np.linalg.inv(centre)
             path = [pose @ uncentre for pose in path]
@@ -605,21 +448,7 @@ def assembly_steps(assembly: Assembly, disassembly: list[dict], *, start_poses: 
         # without a connection the step still holds the reversed removal, from the disassembled pose
         connection = [{p: pose @ rel[p] for p in parts} for pose in (path or [removal[-1]])]
         frames = connection + [{p: np.asarray(f[p]) for p in parts} for f in step["frames"][::-1][1:]]
-        actions = []
-        if path:
-            rrt_end = len(path) - 1 - (approach is not None)
-            actions.append({"kind": "path", "axis": [0.0, 0.0, 0.0], "magnitude": 0.0, "label": "rrt-connect",
-                            "start_frame": 0, "end_frame": rrt_end})
-            if approach is not None:
-                actions.append({"kind": "path", "axis": [float(v) for v in -approach], "magnitude": 0.0,
-                                "label": f"approach {_axis_label(-approach)}", "start_frame": rrt_end,
-                                "end_frame": rrt_end + 1})
-        start = len(connection) - 1
-        for a in reversed(step["actions"]):
-            length = a["end_frame"] - a["start_frame"]
-            actions.append({**a, "label": f"reverse {a.get('label', '')}".strip(), "start_frame": start,
-                            "end_frame": start + length, "reversed": True})
-            start += length
+        actions = _assembly_actions(path, approach, len(connection), step["actions"])
         out = {
             "parts": parts, "status": PLANNED if path else UNPLANNED,
             "frames": [{p: f[p].tolist() for p in parts} for f in frames],

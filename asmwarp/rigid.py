@@ -70,7 +70,7 @@ def rigid_groups(assembly: Assembly, patterns: Sequence[str] = (),
         assembly: the input, with its product tree where it has one.
         patterns: ``--rigid`` globs.
         overlapping: (part a, part b, fraction of a volume) of the pairs that overlap beyond
-            the limit (``prepare.volume_overlaps``).
+            the limit (``overlap.volume_overlaps``).
 
     Raises:
         ValueError: a pattern that matches nothing, or only one part.

@@ -20,6 +20,7 @@ import numpy as np
 from asmwarp.assembly import InputError
 from asmwarp.config import CacheConfig, SdfConfig
 from asmwarp.io import TEMP_SUFFIX, atomic_write_bytes
+from asmwarp.kernels.sdf import build_sdf, sample_sdf, signed_distances
 
 CACHE_FORMAT = 2
 """Bumped whenever the grid layout or the build changes, to invalidate old cache entries."""
@@ -178,7 +179,6 @@ def part_sdf(vertices: np.ndarray, faces: np.ndarray, config: SdfConfig, *, devi
     Returns:
         (grid, cache_hit).
     """
-    from asmwarp.kernels.sdf import build_sdf
 
     vertices = np.asarray(vertices, np.float64)
     key = mesh_key(vertices, faces, config, refine)
@@ -233,7 +233,6 @@ def grid_error(grid: SdfGrid, vertices: np.ndarray, faces: np.ndarray, queries: 
     in a concave thread root for example, and holds a part the geometry lets move; the opposite
     one, a convex corner rounded off (the trilinear value never underestimates a convex
     distance), is ``SimConfig.contact_skin``'s. Returns (error [unit], points measured)."""
-    from asmwarp.kernels.sdf import sample_sdf, signed_distances
 
     q = np.asarray(queries, np.float64)
     q = q[np.all((q > grid.origin) & (q < grid.upper), axis=1)]

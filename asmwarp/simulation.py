@@ -19,8 +19,13 @@ import numpy as np
 import trimesh
 import warp as wp
 
+import asmwarp.kernels
 from asmwarp.assembly import Assembly, InputError
 from asmwarp.config import SdfConfig, SimConfig, cpu_threads
+from asmwarp.kernels.contact import rest_depths
+from asmwarp.kernels.rollout import ROLLOUT_KERNELS, check_blocks_per_sm, check_lanes, rollout
+from asmwarp.kernels.sdf import cull_grid
+from asmwarp.kernels.types import GRID_DTYPES, MAX_BODIES, PART_ABSENT, PART_FIXED, PART_MOVING, Data, Model
 from asmwarp.sdf import GridFit, SdfGrid, refined_part_sdf
 
 TILE_LANES_CUDA = 256
@@ -69,8 +74,6 @@ def cuda_modules() -> dict[str, tuple[wp.context.Module, int]]:
     at: the tiled rollout kernels at their lane counts, every other kernel at Warp's default. A
     kernel is a module attribute, or a value of a module's dict of variants (one per grid
     storage type)."""
-    import asmwarp.kernels
-    from asmwarp.kernels.rollout import ROLLOUT_KERNELS
 
     modules = {}
     for info in pkgutil.iter_modules(asmwarp.kernels.__path__):
@@ -154,6 +157,84 @@ def combine_bodies(parts: list[PartBody]) -> tuple[float, np.ndarray, np.ndarray
     return mass, com, inertia
 
 
+def _part_bodies(assembly: Assembly, meshes: list[tuple[np.ndarray, np.ndarray]], part_points: list[np.ndarray],
+                 owner: np.ndarray, sim: SimConfig, sdf: SdfConfig, *, device: str, use_cache: bool,
+                 threads: int) -> tuple[list[PartBody], int, float]:
+    """Each part's body in simulation units: mass properties, its SDF grid (refined until it
+    reads the other parts' contact points closely enough; cached) and its contact points in
+    cluster order. Returns (bodies, SDF cache hits, seconds spent on the grids)."""
+    every_point = np.concatenate(part_points)
+    bodies = []
+    hits, t_sdf = 0, 0.0
+    for p, (part, (v, f), points) in enumerate(zip(assembly.parts, meshes, part_points, strict=True)):
+        mass, com, inertia = mass_properties(trimesh.Trimesh(v, f, process=False), sim.density)
+        ts = time.perf_counter()
+        grid, hit, fit = refined_part_sdf(v, f, every_point[owner != p], sdf, device=device, use_cache=use_cache,
+                                          threads=threads)
+        t_sdf += time.perf_counter() - ts
+        hits += int(hit)
+        points = points[cluster_order(points, sim.cluster_points)]
+        bodies.append(PartBody(part.id, v, f, points, mass, com, inertia, grid, fit))
+    return bodies, hits, t_sdf
+
+
+def _device_model(bodies: list[PartBody], sim: SimConfig, device: str):
+    """The device ``Model`` of the bodies: every grid in one array (as ``sim.grid_precision``
+    stores it) with its cull grid, the contact points and their clusters, and room for the depths
+    at rest. On the CPU a float32 model aliases the host grids, which become read-only views."""
+
+    n = len(bodies)
+    starts = np.zeros(n + 1, np.int32)
+    starts[1:] = np.cumsum([len(b.points) for b in bodies])
+    offsets = np.zeros(n, np.int32)
+    sizes = [b.sdf.values.size for b in bodies]
+    offsets[1:] = np.cumsum(sizes)[:-1]
+    clusters = [cluster_bounds(b.points, sim.cluster_points) for b in bodies]
+    cluster_starts = np.zeros(n + 1, np.int32)
+    cluster_starts[1:] = np.cumsum([len(r) for _, r in clusters])
+    cluster_points = np.concatenate([np.arange(starts[i], starts[i + 1], sim.cluster_points) for i in range(n)] + [starts[-1:]])
+    grid = GRID_DTYPES[sim.grid_precision]
+    nodes = np.concatenate([b.sdf.values.ravel() for b in bodies]).astype(wp.dtype_to_numpy(grid), copy=False)
+    stored = [nodes[o:o + size].reshape(b.sdf.values.shape) for b, o, size in zip(bodies, offsets, sizes, strict=True)]
+    # the cull grids bound the values as stored, so that a cull still never hides a contact
+    culls = [cull_grid(g.astype(np.float32, copy=False)) for g in stored]
+    on_cpu = wp.get_device(device).is_cpu
+    if on_cpu and nodes.dtype == np.float32:
+        # the CPU model aliases `nodes` (copy=False below), so each host grid becomes a read-only
+        # view of it rather than a second copy of every grid
+        for b, view in zip(bodies, stored, strict=True):
+            view.flags.writeable = False
+            b.sdf = replace(b.sdf, values=view)
+    cull_offsets = np.zeros(n, np.int32)
+    cull_offsets[1:] = np.cumsum([c.size for c in culls])[:-1]
+    vec3 = lambda a: wp.array(np.asarray(a, np.float32), dtype=wp.vec3, device=device)  # noqa: E731
+    model = Model(
+        nparts=n,
+        sdf_data=wp.array(nodes, dtype=grid, device=device, copy=not on_cpu),
+        sdf_offset=wp.array(offsets, dtype=int, device=device),
+        sdf_dims=wp.array(np.array([b.sdf.dims for b in bodies], np.int32), dtype=wp.vec3i, device=device),
+        sdf_origin=vec3([b.sdf.origin for b in bodies]),
+        sdf_inv_h=vec3([1.0 / b.sdf.h for b in bodies]),
+        sdf_cull=wp.array(np.concatenate([c.ravel() for c in culls]), dtype=float, device=device),
+        sdf_cull_offset=wp.array(cull_offsets, dtype=int, device=device),
+        box_lo=vec3([b.sdf.origin for b in bodies]),
+        box_hi=vec3([b.sdf.upper for b in bodies]),
+        point_pos=vec3(np.concatenate([b.points for b in bodies])),
+        point_start=wp.array(starts, dtype=int, device=device),
+        cluster_center=vec3(np.concatenate([c for c, _ in clusters])),
+        cluster_radius=wp.array(np.concatenate([r for _, r in clusters]).astype(np.float32), dtype=float, device=device),
+        cluster_start=wp.array(cluster_starts, dtype=int, device=device),
+        cluster_point=wp.array(cluster_points.astype(np.int32), dtype=int, device=device),
+        cluster_width=sim.cluster_points,
+        point_rest_part=wp.zeros(int(starts[-1]), dtype=int, device=device),
+        point_rest_depth=wp.zeros(int(starts[-1]), dtype=float, device=device),
+        pair_rest=wp.zeros((n, n), dtype=float, device=device),
+        contact_skin=sim.contact_skin,
+        contact_allowance=sim.dead_zone_fraction * sim.collision_margin + POSE_ROUND_OFF,
+    )
+    return model
+
+
 @dataclass
 class Scene:
     """An assembly in simulation units with its device Model. Build with ``Scene.build``."""
@@ -205,9 +286,6 @@ class Scene:
     def build(cls, assembly: Assembly, *, sim: SimConfig = SimConfig(), sdf: SdfConfig = SdfConfig(),
               device: str | None = None, use_cache: bool = True) -> "Scene":
         """Normalise, subdivide, build SDFs (cached) and measure initial penetrations."""
-        from asmwarp.kernels.contact import rest_depths
-        from asmwarp.kernels.sdf import cull_grid
-        from asmwarp.kernels.types import GRID_DTYPES, Model
 
         device = device or default_device()
         threads = cpu_threads(sim.cpu_threads)  # the SDF builds share the planning step's cores
@@ -215,73 +293,15 @@ class Scene:
         lo, hi = assembly.bounds()
         center = 0.5 * (lo + hi)
         scale = sim.box_size / float(np.max(hi - lo))
-        bodies = []
-        hits = 0
-        t_sdf = 0.0
         meshes = [((np.asarray(p.mesh.vertices, float) - center) * scale, np.asarray(p.mesh.faces, np.int64))
                   for p in assembly.parts]
         part_points = contact_points(meshes, sim)
-        every_point = np.concatenate(part_points)
         # the part owning each contact point (clustering below reorders within a part only)
         owner = np.repeat(np.arange(len(part_points), dtype=np.int32), [len(q) for q in part_points])
-        for p, (part, (v, f), points) in enumerate(zip(assembly.parts, meshes, part_points, strict=True)):
-            mass, com, inertia = mass_properties(trimesh.Trimesh(v, f, process=False), sim.density)
-            ts = time.perf_counter()
-            grid, hit, fit = refined_part_sdf(v, f, every_point[owner != p], sdf, device=device, use_cache=use_cache,
-                                              threads=threads)
-            t_sdf += time.perf_counter() - ts
-            hits += int(hit)
-            points = points[cluster_order(points, sim.cluster_points)]
-            bodies.append(PartBody(part.id, v, f, points, mass, com, inertia, grid, fit))
+        bodies, hits, t_sdf = _part_bodies(assembly, meshes, part_points, owner, sim, sdf, device=device,
+                                           use_cache=use_cache, threads=threads)
+        model = _device_model(bodies, sim, device)
         n = len(bodies)
-        starts = np.zeros(n + 1, np.int32)
-        starts[1:] = np.cumsum([len(b.points) for b in bodies])
-        offsets = np.zeros(n, np.int32)
-        sizes = [b.sdf.values.size for b in bodies]
-        offsets[1:] = np.cumsum(sizes)[:-1]
-        clusters = [cluster_bounds(b.points, sim.cluster_points) for b in bodies]
-        cluster_starts = np.zeros(n + 1, np.int32)
-        cluster_starts[1:] = np.cumsum([len(r) for _, r in clusters])
-        cluster_points = np.concatenate([np.arange(starts[i], starts[i + 1], sim.cluster_points) for i in range(n)] + [starts[-1:]])
-        grid = GRID_DTYPES[sim.grid_precision]
-        nodes = np.concatenate([b.sdf.values.ravel() for b in bodies]).astype(wp.dtype_to_numpy(grid), copy=False)
-        stored = [nodes[o:o + size].reshape(b.sdf.values.shape) for b, o, size in zip(bodies, offsets, sizes, strict=True)]
-        # the cull grids bound the values as stored, so that a cull still never hides a contact
-        culls = [cull_grid(g.astype(np.float32, copy=False)) for g in stored]
-        on_cpu = wp.get_device(device).is_cpu
-        if on_cpu and nodes.dtype == np.float32:
-            # the CPU model aliases `nodes` (copy=False below), so each host grid becomes a read-only
-            # view of it rather than a second copy of every grid
-            for b, view in zip(bodies, stored, strict=True):
-                view.flags.writeable = False
-                b.sdf = replace(b.sdf, values=view)
-        cull_offsets = np.zeros(n, np.int32)
-        cull_offsets[1:] = np.cumsum([c.size for c in culls])[:-1]
-        vec3 = lambda a: wp.array(np.asarray(a, np.float32), dtype=wp.vec3, device=device)  # noqa: E731
-        model = Model(
-            nparts=n,
-            sdf_data=wp.array(nodes, dtype=grid, device=device, copy=not on_cpu),
-            sdf_offset=wp.array(offsets, dtype=int, device=device),
-            sdf_dims=wp.array(np.array([b.sdf.dims for b in bodies], np.int32), dtype=wp.vec3i, device=device),
-            sdf_origin=vec3([b.sdf.origin for b in bodies]),
-            sdf_inv_h=vec3([1.0 / b.sdf.h for b in bodies]),
-            sdf_cull=wp.array(np.concatenate([c.ravel() for c in culls]), dtype=float, device=device),
-            sdf_cull_offset=wp.array(cull_offsets, dtype=int, device=device),
-            box_lo=vec3([b.sdf.origin for b in bodies]),
-            box_hi=vec3([b.sdf.upper for b in bodies]),
-            point_pos=vec3(np.concatenate([b.points for b in bodies])),
-            point_start=wp.array(starts, dtype=int, device=device),
-            cluster_center=vec3(np.concatenate([c for c, _ in clusters])),
-            cluster_radius=wp.array(np.concatenate([r for _, r in clusters]).astype(np.float32), dtype=float, device=device),
-            cluster_start=wp.array(cluster_starts, dtype=int, device=device),
-            cluster_point=wp.array(cluster_points.astype(np.int32), dtype=int, device=device),
-            cluster_width=sim.cluster_points,
-            point_rest_part=wp.zeros(int(starts[-1]), dtype=int, device=device),
-            point_rest_depth=wp.zeros(int(starts[-1]), dtype=float, device=device),
-            pair_rest=wp.zeros((n, n), dtype=float, device=device),
-            contact_skin=sim.contact_skin,
-            contact_allowance=sim.dead_zone_fraction * sim.collision_margin + POSE_ROUND_OFF,
-        )
         pen = wp.zeros((n, n), dtype=float, device=device)
         rest_depths(model, wp.array(owner, dtype=int, device=device), pen)
         one_sided = pen.numpy().astype(np.float64)
@@ -445,8 +465,6 @@ class BatchSim:
         order of the per-world sums: rounding, which stiff contact amplifies (a few 1e-5 unit over
         two planning steps, measured in ``benchmarks/RESULTS.md``); it must be at most the cluster width
         (``SimConfig.cluster_points``) or a multiple of it, and at most ``MAX_LANES`` (``check_lanes``)."""
-        from asmwarp.kernels.rollout import check_blocks_per_sm, check_lanes
-        from asmwarp.kernels.types import MAX_BODIES, PART_ABSENT, PART_FIXED, PART_MOVING, Data
 
         if bodies not in (1, MAX_BODIES):
             raise ValueError(f"{bodies} moving bodies per world; the simulator takes 1 or {MAX_BODIES}")
@@ -536,7 +554,6 @@ class BatchSim:
     def advance(self) -> None:
         """One planning step of the loaded worlds from their current velocities, left on the
         device (no host sync on a GPU, nothing read back): ``step`` without its summary."""
-        from asmwarp.kernels.rollout import rollout
 
         d, cfg = self.data, self.scene.sim
         if d.nworld == 0:

@@ -248,6 +248,45 @@ def _posed(geometry: trimesh.Trimesh, world: np.ndarray, scale: float) -> tuple[
     return mesh, pose
 
 
+def _file_bytes(path: Path) -> bytes:
+    """The bytes of a file; InputError naming it when it is missing or unreadable."""
+    if not path.is_file():
+        raise InputError(path, "does not exist")
+    try:
+        return path.read_bytes()
+    except OSError as exc:
+        raise InputError(path, f"cannot be read ({exc.strerror})") from exc
+
+
+def _instance_solids(path: Path, instance: str, product: str, geometry, world: np.ndarray, scale: float,
+                    config: StepConfig, *, allow_open: bool, dropped: list[dict],
+                    repaired: list[dict]) -> list[tuple[trimesh.Trimesh, np.ndarray]]:
+    """The solids of one leaf instance of the STEP file ``path`` (``instance``: its path in the
+    product tree), each with the instance's pose: its tessellation posed, its seams closed
+    (recorded in ``repaired``) and split into solids; none where it has no usable triangles
+    (recorded in ``dropped``). Raises InputError for an open solid without ``allow_open``."""
+    where = f"{path}:{instance}"
+    if not isinstance(geometry, trimesh.Trimesh) or len(geometry.faces) == 0:
+        dropped.append({"instance": instance, "product": product, "reason": "no triangles"})
+        return []
+    mesh, pose = _posed(geometry, world, scale)
+    try:
+        validate_mesh(mesh, where, allow_open=True)
+    except InputError as exc:
+        dropped.append({"instance": instance, "product": product, "reason": exc.reason})
+        return []
+    tolerance = config.seam_tolerance * float(np.linalg.norm(np.ptp(mesh.vertices, axis=0)))
+    mesh, merged = close_seams(mesh, tolerance)
+    if merged:
+        repaired.append({"instance": instance, "product": product, "merged_vertices": merged, "tolerance": tolerance})
+    out = []
+    for solid in _solids(mesh):
+        if not allow_open and not solid.is_watertight:
+            raise InputError(where, f"solid of {product!r} is not watertight (pass --allow-open to accept open meshes)")
+        out.append((solid, pose))
+    return out
+
+
 def load_step_assembly(path: str | os.PathLike, *, allow_open: bool = False, min_parts: int = 2,
                        config: StepConfig = StepConfig()) -> Assembly:
     """Read an assembly from a STEP file: each solid of each leaf instance is a part.
@@ -271,12 +310,7 @@ def load_step_assembly(path: str | os.PathLike, *, allow_open: bool = False, min
             fewer than ``min_parts`` parts.
     """
     path = Path(path)
-    if not path.is_file():
-        raise InputError(path, "does not exist")
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise InputError(path, f"cannot be read ({exc.strerror})") from exc
+    data = _file_bytes(path)
     doc, scene = _read_step(path, data, config)
     # STEP files are ISO 8859-1 text (non-Latin names are escaped, \X2\ ... \X0\)
     text = data.decode("latin-1")
@@ -305,25 +339,9 @@ def load_step_assembly(path: str | os.PathLike, *, allow_open: bool = False, min
             entry["parts"] = []
             world, geometry_name = scene.graph.get(f"n{index}")
             geometry = scene.geometry.get(geometry_name) if geometry_name else None
-            if not isinstance(geometry, trimesh.Trimesh) or len(geometry.faces) == 0:
-                dropped.append({"instance": where, "product": product, "reason": "no triangles"})
-            else:
-                mesh, pose = _posed(geometry, world, scale)
-                try:
-                    validate_mesh(mesh, f"{path}:{where}", allow_open=True)
-                except InputError as exc:
-                    dropped.append({"instance": where, "product": product, "reason": exc.reason})
-                else:
-                    tolerance = config.seam_tolerance * float(np.linalg.norm(np.ptp(mesh.vertices, axis=0)))
-                    mesh, merged = close_seams(mesh, tolerance)
-                    if merged:
-                        repaired.append({"instance": where, "product": product, "merged_vertices": merged,
-                                         "tolerance": tolerance})
-                    for solid in _solids(mesh):
-                        if not allow_open and not solid.is_watertight:
-                            raise InputError(f"{path}:{where}", f"solid of {product!r} is not watertight "
-                                             "(pass --allow-open to accept open meshes)")
-                        found.append((product, solid, pose, entry))
+            for solid, pose in _instance_solids(path, where, product, geometry, world, scale, config,
+                                                allow_open=allow_open, dropped=dropped, repaired=repaired):
+                found.append((product, solid, pose, entry))
         children = [visit(child, trail + (name,), named) for child in node.get("children", [])]
         if children:
             entry["children"] = children

@@ -378,6 +378,52 @@ def _define_path(stage, path, span: _Span, centroids: dict[str, np.ndarray], col
         prim.SetCustomDataByKey(f"asmwarp:{key}", value)
 
 
+def _plan_to_export(plan: dict | str | os.PathLike, assembly: Assembly | None,
+                    meters_per_unit: float | None) -> tuple[str, dict, Assembly, float]:
+    """(the plan's name for messages, the plan dict, its assembly, metres per unit) of an export:
+    the plan read where a path is given, the assembly loaded where none is, the unit the plan
+    recorded where none is given. Raises InputError for a file that is no plan, a recorded unit
+    that is no positive length, or parts that do not match the assembly's."""
+    source = "<plan>"
+    if not isinstance(plan, dict):
+        source = str(plan)
+        plan = read_plan(plan)
+    if plan.get("schema") != PLAN_SCHEMA:
+        raise InputError(source, f"is not an asmwarp plan (expected schema {PLAN_SCHEMA!r})")
+    if meters_per_unit is None:
+        recorded = (plan.get("assembly") or {}).get("meters_per_unit", 1.0)
+        if not (isinstance(recorded, (int, float)) and math.isfinite(recorded) and recorded > 0.0):
+            raise InputError(source, f"records meters_per_unit {recorded!r}, not a positive length [m]")
+        meters_per_unit = float(recorded)
+    if assembly is None:
+        from asmwarp.check import load_plan_assembly
+
+        assembly = load_plan_assembly(plan)
+    plan_parts = plan.get("parts")
+    if not isinstance(plan_parts, list) or set(plan_parts) != set(assembly.part_ids):
+        plan_parts = plan_parts if isinstance(plan_parts, list) else []
+        missing = sorted(set(assembly.part_ids) - set(plan_parts))
+        extra = sorted(set(map(str, plan_parts)) - set(assembly.part_ids))
+        raise InputError(source, f"its parts do not match assembly {assembly.name!r} (missing from the plan: "
+                         f"{', '.join(missing) or '-'}; not in the assembly: {', '.join(extra) or '-'})")
+    return source, plan, assembly, meters_per_unit
+
+
+def _export_layer(layer, path: Path) -> None:
+    """Write a USD layer to ``path`` atomically. The temporary file keeps the extension, since
+    USD picks the file format from it; USD creates it itself, with the permissions of any file it
+    writes (mkstemp's would be 0600)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.{uuid.uuid4().hex}{path.suffix}")
+    try:
+        if not layer.Export(str(tmp)):
+            raise OSError(f"USD could not write {tmp}")
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
 def export_usd(plan: dict | str | os.PathLike, assembly: Assembly | None, path: str | os.PathLike, *,
                order: str = UsdExportOrder.BOTH, meters_per_unit: float | None = None,
                config: UsdExportConfig = UsdExportConfig()) -> Path:
@@ -407,28 +453,7 @@ def export_usd(plan: dict | str | os.PathLike, assembly: Assembly | None, path: 
     path = check_usd_path(path)
     if meters_per_unit is not None and not (math.isfinite(meters_per_unit) and meters_per_unit > 0.0):
         raise InputError(f"meters_per_unit {meters_per_unit}", "must be a positive length [m]")
-    source = "<plan>"
-    if not isinstance(plan, dict):
-        source = str(plan)
-        plan = read_plan(plan)
-    if plan.get("schema") != PLAN_SCHEMA:
-        raise InputError(source, f"is not an asmwarp plan (expected schema {PLAN_SCHEMA!r})")
-    if meters_per_unit is None:
-        recorded = (plan.get("assembly") or {}).get("meters_per_unit", 1.0)
-        if not (isinstance(recorded, (int, float)) and math.isfinite(recorded) and recorded > 0.0):
-            raise InputError(source, f"records meters_per_unit {recorded!r}, not a positive length [m]")
-        meters_per_unit = float(recorded)
-    if assembly is None:
-        from asmwarp.check import load_plan_assembly
-
-        assembly = load_plan_assembly(plan)
-    plan_parts = plan.get("parts")
-    if not isinstance(plan_parts, list) or set(plan_parts) != set(assembly.part_ids):
-        plan_parts = plan_parts if isinstance(plan_parts, list) else []
-        missing = sorted(set(assembly.part_ids) - set(plan_parts))
-        extra = sorted(set(map(str, plan_parts)) - set(assembly.part_ids))
-        raise InputError(source, f"its parts do not match assembly {assembly.name!r} (missing from the plan: "
-                         f"{', '.join(missing) or '-'}; not in the assembly: {', '.join(extra) or '-'})")
+    source, plan, assembly, meters_per_unit = _plan_to_export(plan, assembly, meters_per_unit)
     spans, ranges = _spans(plan, source, assembly, order, config)
     keys = _keyframes(assembly.part_ids, spans, ranges)
     box = _framed_box(assembly, keys)
@@ -471,15 +496,5 @@ def export_usd(plan: dict | str | os.PathLike, assembly: Assembly | None, path: 
         "phases": {phase: {"start": float(first), "end": float(last)} for phase, (first, last) in ranges.items()},
         "step_keys": Vt.StringArray([s.key for s in spans]), "steps": steps,
     }}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    # the temporary file keeps the extension, since USD picks the file format from it; USD
-    # creates it itself, with the permissions of any file it writes (mkstemp's would be 0600)
-    tmp = path.with_name(f".{path.stem}.{uuid.uuid4().hex}{path.suffix}")
-    try:
-        if not layer.Export(str(tmp)):
-            raise OSError(f"USD could not write {tmp}")
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    _export_layer(layer, path)
     return path

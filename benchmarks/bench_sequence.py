@@ -172,7 +172,7 @@ def main(argv=None) -> int:
     rows = []
     refused = []
     from asmwarp.assembly import InputError
-    from asmwarp.prepare import refuse_overlaps
+    from asmwarp.overlap import refuse_overlaps
     from asmwarp.simulation import Scene
 
     for kind, label, asm in cases:

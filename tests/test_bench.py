@@ -287,7 +287,7 @@ import multiprocessing, os, sys, time
 from concurrent.futures import ProcessPoolExecutor
 
 sys.path.insert(0, sys.argv[1])  # the workers get the parent's sys.path
-from asmwarp.bench import die_with_parent
+from asmwarp.workers import die_with_parent
 from busy import work
 
 pool = ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn"), initializer=die_with_parent,

@@ -3,7 +3,7 @@ valid solids without overlap, every single part and every rigid pair locally blo
 simultaneous motion (``fixtures.interlock_solution``) valid.
 
 The reference is the independent plan checker (``asmwarp.check.check_plan``: exact mesh distances,
-no SDF) and, for overlaps, ``asmwarp.prepare.refuse_overlaps`` on the simulator's scene. Motions
+no SDF) and, for overlaps, ``asmwarp.overlap.refuse_overlaps`` on the simulator's scene. Motions
 are given to the checker as plan steps of two frames (the assembled state, then the moved pose):
 a step reports a violation when a pair penetrates beyond its threshold, max(initial, 0) +
 (collision margin + tolerance).
@@ -119,7 +119,7 @@ def test_parts_are_valid_solids():
 def test_no_overlap_in_simulation_scene():
     """The simulator's scene accepts the assembly (no pair overlaps beyond the limit) and sees no
     initial penetration: every contact has a clearance gap."""
-    from asmwarp.prepare import refuse_overlaps
+    from asmwarp.overlap import refuse_overlaps
     from asmwarp.simulation import Scene
 
     scene = Scene.build(get(), device="cpu")

@@ -11,11 +11,11 @@ import trimesh
 
 from asmwarp.assembly import InputError, load_assembly
 from asmwarp.config import PrepareConfig
+from asmwarp.overlap import overlap_fractions
 from asmwarp.prepare import (
     REPORT_FILE,
     STEPS,
     hull_contacts,
-    overlap_fractions,
     prepare,
 )
 

@@ -321,7 +321,8 @@ def test_connection_frames_are_checked_states():
     measured on the vertices themselves. Frames interpolated between the states OMPL checked grazed
     the wall in 2 of 10 such paths (and a real bookcase's part once), and, framed by translation
     alone, vertices of a turning body moved 1.5 ``frame_step``."""
-    from asmwarp.reverse import ConnectConfig, Obstacles, connect
+    from asmwarp.obstacles import Obstacles
+    from asmwarp.reverse import ConnectConfig, connect
 
     half_w, slot_w, slot_h, thick = 2.0, 0.8, 0.2, 1.0  # wall half width; slot width, height; wall thickness
     wall = [trimesh.creation.box(bounds=b) for b in (
