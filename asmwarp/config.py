@@ -163,8 +163,9 @@ class SimConfig:
     ``asmwarp.kernels.rollout.BLOCKS_PER_SM``, or 0 (default) to pick it per launch from the
     batch's worlds, their lanes and the GPU's SMs (``asmwarp.kernels.rollout.resident_blocks``:
     the fewest that hold the threads the batch puts on each SM). More caps its registers per
-    thread so that more worlds share an SM, and spills the rest to local memory: faster from a few hundred worlds up, slower below one world per SM, where the
-    per-launch choice keeps 1 (measured in ``benchmarks/RESULTS.md``, "register cap"). The same
+    thread so that more worlds share an SM, and spills the rest to local memory: faster from a
+    few hundred worlds up, slower below one world per SM, where the per-launch choice keeps 1
+    (measured in ``benchmarks/RESULTS.md``, "register cap"). The same
     source but for its launch bounds, and bit-identical trajectories (a CUDA test). A build a
     GPU has not run before compiles on first use, as every kernel does. Ignored on the CPU and by
     the coupled-bodies kernel."""

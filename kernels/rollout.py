@@ -72,10 +72,11 @@ this only keeps round-off from taking the square root of a negative number."""
 BLOCKS_PER_SM = (1, 2, 3)
 """Resident blocks per SM the tiled one-body rollout kernel is built for (``launch_bounds``
 (MAX_LANES, k)): 1 leaves its registers per thread to the compiler (one 256-lane world per SM);
-2 and 3 cap them so that two or three worlds share an SM, spilling the rest to local memory
-(the counts: ``benchmarks/RESULTS.md``, "register cap"). The same source in every variant, and bit-identical trajectories (a CUDA test). More
-blocks win where there are more worlds than SMs and lose below, where the extra blocks find no
-world to run and only the spills remain (``benchmarks/RESULTS.md``, "register cap")."""
+2 and 3 cap them so that two or three worlds share an SM, spilling the rest to local memory.
+The same source in every variant, and bit-identical trajectories (a CUDA test). More blocks win
+where there are more worlds than SMs and lose below, where the extra blocks find no world to
+run and only the spills remain (the counts and times: ``benchmarks/RESULTS.md``, "register
+cap")."""
 BLOCKS_PER_SM_AUTO = 0
 """``SimConfig.cuda_blocks_per_sm`` value that picks the build per launch (``resident_blocks``)."""
 
