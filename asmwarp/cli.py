@@ -93,7 +93,7 @@ def _plan_config(args, seq=None):
 
 
 def cmd_plan_path(args) -> int:
-    from asmwarp.disassembly import plan_part_removal, removal_plan
+    from asmwarp.disassembly import plan_removal_file
     from asmwarp.io import atomic_write_json
     from asmwarp.simulation import Scene
 
@@ -109,11 +109,9 @@ def cmd_plan_path(args) -> int:
     with LiveLine(config.search.max_time, enabled=not args.quiet) as live:
         doing = f"searching {'+'.join(args.part)} ({args.planner}{', with torques' if args.rotation else ''})"
         live.update(doing)
-        result = plan_part_removal(asm, args.part, rotation=args.rotation, planner=args.planner, config=config,
-                                   rng=np.random.default_rng(args.seed), device=device, scene=scene,
-                                   progress=lambda news: live.update(f"{doing}: {news}"))
-    plan = removal_plan(asm, [result], planner=args.planner, config=config, seed=args.seed, device=device,
-                        time_s=time.perf_counter() - t0, scene=scene)
+        result, plan = plan_removal_file(asm, args.part, scene=scene, planner=args.planner, rotation=args.rotation,
+                                         config=config, rng=np.random.default_rng(args.seed), seed=args.seed,
+                                         progress=lambda news: live.update(f"{doing}: {news}"), started=t0)
     atomic_write_json(args.out, plan)
     _export_usd(plan, asm, args.usd)
     print(f"{plan['status']}: {'+'.join(result.parts)} in {result.depth} action(s) "
@@ -495,7 +493,7 @@ def cmd_demo(args) -> int:
     from asmwarp.actions import action_set
     from asmwarp.check import check_plan
     from asmwarp.config import PlanConfig
-    from asmwarp.disassembly import plan_part_removal, removal_plan
+    from asmwarp.disassembly import plan_removal_file
     from asmwarp.io import atomic_write_json
     from asmwarp.search import RemovalProblem
     from asmwarp.simulation import BatchSim, Scene
@@ -516,10 +514,8 @@ def cmd_demo(args) -> int:
     for k, a in enumerate(actions):
         print(f"  {a.label:>3}: moved {np.linalg.norm(step.pos[k]) / scene.scale:.4f} (input units), "
               f"{int(step.contact_count[k])} contacts, max penetration {step.part_pen[k].max() / scene.scale:.2g}")
-    result = plan_part_removal(asm, part, config=config, rng=np.random.default_rng(args.seed), device=device,
-                               scene=scene)
-    plan = removal_plan(asm, [result], planner="bfs", config=config, seed=args.seed, device=device,
-                        time_s=time.perf_counter() - t0, scene=scene)
+    result, plan = plan_removal_file(asm, part, scene=scene, config=config, rng=np.random.default_rng(args.seed),
+                                     seed=args.seed, started=t0)
     out = Path(args.out)
     atomic_write_json(out, plan)
     print(f"plan: {plan['status']}, {result.depth} action(s) "

@@ -286,6 +286,23 @@ def plan_part_removal(assembly: Assembly, part_ids, *, rotation: bool = False, p
     return result
 
 
+def plan_removal_file(assembly: Assembly, part_ids, *, scene: Scene, planner: str = "bfs", rotation: bool = False,
+                      config: PlanConfig = PlanConfig(), rng: np.random.Generator, seed: int | None = None,
+                      progress: Callable[[str], None] | None = None,
+                      started: float | None = None) -> tuple[RemovalResult, dict]:
+    """One part's (or one group's) removal planned on ``scene`` (``plan_part_removal``), and its
+    plan file's dict (``removal_plan``): the single-part job of ``asmwarp plan-path``, ``asmwarp
+    demo`` and ``asmwarp.sequence.plan_assembly`` for two parts. ``started``: the
+    ``time.perf_counter()`` at which the job began, from which the plan's ``time_s`` counts
+    (default: now)."""
+    t0 = time.perf_counter() if started is None else started
+    result = plan_part_removal(assembly, part_ids, rotation=rotation, planner=planner, config=config, rng=rng,
+                               device=scene.device, scene=scene, progress=progress)
+    plan = removal_plan(assembly, [result], planner=planner, config=config, seed=seed, device=scene.device,
+                        time_s=time.perf_counter() - t0, scene=scene)
+    return result, plan
+
+
 def removal_plan(assembly: Assembly, steps: list[RemovalResult], *, planner: str, config: PlanConfig,
                  seed: int | None, device: str, time_s: float, scene: Scene | None = None,
                  status: str | None = None, error: str | None = None, extra: dict | None = None) -> dict:

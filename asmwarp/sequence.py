@@ -39,7 +39,7 @@ import numpy as np
 from asmwarp.assembly import Assembly
 from asmwarp.check import DISASSEMBLED, PLAN_OK_STATUSES, check_plan
 from asmwarp.config import PlanConfig, QueueOrder, SequenceConfig, SequencePlanner
-from asmwarp.disassembly import RemovalResult, removal_plan
+from asmwarp.disassembly import RemovalResult, plan_removal_file, removal_plan
 from asmwarp.errors import InputError
 from asmwarp.overlap import refuse_overlaps, volume_overlaps
 from asmwarp.planners import PLANNERS
@@ -252,16 +252,11 @@ def plan_assembly(assembly: Assembly, *, planner: str = PlannerBfs.name,
     """
     scene = scene or Scene.build(assembly, sim=config.sim, sdf=config.sdf, device=device)
     if len(assembly.parts) == 2:
-        from asmwarp.disassembly import plan_part_removal
-
-        t0 = time.perf_counter()
         volume = [abs(float(b.mass)) for b in scene.bodies]
         moving = assembly.part_ids[int(np.argmin(volume))]
         news = None if progress is None else (lambda text: progress(f"searching {moving}: {text}"))
-        result = plan_part_removal(assembly, moving, rotation=rotation, planner=planner, config=config, rng=rng,
-                                   device=scene.device, scene=scene, progress=news)
-        plan = removal_plan(assembly, [result], planner=planner, config=config, seed=seed, device=scene.device,
-                            time_s=time.perf_counter() - t0, scene=scene)
+        result, plan = plan_removal_file(assembly, moving, scene=scene, planner=planner, rotation=rotation,
+                                         config=config, rng=rng, seed=seed, progress=news)
         if assemble and result.success:
             _add_assembly_steps(plan, assembly, start_poses=start_poses, seed=seed)
         return _held_to_check(plan, assembly)
