@@ -112,8 +112,9 @@ def test_pose_penetration_of_a_turned_box_matches_exact_distances(boxes):
 @pytest.fixture(scope="module")
 def wide_peg(device):
     """The peg with five times the clearance in a third as deep a hole. For OMPL's planners the
-    default peg (0.05 clearance, 3 deep) is a narrow passage: their uniform samples cross it in 35
-    s, or not within 60 s, depending on OMPL's per-process seed, where our own cross it in 1.5 s."""
+    default peg (0.05 clearance, 3 deep) is a narrow passage that their uniform samples cross
+    within the 60 s budget or not depending on OMPL's per-process seed (so on which tests ran
+    before); our own planners leave along the mating vector or the box exit at once."""
     asm = fixtures.peg_in_hole(clearance=0.25, depth=1.0)
     return asm, Scene.build(asm, device=device)
 
