@@ -412,7 +412,7 @@ class StepResult:
 
 @dataclass(frozen=True)
 class BodySpec:
-    """A further moving body of a world (interlocking, paper §6.4): its parts, state and action."""
+    """A moving body of a world: its parts, its state and the action that pushes it."""
 
     moving: tuple[int, ...]
     pos: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -428,21 +428,11 @@ class BodySpec:
 
 
 @dataclass(frozen=True)
-class WorldSpec:
-    """One world: which parts move together, which are gone, the start state and the action."""
+class WorldSpec(BodySpec):
+    """One world: its first moving body (the inherited fields), the parts that are gone, and
+    any further moving bodies (interlocking, paper §6.4)."""
 
-    moving: tuple[int, ...]
     absent: tuple[int, ...] = ()
-    pos: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    """Centre-of-mass displacement [unit]."""
-    rot: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
-    """Quaternion xyzw."""
-    force: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    """Linear acceleration the action gives the centre of mass [unit/s^2], world frame (the
-    official code's semantics: the kernel applies mass x this, so it moves any body alike)."""
-    torque: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    """Angular acceleration the action gives the body [rad/s^2], world frame (the kernel applies
-    the torque I_world x this about the centre of mass)."""
     others: tuple[BodySpec, ...] = ()
     """Further moving bodies, each pushed by its own action and in contact with the first; the
     world needs a ``BatchSim`` with ``bodies`` > ``len(others)``."""
