@@ -58,11 +58,12 @@ sim_cpu() {
       --out "$OUT/$name.json" 2>&1 | grep -v "^Module" | tee "$OUT/$name.log"
 }
 # cuda_tests LIMIT FILTER FILE...: the CUDA tests, from /tmp so the source folder does not shadow
-# the installed package
+# the installed package, in one process (-o addopts="": the pack carries no pytest-xdist, and one
+# GPU is shared by every test anyway)
 cuda_tests() {
   local limit=$1 filter=$2
   shift 2
-  (cd /tmp && timeout "$limit" python3 -m pytest -q -p no:cacheprovider "${@/#/$R/tests/}" -k "$filter") 2>&1 | tail -25 \
+  (cd /tmp && timeout "$limit" python3 -m pytest -q -p no:cacheprovider -o addopts="" "${@/#/$R/tests/}" -k "$filter") 2>&1 | tail -25 \
       | tee "$OUT/pytest_cuda.log"
 }
 for stage in $stages; do
