@@ -137,19 +137,22 @@ class PlannerOmpl:
         pos, rot = [np.zeros(3)], [IDENTITY_QUAT.copy()]
         if ss.haveSolutionPath():  # exact, or the approximate branch nearest the goal
             pos, rot = _read_path(states, og.PathGeometric(ss.getSolutionPath()))
-        result = path_result(collider, status, pos, rot, self.name, budget, expansions=validator.calls,
-                             tried=[self.name])
+
+        def result_of(waypoints: tuple[list, list]) -> PathResult:
+            return path_result(collider, status, *waypoints, self.name, budget, expansions=validator.calls,
+                               tried=[self.name])
+
         if not (found and self.shortcut):
-            return result
+            return result_of((pos, rot))
         # any two waypoints may be joined (range ratio 1), as motion-planners' smoothing; a
         # shortcut grazes more than the path it cuts, so where the strict check rejects the
         # shortened path the path as planned is the candidate
         path = og.PathGeometric(ss.getSolutionPath())
         og.PathSimplifier(si, goal_region).reduceVertices(path, problem.config.shortcut_steps, 0, 1.0)
-        short = path_result(collider, status, *_read_path(states, path), self.name, budget,
-                            expansions=validator.calls, tried=[self.name])
+        short = result_of(_read_path(states, path))
         if hold_to_check(problem, short, budget) or short.status != PlanStatus.REJECTED:
             return short
+        result = result_of((pos, rot))
         result.rejected = short.rejected
         return result
 
