@@ -1,6 +1,7 @@
 """Whether a change left the CPU plans bit for bit as they were: ``asmwarp plan`` on every
-built-in assembly (one process each, so that OMPL's per-process seed is the same), a digest of
-every step's frames, and a comparison with a reference written before the change.
+built-in assembly (one process each, so that OMPL's per-process seed is the same), the plan's
+status and a digest of every step's frames (``report.plan_digest``), and a comparison with a
+reference written before the change.
 
     python benchmarks/bench_identical.py --write benchmarks/results/identical/reference.json
     python benchmarks/bench_identical.py --compare benchmarks/results/identical/reference.json
@@ -14,7 +15,6 @@ to the reference's: that was another run, on another load), and exits 1 on any d
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import subprocess
 import sys
@@ -22,25 +22,14 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 from asmwarp.check import PLAN_OK_STATUSES
 from asmwarp.fixtures import BUILTIN
 from asmwarp.io import atomic_write_json
 
+from report import plan_digest
 
-def digest(plan: dict) -> str:
-    """sha256 over the plan's status, and every step's parts, status and frames (float64 bytes
-    in order); times and paths are left out."""
-    h = hashlib.sha256(str(plan["status"]).encode())
-    for key in ("disassembly", "assembly_steps"):
-        for step in plan.get(key, []) or []:
-            h.update(json.dumps([step.get("parts"), step.get("status")]).encode())
-            for frame in step.get("frames", []):
-                for part in sorted(frame):
-                    h.update(part.encode())
-                    h.update(np.asarray(frame[part], np.float64).tobytes())
-    return h.hexdigest()
+STEP_LISTS = ("disassembly", "assembly_steps")
+"""The plan's step lists whose frames are compared: the removals and the assembly paths."""
 
 
 def plan_one(name: str, seed: int, folder: Path) -> dict:
@@ -56,7 +45,7 @@ def plan_one(name: str, seed: int, folder: Path) -> dict:
     check = subprocess.run([sys.executable, "-m", "asmwarp.cli", "check", str(out)], capture_output=True, text=True)
     plan = json.loads(out.read_text())
     valid = check.returncode == 0 or plan["status"] not in PLAN_OK_STATUSES
-    return {"digest": digest(plan), "status": plan["status"], "valid": valid, "wall_s": wall}
+    return {"digest": plan_digest(plan, STEP_LISTS), "status": plan["status"], "valid": valid, "wall_s": wall}
 
 
 def main(argv=None) -> int:
@@ -79,7 +68,7 @@ def main(argv=None) -> int:
     differ = []
     print(f"{'assembly':18s} {'status':10s} same  wall_s")
     for n, r in runs.items():
-        same = n in ref and ref[n]["digest"] == r["digest"]
+        same = n in ref and (ref[n]["digest"], ref[n]["status"]) == (r["digest"], r["status"])
         print(f"{n:18s} {r['status']:10s} {'yes' if same else 'NO ':4s} {r['wall_s']:6.1f}")
         if not same:
             differ.append(n)

@@ -44,7 +44,7 @@ import numpy as np
 from asmwarp.config import CheckConfig
 
 import report
-from report import git_commit, machine_meta, warm_up, write_doc
+from report import git_commit, machine_meta, plan_digest, warm_up, write_doc
 
 T_START = time.perf_counter()
 
@@ -170,15 +170,6 @@ def failure_reason(result, report) -> str:
     if report is not None and not report.get("check_valid", True):
         return "check failed: " + "; ".join(report.get("check_problems", [])[:2])
     return ""
-
-
-def plan_digest(plan: dict) -> str:
-    """sha256 of a plan's removal steps (frames, actions, status): equal digests, equal plans."""
-    import hashlib
-
-    text = json.dumps([{k: s[k] for k in ("parts", "status", "frames", "actions")} for s in plan["disassembly"]],
-                      sort_keys=True, default=float)
-    return hashlib.sha256(text.encode()).hexdigest()
 
 
 def run_case(case: dict, planner: str, cache: str, cache_dir: Path, args, reuse: dict | None = None) -> dict:

@@ -21,6 +21,15 @@ def emit(results: dict, name: str, value) -> None:
     print(f"{name} {text}", flush=True)
 
 
+def plan_digest(plan: dict, lists: tuple[str, ...] = ("disassembly",)) -> str:
+    """sha256 of a plan's steps (parts, status, frames, actions) in each of ``lists`` (the plan's
+    ``disassembly``, and ``assembly_steps`` where asked): equal digests, equal plans."""
+    steps = [s for key in lists for s in plan.get(key) or []]
+    text = json.dumps([{k: s[k] for k in ("parts", "status", "frames", "actions")} for s in steps],
+                      sort_keys=True, default=float)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
 def git_commit() -> dict:
     """The commit measured, whether the tree was dirty, and a fingerprint of the uncommitted diff."""
     out = {"commit": None, "dirty": None, "diff_sha256": None}
