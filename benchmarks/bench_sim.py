@@ -223,7 +223,7 @@ def replay_first_step(scene, moving: int, rotation: bool) -> dict:
     from asmwarp.simulation import BatchSim
 
     sim_cfg = scene.sim
-    one = dataclasses.replace(scene, sim=dataclasses.replace(sim_cfg, substeps=1))
+    one = dataclasses.replace(scene, sim=dataclasses.replace(sim_cfg, substeps=1, saved_states=1))
     worlds, acts = make_worlds(len(action_forces()), moving)
     bs = BatchSim(one, len(worlds), rotation=rotation)
     bs.load(worlds)

@@ -20,8 +20,8 @@ from __future__ import annotations
 
 import warp as wp
 
-from .contact import box_overlap, check_lanes, cluster_lanes, moved_box, points_in_sdf, vec_none
-from .types import GRID_DTYPES, PART_FIXED, PART_MOVING, Model, grid_kernel, vec_bodies
+from .contact import check_lanes, cluster_lanes, moving_body_contacts, vec_none
+from .types import GRID_DTYPES, Model, grid_kernel, vec_bodies
 
 wp.set_module_options({"enable_backward": False})
 
@@ -30,91 +30,30 @@ def _pose_penetration_kernel(grid) -> wp.Kernel:
     """The pose test's kernel, reading ``grid`` nodes (``grid_kernel``)."""
 
     def pose_penetration_kernel(
-        # Model:
-        nparts: int,
-        sdf_data: wp.array,  # of `grid` nodes: typed by grid_kernel
-        sdf_offset: wp.array(dtype=int),
-        sdf_dims: wp.array(dtype=wp.vec3i),
-        sdf_origin: wp.array(dtype=wp.vec3),
-        sdf_inv_h: wp.array(dtype=wp.vec3),
-        sdf_cull: wp.array(dtype=float),
-        sdf_cull_offset: wp.array(dtype=int),
-        box_lo: wp.array(dtype=wp.vec3),
-        box_hi: wp.array(dtype=wp.vec3),
-        point_pos: wp.array(dtype=wp.vec3),
-        cluster_center: wp.array(dtype=wp.vec3),
-        cluster_radius: wp.array(dtype=float),
-        cluster_start: wp.array(dtype=int),
-        cluster_point: wp.array(dtype=int),
-        cluster_width: int,
-        point_rest_part: wp.array(dtype=int),
-        point_rest_depth: wp.array(dtype=float),
-        pair_rest: wp.array2d(dtype=float),
-        contact_skin: float,
-        # In:
+        model: int,  # typed by grid_kernel
         nlane: int,
         prefix: int,
-        part_state_in: wp.array(dtype=int),
+        part_state_in: wp.array2d(dtype=int),
         allowance: float,
         com_in: wp.vec3,
         pos_in: wp.array(dtype=wp.vec3),
         rot_in: wp.array(dtype=wp.quat),
-        # Out:
         pen_out: wp.array2d(dtype=float),
         excess_out: wp.array2d(dtype=float),
         first_invalid_out: wp.array(dtype=int),
     ):
-        """Penetrations of every pose. Launch with dim = (npose, nlane), pen and excess zeroed and
-        first_invalid set to npose."""
+        """Penetrations of every pose (``pose_penetration``; ``part_state_in`` is its one row).
+        Launch with dim = (npose, nlane), pen and excess zeroed and first_invalid set to npose."""
         poseid, lane = wp.tid()
         if prefix != 0 and first_invalid_out[0] < poseid:
             return
-        c = com_in
-        x = pos_in[poseid]
-        q = rot_in[poseid]
-        gw, sub, grp, ngrp = cluster_lanes(lane, nlane, cluster_width)
-        zero = wp.vec3(0.0)  # the pose of a fixed part
-        still = wp.quat_identity()
-        acc = vec_none()  # no force: only the penetrations
-        vel = vec_bodies()
-        for mp in range(nparts):
-            if part_state_in[mp] != PART_MOVING:
-                continue
-            mlo = box_lo[mp]
-            mhi = box_hi[mp]
-            mwlo, mwhi = moved_box(mlo, mhi, c, x, q)
-            for fp in range(nparts):
-                if part_state_in[fp] != PART_FIXED:
-                    continue
-                flo = box_lo[fp]
-                fhi = box_hi[fp]
-                if not box_overlap(mwlo, mwhi, flo, fhi):
-                    continue
-                pen = float(0.0)
-                exc = float(0.0)
-                # moving points in the fixed part's SDF (the fixed part is in the assembled frame)
-                acc, pen, exc = points_in_sdf(
-                    acc, pen, exc, gw, sub, grp, ngrp, point_pos, cluster_center, cluster_radius, cluster_point,
-                    cluster_start[mp], cluster_start[mp + 1],
-                    point_rest_part, point_rest_depth, pair_rest[mp, fp], allowance, 0.0, contact_skin,
-                    0, c, x, q, fp, -1, zero, zero, still, flo, fhi,
-                    sdf_data, sdf_offset[fp], sdf_dims[fp], sdf_origin[fp], sdf_inv_h[fp],
-                    sdf_cull, sdf_cull_offset[fp], flo, fhi,
-                    vel, 0.0, 0.0, 0.0)
-                # fixed points in the moving part's SDF (sampled in the moving part's assembled frame)
-                acc, pen, exc = points_in_sdf(
-                    acc, pen, exc, gw, sub, grp, ngrp, point_pos, cluster_center, cluster_radius, cluster_point,
-                    cluster_start[fp], cluster_start[fp + 1],
-                    point_rest_part, point_rest_depth, pair_rest[fp, mp], allowance, 0.0, contact_skin,
-                    -1, zero, zero, still, mp, 0, c, x, q, mwlo, mwhi,
-                    sdf_data, sdf_offset[mp], sdf_dims[mp], sdf_origin[mp], sdf_inv_h[mp],
-                    sdf_cull, sdf_cull_offset[mp], mlo, mhi,
-                    vel, 0.0, 0.0, 0.0)
-                if pen > 0.0:
-                    wp.atomic_max(pen_out, poseid, fp, pen)
-                if exc > 0.0:
-                    wp.atomic_max(excess_out, poseid, fp, exc)
-                    wp.atomic_min(first_invalid_out, 0, poseid)
+        lanes = cluster_lanes(lane, nlane, model.cluster_width)
+        # no force (vec_none), only the penetrations, below no skin
+        acc, worst = moving_body_contacts(vec_none(), model, lanes, part_state_in, 0, allowance, 0.0,
+                                          model.contact_skin, com_in, pos_in[poseid], rot_in[poseid],
+                                          vec_bodies(), 0.0, 0.0, 0.0, pen_out, excess_out, poseid)
+        if worst > 0.0:
+            wp.atomic_min(first_invalid_out, 0, poseid)
 
     return grid_kernel(pose_penetration_kernel, "pose_penetration_kernel", grid)
 
@@ -153,19 +92,10 @@ def pose_penetration(model: Model, part_state: wp.array, allowance: float, com: 
     first_invalid_out.fill_(npose)
     if npose == 0:
         return
-    wp.launch(
-        POSE_PENETRATION_KERNELS[model.sdf_data.dtype],
-        dim=(npose, lanes),
-        inputs=[
-            model.nparts, model.sdf_data, model.sdf_offset, model.sdf_dims, model.sdf_origin,
-            model.sdf_inv_h, model.sdf_cull, model.sdf_cull_offset, model.box_lo, model.box_hi, model.point_pos,
-            model.cluster_center, model.cluster_radius, model.cluster_start, model.cluster_point, model.cluster_width,
-            model.point_rest_part, model.point_rest_depth, model.pair_rest, model.contact_skin,
-            lanes, int(prefix), part_state, allowance, com, pos, rot,
-        ],
-        outputs=[pen_out, excess_out, first_invalid_out],
-        device=pos.device,
-    )
+    wp.launch(POSE_PENETRATION_KERNELS[model.sdf_data.dtype], dim=(npose, lanes),
+              inputs=[model.device(), lanes, int(prefix), part_state.reshape((1, part_state.shape[0])), allowance,
+                      com, pos, rot],
+              outputs=[pen_out, excess_out, first_invalid_out], device=pos.device)
 
 
 __all__ = ["pose_penetration"]

@@ -2,10 +2,12 @@
 
 The contact points of a body are tested against the SDF of a part of another body (or of a
 fixed part), in both directions of every pair (paper §4.1). ``points_in_sdf`` is the one loop
-that does it: the rollout's one-body and coupled-bodies kernels accumulate contact forces from
-it, and the pose test of the geometric planners (``kernels/collide.py``) only reads its
-penetrations. Which of these a call does is picked by the type of its accumulator
-(``add_contact``'s overloads), so one source serves all three.
+that does it, ``pair_contacts`` runs it both ways of a pair, and ``moving_body_contacts`` over
+every pair of one moving body and a fixed part: the rollout's one-body and coupled-bodies kernels
+accumulate contact forces from them, and the pose test of the geometric planners
+(``kernels/collide.py``) only reads their penetrations. Which of these a call does is picked by
+the type of its accumulator (``add_contact``'s overloads), so one source serves all three. Every
+function takes the model as one struct (``types.MODEL_STRUCTS``).
 
 Each point has its own limit, the depth it sits at in the assembled pose plus an allowance
 (``point_limit``): a part whose CAD overlaps its neighbour at rest can move without any point
@@ -20,7 +22,19 @@ from typing import Any
 import warp as wp
 
 from .sdf import sdf_may_reach, sdf_sample
-from .types import ACC_LEN, BODIES_ACC_LEN, BODIES_DOF, GRID_DTYPES, Model, grid_kernel, vec_acc, vec_bodies, vec_bodies_acc
+from .types import (
+    ACC_LEN,
+    BODIES_ACC_LEN,
+    BODIES_DOF,
+    GRID_DTYPES,
+    PART_FIXED,
+    PART_MOVING,
+    Model,
+    grid_kernel,
+    vec_acc,
+    vec_bodies,
+    vec_bodies_acc,
+)
 
 wp.set_module_options({"enable_backward": False})
 
@@ -92,14 +106,32 @@ def moved_box(lo: wp.vec3, hi: wp.vec3, com: wp.vec3, pos: wp.vec3, rot: wp.quat
     return blo, bhi
 
 
+@wp.struct
+class Lanes:
+    """How a world's (or pose's) lanes share out point clusters (``cluster_lanes``)."""
+
+    gw: int
+    """Lanes per group: one cluster's points are shared out over them."""
+    sub: int
+    """This lane's place in its group."""
+    grp: int
+    """This lane's group."""
+    ngrp: int
+    """Groups of the world: group ``grp`` takes clusters grp, grp + ngrp, ..."""
+
+
 @wp.func
 def cluster_lanes(lane: int, nlane: int, width: int):
     """How a world's lanes share out point clusters of up to ``width`` points: groups of ``gw``
     lanes, lane ``sub`` of group ``grp`` of ``ngrp``, each group one cluster at a time (on a GPU
     with width 32, a warp per cluster, so a culled cluster idles no lane of a working one).
     ``nlane`` must pass ``check_lanes``, so that the groups cover every lane exactly."""
-    gw = wp.min(nlane, width)
-    return gw, lane % gw, lane // gw, nlane // gw
+    lanes = Lanes()
+    lanes.gw = wp.min(nlane, width)
+    lanes.sub = lane % lanes.gw
+    lanes.grp = lane // lanes.gw
+    lanes.ngrp = nlane // lanes.gw
+    return lanes
 
 
 def check_lanes(lanes: int, width: int) -> None:
@@ -228,23 +260,18 @@ def add_contact(acc: vec_none, n: wp.vec3, p: wp.vec3, po: int, cwo: wp.vec3, ps
 
 @wp.func
 def points_in_sdf(
-    acc: Any, pen: float, exc: float, gw: int, sub: int, grp: int, ngrp: int,
-    point_pos: wp.array(dtype=wp.vec3), cluster_center: wp.array(dtype=wp.vec3), cluster_radius: wp.array(dtype=float),
-    cluster_point: wp.array(dtype=int), first: int, last: int,
-    point_rest_part: wp.array(dtype=int), point_rest_depth: wp.array(dtype=float), pair_rest: float, allowance: float,
-    skin: float, rest_shift: float,
+    acc: Any, pen: float, exc: float, model: Any, lanes: Lanes, point_part: int, sdf_part: int,
+    allowance: float, skin: float, rest_shift: float,
     # the points' body: slot (-1 fixed), centre of mass, displacement, rotation
     po: int, co: wp.vec3, xo: wp.vec3, qo: wp.quat,
-    # the SDF's part: index, slot (-1 fixed), centre of mass, displacement, rotation, world box, grid
-    sdf_part: int, ps: int, cs: wp.vec3, xs: wp.vec3, qs: wp.quat, wlo: wp.vec3, whi: wp.vec3,
-    sdf_data: wp.array(dtype=Any), offset: int, dims: wp.vec3i, origin: wp.vec3, inv_h: wp.vec3,
-    sdf_cull: wp.array(dtype=float), cull_offset: int, lo: wp.vec3, hi: wp.vec3,
+    # the SDF part's body: slot (-1 fixed), centre of mass, displacement, rotation; the part's world box
+    ps: int, cs: wp.vec3, xs: wp.vec3, qs: wp.quat, wlo: wp.vec3, whi: wp.vec3,
     vel: vec_bodies, kn: float, kd: float, turn: float,
 ):
-    """One direction of a pair: the points of clusters ``first..last-1`` (assembled frame) of one
-    body against the SDF of part ``sdf_part`` of another body (or a fixed part), the clusters
-    shared out as ``cluster_lanes`` says. A fixed side has slot -1, zero displacement, the
-    identity rotation and (so that its points are not moved by round-off) a zero centre.
+    """One direction of a pair: the points of part ``point_part`` (assembled frame) of one body
+    against the SDF of part ``sdf_part`` of another body (or a fixed part), the clusters shared
+    out as ``lanes`` says. A fixed side has slot -1, zero displacement, the identity rotation and
+    (so that its points are not moved by round-off) a zero centre.
 
     Depths are taken ``skin`` [unit] below the surface (``Model.contact_skin`` in the rollout):
     a point's depth is skin - SDF, so contact acts that far before the SDF's own surface, where
@@ -256,26 +283,35 @@ def points_in_sdf(
     (``add_contact``: the contact normal n points out of the SDF's part), the deepest
     penetration ``pen`` of the SDF's own surface [unit] and the deepest excess over a point's
     limit ``exc`` [unit], each the larger of the value passed in and this call's."""
+    pair_rest = model.pair_rest[point_part, sdf_part]
+    offset = model.sdf_offset[sdf_part]
+    dims = model.sdf_dims[sdf_part]
+    origin = model.sdf_origin[sdf_part]
+    inv_h = model.sdf_inv_h[sdf_part]
+    cull_offset = model.sdf_cull_offset[sdf_part]
+    lo = model.box_lo[sdf_part]
+    hi = model.box_hi[sdf_part]
     cwo = co + xo
     cws = cs + xs
-    for k in range(first + grp, last, ngrp):
-        if cluster_misses(cluster_center[k], cluster_radius[k], co, xo, qo, wlo, whi, cs, xs, qs, lo, hi):
+    for k in range(model.cluster_start[point_part] + lanes.grp, model.cluster_start[point_part + 1], lanes.ngrp):
+        if cluster_misses(model.cluster_center[k], model.cluster_radius[k], co, xo, qo, wlo, whi, cs, xs, qs, lo, hi):
             continue
-        for i in range(cluster_point[k] + sub, cluster_point[k + 1], gw):
-            p = cwo + wp.quat_rotate(qo, point_pos[i] - co)
+        for i in range(model.cluster_point[k] + lanes.sub, model.cluster_point[k + 1], lanes.gw):
+            p = cwo + wp.quat_rotate(qo, model.point_pos[i] - co)
             if not in_box(p, wlo, whi):
                 continue
             yl = cs + wp.quat_rotate_inv(qs, p - cws)
             if not in_box(yl, lo, hi):
                 continue
-            if not sdf_may_reach(sdf_cull, cull_offset, dims, origin, inv_h, yl, skin):
+            if not sdf_may_reach(model.sdf_cull, cull_offset, dims, origin, inv_h, yl, skin):
                 continue
-            s = sdf_sample(sdf_data, offset, dims, origin, inv_h, yl)
+            s = sdf_sample(model.sdf_data, offset, dims, origin, inv_h, yl)
             depth = skin - s[0]
             if depth <= 0.0:
                 continue
             pen = wp.max(pen, -s[0])
-            e = depth - point_limit(point_rest_part, point_rest_depth, i, sdf_part, pair_rest, allowance, rest_shift)
+            e = depth - point_limit(model.point_rest_part, model.point_rest_depth, i, sdf_part, pair_rest, allowance,
+                                    rest_shift)
             if e <= 0.0:
                 continue
             exc = wp.max(exc, e)
@@ -287,30 +323,67 @@ def points_in_sdf(
     return acc, pen, exc
 
 
+@wp.func
+def pair_contacts(
+    acc: Any, model: Any, lanes: Lanes, allowance: float, skin: float, rest_shift: float,
+    # part a, its body's slot (-1 fixed), centre of mass, displacement and rotation, its world box
+    pa: int, ba: int, ca: wp.vec3, xa: wp.vec3, qa: wp.quat, alo: wp.vec3, ahi: wp.vec3,
+    # the same of part b
+    pb: int, bb: int, cb: wp.vec3, xb: wp.vec3, qb: wp.quat, blo: wp.vec3, bhi: wp.vec3,
+    vel: vec_bodies, kn: float, kd: float, turn: float,
+):
+    """Both directions of the pair (a, b), as ``points_in_sdf``: a's points in b's SDF, then b's
+    in a's. Returns the accumulator, the pair's deepest penetration and its deepest excess [unit]."""
+    acc, pen, exc = points_in_sdf(acc, 0.0, 0.0, model, lanes, pa, pb, allowance, skin, rest_shift,
+                                  ba, ca, xa, qa, bb, cb, xb, qb, blo, bhi, vel, kn, kd, turn)
+    return points_in_sdf(acc, pen, exc, model, lanes, pb, pa, allowance, skin, rest_shift,
+                         bb, cb, xb, qb, ba, ca, xa, qa, alo, ahi, vel, kn, kd, turn)
+
+
+@wp.func
+def moving_body_contacts(
+    acc: Any, model: Any, lanes: Lanes, state: wp.array2d(dtype=int), state_row: int,
+    allowance: float, skin: float, rest_shift: float, c: wp.vec3, x: wp.vec3, q: wp.quat,
+    vel: vec_bodies, kn: float, kd: float, turn: float,
+    pen_out: wp.array2d(dtype=float), excess_out: wp.array2d(dtype=float), out_row: int,
+):
+    """Every pair of a part of the one moving body (``state[state_row]`` PART_MOVING, at
+    displacement x and rotation q about its centre of mass c) and a fixed part whose boxes meet,
+    as ``pair_contacts``. Writes each fixed part's deepest penetration and excess into row
+    ``out_row`` of ``pen_out`` and ``excess_out`` (atomic max). Returns the accumulator and the
+    deepest excess over every pair [unit]."""
+    zero = wp.vec3(0.0)  # the pose of a fixed part
+    still = wp.quat_identity()
+    worst = float(0.0)
+    for mp in range(model.nparts):
+        if state[state_row, mp] != PART_MOVING:
+            continue
+        mwlo, mwhi = moved_box(model.box_lo[mp], model.box_hi[mp], c, x, q)
+        for fp in range(model.nparts):
+            if state[state_row, fp] != PART_FIXED:
+                continue
+            flo = model.box_lo[fp]
+            fhi = model.box_hi[fp]
+            if not box_overlap(mwlo, mwhi, flo, fhi):
+                continue
+            acc, pen, exc = pair_contacts(acc, model, lanes, allowance, skin, rest_shift,
+                                          mp, 0, c, x, q, mwlo, mwhi, fp, -1, zero, zero, still, flo, fhi,
+                                          vel, kn, kd, turn)
+            if pen > 0.0:
+                wp.atomic_max(pen_out, out_row, fp, pen)
+            if exc > 0.0:
+                wp.atomic_max(excess_out, out_row, fp, exc)
+                worst = wp.max(worst, exc)
+    return acc, worst
+
+
 def _rest_depth_kernel(grid) -> wp.Kernel:
     """The assembled pose's per-point penetration kernel, reading ``grid`` nodes."""
 
     def rest_depth_kernel(
-        # Model:
-        nparts: int,
-        sdf_data: wp.array,  # of `grid` nodes: typed by grid_kernel
-        sdf_offset: wp.array(dtype=int),
-        sdf_dims: wp.array(dtype=wp.vec3i),
-        sdf_origin: wp.array(dtype=wp.vec3),
-        sdf_inv_h: wp.array(dtype=wp.vec3),
-        sdf_cull: wp.array(dtype=float),
-        sdf_cull_offset: wp.array(dtype=int),
-        box_lo: wp.array(dtype=wp.vec3),
-        box_hi: wp.array(dtype=wp.vec3),
-        point_pos: wp.array(dtype=wp.vec3),
-        # In:
+        model: int,  # typed by grid_kernel
         point_part: wp.array(dtype=int),
-        skin: float,
-        # Out:
-        rest_part_out: wp.array(dtype=int),
-        rest_depth_out: wp.array(dtype=float),
         pair_pen_out: wp.array2d(dtype=float),
-        pair_rest_out: wp.array2d(dtype=float),
     ):
         """Per point: the part whose SDF it sits deepest in at rest, and that depth below the
         skin (skin - SDF, as ``points_in_sdf``); per pair (a, b): the deepest penetration of a's
@@ -318,16 +391,21 @@ def _rest_depth_kernel(grid) -> wp.Kernel:
         Launch with dim = npoints, the pair arrays zeroed."""
         i = wp.tid()
         a = point_part[i]
-        p = point_pos[i]
+        p = model.point_pos[i]
+        skin = model.contact_skin
         best = NO_PART
         deepest = float(0.0)
         for sweep in range(2):
-            for b in range(nparts):
-                if b == a or not in_box(p, box_lo[b], box_hi[b]):
+            for b in range(model.nparts):
+                if b == a or not in_box(p, model.box_lo[b], model.box_hi[b]):
                     continue
-                if not sdf_may_reach(sdf_cull, sdf_cull_offset[b], sdf_dims[b], sdf_origin[b], sdf_inv_h[b], p, skin):
+                offset = model.sdf_offset[b]
+                dims = model.sdf_dims[b]
+                origin = model.sdf_origin[b]
+                inv_h = model.sdf_inv_h[b]
+                if not sdf_may_reach(model.sdf_cull, model.sdf_cull_offset[b], dims, origin, inv_h, p, skin):
                     continue
-                s = sdf_sample(sdf_data, sdf_offset[b], sdf_dims[b], sdf_origin[b], sdf_inv_h[b], p)[0]
+                s = sdf_sample(model.sdf_data, offset, dims, origin, inv_h, p)[0]
                 depth = skin - s
                 if depth <= 0.0:
                     continue
@@ -338,9 +416,9 @@ def _rest_depth_kernel(grid) -> wp.Kernel:
                         deepest = depth
                         best = b
                 elif b != best:
-                    wp.atomic_max(pair_rest_out, a, b, depth)
-        rest_part_out[i] = best
-        rest_depth_out[i] = deepest
+                    wp.atomic_max(model.pair_rest, a, b, depth)
+        model.point_rest_part[i] = best
+        model.point_rest_depth[i] = deepest
 
     return grid_kernel(rest_depth_kernel, "rest_depth_kernel", grid)
 
@@ -358,17 +436,8 @@ def rest_depths(model: Model, point_part: wp.array, pair_pen_out: wp.array) -> N
     model.pair_rest.zero_()
     if model.point_pos.shape[0] == 0:
         return
-    wp.launch(
-        REST_DEPTH_KERNELS[model.sdf_data.dtype],
-        dim=model.point_pos.shape[0],
-        inputs=[
-            model.nparts, model.sdf_data, model.sdf_offset, model.sdf_dims, model.sdf_origin, model.sdf_inv_h,
-            model.sdf_cull, model.sdf_cull_offset, model.box_lo, model.box_hi, model.point_pos, point_part,
-            model.contact_skin,
-        ],
-        outputs=[model.point_rest_part, model.point_rest_depth, pair_pen_out, model.pair_rest],
-        device=point_part.device,
-    )
+    wp.launch(REST_DEPTH_KERNELS[model.sdf_data.dtype], dim=model.point_pos.shape[0],
+              inputs=[model.device(), point_part], outputs=[pair_pen_out], device=point_part.device)
 
 
-__all__ = ["check_lanes", "points_in_sdf", "rest_depths"]
+__all__ = ["check_lanes", "moving_body_contacts", "pair_contacts", "points_in_sdf", "rest_depths"]

@@ -31,16 +31,19 @@ per module, so concurrent tiled CPU launches would corrupt each other).
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import warp as wp
 
 from .contact import (
     MAX_LANES,
+    Lanes,
     box_overlap,
     check_lanes,
     cluster_lanes,
     moved_box,
-    points_in_sdf,
+    moving_body_contacts,
+    pair_contacts,
     set_body_row,
 )
 from .threads import run_slabs
@@ -48,10 +51,10 @@ from .types import (
     ACC_LEN,
     BODIES_ACC_LEN,
     BODIES_DOF,
+    DATA_STRUCT,
     GRID_DTYPES,
     MAX_BODIES,
     PART_ABSENT,
-    PART_FIXED,
     PART_MOVING,
     Data,
     Model,
@@ -117,6 +120,34 @@ def sym33(a: float, b: float, c: float, xy: float, xz: float, yz: float):
     return wp.mat33(a, xy, xz, xy, b, yz, xz, yz, c)
 
 
+@wp.func
+def one_body_velocity(tot: vec_acc, fm: wp.vec3, ta: wp.vec3, m: float, ib: wp.mat33, v: wp.vec3, w: wp.vec3,
+                      q: wp.quat, kn: float, dt: float, rotation: int):
+    """The backward-Euler velocities (v', w') of one body from the reduced contact sums ``tot``
+    (``ACC_LEN``), the applied force ``fm`` and angular acceleration ``ta``, its mass m and body
+    inertia ib at rotation q: A v' = M v + h F with A = M + h^2 kn S (damping, zero by default,
+    acts through ddot in the sums). Without rotation only v' is solved and w' is zero."""
+    f = wp.vec3(tot[0], tot[1], tot[2]) + fm
+    sff = sym33(tot[6], tot[7], tot[8], tot[9], tot[10], tot[11])
+    kh2 = kn * dt * dt
+    a11 = wp.identity(3, dtype=float) * m + sff * kh2
+    b1 = v * m + f * dt
+    if rotation == 0:
+        return wp.inverse(a11) * b1, w
+    rm = wp.quat_to_matrix(q)
+    iw = rm * ib * wp.transpose(rm)
+    tq = wp.vec3(tot[3], tot[4], tot[5]) + iw * ta  # the action is an angular acceleration
+    stt = sym33(tot[12], tot[13], tot[14], tot[15], tot[16], tot[17])
+    sft = wp.mat33(tot[18], tot[19], tot[20], tot[21], tot[22], tot[23], tot[24], tot[25], tot[26])
+    a12 = sft * kh2
+    a22 = iw + stt * kh2
+    b2 = iw * w + tq * dt
+    a11i = wp.inverse(a11)
+    schur = a22 - wp.transpose(a12) * a11i * a12
+    w_new = wp.inverse(schur) * (b2 - wp.transpose(a12) * (a11i * b1))
+    return a11i * (b1 - a12 * w_new), w_new
+
+
 def _rollout_kernel(tiled: bool, grid, blocks: int = 1) -> wp.Kernel:
     """The one-body rollout kernel: ``tiled`` for a GPU (a block of lanes per world, launched
     with ``wp.launch_tiled``), else one thread per world with no tile operation (``wp.launch``),
@@ -124,157 +155,55 @@ def _rollout_kernel(tiled: bool, grid, blocks: int = 1) -> wp.Kernel:
     storage type of ``sdf_data`` (``grid_kernel``); ``blocks`` > 1 builds it for that many
     resident blocks per SM (``BLOCKS_PER_SM``)."""
 
-    def rollout_kernel(
-        # Model:
-        nparts: int,
-        sdf_data: wp.array,  # of `grid` nodes: typed by grid_kernel
-        sdf_offset: wp.array(dtype=int),
-        sdf_dims: wp.array(dtype=wp.vec3i),
-        sdf_origin: wp.array(dtype=wp.vec3),
-        sdf_inv_h: wp.array(dtype=wp.vec3),
-        sdf_cull: wp.array(dtype=float),
-        sdf_cull_offset: wp.array(dtype=int),
-        box_lo: wp.array(dtype=wp.vec3),
-        box_hi: wp.array(dtype=wp.vec3),
-        point_pos: wp.array(dtype=wp.vec3),
-        cluster_center: wp.array(dtype=wp.vec3),
-        cluster_radius: wp.array(dtype=float),
-        cluster_start: wp.array(dtype=int),
-        cluster_point: wp.array(dtype=int),
-        cluster_width: int,
-        point_rest_part: wp.array(dtype=int),
-        point_rest_depth: wp.array(dtype=float),
-        pair_rest: wp.array2d(dtype=float),
-        allowance: float,
-        contact_skin: float,
-        kn: float,
-        kd: float,
-        dt: float,
-        nsubstep: int,
-        rotation: int,
-        # Data in:
-        part_state: wp.array2d(dtype=int),
-        com_in: wp.array(dtype=wp.vec3),
-        mass_in: wp.array(dtype=float),
-        inertia_in: wp.array(dtype=wp.mat33),
-        force_in: wp.array(dtype=wp.vec3),
-        torque_in: wp.array(dtype=wp.vec3),
-        # Data in/out:
-        pos: wp.array(dtype=wp.vec3),
-        rot: wp.array(dtype=wp.quat),
-        lin_vel: wp.array(dtype=wp.vec3),
-        ang_vel: wp.array(dtype=wp.vec3),
-        # Data out:
-        part_pen_out: wp.array2d(dtype=float),
-        part_excess_out: wp.array2d(dtype=float),
-        contact_count_out: wp.array(dtype=int),
-        traj_pos_out: wp.array2d(dtype=wp.vec3),
-        traj_rot_out: wp.array2d(dtype=wp.quat),
-        traj_excess_out: wp.array2d(dtype=float),
-    ):
-        """Advance each world by ``nsubstep`` steps of ``dt``. Launch with dim = nworld (the tiled form with ``wp.launch_tiled``)."""
+    def rollout_kernel(model: int, data: int, kn: float, kd: float, dt: float, nsubstep: int, rotation: int):
+        """Advance each world of ``data`` (a ``DATA_STRUCT``) by ``nsubstep`` steps of ``dt``
+        among the parts of ``model`` (a ``MODEL_STRUCTS`` struct; both typed by grid_kernel).
+        Launch with dim = nworld (the tiled form with ``wp.launch_tiled``)."""
         if wp.static(tiled):
             worldid, lane = wp.tid()
-            nlane = wp.block_dim()
+            lanes = cluster_lanes(lane, wp.block_dim(), model.cluster_width)
         else:
             worldid = wp.tid()
             lane = 0
-            nlane = 1
-        gw, sub, grp, ngrp = cluster_lanes(lane, nlane, cluster_width)
-        zero = wp.vec3(0.0)  # the pose of a fixed part
-        still = wp.quat_identity()
-        c = com_in[worldid]
-        m = mass_in[worldid]
-        ib = inertia_in[worldid]
-        fm = force_in[worldid] * m  # the action is an acceleration: F = m a
-        ta = torque_in[worldid]
-        x = pos[worldid]
-        q = rot[worldid]
-        v = lin_vel[worldid]
-        w = ang_vel[worldid]
+            lanes = cluster_lanes(0, 1, model.cluster_width)
+        c = data.com[worldid]
+        m = data.mass[worldid]
+        fm = data.force[worldid] * m  # the action is an acceleration: F = m a
+        ta = data.torque[worldid]
+        x = data.pos[worldid]
+        q = data.rot[worldid]
+        v = data.lin_vel[worldid]
+        w = data.ang_vel[worldid]
         if rotation == 0:
             ta = wp.vec3(0.0)
             w = wp.vec3(0.0)
         count = int(0)
-        every = nsubstep // traj_pos_out.shape[1]  # substeps between saved states (rollout checks it divides)
+        every = nsubstep // data.traj_pos.shape[1]  # substeps between saved states (rollout checks it divides)
         for step in range(nsubstep):
-            acc = vec_acc()
-            vel = set_body_row(vec_bodies(), 0, v, w)
-            for mp in range(nparts):
-                if part_state[worldid, mp] != PART_MOVING:
-                    continue
-                mlo = box_lo[mp]
-                mhi = box_hi[mp]
-                mwlo, mwhi = moved_box(mlo, mhi, c, x, q)
-                for fp in range(nparts):
-                    if part_state[worldid, fp] != PART_FIXED:
-                        continue
-                    flo = box_lo[fp]
-                    fhi = box_hi[fp]
-                    if not box_overlap(mwlo, mwhi, flo, fhi):
-                        continue
-                    pen = float(0.0)
-                    exc = float(0.0)
-                    # moving points in the fixed part's SDF (the fixed part is in the assembled frame)
-                    acc, pen, exc = points_in_sdf(
-                        acc, pen, exc, gw, sub, grp, ngrp, point_pos, cluster_center, cluster_radius, cluster_point,
-                        cluster_start[mp], cluster_start[mp + 1],
-                        point_rest_part, point_rest_depth, pair_rest[mp, fp], allowance, contact_skin, 0.0,
-                        0, c, x, q, fp, -1, zero, zero, still, flo, fhi,
-                        sdf_data, sdf_offset[fp], sdf_dims[fp], sdf_origin[fp], sdf_inv_h[fp],
-                        sdf_cull, sdf_cull_offset[fp], flo, fhi,
-                        vel, kn, kd, 1.0)
-                    # fixed points in the moving part's SDF (sampled in the moving part's assembled frame)
-                    acc, pen, exc = points_in_sdf(
-                        acc, pen, exc, gw, sub, grp, ngrp, point_pos, cluster_center, cluster_radius, cluster_point,
-                        cluster_start[fp], cluster_start[fp + 1],
-                        point_rest_part, point_rest_depth, pair_rest[fp, mp], allowance, contact_skin, 0.0,
-                        -1, zero, zero, still, mp, 0, c, x, q, mwlo, mwhi,
-                        sdf_data, sdf_offset[mp], sdf_dims[mp], sdf_origin[mp], sdf_inv_h[mp],
-                        sdf_cull, sdf_cull_offset[mp], mlo, mhi,
-                        vel, kn, kd, 1.0)
-                    if pen > 0.0:
-                        wp.atomic_max(part_pen_out, worldid, fp, pen)
-                    if exc > 0.0:
-                        wp.atomic_max(part_excess_out, worldid, fp, exc)
-                        wp.atomic_max(traj_excess_out, worldid, step // every, exc)
+            acc, worst = moving_body_contacts(vec_acc(), model, lanes, data.part_state, worldid,
+                                              model.contact_allowance, model.contact_skin, 0.0, c, x, q,
+                                              set_body_row(vec_bodies(), 0, v, w), kn, kd, 1.0,
+                                              data.part_pen, data.part_excess, worldid)
+            if worst > 0.0:
+                wp.atomic_max(data.traj_excess, worldid, step // every, worst)
             if wp.static(tiled):
                 tot = wp.tile_sum(wp.tile(acc, preserve_type=True))[0]
             else:
                 tot = acc
             count = int(tot[ACC_LEN - 1])
-            f = wp.vec3(tot[0], tot[1], tot[2]) + fm
-            sff = sym33(tot[6], tot[7], tot[8], tot[9], tot[10], tot[11])
-            # A v' = M v + h F with A = M + h^2 kn S; damping (k_d, zero by default) acts through ddot
-            kh2 = kn * dt * dt
-            a11 = wp.identity(3, dtype=float) * m + sff * kh2
-            b1 = v * m + f * dt
-            if rotation == 0:
-                v = wp.inverse(a11) * b1
-            else:
-                rm = wp.quat_to_matrix(q)
-                iw = rm * ib * wp.transpose(rm)
-                tq = wp.vec3(tot[3], tot[4], tot[5]) + iw * ta  # the action is an angular acceleration
-                stt = sym33(tot[12], tot[13], tot[14], tot[15], tot[16], tot[17])
-                sft = wp.mat33(tot[18], tot[19], tot[20], tot[21], tot[22], tot[23], tot[24], tot[25], tot[26])
-                a12 = sft * kh2
-                a22 = iw + stt * kh2
-                b2 = iw * w + tq * dt
-                a11i = wp.inverse(a11)
-                schur = a22 - wp.transpose(a12) * a11i * a12
-                w = wp.inverse(schur) * (b2 - wp.transpose(a12) * (a11i * b1))
-                v = a11i * (b1 - a12 * w)
+            v, w = one_body_velocity(tot, fm, ta, m, data.inertia[worldid], v, w, q, kn, dt, rotation)
+            if rotation != 0:
                 q = integrate_rotation(q, w, dt)
             x = x + v * dt
             if lane == 0 and (step + 1) % every == 0:  # every lane holds the same state
-                traj_pos_out[worldid, (step + 1) // every - 1] = x
-                traj_rot_out[worldid, (step + 1) // every - 1] = q
+                data.traj_pos[worldid, (step + 1) // every - 1] = x
+                data.traj_rot[worldid, (step + 1) // every - 1] = q
         if lane == 0:
-            pos[worldid] = x
-            rot[worldid] = q
-            lin_vel[worldid] = v
-            ang_vel[worldid] = w
-            contact_count_out[worldid] = count
+            data.pos[worldid] = x
+            data.rot[worldid] = q
+            data.lin_vel[worldid] = v
+            data.ang_vel[worldid] = w
+            data.contact_count[worldid] = count
 
     if blocks == 1:
         return grid_kernel(rollout_kernel, f"rollout_kernel_{'tiled' if tiled else 'thread'}", grid)
@@ -318,178 +247,139 @@ def body_select(b: int, a0: wp.vec3, a1: wp.vec3):
     return wp.where(b == 0, a0, a1)
 
 
+@wp.func
+def bodies_contacts(acc: vec_bodies_acc, model: Any, lanes: Lanes, data: DATA_STRUCT, worldid: int,
+                    c0: wp.vec3, c1: wp.vec3, x0: wp.vec3, x1: wp.vec3, q0: wp.quat, q1: wp.quat,
+                    vel: vec_bodies, kn: float, kd: float, turn: float):
+    """Every pair of world ``worldid`` whose boxes meet, of a part of a moving body (body b's
+    parts: ``data.part_state`` PART_MOVING + b, at centre c_b, displacement x_b, rotation q_b)
+    and a part of a later body or a fixed part, as ``pair_contacts``. Writes the deepest
+    penetration and excess of each pair into ``data.part_pen``/``part_excess`` for the second
+    part, and for the first too where both move. Returns the accumulator and the deepest excess
+    over every pair [unit]."""
+    worst = float(0.0)
+    for pa in range(model.nparts):
+        sa = data.part_state[worldid, pa]
+        if sa < PART_MOVING:
+            continue
+        ba = sa - PART_MOVING
+        ca = body_select(ba, c0, c1)
+        xa = body_select(ba, x0, x1)
+        qa = wp.where(ba == 0, q0, q1)
+        alo, ahi = moved_box(model.box_lo[pa], model.box_hi[pa], ca, xa, qa)
+        for pb in range(model.nparts):
+            sb = data.part_state[worldid, pb]
+            if sb == PART_ABSENT:
+                continue
+            bb = int(-1)
+            cb = wp.vec3(0.0)
+            xb = wp.vec3(0.0)
+            qb = wp.quat_identity()
+            if sb >= PART_MOVING:
+                bb = sb - PART_MOVING
+                if bb <= ba:  # same body, or a pair of bodies met from the other side
+                    continue
+                cb = body_select(bb, c0, c1)
+                xb = body_select(bb, x0, x1)
+                qb = wp.where(bb == 0, q0, q1)
+            blo, bhi = moved_box(model.box_lo[pb], model.box_hi[pb], cb, xb, qb)
+            if not box_overlap(alo, ahi, blo, bhi):
+                continue
+            acc, pen, exc = pair_contacts(acc, model, lanes, model.contact_allowance, model.contact_skin, 0.0,
+                                          pa, ba, ca, xa, qa, alo, ahi, pb, bb, cb, xb, qb, blo, bhi,
+                                          vel, kn, kd, turn)
+            if pen > 0.0:
+                wp.atomic_max(data.part_pen, worldid, pb, pen)
+                if bb >= 0:
+                    wp.atomic_max(data.part_pen, worldid, pa, pen)
+            if exc > 0.0:
+                wp.atomic_max(data.part_excess, worldid, pb, exc)
+                worst = wp.max(worst, exc)
+                if bb >= 0:
+                    wp.atomic_max(data.part_excess, worldid, pa, exc)
+    return acc, worst
+
+
+@wp.func
+def bodies_velocity(tot: vec_bodies_acc, data: DATA_STRUCT, worldid: int, q0: wp.quat, q1: wp.quat,
+                    v0: wp.vec3, v1: wp.vec3, w0: wp.vec3, w1: wp.vec3, kn: float, dt: float, turn: float):
+    """The backward-Euler velocities of every body of world ``worldid`` (``vec_bodies``: v_b,
+    w_b per body) from the reduced sums ``tot`` (``BODIES_ACC_LEN``): A V' = M V + h F with
+    A = M + h^2 kn S; ``turn`` 0 (no rotation) makes the angular rows identity and zero."""
+    kh2 = kn * dt * dt
+    a = mat_bodies()
+    rhs = vec_bodies()
+    idx = BODIES_DOF
+    for r in range(BODIES_DOF):
+        for c in range(r, BODIES_DOF):
+            a[r, c] = tot[idx] * kh2
+            a[c, r] = a[r, c]
+            idx += 1
+        rhs[r] = tot[r] * dt
+    for b in range(MAX_BODIES):
+        k = worldid * MAX_BODIES + b
+        m = data.mass[k]
+        fa = data.force[k]
+        rm = wp.quat_to_matrix(wp.where(b == 0, q0, q1))
+        iw = rm * data.inertia[k] * wp.transpose(rm) * turn + wp.identity(3, dtype=float) * (1.0 - turn)
+        vb = body_select(b, v0, v1)
+        wb = body_select(b, w0, w1)
+        lb = iw * wb
+        # the action is an acceleration: F = m a, T = I_world alpha (zero without rotation)
+        ta = iw * data.torque[k] * turn
+        for i in range(3):
+            a[6 * b + i, 6 * b + i] = a[6 * b + i, 6 * b + i] + m
+            rhs[6 * b + i] += m * (vb[i] + dt * fa[i])
+            rhs[6 * b + 3 + i] += lb[i] + dt * ta[i]
+            for j in range(3):
+                a[6 * b + 3 + i, 6 * b + 3 + j] = a[6 * b + 3 + i, 6 * b + 3 + j] + iw[i, j]
+    return spd_solve(a, rhs)
+
+
 def _rollout_bodies_kernel(tiled: bool, grid) -> wp.Kernel:
     """The coupled-bodies rollout kernel, tiled or one thread per world, reading ``grid`` nodes
     (as ``_rollout_kernel``)."""
 
-    def rollout_bodies_kernel(
-        # Model:
-        nparts: int,
-        sdf_data: wp.array,  # of `grid` nodes: typed by grid_kernel
-        sdf_offset: wp.array(dtype=int),
-        sdf_dims: wp.array(dtype=wp.vec3i),
-        sdf_origin: wp.array(dtype=wp.vec3),
-        sdf_inv_h: wp.array(dtype=wp.vec3),
-        sdf_cull: wp.array(dtype=float),
-        sdf_cull_offset: wp.array(dtype=int),
-        box_lo: wp.array(dtype=wp.vec3),
-        box_hi: wp.array(dtype=wp.vec3),
-        point_pos: wp.array(dtype=wp.vec3),
-        cluster_center: wp.array(dtype=wp.vec3),
-        cluster_radius: wp.array(dtype=float),
-        cluster_start: wp.array(dtype=int),
-        cluster_point: wp.array(dtype=int),
-        cluster_width: int,
-        point_rest_part: wp.array(dtype=int),
-        point_rest_depth: wp.array(dtype=float),
-        pair_rest: wp.array2d(dtype=float),
-        allowance: float,
-        contact_skin: float,
-        kn: float,
-        kd: float,
-        dt: float,
-        nsubstep: int,
-        rotation: int,
-        # Data in (per body: world w's body b at w * MAX_BODIES + b):
-        part_state: wp.array2d(dtype=int),
-        com_in: wp.array(dtype=wp.vec3),
-        mass_in: wp.array(dtype=float),
-        inertia_in: wp.array(dtype=wp.mat33),
-        force_in: wp.array(dtype=wp.vec3),
-        torque_in: wp.array(dtype=wp.vec3),
-        # Data in/out:
-        pos: wp.array(dtype=wp.vec3),
-        rot: wp.array(dtype=wp.quat),
-        lin_vel: wp.array(dtype=wp.vec3),
-        ang_vel: wp.array(dtype=wp.vec3),
-        # Data out:
-        part_pen_out: wp.array2d(dtype=float),
-        part_excess_out: wp.array2d(dtype=float),
-        contact_count_out: wp.array(dtype=int),
-        traj_pos_out: wp.array2d(dtype=wp.vec3),
-        traj_rot_out: wp.array2d(dtype=wp.quat),
-        traj_excess_out: wp.array2d(dtype=float),
-    ):
-        """``rollout_kernel`` for worlds of up to MAX_BODIES moving bodies, each with its own action.
-        Contacts between two moving bodies act on both, so the backward-Euler system couples them:
-        ``(M + h^2 k_n sum J^T J) V' = M V + h F`` over all bodies' velocities V, solved by Cholesky.
-        Launch with dim = nworld (the tiled form with ``wp.launch_tiled``)."""
+    def rollout_bodies_kernel(model: int, data: int, kn: float, kd: float, dt: float, nsubstep: int, rotation: int):
+        """``rollout_kernel`` for worlds of up to MAX_BODIES moving bodies, each with its own action
+        (world w's body b at w * MAX_BODIES + b of the per-body arrays). Contacts between two
+        moving bodies act on both, so the backward-Euler system couples them:
+        ``(M + h^2 k_n sum J^T J) V' = M V + h F`` over all bodies' velocities V, solved by
+        Cholesky. Launch with dim = nworld (the tiled form with ``wp.launch_tiled``)."""
         if wp.static(tiled):
             worldid, lane = wp.tid()
-            nlane = wp.block_dim()
+            lanes = cluster_lanes(lane, wp.block_dim(), model.cluster_width)
         else:
             worldid = wp.tid()
             lane = 0
-            nlane = 1
-        gw, sub, grp, ngrp = cluster_lanes(lane, nlane, cluster_width)
+            lanes = cluster_lanes(0, 1, model.cluster_width)
         turn = wp.where(rotation == 0, 0.0, 1.0)
         k0 = worldid * MAX_BODIES
         k1 = k0 + 1
-        c0 = com_in[k0]
-        c1 = com_in[k1]
-        x0 = pos[k0]
-        x1 = pos[k1]
-        q0 = rot[k0]
-        q1 = rot[k1]
-        vel = vec_bodies()
-        v0 = lin_vel[k0]
-        v1 = lin_vel[k1]
-        w0 = ang_vel[k0] * turn
-        w1 = ang_vel[k1] * turn
+        c0 = data.com[k0]
+        c1 = data.com[k1]
+        x0 = data.pos[k0]
+        x1 = data.pos[k1]
+        q0 = data.rot[k0]
+        q1 = data.rot[k1]
+        v0 = data.lin_vel[k0]
+        v1 = data.lin_vel[k1]
+        w0 = data.ang_vel[k0] * turn
+        w1 = data.ang_vel[k1] * turn
         count = int(0)
-        every = nsubstep // traj_pos_out.shape[1]  # substeps between saved states (rollout checks it divides)
+        every = nsubstep // data.traj_pos.shape[1]  # substeps between saved states (rollout checks it divides)
         for step in range(nsubstep):
-            vel = set_body_row(vel, 0, v0, w0)
-            vel = set_body_row(vel, 1, v1, w1)
-            acc = vec_bodies_acc()
-            for pa in range(nparts):
-                sa = part_state[worldid, pa]
-                if sa < PART_MOVING:
-                    continue
-                ba = sa - PART_MOVING
-                ca = body_select(ba, c0, c1)
-                xa = body_select(ba, x0, x1)
-                qa = wp.where(ba == 0, q0, q1)
-                alo, ahi = moved_box(box_lo[pa], box_hi[pa], ca, xa, qa)
-                for pb in range(nparts):
-                    sb = part_state[worldid, pb]
-                    if sb == PART_ABSENT:
-                        continue
-                    bb = int(-1)
-                    cb = wp.vec3(0.0)
-                    xb = wp.vec3(0.0)
-                    qb = wp.quat_identity()
-                    if sb >= PART_MOVING:
-                        bb = sb - PART_MOVING
-                        if bb <= ba:  # same body, or a pair of bodies met from the other side
-                            continue
-                        cb = body_select(bb, c0, c1)
-                        xb = body_select(bb, x0, x1)
-                        qb = wp.where(bb == 0, q0, q1)
-                    blo, bhi = moved_box(box_lo[pb], box_hi[pb], cb, xb, qb)
-                    if not box_overlap(alo, ahi, blo, bhi):
-                        continue
-                    pen = float(0.0)
-                    exc = float(0.0)
-                    acc, pen, exc = points_in_sdf(
-                        acc, pen, exc, gw, sub, grp, ngrp, point_pos, cluster_center, cluster_radius, cluster_point,
-                        cluster_start[pa], cluster_start[pa + 1],
-                        point_rest_part, point_rest_depth, pair_rest[pa, pb], allowance, contact_skin, 0.0,
-                        ba, ca, xa, qa, pb, bb, cb, xb, qb, blo, bhi,
-                        sdf_data, sdf_offset[pb], sdf_dims[pb], sdf_origin[pb], sdf_inv_h[pb],
-                        sdf_cull, sdf_cull_offset[pb], box_lo[pb], box_hi[pb],
-                        vel, kn, kd, turn)
-                    acc, pen, exc = points_in_sdf(
-                        acc, pen, exc, gw, sub, grp, ngrp, point_pos, cluster_center, cluster_radius, cluster_point,
-                        cluster_start[pb], cluster_start[pb + 1],
-                        point_rest_part, point_rest_depth, pair_rest[pb, pa], allowance, contact_skin, 0.0,
-                        bb, cb, xb, qb, pa, ba, ca, xa, qa, alo, ahi,
-                        sdf_data, sdf_offset[pa], sdf_dims[pa], sdf_origin[pa], sdf_inv_h[pa],
-                        sdf_cull, sdf_cull_offset[pa], box_lo[pa], box_hi[pa],
-                        vel, kn, kd, turn)
-                    if pen > 0.0:
-                        wp.atomic_max(part_pen_out, worldid, pb, pen)
-                        if bb >= 0:
-                            wp.atomic_max(part_pen_out, worldid, pa, pen)
-                    if exc > 0.0:
-                        wp.atomic_max(part_excess_out, worldid, pb, exc)
-                        wp.atomic_max(traj_excess_out, worldid, step // every, exc)
-                        if bb >= 0:
-                            wp.atomic_max(part_excess_out, worldid, pa, exc)
+            vel = set_body_row(set_body_row(vec_bodies(), 0, v0, w0), 1, v1, w1)
+            acc, worst = bodies_contacts(vec_bodies_acc(), model, lanes, data, worldid, c0, c1, x0, x1, q0, q1,
+                                         vel, kn, kd, turn)
+            if worst > 0.0:
+                wp.atomic_max(data.traj_excess, worldid, step // every, worst)
             if wp.static(tiled):
                 tot = wp.tile_sum(wp.tile(acc, preserve_type=True))[0]
             else:
                 tot = acc
             count = int(tot[BODIES_ACC_LEN - 1])
-            # A = M + h^2 kn S, b = M V + h F; without rotation the angular rows are identity and zero
-            kh2 = kn * dt * dt
-            a = mat_bodies()
-            rhs = vec_bodies()
-            idx = BODIES_DOF
-            for r in range(BODIES_DOF):
-                for c in range(r, BODIES_DOF):
-                    a[r, c] = tot[idx] * kh2
-                    a[c, r] = a[r, c]
-                    idx += 1
-                rhs[r] = tot[r] * dt
-            for b in range(MAX_BODIES):
-                k = worldid * MAX_BODIES + b
-                m = mass_in[k]
-                fa = force_in[k]
-                rm = wp.quat_to_matrix(wp.where(b == 0, q0, q1))
-                iw = rm * inertia_in[k] * wp.transpose(rm) * turn + wp.identity(3, dtype=float) * (1.0 - turn)
-                vb = body_select(b, v0, v1)
-                wb = body_select(b, w0, w1)
-                lb = iw * wb
-                # the action is an acceleration: F = m a, T = I_world alpha (zero without rotation)
-                ta = iw * torque_in[k] * turn
-                for i in range(3):
-                    a[6 * b + i, 6 * b + i] = a[6 * b + i, 6 * b + i] + m
-                    rhs[6 * b + i] += m * (vb[i] + dt * fa[i])
-                    rhs[6 * b + 3 + i] += lb[i] + dt * ta[i]
-                    for j in range(3):
-                        a[6 * b + 3 + i, 6 * b + 3 + j] = a[6 * b + 3 + i, 6 * b + 3 + j] + iw[i, j]
-            sol = spd_solve(a, rhs)
+            sol = bodies_velocity(tot, data, worldid, q0, q1, v0, v1, w0, w1, kn, dt, turn)
             v0 = wp.vec3(sol[0], sol[1], sol[2])
             w0 = wp.vec3(sol[3], sol[4], sol[5]) * turn
             v1 = wp.vec3(sol[6], sol[7], sol[8])
@@ -500,20 +390,20 @@ def _rollout_bodies_kernel(tiled: bool, grid) -> wp.Kernel:
             q1 = integrate_rotation(q1, w1, dt)
             if lane == 0 and (step + 1) % every == 0:  # every lane holds the same state
                 saved = (step + 1) // every - 1
-                traj_pos_out[k0, saved] = x0
-                traj_pos_out[k1, saved] = x1
-                traj_rot_out[k0, saved] = q0
-                traj_rot_out[k1, saved] = q1
+                data.traj_pos[k0, saved] = x0
+                data.traj_pos[k1, saved] = x1
+                data.traj_rot[k0, saved] = q0
+                data.traj_rot[k1, saved] = q1
         if lane == 0:
-            pos[k0] = x0
-            pos[k1] = x1
-            rot[k0] = q0
-            rot[k1] = q1
-            lin_vel[k0] = v0
-            lin_vel[k1] = v1
-            ang_vel[k0] = w0
-            ang_vel[k1] = w1
-            contact_count_out[worldid] = count
+            data.pos[k0] = x0
+            data.pos[k1] = x1
+            data.rot[k0] = q0
+            data.rot[k1] = q1
+            data.lin_vel[k0] = v0
+            data.lin_vel[k1] = v1
+            data.ang_vel[k0] = w0
+            data.ang_vel[k1] = w1
+            data.contact_count[worldid] = count
 
     return grid_kernel(rollout_bodies_kernel, f"rollout_bodies_kernel_{'tiled' if tiled else 'thread'}", grid)
 
@@ -574,20 +464,11 @@ def rollout(model: Model, data: Data, *, kn: float, kd: float, dt: float, nsubst
     kernel = ROLLOUT_KERNELS[(data.bodies, tiled, model.sdf_data.dtype, blocks)]
 
     def launch(d: Data) -> None:
-        inputs = [
-            model.nparts, model.sdf_data, model.sdf_offset, model.sdf_dims, model.sdf_origin,
-            model.sdf_inv_h, model.sdf_cull, model.sdf_cull_offset, model.box_lo, model.box_hi, model.point_pos,
-            model.cluster_center, model.cluster_radius, model.cluster_start, model.cluster_point, model.cluster_width,
-            model.point_rest_part, model.point_rest_depth, model.pair_rest, model.contact_allowance,
-            model.contact_skin, kn, kd, dt, nsubstep, int(rotation),
-            d.part_state, d.com, d.mass, d.inertia, d.force, d.torque,
-            d.pos, d.rot, d.lin_vel, d.ang_vel,
-        ]
-        outputs = [d.part_pen, d.part_excess, d.contact_count, d.traj_pos, d.traj_rot, d.traj_excess]
+        inputs = [model.device(), d.device(), kn, kd, dt, nsubstep, int(rotation)]
         if tiled:
-            wp.launch_tiled(kernel, dim=[d.nworld], inputs=inputs, outputs=outputs, block_dim=block_dim, device=device)
+            wp.launch_tiled(kernel, dim=[d.nworld], inputs=inputs, block_dim=block_dim, device=device)
         else:
-            wp.launch(kernel, dim=d.nworld, inputs=inputs, outputs=outputs, device=device)
+            wp.launch(kernel, dim=d.nworld, inputs=inputs, device=device)
 
     if tiled or threads <= 1:
         launch(data)

@@ -41,14 +41,64 @@ GRID_DTYPES = {"float32": wp.float32, "float16": wp.float16}
 """Storage types of ``Model.sdf_data`` by name (the driver's ``SimConfig.grid_precision``)."""
 
 
+def _device_struct(name: str, fields: dict) -> wp.codegen.Struct:
+    """A Warp struct named ``name`` with ``fields`` (name -> Warp type), built from a dict
+    because a string annotation (this package's ``from __future__ import annotations``) cannot
+    name a factory's local."""
+    cls = type(name, (), {"__annotations__": dict(fields), "__module__": __name__, "__qualname__": name})
+    return wp.struct(cls)
+
+
+def _model_fields(grid) -> dict:
+    """The device fields of ``Model`` (every field but the host's caches), ``sdf_data`` holding
+    ``grid`` nodes."""
+    vec3 = wp.array(dtype=wp.vec3)
+    ints = wp.array(dtype=int)
+    floats = wp.array(dtype=float)
+    return {
+        "nparts": int, "sdf_data": wp.array(dtype=grid), "sdf_offset": ints, "sdf_dims": wp.array(dtype=wp.vec3i),
+        "sdf_origin": vec3, "sdf_inv_h": vec3, "sdf_cull": floats, "sdf_cull_offset": ints, "box_lo": vec3,
+        "box_hi": vec3, "point_pos": vec3, "point_start": ints, "cluster_center": vec3, "cluster_radius": floats,
+        "cluster_start": ints, "cluster_point": ints, "cluster_width": int, "point_rest_part": ints,
+        "point_rest_depth": floats, "pair_rest": wp.array2d(dtype=float), "contact_skin": float,
+        "contact_allowance": float,
+    }
+
+
+MODEL_STRUCTS = {grid: _device_struct(f"ModelArrays_{grid.__name__}", _model_fields(grid))
+                 for grid in GRID_DTYPES.values()}
+"""``Model`` as the kernels take it (``Model.device``), one struct per grid storage type."""
+
+DATA_STRUCT = _device_struct("DataArrays", {
+    "part_state": wp.array2d(dtype=int), "com": wp.array(dtype=wp.vec3), "mass": wp.array(dtype=float),
+    "inertia": wp.array(dtype=wp.mat33), "pos": wp.array(dtype=wp.vec3), "rot": wp.array(dtype=wp.quat),
+    "lin_vel": wp.array(dtype=wp.vec3), "ang_vel": wp.array(dtype=wp.vec3), "force": wp.array(dtype=wp.vec3),
+    "torque": wp.array(dtype=wp.vec3), "part_pen": wp.array2d(dtype=float),
+    "part_excess": wp.array2d(dtype=float), "contact_count": wp.array(dtype=int),
+    "traj_pos": wp.array2d(dtype=wp.vec3), "traj_rot": wp.array2d(dtype=wp.quat),
+    "traj_excess": wp.array2d(dtype=float),
+})
+"""``Data``'s arrays as the kernels take them (``Data.device``)."""
+
+
+def _filled(struct: wp.codegen.Struct, values: dict):
+    """An instance of ``struct`` with each field set from ``values``."""
+    instance = struct()
+    for name in struct.vars:
+        setattr(instance, name, values[name])
+    return instance
+
+
 def grid_kernel(func, name: str, grid, launch_bounds: tuple[int, int] | None = None) -> wp.Kernel:
-    """``func`` as a kernel of its own module whose ``sdf_data`` argument holds ``grid`` nodes
-    (a ``GRID_DTYPES`` value), named ``{name}_{grid}``: one variant per storage type, compiled
-    only where it is launched. The argument is typed here because a string annotation (this
-    package's ``from __future__ import annotations``) cannot name a factory's local.
-    ``launch_bounds``: CUDA's (most threads per block, least resident blocks per SM), which caps
-    the registers per thread; None leaves them to the compiler."""
-    func.__annotations__["sdf_data"] = wp.array(dtype=grid)
+    """``func`` as a kernel of its own module whose ``model`` argument is the ``MODEL_STRUCTS``
+    struct of ``grid`` nodes (a ``GRID_DTYPES`` value), and whose ``data`` argument, if any, is
+    ``DATA_STRUCT``, named ``{name}_{grid}``: one variant per storage type, compiled only where it
+    is launched. The arguments are typed here because a string annotation cannot name a
+    factory's local. ``launch_bounds``: CUDA's (most threads per block, least resident blocks per
+    SM), which caps the registers per thread; None leaves them to the compiler."""
+    func.__annotations__["model"] = MODEL_STRUCTS[grid]
+    if "data" in func.__annotations__:
+        func.__annotations__["data"] = DATA_STRUCT
     options = {} if launch_bounds is None else {"launch_bounds": launch_bounds}
     return wp.kernel(func, name=f"{name}_{grid.__name__}", module="unique", enable_backward=False, **options)
 
@@ -117,6 +167,13 @@ class Model:
     contact_allowance: float
     """Penetration beyond a point's rest depth before contact acts [unit]
     (``SimConfig.dead_zone_fraction`` of the margin, plus the round-off of re-posing a point)."""
+    cache: dict = field(default_factory=dict, repr=False, compare=False)
+    """The last ``device`` struct, keyed by the ids of the arrays it holds and its scalars."""
+
+    def device(self):
+        """This model as the kernels take it: the ``MODEL_STRUCTS`` instance of its grids'
+        storage type, rebuilt only when an array was reassigned."""
+        return _cached_struct(self, MODEL_STRUCTS[self.sdf_data.dtype])
 
 
 @dataclass
@@ -177,3 +234,21 @@ class Data:
     """Cache of ``rollout``'s per-thread runs of worlds: (first, end, the arrays' ids) -> Data of
     views into these arrays (a wp.array slice costs about 15 µs of Python, a run's 14 of them
     0.2 ms per step); the ids make a reassigned array miss the cache rather than hit a stale view."""
+    cache: dict = field(default_factory=dict, repr=False, compare=False)
+    """The last ``device`` struct, keyed by the ids of the arrays it holds and its scalars."""
+
+    def device(self):
+        """These arrays as the kernels take them: a ``DATA_STRUCT`` instance, rebuilt only when
+        an array was reassigned."""
+        return _cached_struct(self, DATA_STRUCT)
+
+
+def _cached_struct(owner: Model | Data, struct: wp.codegen.Struct):
+    """``owner``'s fields as a ``struct`` instance, kept in ``owner.cache`` while every array
+    field is the same object and every scalar the same value (setting a struct's fields costs tens of µs of Python a launch)."""
+    values = {name: getattr(owner, name) for name in struct.vars}
+    key = tuple(id(v) if isinstance(v, wp.array) else v for v in values.values())
+    if owner.cache.get("key") != key:
+        owner.cache.clear()
+        owner.cache.update(key=key, struct=_filled(struct, values))
+    return owner.cache["struct"]

@@ -1,7 +1,7 @@
 """The package's layout as its architecture: the import graph of ``asmwarp/`` and ``kernels/``
 (installed as ``asmwarp.kernels``), read with the standard library's ``ast``, has no cycle, no
 private name crosses a module, and only ``kernels/`` launches device code; no module is longer
-than ``MAX_FILE_LINES`` and no host function than ``MAX_FUNCTION_LINES``."""
+than ``MAX_FILE_LINES`` and no function than ``MAX_FUNCTION_LINES``."""
 
 from __future__ import annotations
 
@@ -149,8 +149,9 @@ def test_only_kernels_launch_device_code(graph):
 MAX_FILE_LINES = 600
 """Longest module of either package [lines] (issue 32: files cut by role)."""
 MAX_FUNCTION_LINES = 80
-"""Longest host function, its docstring included [lines]; the Warp kernels, whose signatures
-alone run to 45 lines, are not held to it."""
+"""Longest function of either package, its docstring included [lines]: host code, Warp kernels
+and their factories alike (the kernels take the model and the worlds as structs, so their
+signatures are a line)."""
 
 
 def test_no_module_is_over_its_length(graph):
@@ -159,12 +160,10 @@ def test_no_module_is_over_its_length(graph):
     assert long == {}
 
 
-def test_no_host_function_is_over_its_length(graph):
+def test_no_function_is_over_its_length(graph):
     mods, _, _ = graph
     long = {}
     for module, path in mods.items():
-        if module.startswith("asmwarp.kernels"):
-            continue
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
                 length = node.end_lineno - node.lineno + 1
