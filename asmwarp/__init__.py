@@ -43,8 +43,8 @@ from asmwarp.config import (
 from asmwarp.disassembly import plan_part_removal, removal_plan
 from asmwarp.prepare import prepare
 from asmwarp.render import RenderConfig, render_exploded, render_plan_gif, render_plan_sheet
-from asmwarp.search import PlanStatus
 from asmwarp.sequence import plan_assembly, plan_sequence
+from asmwarp.status import Status
 from asmwarp.usd_export import UsdExportConfig, export_usd
 
 __all__ = [
@@ -54,7 +54,7 @@ __all__ = [
     "InputError",
     "Part",
     "PlanConfig",
-    "PlanStatus",
+    "Status",
     "PrepareConfig",
     "RenderConfig",
     "SdfConfig",

@@ -54,6 +54,7 @@ from asmwarp.config import (
 )
 from asmwarp.config import cpu_threads as resolve_threads
 from asmwarp.io import TEMP_SUFFIX
+from asmwarp.status import OK_STATUSES, PLAN_OK_STATUSES, Status
 from asmwarp.workers import die_with_parent
 
 RESULT_SCHEMA = "asmwarp.bench-result/1"
@@ -245,7 +246,7 @@ def run_task(task: Task) -> dict:
     import warp as wp
 
     from asmwarp.assembly import load_assembly
-    from asmwarp.check import PLAN_OK_STATUSES, check_plan
+    from asmwarp.check import check_plan
     from asmwarp.io import atomic_write_json
     from asmwarp.sequence import plan_assembly
 
@@ -264,7 +265,7 @@ def run_task(task: Task) -> dict:
                              device=task.device, assemble=False)
         atomic_write_json(task.plan_path, plan)
         report = check_plan(plan, assembly)
-        removed = sum(len(s["parts"]) for s in plan["disassembly"] if s["status"] in ("success", "already_free"))
+        removed = sum(len(s["parts"]) for s in plan["disassembly"] if s["status"] in OK_STATUSES)
         record = _record(
             task, status=plan["status"], valid=report.valid, success=plan["status"] in PLAN_OK_STATUSES and report.valid,
             removed=removed, time_s=plan["time_s"], check_s=report.time_s, wall_s=time.perf_counter() - t0,
@@ -279,7 +280,7 @@ def run_task(task: Task) -> dict:
 
 def error_record(task: Task, error: str, trace: str = "", *, wall_s: float = 0.0) -> dict:
     """The record of a task that raised or whose worker died."""
-    return _record(task, status="error", valid=False, success=False, removed=0, time_s=wall_s, check_s=0.0,
+    return _record(task, status=Status.ERROR, valid=False, success=False, removed=0, time_s=wall_s, check_s=0.0,
                    wall_s=wall_s, check_problems=[], error=error, traceback=trace)
 
 
@@ -433,13 +434,13 @@ def _refuse_bad_settings(planner: str, seq_planner: str, executor: str, grid_pre
 
     if planner not in PLANNERS:
         raise InputError(f"--planner {planner}", f"is not a planner (have: {', '.join(PLANNERS)})")
-    if seq_planner not in SequencePlanner.ALL:
-        have = ", ".join(SequencePlanner.ALL)
+    if seq_planner not in SequencePlanner.values():
+        have = ", ".join(SequencePlanner.values())
         raise InputError(f"--seq-planner {seq_planner}", f"is not a sequence planner (have: {have})")
     if executor not in ("local", "ray"):
         raise InputError(f"--executor {executor}", "must be 'local' or 'ray'")
-    if grid_precision not in GridPrecision.ALL:
-        raise InputError(f"--grid-precision {grid_precision}", f"is not a grid precision (have: {', '.join(GridPrecision.ALL)})")
+    if grid_precision not in GridPrecision.values():
+        raise InputError(f"--grid-precision {grid_precision}", f"is not a grid precision (have: {', '.join(GridPrecision.values())})")
     try:
         apply_overrides(overrides, PlanConfig(), SequenceConfig())
     except ValueError as exc:
@@ -499,7 +500,7 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
     tasks = [replace(t, cpu_threads=threads, grid_precision=grid_precision, overrides=tuple(overrides)) for t in tasks]
     old = {t.result_path: read_result(t.result_path) for t in tasks}
     if redo_errors:  # a record to replace is as good as none
-        old = {path: None if r is not None and r["status"] == "error" else r for path, r in old.items()}
+        old = {path: None if r is not None and r["status"] == Status.ERROR else r for path, r in old.items()}
     _refuse_other_settings(log, tasks, old)
     log.mkdir(parents=True, exist_ok=True)
     _clean_temporaries(log)
@@ -515,7 +516,7 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
         bar.close()
     every = done + new
     return BenchSummary(total=len(tasks), skipped=len(done), ran=len(new), succeeded=sum(r["success"] for r in every),
-                        errors=sum(r["status"] == "error" for r in every), time_s=time.perf_counter() - t0)
+                        errors=sum(r["status"] == Status.ERROR for r in every), time_s=time.perf_counter() - t0)
 
 
 def settings_differ(task: Task, record: dict) -> list[str]:

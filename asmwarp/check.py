@@ -46,28 +46,13 @@ from asmwarp.check_geometry import RIGID_TOLERANCE, ExactChecker, Motion, PairSt
 from asmwarp.check_report import CheckReport, StepCheck
 from asmwarp.config import CheckConfig, SimConfig
 from asmwarp.parts import BUILTIN_PREFIX
+from asmwarp.status import OK_STATUSES, PLAN_OK_STATUSES, Status
 
 STEP_CACHE = 256
 """Step checks a process keeps [-]: a step checked again with the same frames against the same
 parts and tolerances (a planner's own re-check, then ``asmwarp check`` in the same process) gets
 the same deterministic verdict without the work."""
 
-OK_STATUSES = ("success", "already_free")
-"""Step statuses that claim the parts came out, so they must end separated."""
-
-FAILED_STATUSES = ("failure", "timeout", "exhausted", "error")
-"""Step statuses of a step that did not remove its parts."""
-
-UNPLANNED = "unplanned"
-"""Status of an assembly step whose path from its start pose was not found: its frames (the
-reversed removal) are still checked, and the plan can still be ``DISASSEMBLED``."""
-
-DISASSEMBLED = "disassembled"
-"""Plan status of a sequence that was taken apart completely while some assembly step is
-``UNPLANNED``."""
-
-PLAN_OK_STATUSES = ("success", DISASSEMBLED)
-"""Plan statuses that claim the disassembly succeeded."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -163,7 +148,7 @@ class StepVerifier:
             if key in _STEPS:
                 _STEPS.move_to_end(key)
                 done = replace(_STEPS[key], index=index, problems=list(_STEPS[key].problems))
-                if done.status in OK_STATUSES + (UNPLANNED,):
+                if done.status in OK_STATUSES + (Status.UNPLANNED,):
                     for p in done.parts:
                         seen_at.setdefault(p, index)
                 return done
@@ -300,7 +285,7 @@ def _assembly_checks(verifier: StepVerifier, steps: list, universe: list[str], p
     for i, step in enumerate(steps):
         sc = verifier.check_step(step, placed, "assembly", i, placed_at)
         out.append(sc)
-        if sc.status in OK_STATUSES + (UNPLANNED,):
+        if sc.status in OK_STATUSES + (Status.UNPLANNED,):
             for p in sc.parts:
                 if p in verifier.known and p not in placed:
                     placed.append(p)
@@ -342,7 +327,7 @@ def _claimed_success(plan_status: str, sequence: bool, steps: list[StepCheck], p
     """The problems of a plan that claims success: a step that did not succeed, parts a sequence
     left besides its base (``present``), parts removed that no assembly step places."""
     for sc in steps:
-        allowed = OK_STATUSES + ((UNPLANNED,) if plan_status == DISASSEMBLED and sc.kind == "assembly" else ())
+        allowed = OK_STATUSES + ((Status.UNPLANNED,) if plan_status == Status.DISASSEMBLED and sc.kind == "assembly" else ())
         if sc.status not in allowed:
             problems.append(f"plan status is {plan_status} but {sc.label} has status {sc.status}")
     if sequence and len(present) > 1:
@@ -350,7 +335,7 @@ def _claimed_success(plan_status: str, sequence: bool, steps: list[StepCheck], p
                         f"({', '.join(present)}); a sequence leaves only its base")
     if unplaced:
         problems.append(f"plan status is {plan_status} but no assembly step places {', '.join(unplaced)}")
-    if plan_status == DISASSEMBLED and not any(sc.status == UNPLANNED for sc in steps):
+    if plan_status == Status.DISASSEMBLED and not any(sc.status == Status.UNPLANNED for sc in steps):
         notes.append("plan status is disassembled although every assembly step is planned")
 
 
@@ -390,7 +375,7 @@ def _check_step(
     fixed = [p for p in context if p not in moving]
     parsed = _parse_frames(checker, sc, frames, moving, known)
     if not frames:
-        if sc.status == "already_free" and kind == "disassembly":
+        if sc.status == Status.ALREADY_FREE and kind == "disassembly":
             # nothing moved: the assembled state itself must be disassembled
             parsed = [{p: np.eye(4) for p in moving}]
         else:
@@ -440,7 +425,7 @@ def _step_parts(step: dict, index: int, kind: str, context: list[str], seen_at: 
             geometry_ok = False
     if len(set(sc.parts)) != len(sc.parts):
         sc.problems.append("lists a part more than once")
-    if status in OK_STATUSES + (UNPLANNED,):
+    if status in OK_STATUSES + (Status.UNPLANNED,):
         for p in sc.parts:
             if p in known and p not in seen_at:
                 seen_at[p] = index

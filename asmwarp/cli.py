@@ -19,6 +19,7 @@ from asmwarp import cli_parser
 from asmwarp.assembly import InputError
 from asmwarp.live import LiveLine
 from asmwarp.parts import BUILTIN_PREFIX
+from asmwarp.status import OK_STATUSES, Status
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -140,7 +141,6 @@ def _print_input_notes(plan: dict) -> None:
 
 
 def cmd_plan(args) -> int:
-    from asmwarp.check import OK_STATUSES
     from asmwarp.config import SequenceConfig
     from asmwarp.io import atomic_write_json
     from asmwarp.sequence import plan_assembly
@@ -179,7 +179,7 @@ def cmd_plan(args) -> int:
               f"({seq_info['attempts']} path searches, {seq_info['probes']} batched probes)")
         for pid, why in seq_info["reasons"].items():
             print(f"  {pid}: {why}")
-        for cycle in seq_info.get("blocking_cycles", []) if plan["status"] != "success" else []:
+        for cycle in seq_info.get("blocking_cycles", []) if plan["status"] != Status.SUCCESS else []:
             print(f"  blocking cycle: {', '.join(cycle)} (each held by the others; no group of them came out)")
     else:
         step = plan["disassembly"][0]
@@ -189,12 +189,12 @@ def cmd_plan(args) -> int:
             print(f"  blocking parts per action: {json.dumps(step['blocking'])}")
     _print_input_notes(plan)
     for step in plan.get("assembly_steps", []):
-        if step["status"] != "success":
+        if step["status"] != Status.SUCCESS:
             why = step.get("reason") or "no collision-free path from its start pose"
             print(f"  assembly step {'+'.join(step['parts'])} {step['status']}: {why}")
     if plan.get("check") and not plan["check"]["valid"]:
         print("  the claimed success failed the strict check: " + "; ".join(plan["check"]["problems"]))
-    return EXIT_OK if plan["status"] == "success" else EXIT_FAILED
+    return EXIT_OK if plan["status"] == Status.SUCCESS else EXIT_FAILED
 
 
 def cmd_bench(args) -> int:

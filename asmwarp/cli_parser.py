@@ -41,7 +41,7 @@ def sim_options(p):
     """--cpu-threads, --grid-precision, --set."""
     p.add_argument("--cpu-threads", type=int, default=None,
                    help="host threads of a CPU planning step and SDF build (default 0: every core this process may use)")
-    p.add_argument("--grid-precision", default=None, choices=GridPrecision.ALL,
+    p.add_argument("--grid-precision", default=None, choices=GridPrecision.values(),
                    help="storage of the SDF grids the planning steps read: float16 halves their memory "
                         "(default float32)")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
@@ -101,7 +101,7 @@ def add_plan(sub, commands: Commands) -> None:
     p.add_argument("--max-worlds", type=int, default=None, help="worlds per batch")
     p.add_argument("--no-batched-probe", action="store_true", help="probe parts one at a time at depth 1")
     p.add_argument("--all-move", action="store_true", help="let the largest part move too (no fixed base)")
-    p.add_argument("--queue-order", choices=QueueOrder.ALL, default=seq.queue_order,
+    p.add_argument("--queue-order", choices=QueueOrder.values(), default=seq.queue_order,
                    help="the order parts first enter the sequence planner's queue: smallest first, or shuffled "
                         "with --seed as the official code does (default %(default)s)")
     p.add_argument("--interlock", action="store_true", help="when no part nor rigid pair comes out, try pairs "
@@ -192,7 +192,7 @@ def add_bench(sub, commands: Commands) -> None:
     p.add_argument("--allow-open", action="store_true", help="accept meshes that are not watertight")
     p.add_argument("--device", default=None, help="cpu, cuda or cuda:N for every task (default: local, cuda "
                    "when present, else cpu; ray, cpu)")
-    p.add_argument("--grid-precision", default=GridPrecision.FLOAT32, choices=GridPrecision.ALL,
+    p.add_argument("--grid-precision", default=GridPrecision.FLOAT32, choices=GridPrecision.values(),
                    help="storage of every plan's SDF grids in its planning steps (default float32)")
     p.add_argument("--redo-errors", action="store_true", help="on resume, run the tasks recorded as errors again "
                    "(after fixing their input) and keep the rest")

@@ -12,6 +12,8 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any, Sequence
 
+from asmwarp.status import StrEnum
+
 PAPER_PATH_TIME = 120.0
 """Budget of one path search inside a sequence [s]; paper §6.3. The one definition that
 ``SearchConfig.max_time``, ``SequenceConfig.path_time`` and ``BenchConfig.path_time`` default to."""
@@ -71,14 +73,13 @@ class CacheConfig:
     midway; a grid is written in well under a minute) and goes with the next prune or clear."""
 
 
-class GridPrecision:
+class GridPrecision(StrEnum):
     """Storage types of the resident SDF grids (``SimConfig.grid_precision``)."""
 
     FLOAT32 = "float32"
     """4 bytes per node, as built."""
     FLOAT16 = "float16"
     """2 bytes per node (IEEE half): half the memory and read traffic of each sample."""
-    ALL = (FLOAT32, FLOAT16)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -178,8 +179,8 @@ class SimConfig:
         if self.saved_states < 1 or self.substeps % self.saved_states != 0:
             raise ValueError(f"SimConfig.saved_states must be at least 1 and divide substeps ({self.substeps}), "
                              f"got {self.saved_states}")
-        if self.grid_precision not in GridPrecision.ALL:
-            raise ValueError(f"unknown grid precision {self.grid_precision!r}; use one of {', '.join(GridPrecision.ALL)}")
+        if self.grid_precision not in GridPrecision.values():
+            raise ValueError(f"unknown grid precision {self.grid_precision!r}; use one of {', '.join(GridPrecision.values())}")
 
     @property
     def planning_dt(self) -> float:
@@ -187,15 +188,14 @@ class SimConfig:
         return self.dt * self.substeps
 
 
-class StallMeasure:
+class StallMeasure(StrEnum):
     """Names of ``SearchConfig.stall_measure``."""
 
     AXIS = "axis"
     MOTION = "motion"
-    ALL = (AXIS, MOTION)
 
 
-class DisassembledTest:
+class DisassembledTest(StrEnum):
     """Names of the tests for "this part is out" (see ``SearchConfig.disassembled``)."""
 
     HULL = "hull"
@@ -204,7 +204,6 @@ class DisassembledTest:
     STRICT = "strict"
     """HULL, plus no SDF contact within ``SearchConfig.strict_clearance`` and the moving part's
     bounding box outside the rest's."""
-    ALL = (HULL, STRICT)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -294,8 +293,8 @@ class SearchConfig:
     (motion-planners' RRT_SMOOTHING)."""
 
     def __post_init__(self):
-        if self.stall_measure not in StallMeasure.ALL:
-            raise ValueError(f"SearchConfig.stall_measure must be one of {', '.join(StallMeasure.ALL)}, "
+        if self.stall_measure not in StallMeasure.values():
+            raise ValueError(f"SearchConfig.stall_measure must be one of {', '.join(StallMeasure.values())}, "
                              f"got {self.stall_measure!r}")
         if not (self.force > 0.0 and self.torque > 0.0):
             raise ValueError(f"SearchConfig.force and torque must be positive accelerations, got {self.force} and "
@@ -419,7 +418,7 @@ def _parse_value(item: str, text: str, default: Any, annotation: str) -> Any:
         if default is None or "None" in str(annotation):
             return None
         raise ValueError(f"{item!r}: the field is not optional")
-    kind = type(default)
+    kind = str if isinstance(default, StrEnum) else type(default)  # a named choice: its config says which
     if default is None:  # an optional number: int | None or float | None
         kind = int if str(annotation).startswith("int") else float
     try:
@@ -432,7 +431,7 @@ def _parse_value(item: str, text: str, default: Any, annotation: str) -> Any:
         raise ValueError(f"{item!r}: {text!r} is not a {kind.__name__}") from None
 
 
-class SequencePlanner:
+class SequencePlanner(StrEnum):
     """Names of the sequence planners (paper §4.3 and §6.3)."""
 
     RANDOM = "random"
@@ -441,17 +440,15 @@ class SequencePlanner:
     """Baseline: try parts in turn with an unlimited-depth search; a failure goes to the back."""
     PROG_QUEUE = "prog-queue"
     """The paper's: every part starts at BFS depth 1 and a failure returns at depth + 1."""
-    ALL = (RANDOM, QUEUE, PROG_QUEUE)
 
 
-class QueueOrder:
+class QueueOrder(StrEnum):
     """Names of ``SequenceConfig.queue_order``: the order parts first enter the sequence queue."""
 
     VOLUME = "volume"
     """Smallest first (this project's default)."""
     SHUFFLED = "shuffled"
     """A random order drawn from the plan's generator, as the official code shuffles its queue."""
-    ALL = (VOLUME, SHUFFLED)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -489,8 +486,8 @@ class SequenceConfig:
     single-part search per node; the default is ``path_time``'s (the paper gives none)."""
 
     def __post_init__(self):
-        if self.queue_order not in QueueOrder.ALL:
-            raise ValueError(f"queue_order {self.queue_order!r}: use one of {', '.join(QueueOrder.ALL)}")
+        if self.queue_order not in QueueOrder.values():
+            raise ValueError(f"queue_order {self.queue_order!r}: use one of {', '.join(QueueOrder.values())}")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -30,8 +30,9 @@ from asmwarp.io import PLAN_SCHEMA
 from asmwarp.overlap import overlaps_at_rest, refuse_overlaps
 from asmwarp.parts import BUILTIN_PREFIX
 from asmwarp.planners import PLANNERS, run_planner
-from asmwarp.search import Budget, PathResult, PlanStatus, RemovalProblem, Segment
+from asmwarp.search import Budget, PathResult, RemovalProblem, Segment
 from asmwarp.simulation import Scene
+from asmwarp.status import Status
 
 
 @dataclass
@@ -39,7 +40,7 @@ class RemovalResult:
     """One removal step in input units (see the plan schema's ``step``)."""
 
     parts: list[str]
-    status: PlanStatus
+    status: Status
     frames: list[dict[str, np.ndarray]]
     """Per planning step, part id -> (4, 4) assembled -> current transform, input units."""
     times: list[float]
@@ -61,7 +62,7 @@ class RemovalResult:
 
     @property
     def success(self) -> bool:
-        return self.status in (PlanStatus.SUCCESS, PlanStatus.ALREADY_FREE)
+        return self.status in (Status.SUCCESS, Status.ALREADY_FREE)
 
     def to_dict(self) -> dict:
         d = {
@@ -223,7 +224,7 @@ class StrictGate:
         ``deadline`` (a ``time.perf_counter()`` value: the search's budget) the check stops and
         the verdict is None: not judged, so the path cannot be reported."""
         t0 = time.perf_counter()
-        step = removal_result(self.scene, problem, PathResult(PlanStatus.SUCCESS, segments))
+        step = removal_result(self.scene, problem, PathResult(Status.SUCCESS, segments))
         present = [self.scene.part_ids[i] for i in range(self.scene.nparts) if i not in problem.absent]
         try:
             report = self.verifier.check_step(step.to_dict(), present, deadline=deadline)
@@ -309,11 +310,11 @@ def removal_plan(assembly: Assembly, steps: list[RemovalResult], *, planner: str
     """A plan file's dict (schema asmwarp.plan/1) from removal steps in order."""
     if status is None:
         if steps and all(s.success for s in steps):
-            status = "success"
-        elif any(s.status == PlanStatus.TIMEOUT for s in steps):
-            status = "timeout"
+            status = Status.SUCCESS
+        elif any(s.status == Status.TIMEOUT for s in steps):
+            status = Status.TIMEOUT
         else:
-            status = "failure"
+            status = Status.FAILURE
     src = assembly.source
     source = str(src.resolve()) if src is not None else f"{BUILTIN_PREFIX}{assembly.meta.get('builtin', assembly.name)}"
     plan = {

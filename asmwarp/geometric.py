@@ -40,8 +40,9 @@ from asmwarp.actions import Action
 from asmwarp.config import DisassembledTest
 from asmwarp.kernels.collide import pose_penetration
 from asmwarp.kernels.types import PART_ABSENT, PART_FIXED, PART_MOVING
-from asmwarp.search import IDENTITY_QUAT, Budget, PathResult, PlanStatus, RemovalProblem, Segment, hold_to_check
+from asmwarp.search import IDENTITY_QUAT, Budget, PathResult, RemovalProblem, Segment, hold_to_check
 from asmwarp.simulation import POSE_ROUND_OFF, lanes_for
+from asmwarp.status import Status
 
 STRAIGHT_TOLERANCE = 1e-6
 """A waypoint within this of the straight motion between its neighbours is dropped from a
@@ -205,7 +206,7 @@ def path_segments(collider: Collider, pos: list, rot: list, label: str) -> list[
     return segments
 
 
-def path_result(collider: Collider, status: PlanStatus, pos: list, rot: list, label: str,
+def path_result(collider: Collider, status: Status, pos: list, rot: list, label: str,
                 budget: Budget, *, expansions: int, tried: list[str]) -> PathResult:
     """A PathResult of a waypoint path, one segment per straight motion; its deepest penetration
     measured along every edge at the collision resolution, in one launch."""
@@ -223,7 +224,7 @@ def path_result(collider: Collider, status: PlanStatus, pos: list, rot: list, la
 def already_free(problem: RemovalProblem, budget: Budget) -> PathResult | None:
     """The ALREADY_FREE result when the assembled state is disassembled, else None."""
     if problem.separated(np.eye(4)):
-        return PathResult(PlanStatus.ALREADY_FREE, [], time_s=budget.elapsed())
+        return PathResult(Status.ALREADY_FREE, [], time_s=budget.elapsed())
     return None
 
 
@@ -326,11 +327,11 @@ class PlannerTrrt:
             for k in range(len(pos)):
                 if problem.separated(problem.pose(pos[k], rot[k])):
                     bp, br = tree.branch(start + k)
-                    return path_result(collider, PlanStatus.SUCCESS, bp, br, self.name, budget,
+                    return path_result(collider, Status.SUCCESS, bp, br, self.name, budget,
                                        expansions=expanded, tried=tried)
         far = int(np.argmax(np.linalg.norm(tree.pos, axis=1)))
         bp, br = tree.branch(far)
-        return path_result(collider, PlanStatus.TIMEOUT, bp, br, self.name, budget, expansions=expanded,
+        return path_result(collider, Status.TIMEOUT, bp, br, self.name, budget, expansions=expanded,
                            tried=tried)
 
 
@@ -388,7 +389,7 @@ class PlannerMateVecTrrt:
         start_p, start_r = np.zeros(3), IDENTITY_QUAT.copy()
         for k in np.argsort(lengths, kind="stable"):
             if budget.out_of_time() or budget.out_of_expansions(len(tried)):
-                return PathResult(PlanStatus.TIMEOUT, [], nodes_expanded=len(tried), directions_tried=tried,
+                return PathResult(Status.TIMEOUT, [], nodes_expanded=len(tried), directions_tried=tried,
                                   time_s=budget.elapsed())
             v = vectors[k]
             label = "mating ({:+.3f}, {:+.3f}, {:+.3f})".format(*v)
@@ -397,10 +398,10 @@ class PlannerMateVecTrrt:
             out = next((j for j in range(len(pos)) if problem.separated(problem.pose(pos[j], rot[j]))), None)
             if out is None:
                 continue
-            line = path_result(collider, PlanStatus.SUCCESS, [start_p, pos[out]], [start_r, rot[out]],
+            line = path_result(collider, Status.SUCCESS, [start_p, pos[out]], [start_r, rot[out]],
                                "mating vector", budget, expansions=len(tried), tried=tried)
             # a line the strict check rejects gives way to the next one
-            if hold_to_check(problem, line, budget) or line.status != PlanStatus.REJECTED:
+            if hold_to_check(problem, line, budget) or line.status != Status.REJECTED:
                 line.rejected = rejected
                 return line
             rejected += 1

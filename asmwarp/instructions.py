@@ -43,7 +43,6 @@ from PIL import Image, ImageDraw
 from scipy.spatial.transform import Rotation
 
 from asmwarp.assembly import Assembly, InputError
-from asmwarp.check import OK_STATUSES, UNPLANNED
 from asmwarp.instructions_text import BomRow, InstructionsConfig, Motion, axis_name, bill_of_materials, sentence, step_motions
 from asmwarp.io import atomic_write_bytes
 from asmwarp.kernels.render import Camera
@@ -59,6 +58,7 @@ from asmwarp.render import (
     rgb255,
     step_colors,
 )
+from asmwarp.status import OK_STATUSES, Status
 
 GENERATOR = "asmwarp instructions"
 """The page's ``<meta name="generator">``: marks a folder this module may replace."""
@@ -242,7 +242,7 @@ def instruction_sheet(plan: dict, assembly: Assembly, *, source: str = "<plan>",
             number=number, parts=parts, items=[item[p] for p in parts], status=str(step.get("status", "?")),
             motions=motions, touches=touching(assembly, parts, placed, tolerance, distances),
             image=f"step_{number:0{digits}d}.png", approach_frame=_approach_frame(step, len(step.get("frames") or [1]))))
-        if step.get("status") in OK_STATUSES + (UNPLANNED,):
+        if step.get("status") in OK_STATUSES + (Status.UNPLANNED,):
             placed += parts
     return sheet
 

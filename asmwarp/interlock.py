@@ -30,7 +30,6 @@ from asmwarp.search import (
     ROOT_OWNER,
     Budget,
     PathResult,
-    PlanStatus,
     Push,
     RemovalProblem,
     Segment,
@@ -39,6 +38,7 @@ from asmwarp.search import (
 )
 from asmwarp.similarity import StateIndex, quat_distance
 from asmwarp.simulation import BatchSim, BodySpec, Scene, WorldSpec, default_worlds
+from asmwarp.status import Status
 
 HOLD = Action("hold", "force", (0.0, 0.0, 0.0), 0.0)
 """The action of a member that is already out: no wrench, so it stays where it is."""
@@ -164,16 +164,16 @@ class PlannerInterlock:
         out0 = problem.out(start_pos, start_rot)
         nodes = [_Node(None, start_pos, start_rot, out0, 0, None)]
         pen_of = {0: 0.0}
-        result = PathResult(PlanStatus.EXHAUSTED, [])
+        result = PathResult(Status.EXHAUSTED, [])
         if all(out0):
-            result.status = PlanStatus.ALREADY_FREE
+            result.status = Status.ALREADY_FREE
             return result
         queue = [0]
         pid = 0
         sim = None
         while queue:
             if budget.out_of_time():
-                result.status = PlanStatus.TIMEOUT
+                result.status = Status.TIMEOUT
                 break
             # a node with a member out branches 12 ways, not 138, and is nearer the goal: first
             n = queue.pop(next((k for k, i in enumerate(queue) if any(nodes[i].out)), 0))
@@ -205,7 +205,7 @@ class PlannerInterlock:
                         result.time_s = budget.elapsed()
                         return result
                     if state == "unjudged":  # the budget ran out while a candidate was checked
-                        result.status = PlanStatus.TIMEOUT
+                        result.status = Status.TIMEOUT
                         queue.clear()  # its time is out: the loops end at their budget tests
                         break
                     if state == "going":
@@ -253,7 +253,7 @@ class PlannerInterlock:
             if not valid:
                 result.rejected += 1
                 return "ended"
-            result.status = PlanStatus.SUCCESS
+            result.status = Status.SUCCESS
             result.segments = segments
             result.verified = problem.accept is not None
             result.max_penetration = max(pen_of[push.node], push.max_pen)

@@ -23,7 +23,8 @@ import functools
 import numpy as np
 
 from asmwarp.geometric import Collider, already_free, path_result, sample_state
-from asmwarp.search import IDENTITY_QUAT, Budget, PathResult, PlanStatus, RemovalProblem, hold_to_check
+from asmwarp.search import IDENTITY_QUAT, Budget, PathResult, RemovalProblem, hold_to_check
+from asmwarp.status import Status
 
 OMPL_SEED_LIMIT = 2**31 - 1
 """OMPL takes a positive 32-bit seed (it rejects 0)."""
@@ -109,7 +110,7 @@ class PlannerOmpl:
         lower, upper = problem.sampling_bounds()
         goal = random_goal(problem, collider, rng, budget, lower, upper)
         if goal is None:
-            return PathResult(PlanStatus.TIMEOUT, [], directions_tried=[self.name], time_s=budget.elapsed())
+            return PathResult(Status.TIMEOUT, [], directions_tried=[self.name], time_s=budget.elapsed())
         states = _OmplStates(collider, lower, upper, rotation=problem.rotation)
         si = ob.SpaceInformation(states.space)
         si.setStateValidityChecker(lambda s: collider.valid_prefix(*(a[None] for a in states.read(s))) == 1)
@@ -129,11 +130,11 @@ class PlannerOmpl:
         outcome = ss.solve(ptc).getStatus()
         found = ss.haveExactSolutionPath()
         if found:
-            status = PlanStatus.SUCCESS
+            status = Status.SUCCESS
         elif outcome in (ob.PlannerStatus.TIMEOUT, ob.PlannerStatus.APPROXIMATE_SOLUTION):
-            status = PlanStatus.TIMEOUT
+            status = Status.TIMEOUT
         else:
-            status = PlanStatus.ERROR
+            status = Status.ERROR
         pos, rot = [np.zeros(3)], [IDENTITY_QUAT.copy()]
         if ss.haveSolutionPath():  # exact, or the approximate branch nearest the goal
             pos, rot = _read_path(states, og.PathGeometric(ss.getSolutionPath()))
@@ -150,7 +151,7 @@ class PlannerOmpl:
         path = og.PathGeometric(ss.getSolutionPath())
         og.PathSimplifier(si, goal_region).reduceVertices(path, problem.config.shortcut_steps, 0, 1.0)
         short = result_of(_read_path(states, path))
-        if hold_to_check(problem, short, budget) or short.status != PlanStatus.REJECTED:
+        if hold_to_check(problem, short, budget) or short.status != Status.REJECTED:
             return short
         result = result_of((pos, rot))
         result.rejected = short.rejected

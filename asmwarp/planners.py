@@ -11,7 +11,8 @@ import numpy as np
 
 from asmwarp.geometric import GEOMETRIC_PLANNERS
 from asmwarp.ompl_planners import OMPL_PLANNERS
-from asmwarp.search import Budget, PathResult, PlannerBfs, PlannerBkRrt, PlanStatus, RemovalProblem, hold_to_check
+from asmwarp.search import Budget, PathResult, PlannerBfs, PlannerBkRrt, RemovalProblem, hold_to_check
+from asmwarp.status import Status
 
 PLANNERS = {PlannerBfs.name: PlannerBfs, PlannerBkRrt.name: PlannerBkRrt, **OMPL_PLANNERS, **GEOMETRIC_PLANNERS}
 """Path planner name -> class (``run(problem, rng, budget, max_depth=...) -> PathResult``)."""
@@ -33,7 +34,7 @@ def run_planner(name: str, problem: RemovalProblem, rng: np.random.Generator, bu
         hold_to_check(problem, result, budget)
         rejected += result.rejected
         result.rejected, result.nodes_expanded = rejected, expanded
-        if result.status != PlanStatus.REJECTED or budget.out_of_time() or budget.out_of_expansions(expanded):
+        if result.status != Status.REJECTED or budget.out_of_time() or budget.out_of_expansions(expanded):
             result.time_s = budget.elapsed()
             return result
         left = Budget(seconds=budget.seconds, start=budget.start, report=budget.report,

@@ -24,9 +24,10 @@ import warp as wp
 from PIL import Image, ImageDraw, ImageFont
 
 from asmwarp.assembly import Assembly, InputError
-from asmwarp.check import OK_STATUSES, UNPLANNED, load_plan_assembly, parse_matrix
+from asmwarp.check import load_plan_assembly, parse_matrix
 from asmwarp.io import atomic_write_bytes, read_plan
 from asmwarp.kernels.render import Camera, render
+from asmwarp.status import OK_STATUSES, Status
 
 PHASES = ("disassembly", "assembly")
 """What a plan picture shows: ``plan["disassembly"]`` or ``plan["assembly_steps"]``."""
@@ -327,7 +328,7 @@ def plan_steps(plan: dict, assembly: Assembly, phase: str, source: str) -> list[
         moving = np.isin(ids, parts)
         steps.append(PlanStep(number=number, parts=list(parts), status=str(step.get("status", "?")), actions=actions,
                            poses=poses, visible=np.isin(ids, sorted(shown)) | moving, moving=moving))
-        if steps[-1].status in OK_STATUSES + (UNPLANNED,):
+        if steps[-1].status in OK_STATUSES + (Status.UNPLANNED,):
             shown = shown - set(parts) if phase == "disassembly" else shown | set(parts)
     return steps
 

@@ -22,9 +22,9 @@ from pathlib import Path
 import numpy as np
 
 from asmwarp.bench import MULTI_PART, ROTATIONAL, TWO_PART, read_results, run_name, size_class
-from asmwarp.check import PLAN_OK_STATUSES
 from asmwarp.config import BenchConfig
 from asmwarp.io import atomic_write_bytes
+from asmwarp.status import PLAN_OK_STATUSES
 
 METHOD_NAMES = {
     "rrt": "RRT", "rrt-connect": "RRT-Connect", "birrt": "BiRRT", "trrt": "T-RRT", "matevec-trrt": "MV+T-RRT",

@@ -19,7 +19,7 @@ certified against the placed parts (``asmwarp.obstacles.certify_motion``), as th
 frames: its centre of mass on a straight line, its rotation by slerp.
 
 A step whose connection is not found (a start pose inside a placed part, no free pose near the
-removal's end, or no path within ``ConnectConfig.time``) has status ``UNPLANNED`` and a
+removal's end, or no path within ``ConnectConfig.time``) has status ``Status.UNPLANNED`` and a
 ``reason``: its frames are the reversed removal alone, from the disassembled pose to the
 assembled one, still a checkable motion, and the later steps are planned with its parts in
 place. The disassembly stays solved (plan status ``disassembled``, ``asmwarp.sequence``).
@@ -41,17 +41,11 @@ from scipy.spatial.transform import Rotation
 
 from asmwarp.assembly import Assembly, InputError
 from asmwarp.obstacles import Obstacles, approach_grazes, approach_pose, certify_motion, pose_of
+from asmwarp.status import Status
 
 _ompl_seeded = False
 """OMPL takes a seed once per process, before its first random number."""
 
-PLANNED = "success"
-"""Status of an assembly step whose connection path was found."""
-UNPLANNED = "unplanned"
-"""Status of an assembly step whose connection from its start pose was not found; its frames are
-the reversed removal alone."""
-STEP_STATUSES = (PLANNED, UNPLANNED)
-"""Every status an assembly step can have."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -407,10 +401,10 @@ def assembly_steps(assembly: Assembly, disassembly: list[dict], *, start_poses: 
         seed: seeds OMPL once per process.
 
     Returns:
-        One step per removal, reversed. A planned step (status ``PLANNED``) has ``frames`` from
+        One step per removal, reversed. A planned step (status ``Status.SUCCESS``) has ``frames`` from
         the start pose along the connection path (action ``rrt-connect``; then, where the removal
         ends touching a placed part, one ``approach`` frame) and the reversed removal to the
-        identity (the assembled pose). An ``UNPLANNED`` step has the reversed removal alone, and
+        identity (the assembled pose). A ``Status.UNPLANNED`` step has the reversed removal alone, and
         a ``reason``. Either way its parts are in place for the later steps.
     """
     removed = [pid for step in disassembly for pid in step["parts"]]
@@ -450,7 +444,7 @@ def assembly_steps(assembly: Assembly, disassembly: list[dict], *, start_poses: 
         frames = connection + [{p: np.asarray(f[p]) for p in parts} for f in step["frames"][::-1][1:]]
         actions = _assembly_actions(path, approach, len(connection), step["actions"])
         out = {
-            "parts": parts, "status": PLANNED if path else UNPLANNED,
+            "parts": parts, "status": Status.SUCCESS if path else Status.UNPLANNED,
             "frames": [{p: f[p].tolist() for p in parts} for f in frames],
             "actions": actions, "depth": step["depth"], "nodes_expanded": 0, "sim_steps": 0,
             "max_penetration": step["max_penetration"],

@@ -25,7 +25,6 @@ gives one plan.
 
 from __future__ import annotations
 
-import enum
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -39,24 +38,11 @@ from asmwarp.config import SearchConfig, StallMeasure
 from asmwarp.separation import SeparationTest
 from asmwarp.similarity import StateIndex, quat_distance
 from asmwarp.simulation import BatchSim, Scene, WorldSpec, default_worlds, pose_matrix
+from asmwarp.status import Status
 
 IDENTITY_QUAT = np.array([0.0, 0.0, 0.0, 1.0])
 ROOT_OWNER = -1
 """Owner id of the assembled state in the similarity index."""
-
-
-class PlanStatus(str, enum.Enum):
-    """Outcome of a path search."""
-
-    SUCCESS = "success"
-    ALREADY_FREE = "already_free"
-    TIMEOUT = "timeout"
-    EXHAUSTED = "exhausted"
-    """The search space (up to max_depth) was explored without success."""
-    REJECTED = "rejected"
-    """The planner's path failed the independent strict check (``RemovalProblem.accept``) and it
-    had no other to offer (a geometric baseline returns one path)."""
-    ERROR = "error"
 
 
 @dataclass
@@ -93,15 +79,15 @@ def hold_to_check(problem: "RemovalProblem", result: "PathResult", budget: Budge
     stays ``SUCCESS`` and becomes ``verified`` when it passes, ends ``REJECTED`` (``rejected`` + 1)
     when it fails and ``TIMEOUT`` when the check did not finish within ``budget``. Returns whether
     the result is a success after it (a problem with no ``accept`` holds nothing)."""
-    if result.status == PlanStatus.SUCCESS and problem.accept is not None and not result.verified:
+    if result.status == Status.SUCCESS and problem.accept is not None and not result.verified:
         valid, _ = problem.accept(result.segments, budget.deadline())
         result.verified = valid is not None
         if valid is None:
-            result.status = PlanStatus.TIMEOUT
+            result.status = Status.TIMEOUT
         elif not valid:
-            result.status = PlanStatus.REJECTED
+            result.status = Status.REJECTED
             result.rejected += 1
-    return result.status == PlanStatus.SUCCESS
+    return result.status == Status.SUCCESS
 
 
 @dataclass
@@ -122,7 +108,7 @@ class Segment:
 class PathResult:
     """What a path search found, in simulation units."""
 
-    status: PlanStatus
+    status: Status
     segments: list[Segment]
     """The path from the assembled state, one segment per push (the best partial on failure)."""
     nodes_expanded: int = 0
@@ -375,7 +361,7 @@ class PlannerBfs:
             if budget.out_of_time():
                 for s in searches:
                     if not s.done:
-                        s.result.status = PlanStatus.TIMEOUT
+                        s.result.status = Status.TIMEOUT
                 break
             for s in searches:  # fill free world slots with whole frontier nodes
                 while not s.done and s.queue and len(active) + len(s.actions) <= cap:
@@ -424,10 +410,10 @@ class PlannerBfs:
         node_index = StateIndex(cfg.translation_threshold, cfg.rotation_threshold, rotation=problem.rotation)
         node_index.add(np.zeros(3), IDENTITY_QUAT, owner=0)
         search = _Search(problem, actions, index, [_Node(None, np.zeros(3), IDENTITY_QUAT.copy(), 0, None)],
-                         deque([0]), PathResult(PlanStatus.EXHAUSTED, [], directions_tried=[a.label for a in actions]),
+                         deque([0]), PathResult(Status.EXHAUSTED, [], directions_tried=[a.label for a in actions]),
                          {0: 0.0}, node_index)
         if problem.separated(np.eye(4)):
-            search.result.status = PlanStatus.ALREADY_FREE
+            search.result.status = Status.ALREADY_FREE
             search.done = True
         return search
 
@@ -454,7 +440,7 @@ class PlannerBfs:
             segments = node_path(s.nodes, push.node, push.segment)
             valid, bad = problem.accept(segments, s.deadline) if problem.accept is not None else (True, None)
             if valid is None:  # the budget ran out while it was checked: nothing can be reported
-                result.status = PlanStatus.TIMEOUT
+                result.status = Status.TIMEOUT
                 s.done = True
                 return False
             if not valid:
@@ -463,7 +449,7 @@ class PlannerBfs:
                 if bad is not None and bad < len(chain):
                     s.tainted.add(chain[bad])
                 return False
-            result.status = PlanStatus.SUCCESS
+            result.status = Status.SUCCESS
             result.segments = segments
             result.verified = problem.accept is not None
             result.max_penetration = max(s.pen_of_node[push.node], push.max_pen)
@@ -517,14 +503,14 @@ class PlannerBkRrt:
             max_depth: int | None = None) -> PathResult:
         cfg = problem.config
         if problem.separated(np.eye(4)):
-            return PathResult(PlanStatus.ALREADY_FREE, [], time_s=budget.elapsed())
+            return PathResult(Status.ALREADY_FREE, [], time_s=budget.elapsed())
         lower, upper = problem.sampling_bounds()
         pos = [np.zeros(3)]
         rot = [IDENTITY_QUAT.copy()]
         parent: list[int] = [-1]
         segs: list[Segment | None] = [None]
         pens = [0.0]
-        result = PathResult(PlanStatus.TIMEOUT, [], directions_tried=["random"])
+        result = PathResult(Status.TIMEOUT, [], directions_tried=["random"])
         batch = cfg.max_worlds or len(action_set(cfg, rotation=problem.rotation))
         sim = BatchSim(problem.scene, batch, rotation=problem.rotation)
         unjudged = False
@@ -576,7 +562,7 @@ class PlannerBkRrt:
                         for column in (pos, rot, parent, segs, pens):
                             column.pop()
                         continue
-                    result.status = PlanStatus.SUCCESS
+                    result.status = Status.SUCCESS
                     result.verified = problem.accept is not None
                     result.segments = path
                     result.max_penetration = pens[-1]

@@ -26,8 +26,8 @@ class SeparationTest:
 
     def __init__(self, vertices_moving: np.ndarray, vertices_rest: np.ndarray, *, mode: str,
                  clearance: float):
-        if mode not in DisassembledTest.ALL:
-            raise ValueError(f"unknown disassembled test {mode!r}; use one of {DisassembledTest.ALL}")
+        if mode not in DisassembledTest.values():
+            raise ValueError(f"unknown disassembled test {mode!r}; use one of {DisassembledTest.values()}")
         self.mode = mode
         self.clearance = float(clearance)
         shape_m, self.hull_moving = _convex(vertices_moving)

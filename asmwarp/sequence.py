@@ -37,7 +37,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from asmwarp.assembly import Assembly
-from asmwarp.check import DISASSEMBLED, PLAN_OK_STATUSES, check_plan
+from asmwarp.check import check_plan
 from asmwarp.config import PlanConfig, QueueOrder, SequenceConfig, SequencePlanner
 from asmwarp.disassembly import RemovalResult, plan_removal_file, removal_plan
 from asmwarp.errors import InputError
@@ -47,17 +47,8 @@ from asmwarp.rigid import rigid_groups
 from asmwarp.search import Budget, PlannerBfs
 from asmwarp.sequence_search import SequenceSearch
 from asmwarp.simulation import Scene
+from asmwarp.status import PLAN_OK_STATUSES, Status
 
-PLAN_SUCCESS = "success"
-"""Plan status: taken apart and, where assembly steps were asked for, every one planned."""
-PLAN_DISASSEMBLED = DISASSEMBLED
-"""Plan status: taken apart completely (every removal checkable), but some assembly step is
-``unplanned`` (no path from its start pose, ``asmwarp.reverse``)."""
-PLAN_FAILURE = "failure"
-"""Plan status: not taken apart, or a claimed success that failed the strict check."""
-PLAN_STATUSES = (PLAN_SUCCESS, PLAN_DISASSEMBLED, PLAN_FAILURE, "timeout", "error")
-"""Every plan-level status (``asmwarp/schemas/plan.schema.json``); the last three as the
-sequence's, or the path search's for two parts, or a job that raised."""
 CHECK_PROBLEMS_KEPT = 5
 """Problems of a failed final check a plan's ``check`` keeps [-]."""
 
@@ -155,8 +146,8 @@ def plan_sequence(assembly: Assembly, *, seq_planner: str = SequencePlanner.PROG
         InputError: two parts overlap beyond ``PrepareConfig.overlap_fraction`` outside any
             rigid group, a ``rigid`` pattern matches nothing, or the groups leave one body.
     """
-    if seq_planner not in SequencePlanner.ALL:
-        raise ValueError(f"unknown sequence planner {seq_planner!r}; use one of {', '.join(SequencePlanner.ALL)}")
+    if seq_planner not in SequencePlanner.values():
+        raise ValueError(f"unknown sequence planner {seq_planner!r}; use one of {', '.join(SequencePlanner.values())}")
     if planner not in PLANNERS:
         raise ValueError(f"unknown planner {planner!r}; use one of {', '.join(PLANNERS)}")
     t0 = time.perf_counter()
@@ -207,13 +198,13 @@ def _add_assembly_steps(plan: dict, assembly: Assembly, *, start_poses: dict | N
     """Algorithm 3 on a plan's removals. A successful plan stays one only if every assembly step
     is planned; where a step's connection from its start pose was not found (``unplanned``), the
     disassembly is still solved and the plan's status is ``disassembled``."""
-    from asmwarp.reverse import PLANNED, assembly_steps
+    from asmwarp.reverse import assembly_steps
 
     t0 = time.perf_counter()
     plan["assembly_steps"] = assembly_steps(assembly, plan["disassembly"], start_poses=start_poses, seed=seed)
     plan["time_s"] += time.perf_counter() - t0
-    if plan["status"] == PLAN_SUCCESS and any(s["status"] != PLANNED for s in plan["assembly_steps"]):
-        plan["status"] = PLAN_DISASSEMBLED  # every such step is UNPLANNED
+    if plan["status"] == Status.SUCCESS and any(s["status"] != Status.SUCCESS for s in plan["assembly_steps"]):
+        plan["status"] = Status.DISASSEMBLED  # every such step is unplanned
 
 
 def plan_assembly(assembly: Assembly, *, planner: str = PlannerBfs.name,
@@ -248,7 +239,7 @@ def plan_assembly(assembly: Assembly, *, planner: str = PlannerBfs.name,
         rigid: ``plan_sequence``'s rigid-group patterns (three parts or more).
 
     The plan's status is the disassembly's ('success', 'failure' or 'timeout'), except that a
-    successful one with an ``unplanned`` assembly step is 'disassembled' (``PLAN_STATUSES``).
+    successful one with an ``unplanned`` assembly step is 'disassembled' (``asmwarp.status.PLAN_STATUSES``).
     """
     scene = scene or Scene.build(assembly, sim=config.sim, sdf=config.sdf, device=device)
     if len(assembly.parts) == 2:
@@ -278,5 +269,5 @@ def _held_to_check(plan: dict, assembly: Assembly) -> dict:
     plan["time_s"] += time.perf_counter() - t0
     plan["check"] = {"valid": report.valid, "problems": report.problems[:CHECK_PROBLEMS_KEPT]}
     if not report.valid:
-        plan["status"] = PLAN_FAILURE
+        plan["status"] = Status.FAILURE
     return plan

@@ -18,8 +18,9 @@ from asmwarp.disassembly import RemovalResult, StrictGate, removal_result
 from asmwarp.kernels.types import MAX_BODIES
 from asmwarp.planners import run_planner
 from asmwarp.rigid import RigidGroup
-from asmwarp.search import Budget, PathResult, PlannerBfs, PlanStatus, RemovalProblem
+from asmwarp.search import Budget, PathResult, PlannerBfs, RemovalProblem
 from asmwarp.simulation import Scene
+from asmwarp.status import Status
 
 
 @dataclass
@@ -123,7 +124,7 @@ class SequenceSearch:
                 if prev is not None:  # keep the translation result's blockers and depth too
                     res.blocking = {**prev[1].blocking, **res.blocking}
                     res.depth_reached = max(res.depth_reached, prev[1].depth_reached)
-            todo = [i for i in todo if out[i][1].status not in (PlanStatus.SUCCESS, PlanStatus.ALREADY_FREE)]
+            todo = [i for i in todo if out[i][1].status not in (Status.SUCCESS, Status.ALREADY_FREE)]
         return out
 
     def _run(self, problems: list[RemovalProblem], max_depth: int | None) -> list[PathResult]:
@@ -178,7 +179,7 @@ class SequenceSearch:
         part = self.parts[i]
         self._saw(i, path)
         names = ", ".join(self.name(b) for b in sorted(part.blockers)) or "nothing"
-        if path.status == PlanStatus.TIMEOUT:
+        if path.status == Status.TIMEOUT:
             part.set_aside, part.reason = True, f"path search timed out at depth {part.depth} (blocked by {names})"
         elif path.depth_reached == 0:
             # held only by the parts that pushed back (with none recorded, by nothing known)
@@ -200,12 +201,12 @@ class SequenceSearch:
         self.budget = budget
         while not self._done():
             if budget.out_of_time():
-                return "timeout"
+                return Status.TIMEOUT
             live = [i for i in self.queue if not self.parts[i].set_aside]
             if not live:
                 if self._group_move():
                     continue
-                return "failure"
+                return Status.FAILURE
             if self.planner == SequencePlanner.PROG_QUEUE:
                 fresh = [i for i in live if not self.parts[i].probed]
                 if fresh and self.seq.batched_probe and self.path_planner == PlannerBfs.name:
@@ -219,11 +220,11 @@ class SequenceSearch:
             self.attempts += 1
             self._tell(f"searching {self.name(pick)} to depth {max_depth if max_depth is not None else 'any'}")
             problem, path = self._search([pick], max_depth)[pick]
-            if path.status in (PlanStatus.SUCCESS, PlanStatus.ALREADY_FREE):
+            if path.status in (Status.SUCCESS, Status.ALREADY_FREE):
                 self._remove(pick, problem, path)
             else:
                 self._fail(pick, path, max_depth)
-        return "success"
+        return Status.SUCCESS
 
     def _groups(self, size: int) -> list[tuple[int, ...]]:
         """Connected sets of ``size`` remaining parts in the contact graph (parts that pushed
@@ -277,7 +278,7 @@ class SequenceSearch:
             results = self._run(problems, self.config.search.max_depth)
             for g, prob, res in zip(groups, problems, results):
                 self.sim_steps += res.sim_steps
-                if res.status in (PlanStatus.SUCCESS, PlanStatus.ALREADY_FREE):
+                if res.status in (Status.SUCCESS, Status.ALREADY_FREE):
                     self._remove(g, prob, res)
                     return True
         return False
@@ -314,7 +315,7 @@ class SequenceSearch:
                     res = PlannerInterlock().run(prob, Budget(seconds=self.seq.interlock_time),
                                                  max_depth=self.config.search.max_depth)
                     self.sim_steps += res.sim_steps
-                    if res.status in (PlanStatus.SUCCESS, PlanStatus.ALREADY_FREE):
+                    if res.status in (Status.SUCCESS, Status.ALREADY_FREE):
                         self._remove(g, prob, res)
                         return True
         return False
@@ -340,7 +341,7 @@ class SequenceSearch:
             if self._done():
                 break
             problem, path = found[i]
-            if path.status in (PlanStatus.SUCCESS, PlanStatus.ALREADY_FREE):
+            if path.status in (Status.SUCCESS, Status.ALREADY_FREE):
                 self._remove(i, problem, path)
                 gone.add(i)
             elif self._pushed_back(i, path) & gone:

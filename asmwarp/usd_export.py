@@ -65,6 +65,7 @@ from asmwarp.check_geometry import RIGID_TOLERANCE
 from asmwarp.config import SimConfig
 from asmwarp.io import PLAN_SCHEMA, read_plan
 from asmwarp.parts import unique_names
+from asmwarp.status import StrEnum
 from asmwarp.usd_import import PART_ID_ATTR
 
 USD_FORMAT = "asmwarp.usd/1"
@@ -81,16 +82,15 @@ GOLDEN_CONJUGATE = (math.sqrt(5.0) - 1.0) / 2.0
 """Hue step between consecutive parts' colours [turns]: successive multiples stay far apart."""
 
 
-class UsdExportOrder:
+class UsdExportOrder(StrEnum):
     """Which time ranges ``export_usd`` writes."""
 
+    BOTH = "both"
+    """The removals, then the assembly steps when the plan has them."""
     DISASSEMBLY = "disassembly"
     """The removal steps (``plan["disassembly"]``)."""
     ASSEMBLY = "assembly"
     """The assembly steps (``plan["assembly_steps"]``, from ``asmwarp plan``)."""
-    BOTH = "both"
-    """The removals, then the assembly steps when the plan has them."""
-    ALL = (BOTH, DISASSEMBLY, ASSEMBLY)
 
 
 PHASE_KEYS = {UsdExportOrder.DISASSEMBLY: "disassembly", UsdExportOrder.ASSEMBLY: "assembly_steps"}
@@ -193,8 +193,8 @@ def _matrix(value, source: str, where: str) -> np.ndarray:
 def _spans(plan: dict, source: str, assembly: Assembly, order: str,
            config: UsdExportConfig) -> tuple[list[_Span], dict[str, tuple[int, int]]]:
     """The steps on the time line, and ``{phase: (first, last)}`` time codes of each phase."""
-    if order not in UsdExportOrder.ALL:
-        raise ValueError(f"unknown order {order!r}; use one of {', '.join(UsdExportOrder.ALL)}")
+    if order not in UsdExportOrder.values():
+        raise ValueError(f"unknown order {order!r}; use one of {', '.join(UsdExportOrder.values())}")
     phases = [order]
     if order == UsdExportOrder.BOTH:
         phases = [p for p in (UsdExportOrder.DISASSEMBLY, UsdExportOrder.ASSEMBLY)

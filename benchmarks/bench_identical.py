@@ -22,9 +22,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from asmwarp.check import PLAN_OK_STATUSES
 from asmwarp.fixtures import BUILTIN
 from asmwarp.io import atomic_write_json
+from asmwarp.status import PLAN_OK_STATUSES
 
 from report import plan_digest
 

@@ -114,10 +114,11 @@ def data_cases():
 
 
 def run(asm, planner: str, cap: int, args) -> dict:
-    from asmwarp.check import PLAN_OK_STATUSES, check_plan
+    from asmwarp.check import check_plan
     from asmwarp.config import CheckConfig, PlanConfig, SearchConfig, SequenceConfig
     from asmwarp.sequence import plan_sequence, sequence_plan
     from asmwarp.simulation import Scene
+    from asmwarp.status import PLAN_OK_STATUSES
 
     name, batched = planner.split("/")[0], not planner.endswith("part-by-part")
     t0 = time.perf_counter()

@@ -39,8 +39,8 @@ from pathlib import Path
 import numpy as np
 
 from asmwarp.bench import discover, read_results, run_bench
-from asmwarp.check import PLAN_OK_STATUSES
 from asmwarp.config import BenchConfig, GridPrecision
+from asmwarp.status import PLAN_OK_STATUSES
 
 from report import emit, machine_meta, write_doc
 

@@ -17,8 +17,9 @@ from asmwarp.config import CheckConfig, PlanConfig, SearchConfig
 from asmwarp.disassembly import StrictGate, plan_part_removal, removal_plan, removal_result
 from asmwarp.geometric import Collider
 from asmwarp.planners import run_planner
-from asmwarp.search import Budget, PlanStatus, RemovalProblem
+from asmwarp.search import Budget, RemovalProblem
 from asmwarp.simulation import Scene
+from asmwarp.status import Status
 
 CHECK = CheckConfig()
 """Fewer surface samples than the default keep the exact checks quick; still every frame."""
@@ -124,7 +125,7 @@ def test_planner_takes_the_peg_out(request, planner, device):
     """Every baseline's path is re-checked by the independent checker; OMPL's get the wide peg."""
     asm, scene = request.getfixturevalue("peg" if planner in OWN else "wide_peg")
     result, plan_dict = plan(asm, "peg", scene, planner, device=device)
-    assert result.status == PlanStatus.SUCCESS, result.status
+    assert result.status == Status.SUCCESS, result.status
     assert result.actions and all(a["kind"] == "path" for a in result.actions)
     assert result.actions[-1]["end_frame"] == len(result.frames) - 1
     assert 0.0 <= result.max_penetration <= max(result.thresholds.values())
@@ -138,7 +139,7 @@ def test_matevec_pulls_the_peg_straight_up(peg, device):
 
     asm, scene = peg
     result, plan_dict = plan(asm, "peg", scene, "matevec-trrt", device=device)
-    assert result.status == PlanStatus.SUCCESS
+    assert result.status == Status.SUCCESS
     assert result.depth == 1 and result.directions_tried[-1].startswith("mating")
     np.testing.assert_allclose(result.actions[0]["axis"], [0.0, 0.0, 1.0], atol=1e-9)
     frames = np.array([f["peg"] for f in result.frames])
@@ -156,9 +157,9 @@ def test_matevec_falls_back_to_trrt_in_the_l_channel(channel, device):
     asm, scene = channel
     for seed in [0] if device == "cpu" else range(4):
         result, plan_dict = plan(asm, "slider", scene, "matevec-trrt", device=device, seed=seed, max_time=30.0)
-        if result.status == PlanStatus.SUCCESS:
+        if result.status == Status.SUCCESS:
             break
-    assert result.status == PlanStatus.SUCCESS
+    assert result.status == Status.SUCCESS
     *vectors, fallback = result.directions_tried
     assert fallback == "trrt" and len(vectors) >= 6 and all(v.startswith("mating") for v in vectors)
     assert result.depth > 1
@@ -173,7 +174,7 @@ def test_own_planners_lift_the_peg_in_se3(peg, planner, device):
     asm, scene = peg
     result = plan_part_removal(asm, "peg", rotation=True, planner=planner, rng=np.random.default_rng(0),
                                device=device, scene=scene, max_time=60.0)
-    assert result.status == PlanStatus.SUCCESS and result.depth == 1
+    assert result.status == Status.SUCCESS and result.depth == 1
     frames = np.array([f["peg"] for f in result.frames])
     np.testing.assert_allclose(frames[:, :3, :3], np.broadcast_to(np.eye(3), frames[:, :3, :3].shape), atol=1e-9)
 
@@ -185,7 +186,7 @@ def test_ompl_planners_search_se3(peg, planner, device):
     config = PlanConfig(search=SearchConfig(max_expansions=300))
     result = plan_part_removal(asm, "peg", rotation=True, planner=planner, config=config,
                                rng=np.random.default_rng(0), device=device, scene=scene)
-    assert result.status in (PlanStatus.SUCCESS, PlanStatus.TIMEOUT)
+    assert result.status in (Status.SUCCESS, Status.TIMEOUT)
     assert result.nodes_expanded >= 300
     plan_dict = removal_plan(asm, [result], planner=planner, config=config, seed=0, device=device,
                              time_s=result.time_s, scene=scene)
@@ -209,7 +210,7 @@ def test_a_rejected_candidate_gives_way_to_another(request, planner, device):
 
     problem.accept = accept
     path = run_planner(planner, problem, np.random.default_rng(0), Budget(seconds=60.0))
-    assert path.status == PlanStatus.SUCCESS and path.verified
+    assert path.status == Status.SUCCESS and path.verified
     assert path.rejected == 1 and len(calls) >= 2
     result = removal_result(scene, problem, path)
     plan_dict = removal_plan(asm, [result], planner=planner, config=PlanConfig(), seed=0, device=device,
@@ -225,7 +226,7 @@ def test_same_seed_gives_the_same_path(channel, planner, device):
     asm, scene = channel
     a, _ = plan(asm, "slider", scene, planner, device=device, seed=1)
     b, _ = plan(asm, "slider", scene, planner, device=device, seed=1)
-    assert a.status == b.status == PlanStatus.SUCCESS
+    assert a.status == b.status == Status.SUCCESS
     assert len(a.frames) == len(b.frames)
     for fa, fb in zip(a.frames, b.frames):
         np.testing.assert_array_equal(fa["slider"], fb["slider"])
@@ -243,6 +244,6 @@ def test_tiny_budget_times_out(channel, planner, budget, device):
         result, plan_dict = plan(asm, "slider", scene, planner, device=device, config=config)
         # RRT-Connect's connect step extends until it is blocked before OMPL asks the budget again
         assert result.nodes_expanded >= 2 if planner in ("rrt-connect", "birrt") else result.nodes_expanded == 2
-    assert result.status == PlanStatus.TIMEOUT
+    assert result.status == Status.TIMEOUT
     assert plan_dict["status"] == "timeout"
     assert check_plan(plan_dict, asm, CHECK).steps[0].violations == 0  # a partial path is still valid

@@ -13,8 +13,8 @@ from asmwarp.check import check_plan
 from asmwarp.config import CheckConfig, GridPrecision, PlanConfig, SimConfig
 from asmwarp.disassembly import plan_part_removal, removal_plan
 from asmwarp.io import SCHEMA_FILE
-from asmwarp.search import PlanStatus
 from asmwarp.simulation import Scene
+from asmwarp.status import Status
 
 from test_fixtures import rotation_angle
 
@@ -46,7 +46,7 @@ def peg(device):
 def test_peg_comes_out_with_one_action_along_its_axis(peg, device):
     asm, scene = peg
     result, plan = plan_and_check(asm, "peg", device=device, scene=scene)
-    assert result.status == PlanStatus.SUCCESS
+    assert result.status == Status.SUCCESS
     assert [a["label"] for a in result.actions] == ["+z"]
     frames = np.array([f["peg"] for f in result.frames])
     np.testing.assert_allclose(frames[0], np.eye(4))
@@ -74,7 +74,7 @@ def test_plan_file_follows_the_schema(peg, device, tmp_path):
 def test_l_channel_needs_two_actions(device):
     asm = fixtures.l_channel()
     result, plan = plan_and_check(asm, "slider", device=device)
-    assert result.status == PlanStatus.SUCCESS
+    assert result.status == Status.SUCCESS
     assert [a["label"] for a in result.actions] == ["+x", "+z"]
     assert result.depth == 2
     assert_valid(plan, asm)
@@ -83,7 +83,7 @@ def test_l_channel_needs_two_actions(device):
 def test_tilted_washer_slides_off_under_an_axis_force(device):
     asm = fixtures.washer_on_shaft()
     result, plan = plan_and_check(asm, "washer", device=device)
-    assert result.status == PlanStatus.SUCCESS
+    assert result.status == Status.SUCCESS
     assert result.depth == 1 and result.actions[0]["label"] in ("+z", "+x")
     assert_valid(plan, asm)
 
@@ -95,13 +95,13 @@ def test_randomly_rotated_copies(maker, part, device):
     direction = np.asarray(asm.meta["removal"]["direction"])
     assert np.abs(direction).max() < 0.95
     result, plan = plan_and_check(asm, part, device=device)
-    assert result.status == PlanStatus.SUCCESS
+    assert result.status == Status.SUCCESS
     moved = result.frames[-1][part][:3, 3]
     assert moved @ direction > 0.5 * np.linalg.norm(moved)  # it left along the true direction
     assert_valid(plan, asm)
 
 
-@pytest.fixture(scope="module", params=GridPrecision.ALL)
+@pytest.fixture(scope="module", params=GridPrecision.values())
 def bolt(request, device):
     """The bolt and nut, with grids of each storage precision: a thread's clearance is the
     tightest the fixtures have, so half-precision grids are tried where they matter most."""
@@ -112,7 +112,7 @@ def bolt(request, device):
 def test_threaded_nut_cannot_come_off_with_forces_only(bolt, device):
     asm, scene = bolt
     result, plan = plan_and_check(asm, "nut", device=device, scene=scene, max_time=60.0)
-    assert result.status in (PlanStatus.EXHAUSTED, PlanStatus.TIMEOUT)
+    assert result.status in (Status.EXHAUSTED, Status.TIMEOUT)
     assert set(result.blocking) == {"+x", "-x", "+y", "-y", "+z", "-z"}
     assert all(parts == ["bolt"] for parts in result.blocking.values())
     plan_dict = plan["disassembly"][0]
@@ -123,7 +123,7 @@ def test_threaded_nut_cannot_come_off_with_forces_only(bolt, device):
 def test_threaded_nut_unscrews_with_torques(bolt, device):
     asm, scene = bolt
     result, plan = plan_and_check(asm, "nut", device=device, scene=scene, rotation=True, max_time=120.0)
-    assert result.status == PlanStatus.SUCCESS
+    assert result.status == Status.SUCCESS
     assert any(a["kind"] == "torque" and a["axis"][2] != 0 for a in result.actions)
     # it turned about z while rising: a screw motion (sum the frame-to-frame turns, since the
     # final matrix alone is only known modulo a full turn)
@@ -143,7 +143,7 @@ def test_bk_rrt_solves_the_peg(peg, device):
     asm, scene = peg
     result, plan = plan_and_check(asm, "peg", device=device, scene=scene, planner="bk-rrt", seed=3,
                                   max_time=120.0)
-    assert result.status == PlanStatus.SUCCESS
+    assert result.status == Status.SUCCESS
     assert_valid(plan, asm)
 
 
@@ -153,7 +153,7 @@ def test_same_seed_gives_the_same_plan(peg, device):
     asm, scene = peg
     a, _ = plan_and_check(asm, "peg", device=device, scene=scene, planner="bk-rrt", seed=5, max_time=120.0)
     b, _ = plan_and_check(asm, "peg", device=device, scene=scene, planner="bk-rrt", seed=5, max_time=120.0)
-    assert a.status == b.status == PlanStatus.SUCCESS
+    assert a.status == b.status == Status.SUCCESS
     assert len(a.frames) == len(b.frames)
     for fa, fb in zip(a.frames, b.frames):
         np.testing.assert_array_equal(fa["peg"], fb["peg"])
@@ -167,10 +167,10 @@ def test_progressive_depth_limits_the_search(device):
     asm = fixtures.l_channel()
     scene = Scene.build(asm, device=device)
     r1 = plan_part_removal(asm, "slider", rng=np.random.default_rng(0), device=device, scene=scene, max_depth=1)
-    assert r1.status == PlanStatus.EXHAUSTED
+    assert r1.status == Status.EXHAUSTED
     assert r1.depth_reached == 1 and r1.nodes_expanded == 1
     r2 = plan_part_removal(asm, "slider", rng=np.random.default_rng(0), device=device, scene=scene, max_depth=2)
-    assert r2.status == PlanStatus.SUCCESS
+    assert r2.status == Status.SUCCESS
 
 
 def test_part_already_free(device):
@@ -183,7 +183,7 @@ def test_part_already_free(device):
     b.apply_translation((3.0, 0.0, 0.0))
     asm = assembly_from_meshes("apart", {"a": a, "b": b})
     result = plan_part_removal(asm, "a", rng=np.random.default_rng(0), device=device)
-    assert result.status == PlanStatus.ALREADY_FREE
+    assert result.status == Status.ALREADY_FREE
     assert result.success and result.depth == 0
 
 
@@ -192,7 +192,7 @@ def test_twist_lock_turns_into_its_stop_then_lifts_out(device):
     in line, so BFS finds the documented two actions: a torque about z, then +z."""
     asm = fixtures.twist_lock()
     result, plan = plan_and_check(asm, "key", device=device, rotation=True)
-    assert result.status == PlanStatus.SUCCESS
+    assert result.status == Status.SUCCESS
     back = asm.meta["removal"]["angle"]  # the turn that lines the bit up [rad]
     assert [a["label"] for a in result.actions] == ["torque +z" if back > 0 else "torque -z", "+z"]
     assert result.depth == asm.meta["removal"]["min_actions"]
@@ -217,13 +217,13 @@ def test_a_rejected_candidate_sends_the_search_on(device):
     gate = StrictGate(scene)
     problem = gate.problem((asm.index("slider"),), (), PlanConfig().search, rotation=False)
     first = plan_part_removal(asm, "slider", rng=np.random.default_rng(0), device=device, scene=scene)
-    assert first.status == PlanStatus.SUCCESS and first.rejected == 0
+    assert first.status == Status.SUCCESS and first.rejected == 0
     banned = first.actions[0]["label"]
     strict = problem.accept
     problem.accept = lambda segments, deadline=None: ((False, 0) if segments[0].action.label == banned
                                                       else strict(segments, deadline))
     path = run_planner("bfs", problem, np.random.default_rng(0), Budget(seconds=120.0))
-    assert path.status == PlanStatus.SUCCESS and path.verified
+    assert path.status == Status.SUCCESS and path.verified
     assert path.rejected >= 1 and path.segments[0].action.label != banned
     result = removal_result(scene, problem, path)
     assert result.rejected == path.rejected
@@ -255,11 +255,11 @@ def test_a_candidate_not_judged_within_the_budget_is_no_success(device):
     problem.accept = lambda segments, deadline=None: strict(segments, time.perf_counter() - 1.0)
     for planner in ("bfs", "bk-rrt"):
         path = run_planner(planner, problem, np.random.default_rng(0), Budget(seconds=120.0))
-        assert path.status == PlanStatus.TIMEOUT and not path.verified, planner
+        assert path.status == Status.TIMEOUT and not path.verified, planner
     assert gate.checks >= 2
     problem.accept = strict  # with the budget's own deadline the same search is judged and passes
     path = run_planner("bfs", problem, np.random.default_rng(0), Budget(seconds=120.0))
-    assert path.status == PlanStatus.SUCCESS and path.verified
+    assert path.status == Status.SUCCESS and path.verified
 
 
 def test_a_plan_names_the_pairs_that_overlap_at_rest(device, capsys, tmp_path):

@@ -14,9 +14,10 @@ from asmwarp import fixtures
 from asmwarp.assembly import assembly_from_meshes, load_assembly
 from asmwarp.check import check_plan
 from asmwarp.config import CheckConfig, PlanConfig, SequenceConfig
-from asmwarp.search import Budget, PlannerBfs, PlanStatus, RemovalProblem
+from asmwarp.search import Budget, PlannerBfs, RemovalProblem
 from asmwarp.sequence import blocking_cycles, plan_assembly, plan_sequence, sequence_plan
 from asmwarp.simulation import Scene
+from asmwarp.status import Status
 
 CHECK = CheckConfig()
 SEQ = SequenceConfig(path_time=60.0, sequence_time=600.0)
@@ -147,8 +148,8 @@ def test_batched_probe_matches_the_part_by_part_loop(scenes, name):
     problems = [RemovalProblem(scene, (i,), (), cfg, rotation=False) for i in parts]
     batched = PlannerBfs().run_many(problems, Budget(seconds=60), max_depth=1)
     single = [PlannerBfs().run(p, np.random.default_rng(0), Budget(seconds=60), max_depth=1) for p in problems]
-    out_batched = {asm.part_ids[i] for i, r in zip(parts, batched) if r.status == PlanStatus.SUCCESS}
-    out_single = {asm.part_ids[i] for i, r in zip(parts, single) if r.status == PlanStatus.SUCCESS}
+    out_batched = {asm.part_ids[i] for i, r in zip(parts, batched) if r.status == Status.SUCCESS}
+    out_single = {asm.part_ids[i] for i, r in zip(parts, single) if r.status == Status.SUCCESS}
     assert out_batched == out_single
     truth = asm.meta["sequence"]["precedence"]
     assert out_batched == {p for p in asm.part_ids if p != base and not truth[p]}
@@ -381,7 +382,7 @@ def test_batched_probe_retries_the_parts_after_a_removal(pinned_cover, pinned_co
     movers = [ids.index(p) for p in pins + ["cover"]]
     problems = [RemovalProblem(scene, (i,), (), PlanConfig().search, rotation=False) for i in movers]
     first = PlannerBfs().run_many(problems, Budget(seconds=60), max_depth=1)
-    assert [r.status for r in first] == [PlanStatus.SUCCESS, PlanStatus.SUCCESS, PlanStatus.EXHAUSTED]
+    assert [r.status for r in first] == [Status.SUCCESS, Status.SUCCESS, Status.EXHAUSTED]
     assert first[2].depth_reached == 0
     assert {ids[b] for parts in first[2].blocking.values() for b in parts} == {"base", *pins}
 
@@ -444,7 +445,7 @@ def test_pinned_cover_is_assembled_from_its_start_poses(pinned_cover, pinned_cov
     assert [s["parts"] for s in steps] == [[p] for p in reversed(result.order)]  # the cover, then the pins
     assert [s["status"] for s in steps] == ["success"] * 3
     cover = steps[0]
-    assert result.steps[-1].status == PlanStatus.ALREADY_FREE  # it came out where it lay
+    assert result.steps[-1].status == Status.ALREADY_FREE  # it came out where it lay
     labels = [a["label"] for a in cover["actions"]]
     assert labels == ["rrt-connect", "approach -z"]
     approach = cover["actions"][1]
