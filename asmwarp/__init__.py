@@ -41,6 +41,7 @@ from asmwarp.config import (
     SimConfig,
 )
 from asmwarp.disassembly import plan_part_removal, removal_plan
+from asmwarp.plan import Plan, Step
 from asmwarp.prepare import prepare
 from asmwarp.render import RenderConfig, render_exploded, render_plan_gif, render_plan_sheet
 from asmwarp.sequence import plan_assembly, plan_sequence
@@ -53,8 +54,10 @@ __all__ = [
     "CheckConfig",
     "InputError",
     "Part",
+    "Plan",
     "PlanConfig",
     "Status",
+    "Step",
     "PrepareConfig",
     "RenderConfig",
     "SdfConfig",

@@ -32,20 +32,18 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
 import time
 from collections import OrderedDict
 from dataclasses import asdict, replace
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from asmwarp.assembly import Assembly, InputError, load_assembly
-from asmwarp.check_geometry import RIGID_TOLERANCE, ExactChecker, Motion, PairState, clear_geometry_cache, walk_pair
+from asmwarp.assembly import Assembly
+from asmwarp.check_geometry import ExactChecker, Motion, PairState, clear_geometry_cache, walk_pair
 from asmwarp.check_report import CheckReport, StepCheck
 from asmwarp.config import CheckConfig, SimConfig
-from asmwarp.parts import BUILTIN_PREFIX
+from asmwarp.plan import RIGID_TOLERANCE, parse_matrix
 from asmwarp.status import OK_STATUSES, PLAN_OK_STATUSES, Status
 
 STEP_CACHE = 256
@@ -61,29 +59,6 @@ the same deterministic verdict without the work."""
 
 # --------------------------------------------------------------------------------------------
 # structure
-
-
-def parse_matrix(value: Any) -> tuple[np.ndarray | None, str]:
-    """A (4, 4) float matrix from JSON, or (None, reason)."""
-    try:
-        T = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        return None, "is not a 4x4 array of numbers"
-    if T.shape != (4, 4):
-        return None, f"has shape {T.shape}, not 4x4"
-    if not np.all(np.isfinite(T)):
-        return None, "has NaN or infinite entries"
-    err_row = float(np.max(np.abs(T[3] - [0.0, 0.0, 0.0, 1.0])))
-    if err_row > RIGID_TOLERANCE:
-        return None, f"is not rigid: last row {T[3].tolist()} is not [0, 0, 0, 1]"
-    R = T[:3, :3]
-    err_orth = float(np.max(np.abs(R.T @ R - np.eye(3))))
-    if err_orth > RIGID_TOLERANCE:
-        return None, f"is not rigid: rotation is not orthonormal (max |R^T R - I| = {err_orth:.3g} > {RIGID_TOLERANCE:g})"
-    det = float(np.linalg.det(R))
-    if abs(det - 1.0) > RIGID_TOLERANCE:
-        return None, f"is not rigid: det R = {det:.6g}, not +1 (a reflection)"
-    return T, ""
 
 
 def _fmt(x: float) -> str:
@@ -524,32 +499,3 @@ def _check_motion(checker: ExactChecker, sc: StepCheck, parsed: list[dict[str, n
         )
 
 
-def load_plan_assembly(plan: dict, override: str | os.PathLike | None = None) -> Assembly:
-    """The assembly a plan refers to.
-
-    Args:
-        plan: a plan dict.
-        override: an assembly folder to use instead of the plan's ``assembly.source``.
-
-    Returns:
-        The assembly in its input frame and units (no normalisation), open meshes accepted.
-
-    Raises:
-        InputError: the source is missing, unknown or cannot be read.
-    """
-    if override is not None:
-        return load_assembly(override, allow_open=True)
-    info = plan.get("assembly") if isinstance(plan, dict) else None
-    source = info.get("source") if isinstance(info, dict) else None
-    if not isinstance(source, str) or not source:
-        raise InputError("<plan>", "names no assembly source (assembly.source); pass the assembly folder explicitly")
-    if source.startswith(BUILTIN_PREFIX):
-        from asmwarp.fixtures import builtin_assembly
-
-        return builtin_assembly(source)
-    path = Path(source)
-    if not path.exists():
-        raise InputError(
-            source, "the plan's assembly source does not exist (it was built in code, or moved); pass the assembly folder explicitly"
-        )
-    return load_assembly(path, allow_open=True)

@@ -23,10 +23,7 @@ from scipy.spatial.transform import Rotation
 from asmwarp.assembly import Assembly
 from asmwarp.check_report import StepCheck
 from asmwarp.config import CheckConfig
-
-RIGID_TOLERANCE = 1e-5
-"""Largest entry of |R^T R - I|, |det R - 1| and |last row - (0 0 0 1)| of a rigid frame [-]; the
-identity test of frame 0 uses it for R, and times the assembly's bounding-box diagonal for t."""
+from asmwarp.plan import RIGID_TOLERANCE
 
 GEOMETRY_CACHE = 32
 """Parts whose checker geometry (samples, distance trees) a process keeps for later checks [-]."""

@@ -253,8 +253,7 @@ def _export_usd(plan: dict, asm, path: str | None) -> None:
 
 
 def cmd_export_usd(args) -> int:
-    from asmwarp.check import load_plan_assembly
-    from asmwarp.io import read_plan
+    from asmwarp.plan import load_plan_assembly, read_plan
     from asmwarp.usd_export import check_usd_path, export_usd
 
     check_usd_path(args.out)
@@ -284,8 +283,7 @@ def cmd_render(args) -> int:
     device = _device(args.device)
     source = Path(args.source)
     if source.suffix.lower() == ".json" and source.is_file():
-        from asmwarp.check import load_plan_assembly
-        from asmwarp.io import read_plan
+        from asmwarp.plan import load_plan_assembly, read_plan
 
         asm = load_plan_assembly(read_plan(source), args.assembly)
         out = render_plan_sheet(source, asm, args.out, phase=args.phase, config=config, device=device)
@@ -308,8 +306,8 @@ def cmd_instructions(args) -> int:
 
 
 def cmd_check(args) -> int:
-    from asmwarp.check import check_plan, load_plan_assembly
-    from asmwarp.io import read_plan
+    from asmwarp.check import check_plan
+    from asmwarp.plan import load_plan_assembly, read_plan
 
     plan = read_plan(args.plan)
     asm = load_plan_assembly(plan, args.assembly)

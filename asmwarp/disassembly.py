@@ -1,13 +1,13 @@
 """Removing one part (or a group) from an assembly: the path-planning entry point and its plan.
 
 ``plan_part_removal`` builds (or reuses) a simulation ``Scene``, runs a planner from
-``asmwarp.search`` and returns a ``RemovalResult`` whose frames are already in the input
-assembly's own units and frame. ``removal_plan`` wraps results into a plan file (schema
-``asmwarp.plan/1``).
+``asmwarp.search`` and returns a ``asmwarp.plan.Step`` whose frames are already in the input
+assembly's own units and frame. ``removal_plan`` wraps steps into a plan file (schema
+``asmwarp.plan/1``, through ``asmwarp.plan.Plan``).
 
 Every path a planner would report as a success is first re-checked by the independent checker
 (``StrictGate``, ``asmwarp.check.StepVerifier``) exactly as ``asmwarp check`` will judge it; a
-path that fails is not a success, and the search goes on (``RemovalResult.rejected`` counts them).
+path that fails is not a success, and the search goes on (``Step.rejected_candidates`` counts them).
 The frames are the simulated states: each planning step's end, and the states saved within it
 (``SimConfig.saved_states``) wherever interpolating between frames would stray from them by more
 than ``SearchConfig.frame_tolerance``.
@@ -16,7 +16,6 @@ than ``SearchConfig.frame_tolerance``.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
@@ -26,63 +25,13 @@ from asmwarp.assembly import Assembly
 from asmwarp.check import StepVerifier
 from asmwarp.check_geometry import CheckDeadline
 from asmwarp.config import CheckConfig, PlanConfig, SimConfig
-from asmwarp.io import PLAN_SCHEMA
 from asmwarp.overlap import overlaps_at_rest, refuse_overlaps
 from asmwarp.parts import BUILTIN_PREFIX
+from asmwarp.plan import Plan, Step
 from asmwarp.planners import PLANNERS, run_planner
 from asmwarp.search import Budget, PathResult, RemovalProblem, Segment
 from asmwarp.simulation import Scene
 from asmwarp.status import Status
-
-
-@dataclass
-class RemovalResult:
-    """One removal step in input units (see the plan schema's ``step``)."""
-
-    parts: list[str]
-    status: Status
-    frames: list[dict[str, np.ndarray]]
-    """Per planning step, part id -> (4, 4) assembled -> current transform, input units."""
-    times: list[float]
-    """Simulated time of each frame [s]."""
-    actions: list[dict]
-    depth: int
-    nodes_expanded: int
-    sim_steps: int
-    max_penetration: float
-    """Input units."""
-    thresholds: dict[str, float]
-    """Fixed part id -> adaptive threshold, input units (the largest over the moving parts)."""
-    time_s: float
-    depth_reached: int = 0
-    directions_tried: list[str] = field(default_factory=list)
-    blocking: dict[str, list[str]] = field(default_factory=dict)
-    rejected: int = 0
-    """Candidate paths that reached a disassembled state and failed the strict check."""
-
-    @property
-    def success(self) -> bool:
-        return self.status in (Status.SUCCESS, Status.ALREADY_FREE)
-
-    def to_dict(self) -> dict:
-        d = {
-            "parts": self.parts,
-            "status": self.status.value,
-            "frames": [{pid: m.tolist() for pid, m in f.items()} for f in self.frames],
-            "times": self.times,
-            "actions": self.actions,
-            "depth": self.depth,
-            "nodes_expanded": self.nodes_expanded,
-            "sim_steps": self.sim_steps,
-            "max_penetration": self.max_penetration,
-            "penetration_threshold": self.thresholds,
-            "rejected_candidates": self.rejected,
-            "time_s": self.time_s,
-        }
-        if not self.success:
-            d.update(directions_tried=self.directions_tried, depth_reached=self.depth_reached,
-                     blocking=self.blocking)
-        return d
 
 
 def _states(scene: Scene, path: PathResult) -> tuple[list, list, list[float], list[int], list[bool]]:
@@ -157,7 +106,7 @@ def frame_indices(P: list, Q: list, T: list[float], ends: list[bool], radius, to
     return sorted(kept)
 
 
-def removal_result(scene: Scene, problem: RemovalProblem, path: PathResult) -> RemovalResult:
+def removal_result(scene: Scene, problem: RemovalProblem, path: PathResult) -> Step:
     """A path in simulation units as a removal step in the input's units and frame."""
     P, Q, T, S, E = _states(scene, path)
     if len(np.shape(P[0])) == 1:
@@ -184,15 +133,12 @@ def removal_result(scene: Scene, problem: RemovalProblem, path: PathResult) -> R
     units = 1.0 / scene.scale
     thresholds = {scene.part_ids[f]: max(scene.threshold(m, f) for m in problem.moving) * units
                   for f in problem.fixed}
-    return RemovalResult(
-        parts=ids, status=path.status, frames=frames,
-        times=[T[k] for k in keep], actions=actions, depth=path.depth,
-        nodes_expanded=path.nodes_expanded, sim_steps=path.sim_steps,
-        max_penetration=path.max_penetration * units, thresholds=thresholds, time_s=path.time_s,
-        depth_reached=path.depth_reached, directions_tried=path.directions_tried,
-        blocking={label: [scene.part_ids[i] for i in parts] for label, parts in path.blocking.items()},
-        rejected=path.rejected,
-    )
+    return Step(parts=ids, status=path.status, frames=frames, times=[T[k] for k in keep], actions=actions,
+                depth=path.depth, nodes_expanded=path.nodes_expanded, sim_steps=path.sim_steps,
+                max_penetration=path.max_penetration * units, penetration_threshold=thresholds,
+                rejected_candidates=path.rejected, time_s=path.time_s, directions_tried=path.directions_tried,
+                depth_reached=path.depth_reached,
+                blocking={label: [scene.part_ids[i] for i in parts] for label, parts in path.blocking.items()})
 
 
 class StrictGate:
@@ -244,7 +190,7 @@ def plan_part_removal(assembly: Assembly, part_ids, *, rotation: bool = False, p
                       config: PlanConfig = PlanConfig(), rng: np.random.Generator,
                       device: str | None = None, removed=(), scene: Scene | None = None,
                       max_depth: int | None = None, max_time: float | None = None,
-                      gate: StrictGate | None = None, progress: Callable[[str], None] | None = None) -> RemovalResult:
+                      gate: StrictGate | None = None, progress: Callable[[str], None] | None = None) -> Step:
     """Search for a path that takes ``part_ids`` out of the assembly.
 
     Args:
@@ -265,7 +211,7 @@ def plan_part_removal(assembly: Assembly, part_ids, *, rotation: bool = False, p
         progress: told how far a BFS has got after each batch (``Budget.report``).
 
     Returns:
-        A RemovalResult with frames in the input assembly's units and frame.
+        A Step with frames in the input assembly's units and frame.
     """
     if planner not in PLANNERS:
         raise ValueError(f"unknown planner {planner!r}; use one of {', '.join(PLANNERS)}")
@@ -290,7 +236,7 @@ def plan_part_removal(assembly: Assembly, part_ids, *, rotation: bool = False, p
 def plan_removal_file(assembly: Assembly, part_ids, *, scene: Scene, planner: str = "bfs", rotation: bool = False,
                       config: PlanConfig = PlanConfig(), rng: np.random.Generator, seed: int | None = None,
                       progress: Callable[[str], None] | None = None,
-                      started: float | None = None) -> tuple[RemovalResult, dict]:
+                      started: float | None = None) -> tuple[Step, dict]:
     """One part's (or one group's) removal planned on ``scene`` (``plan_part_removal``), and its
     plan file's dict (``removal_plan``): the single-part job of ``asmwarp plan-path``, ``asmwarp
     demo`` and ``asmwarp.sequence.plan_assembly`` for two parts. ``started``: the
@@ -304,10 +250,12 @@ def plan_removal_file(assembly: Assembly, part_ids, *, scene: Scene, planner: st
     return result, plan
 
 
-def removal_plan(assembly: Assembly, steps: list[RemovalResult], *, planner: str, config: PlanConfig,
+def removal_plan(assembly: Assembly, steps: list[Step], *, planner: str, config: PlanConfig,
                  seed: int | None, device: str, time_s: float, scene: Scene | None = None,
                  status: str | None = None, error: str | None = None, extra: dict | None = None) -> dict:
-    """A plan file's dict (schema asmwarp.plan/1) from removal steps in order."""
+    """A plan file's JSON (``Plan.to_dict``, schema asmwarp.plan/1) from removal steps in order; its
+    status, unless given, is success when every step took its parts out, else timeout where a
+    search timed out, else failure."""
     if status is None:
         if steps and all(s.success for s in steps):
             status = Status.SUCCESS
@@ -317,32 +265,23 @@ def removal_plan(assembly: Assembly, steps: list[RemovalResult], *, planner: str
             status = Status.FAILURE
     src = assembly.source
     source = str(src.resolve()) if src is not None else f"{BUILTIN_PREFIX}{assembly.meta.get('builtin', assembly.name)}"
-    plan = {
-        "schema": PLAN_SCHEMA,
-        "assembly": {"name": assembly.name, "source": source},
-        "parts": assembly.part_ids,
-        "status": status,
-        "planner": planner,
-        "config": config.to_dict(),
-        "seed": seed,
-        "device": device,
-        "time_s": time_s,
-        "disassembly": [s.to_dict() for s in steps],
-    }
+    info = {"name": assembly.name, "source": source}
+    more = {}
     if scene is not None:
-        plan["assembly"].update(units_per_sim_unit=1.0 / scene.scale, sim_center=scene.center.tolist())
-        plan["setup"] = {k: v for k, v in scene.timings.items()}
+        info.update(units_per_sim_unit=1.0 / scene.scale, sim_center=scene.center.tolist())
         ids = scene.part_ids
-        plan["overlaps_at_rest"] = [{"parts": [ids[i], ids[j]], "depth": depth / scene.scale}
+        more["setup"] = dict(scene.timings)
+        more["overlaps_at_rest"] = [{"parts": [ids[i], ids[j]], "depth": depth / scene.scale}
                                     for i, j, depth in overlaps_at_rest(scene)]
     if assembly.meta.get("repaired"):
-        plan["assembly"]["repaired"] = assembly.meta["repaired"]
+        info["repaired"] = assembly.meta["repaired"]
     if assembly.meta.get("meters_per_unit"):  # a STEP or USD input says what its length unit is
-        plan["assembly"]["meters_per_unit"] = float(assembly.meta["meters_per_unit"])
+        info["meters_per_unit"] = float(assembly.meta["meters_per_unit"])
         if assembly.meta.get("units"):
-            plan["assembly"]["units"] = str(assembly.meta["units"])
+            info["units"] = str(assembly.meta["units"])
     if error is not None:
-        plan["error"] = error
-    if extra:
-        plan.update(extra)
-    return plan
+        more["error"] = error
+    plan = Plan(assembly=info, parts=assembly.part_ids, status=Status(status), planner=planner,
+                config=config.to_dict(), seed=seed, device=device, time_s=time_s, disassembly=list(steps),
+                extra={**more, **(extra or {})})
+    return plan.to_dict()

@@ -46,6 +46,7 @@ from asmwarp.assembly import Assembly, InputError
 from asmwarp.instructions_text import BomRow, InstructionsConfig, Motion, axis_name, bill_of_materials, sentence, step_motions
 from asmwarp.io import atomic_write_bytes
 from asmwarp.kernels.render import Camera
+from asmwarp.plan import Plan, Step
 from asmwarp.render import (
     box_centres,
     box_corners,
@@ -130,7 +131,7 @@ class InstructionStep:
     """The part ids placed (one part, or a group placed as one body)."""
     items: list[int]
     """The bill-of-materials item of each part."""
-    status: str
+    status: Status
     """The plan step's status."""
     motions: list[Motion]
     touches: list[str]
@@ -189,35 +190,36 @@ def _is_axis(value) -> bool:
     return axis.shape == (3,) and bool(np.all(np.isfinite(axis))) and bool(np.any(axis))
 
 
-def _approach_frame(step: dict, nframes: int) -> int:
+def _approach_frame(step: Step, nframes: int) -> int:
     """The first frame of the step's first force or torque action (its last frame if none)."""
-    starts = [int(a["start_frame"]) for a in step.get("actions") or [] if a.get("kind") in ("force", "torque")]
+    starts = [int(a["start_frame"]) for a in step.actions if a.get("kind") in ("force", "torque")]
     return min(min(starts, default=nframes - 1), nframes - 1)
 
 
-def instruction_sheet(plan: dict, assembly: Assembly, *, source: str = "<plan>",
+def instruction_sheet(plan: Plan | dict, assembly: Assembly, *, source: str = "<plan>",
                       config: InstructionsConfig = InstructionsConfig()) -> InstructionSheet:
     """The content of the instruction sheet of a plan's ``assembly_steps`` (no pictures yet).
 
     Args:
-        plan: a plan dict with ``assembly_steps``.
+        plan: a plan (or its JSON) with ``assembly_steps``.
         assembly: its assembly, in the input frame and units.
         source: how errors name the plan (its file).
         config: tolerances and wording.
     Raises:
         InputError: the plan has no assembly steps, or they are malformed, naming ``source``.
     """
-    raw = plan.get("assembly_steps")
-    if not isinstance(raw, list) or not raw:
+    plan = Plan.of(plan, source)
+    raw = plan.assembly_steps
+    if not raw:
         raise InputError(source, "has no assembly_steps (plan it with 'asmwarp plan', without --no-assembly)")
-    # parts, frames and action spans are checked as the pictures read them; axes here
+    # parts and poses are checked as the pictures read them; axes here
     plan_steps(plan, assembly, "assembly", source)
     for number, step in enumerate(raw, start=1):
-        for k, action in enumerate(step.get("actions") or []):
+        for k, action in enumerate(step.actions):
             if action.get("kind") in ("force", "torque") and not _is_axis(action.get("axis")):
                 raise InputError(source, f"assembly_steps step {number} action {k} has no finite non-zero axis")
-    stepped = [p for step in raw for p in step.get("parts") or []]
-    universe = [p for p in assembly.part_ids if p in set(plan.get("parts") or assembly.part_ids)]
+    stepped = [p for step in raw for p in step.parts]
+    universe = [p for p in assembly.part_ids if p in set(plan.parts or assembly.part_ids)]
     base = [p for p in universe if p not in stepped]
     bom = bill_of_materials(assembly, order=base + stepped, config=config)
     item = {pid: row.item for row in bom for pid in row.parts}
@@ -226,23 +228,23 @@ def instruction_sheet(plan: dict, assembly: Assembly, *, source: str = "<plan>",
     distances = PartDistances(assembly)
     digits = max(IMAGE_DIGITS, len(str(len(raw))))
     placed = list(base)
-    info = plan.get("assembly") if isinstance(plan.get("assembly"), dict) else {}
-    groups = (plan.get("sequence") or {}).get("rigid_groups") or []
+    info = plan.assembly
+    groups = (plan.extra.get("sequence") or {}).get("rigid_groups") or []
     sheet = InstructionSheet(title=f"Assembly instructions: {assembly.name}", source=str(info.get("source", assembly.name)),
                              units=str(info.get("units") or assembly.meta.get("units", "input units")), base=base, bom=bom,
                              one_piece=[f"{g['name']} ({', '.join(g['parts'])}) comes as one piece: {g['why']}."
                                         for g in groups])
     for number, step in enumerate(raw, start=1):
-        parts = list(step["parts"])
+        parts = list(step.parts)
         box = np.concatenate([assembly.parts[assembly.index(p)].mesh.bounds for p in parts])
         body_lo, body_hi = box.min(axis=0), box.max(axis=0)
         motions = step_motions(step, centre=0.5 * (body_lo + body_hi), size=float(np.linalg.norm(body_hi - body_lo)),
                                config=config)
         sheet.steps.append(InstructionStep(
-            number=number, parts=parts, items=[item[p] for p in parts], status=str(step.get("status", "?")),
+            number=number, parts=parts, items=[item[p] for p in parts], status=step.status,
             motions=motions, touches=touching(assembly, parts, placed, tolerance, distances),
-            image=f"step_{number:0{digits}d}.png", approach_frame=_approach_frame(step, len(step.get("frames") or [1]))))
-        if step.get("status") in OK_STATUSES + (Status.UNPLANNED,):
+            image=f"step_{number:0{digits}d}.png", approach_frame=_approach_frame(step, max(len(step.frames), 1))))
+        if step.status in OK_STATUSES + (Status.UNPLANNED,):
             placed += parts
     return sheet
 
@@ -288,7 +290,7 @@ class _View:
     """(view_height, panel_width) bool: the new part's pixels drawn alone."""
 
 
-def render_steps(plan: dict, assembly: Assembly, sheet: InstructionSheet, *, source: str = "<plan>",
+def render_steps(plan: Plan | dict, assembly: Assembly, sheet: InstructionSheet, *, source: str = "<plan>",
                  config: InstructionsConfig = InstructionsConfig(), device: str = "cpu") -> list[Image.Image]:
     """One picture per step of ``sheet``, each showing its step.
 
@@ -478,7 +480,7 @@ def _publish(staging: Path, out_dir: Path) -> None:
     shutil.rmtree(old, ignore_errors=True)
 
 
-def write_instructions(plan: dict | str | os.PathLike, assembly: Assembly | None, out_dir: str | os.PathLike, *,
+def write_instructions(plan: Plan | dict | str | os.PathLike, assembly: Assembly | None, out_dir: str | os.PathLike, *,
                        config: InstructionsConfig = InstructionsConfig(), device: str = "cpu") -> list[Path]:
     """Write the instruction sheet of a plan's assembly steps into the folder ``out_dir``.
 
@@ -486,7 +488,7 @@ def write_instructions(plan: dict | str | os.PathLike, assembly: Assembly | None
     complete; an existing ``out_dir`` is replaced then, if it is empty or an earlier sheet.
 
     Args:
-        plan: a plan dict, or the path of a plan file with ``assembly_steps``.
+        plan: a plan, its JSON, or the path of a plan file with ``assembly_steps``.
         assembly: the plan's assembly, in its input frame and units; None loads it from the
             plan's ``assembly.source``.
         out_dir: the folder to write.
@@ -544,13 +546,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run_cli(args: argparse.Namespace) -> int:
     """``asmwarp instructions``: returns the exit code 0; bad input raises InputError (exit 2)."""
-    from asmwarp.check import load_plan_assembly
-    from asmwarp.io import read_plan
     from asmwarp.simulation import resolve_device
 
     device = resolve_device(args.device)
-    plan = read_plan(args.plan)
-    assembly = load_plan_assembly(plan, args.assembly)
+    plan = Plan.read(args.plan)
+    assembly = plan.load_assembly(args.assembly)
     files = write_instructions(plan, assembly, args.out, config=InstructionsConfig(), device=device)
     pictures = [f for f in files if f.suffix == ".png"]
     print(f"instructions for {assembly.name!r}: {len(pictures)} step(s) -> {files[0]}")

@@ -14,6 +14,7 @@ from scipy.spatial.transform import Rotation
 
 from asmwarp.assembly import Assembly
 from asmwarp.parts import repeated_name
+from asmwarp.plan import Step
 from asmwarp.render import (
     RenderConfig,
 )
@@ -274,7 +275,7 @@ def _move_words(direction: np.ndarray, verb: str, config: InstructionsConfig) ->
     return f"{verb}{adverb} along {axis_name(direction, config)}"
 
 
-def step_motions(step: dict, *, centre, size: float, config: InstructionsConfig = InstructionsConfig()) -> list[Motion]:
+def step_motions(step: Step, *, centre, size: float, config: InstructionsConfig = InstructionsConfig()) -> list[Motion]:
     """The motions of one plan-file assembly step, in order, from its force and torque actions.
 
     A force action marked ``reversed`` (a removal push played backwards) moves the part against
@@ -283,16 +284,16 @@ def step_motions(step: dict, *, centre, size: float, config: InstructionsConfig 
     out: it only carries the part to where its approach begins.
 
     Args:
-        step: an element of a plan's ``assembly_steps``.
+        step: one of a plan's ``assembly_steps``.
         centre: (3,) a point of the moving body, assembled coordinates [input units].
         size: the moving body's size (bounding-box diagonal) [input units]; a turn's travel
             shorter than ``config.min_travel`` times it goes unsaid.
         config: naming tolerances and rounding.
     """
-    frames = [np.asarray(f[step["parts"][0]], np.float64) for f in step.get("frames", [])]
+    frames = [np.asarray(f[step.parts[0]], np.float64) for f in step.frames]
     centre = np.asarray(centre, np.float64)
     raw = []
-    for action in step.get("actions") or []:
+    for action in step.actions:
         if action.get("kind") not in ("force", "torque"):
             continue
         axis = np.asarray(action["axis"], np.float64)

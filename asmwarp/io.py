@@ -1,6 +1,6 @@
-"""Files: atomic writes and the plan file (schema ``asmwarp.plan/1``).
+"""Files: atomic writes, and where the plan file's JSON schema lies (``SCHEMA_FILE``; the plan
+itself: ``asmwarp.plan``).
 
-The plan file's schema is ``asmwarp/schemas/plan.schema.json`` and is described in the README.
 Every write goes to a temporary file in the destination folder, is flushed, then renamed over
 the destination, so a reader never sees a half-written file and a killed run leaves none.
 """
@@ -15,12 +15,12 @@ from typing import Any
 
 import numpy as np
 
-PLAN_SCHEMA = "asmwarp.plan/1"
 FILE_MODE = 0o644
+"""Mode of every file written (mkstemp's own 0600 would hide plans from other users)."""
 TEMP_SUFFIX = ".tmp"
 """Suffix of ``atomic_write_bytes``'s temporary file, '.NAME.RANDOM.tmp' beside its target."""
-"""Mode of every file written (mkstemp's own 0600 would hide plans from other users)."""
 SCHEMA_FILE = Path(__file__).with_name("schemas") / "plan.schema.json"
+"""The plan file's JSON schema (``asmwarp.plan.PLAN_SCHEMA``), described in the README."""
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
@@ -62,19 +62,3 @@ def atomic_write_json(path: str | os.PathLike, obj: Any) -> Path:
     """Write ``obj`` as indented JSON, atomically. numpy values are converted."""
     text = json.dumps(obj, indent=1, default=_json_default, allow_nan=False)
     return atomic_write_bytes(path, (text + "\n").encode())
-
-
-def read_plan(path: str | os.PathLike) -> dict:
-    """Read a plan file and check its schema tag. Raises asmwarp.errors.InputError."""
-    from asmwarp.errors import InputError
-
-    path = Path(path)
-    if not path.exists():
-        raise InputError(path, "does not exist")
-    try:
-        plan = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(path, f"is not a readable JSON plan ({exc})") from exc
-    if not isinstance(plan, dict) or plan.get("schema") != PLAN_SCHEMA:
-        raise InputError(path, f"is not an asmwarp plan (expected schema {PLAN_SCHEMA!r})")
-    return plan

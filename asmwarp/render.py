@@ -24,13 +24,10 @@ import warp as wp
 from PIL import Image, ImageDraw, ImageFont
 
 from asmwarp.assembly import Assembly, InputError
-from asmwarp.check import load_plan_assembly, parse_matrix
-from asmwarp.io import atomic_write_bytes, read_plan
+from asmwarp.io import atomic_write_bytes
 from asmwarp.kernels.render import Camera, render
+from asmwarp.plan import PHASE_KEYS, Plan
 from asmwarp.status import OK_STATUSES, Status
-
-PHASES = ("disassembly", "assembly")
-"""What a plan picture shows: ``plan["disassembly"]`` or ``plan["assembly_steps"]``."""
 
 TABLEAU_10 = (
     (0.122, 0.467, 0.706),
@@ -243,7 +240,7 @@ class PlanStep:
     """Position in its list, from 1."""
     parts: list[str]
     """The moving part ids."""
-    status: str
+    status: Status
     """The step's status as the plan states it."""
     actions: list[tuple[int, int, str]]
     """(start_frame, end_frame, label) of each action, in order."""
@@ -255,81 +252,53 @@ class PlanStep:
     """(nparts,) bool: the moving parts."""
 
 
-def load_plan_and_assembly(plan: dict | str | os.PathLike, assembly: Assembly | None) -> tuple[dict, Assembly, str]:
-    """(plan dict, its assembly, the name errors give the plan)."""
-    if isinstance(plan, dict):
-        source = "<plan>"
-    else:
-        source = str(plan)
-        plan = read_plan(plan)
-    return plan, load_plan_assembly(plan) if assembly is None else assembly, source
+def load_plan_and_assembly(plan: Plan | dict | str | os.PathLike,
+                           assembly: Assembly | None) -> tuple[Plan, Assembly, str]:
+    """(the plan, its assembly, the name errors give the plan) of a Plan, a plan's JSON or a plan
+    file; None for ``assembly`` loads the one the plan names. Raises InputError."""
+    source = "<plan>" if isinstance(plan, (Plan, dict)) else str(plan)
+    plan = Plan.of(plan, source) if isinstance(plan, (Plan, dict)) else Plan.read(plan)
+    return plan, plan.load_assembly() if assembly is None else assembly, source
 
 
-def plan_steps(plan: dict, assembly: Assembly, phase: str, source: str) -> list[PlanStep]:
-    """The steps of ``phase``, each with every part's pose at every frame. Raises InputError."""
-    if phase not in PHASES:
-        raise ValueError(f"phase must be one of {PHASES}, got {phase!r}")
-    key = "disassembly" if phase == "disassembly" else "assembly_steps"
-    raw = plan.get(key)
-    if not isinstance(raw, list) or not raw:
+def plan_steps(plan: Plan | dict, assembly: Assembly, phase: str, source: str) -> list[PlanStep]:
+    """The steps of ``phase``, each with every part's pose at every frame. Raises InputError
+    where the plan's parts or poses are not the assembly's."""
+    plan = Plan.of(plan, source)
+    raw = plan.steps(phase, source)
+    key = PHASE_KEYS[phase]
+    if not raw:
         raise InputError(source, f"has no {key} steps to render")
     ids = assembly.part_ids
     index = {pid: i for i, pid in enumerate(ids)}
-    plan_parts = plan.get("parts")
-    if isinstance(plan_parts, list) and plan_parts:
-        unknown = [str(p) for p in plan_parts if p not in index]
+    if plan.parts:
+        unknown = [p for p in plan.parts if p not in index]
         if unknown:
             raise InputError(source, f"names parts {', '.join(unknown)} that assembly {assembly.name!r} lacks "
                                      f"(parts: {', '.join(ids)})")
-        universe = [p for p in ids if p in set(plan_parts)]
+        universe = [p for p in ids if p in set(plan.parts)]
     else:
         universe = list(ids)
-    if phase == "disassembly":
-        shown = set(universe)
-    else:
-        stepped = {p for step in raw if isinstance(step, dict) for p in step.get("parts") or []}
-        shown = set(universe) - stepped
-
+    shown = set(universe) if phase == "disassembly" else set(universe) - {p for step in raw for p in step.parts}
     steps = []
     for number, step in enumerate(raw, start=1):
         where = f"{key} step {number}"
-        if not isinstance(step, dict):
-            raise InputError(source, f"{where} is not an object")
-        parts = step.get("parts")
-        if not isinstance(parts, list) or not parts or not all(isinstance(p, str) for p in parts):
-            raise InputError(source, f"{where} has no list of moving part ids")
-        unknown = [p for p in parts if p not in index]
+        unknown = [p for p in step.parts if p not in index]
         if unknown:
             raise InputError(source, f"{where} moves {', '.join(unknown)}, not in assembly {assembly.name!r}")
-        frames = step.get("frames", [])
-        if not isinstance(frames, list):
-            raise InputError(source, f"{where}: frames is not a list")
         # a step that saved no frame (an error) shows its parts in place
-        poses = np.tile(np.eye(4), (max(len(frames), 1), len(ids), 1, 1))
-        for f, frame in enumerate(frames):
-            if not isinstance(frame, dict):
-                raise InputError(source, f"{where} frame {f} is not an object of part id -> 4x4")
-            missing = [p for p in parts if p not in frame]
-            if missing:
-                raise InputError(source, f"{where} frame {f} has no pose of moving part(s) {', '.join(missing)}")
-            for pid, value in frame.items():
+        poses = np.tile(np.eye(4), (max(len(step.frames), 1), len(ids), 1, 1))
+        for f, frame in enumerate(step.frames):
+            for pid, matrix in frame.items():
                 if pid not in index:
                     raise InputError(source, f"{where} frame {f} poses {pid!r}, not in assembly {assembly.name!r}")
-                matrix, reason = parse_matrix(value)
-                if matrix is None:
-                    raise InputError(source, f"{where} frame {f} part {pid!r}: the pose {reason}")
                 poses[f, index[pid]] = matrix
-        actions = []
-        for a, action in enumerate(step.get("actions") or []):
-            span = (action.get("start_frame"), action.get("end_frame")) if isinstance(action, dict) else None
-            if span is None or not all(isinstance(v, int) and not isinstance(v, bool) for v in span):
-                raise InputError(source, f"{where} action {a} has no integer start_frame and end_frame")
-            actions.append((span[0], span[1], str(action.get("label", action.get("kind", "?")))))
-        moving = np.isin(ids, parts)
-        steps.append(PlanStep(number=number, parts=list(parts), status=str(step.get("status", "?")), actions=actions,
-                           poses=poses, visible=np.isin(ids, sorted(shown)) | moving, moving=moving))
-        if steps[-1].status in OK_STATUSES + (Status.UNPLANNED,):
-            shown = shown - set(parts) if phase == "disassembly" else shown | set(parts)
+        actions = [(a["start_frame"], a["end_frame"], str(a.get("label", a.get("kind", "?")))) for a in step.actions]
+        moving = np.isin(ids, step.parts)
+        steps.append(PlanStep(number=number, parts=list(step.parts), status=step.status, actions=actions,
+                              poses=poses, visible=np.isin(ids, sorted(shown)) | moving, moving=moving))
+        if step.status in OK_STATUSES + (Status.UNPLANNED,):
+            shown = shown - set(step.parts) if phase == "disassembly" else shown | set(step.parts)
     return steps
 
 
@@ -570,7 +539,6 @@ def render_exploded(assembly: Assembly, path: str | os.PathLike, *, config: Rend
 
 
 __all__ = [
-    "PHASES",
     "RenderConfig",
     "exploded_poses",
     "frame_camera",

@@ -41,6 +41,7 @@ from scipy.spatial.transform import Rotation
 
 from asmwarp.assembly import Assembly, InputError
 from asmwarp.obstacles import Obstacles, approach_grazes, approach_pose, certify_motion, pose_of
+from asmwarp.plan import Step
 from asmwarp.status import Status
 
 _ompl_seeded = False
@@ -443,16 +444,11 @@ def assembly_steps(assembly: Assembly, disassembly: list[dict], *, start_poses: 
         connection = [{p: pose @ rel[p] for p in parts} for pose in (path or [removal[-1]])]
         frames = connection + [{p: np.asarray(f[p]) for p in parts} for f in step["frames"][::-1][1:]]
         actions = _assembly_actions(path, approach, len(connection), step["actions"])
-        out = {
-            "parts": parts, "status": Status.SUCCESS if path else Status.UNPLANNED,
-            "frames": [{p: f[p].tolist() for p in parts} for f in frames],
-            "actions": actions, "depth": step["depth"], "nodes_expanded": 0, "sim_steps": 0,
-            "max_penetration": step["max_penetration"],
-            "penetration_threshold": step.get("penetration_threshold", {}),
-        }
-        if not path:
-            out["reason"] = reason
-        steps.append(out)
+        steps.append(Step(parts=parts, status=Status.SUCCESS if path else Status.UNPLANNED,
+                          frames=[{p: f[p] for p in parts} for f in frames], actions=actions, depth=step["depth"],
+                          nodes_expanded=0, sim_steps=0, max_penetration=step["max_penetration"],
+                          penetration_threshold=step.get("penetration_threshold", {}),
+                          reason=None if path else reason).to_dict())
         # the parts stay assembled for the later steps: a single part is its centred body moved back
         # by the centre, and a group's members (an interlocking pair's relative pose differs from
         # the assembled one) are placed one by one

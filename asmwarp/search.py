@@ -494,8 +494,8 @@ class PlannerBkRrt:
     nearest tree node by one planning step under a random action. Batches of ``max_worlds``
     extensions are simulated together; by default one per action of the action set on every
     device, not a GPU's wide default: each batch extends the tree as it stood before the batch,
-    so a wider one mostly adds nodes for the host to check (``benchmarks/RESULTS.md``: batches of
-    1024 took many times the steps and the time of 12 for the same plans)."""
+    so a wider one mostly adds nodes for the host to check (``benchmarks/RESULTS.md`` compares
+    the widths)."""
 
     name = "bk-rrt"
 

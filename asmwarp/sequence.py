@@ -39,9 +39,10 @@ import numpy as np
 from asmwarp.assembly import Assembly
 from asmwarp.check import check_plan
 from asmwarp.config import PlanConfig, QueueOrder, SequenceConfig, SequencePlanner
-from asmwarp.disassembly import RemovalResult, plan_removal_file, removal_plan
+from asmwarp.disassembly import plan_removal_file, removal_plan
 from asmwarp.errors import InputError
 from asmwarp.overlap import refuse_overlaps, volume_overlaps
+from asmwarp.plan import Step
 from asmwarp.planners import PLANNERS
 from asmwarp.rigid import rigid_groups
 from asmwarp.search import Budget, PlannerBfs
@@ -59,7 +60,7 @@ class SequenceResult:
 
     status: str
     """'success' (one part left), 'failure' (no remaining part could be removed) or 'timeout'."""
-    steps: list[RemovalResult]
+    steps: list[Step]
     """Removals in order (input units)."""
     remaining: list[str]
     """Parts still in place; the last one is the base."""

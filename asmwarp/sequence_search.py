@@ -14,8 +14,9 @@ import numpy as np
 
 from asmwarp.actions import action_set
 from asmwarp.config import PlanConfig, QueueOrder, SequenceConfig, SequencePlanner
-from asmwarp.disassembly import RemovalResult, StrictGate, removal_result
+from asmwarp.disassembly import StrictGate, removal_result
 from asmwarp.kernels.types import MAX_BODIES
+from asmwarp.plan import Step
 from asmwarp.planners import run_planner
 from asmwarp.rigid import RigidGroup
 from asmwarp.search import Budget, PathResult, PlannerBfs, RemovalProblem
@@ -62,7 +63,7 @@ class SequenceSearch:
         self.budget = Budget(seconds=seq.sequence_time)
         """The whole sequence's budget (``run`` replaces it with the caller's)."""
         self.removed: list[int] = []
-        self.steps: list[RemovalResult] = []
+        self.steps: list[Step] = []
         self.attempts = 0
         self.probes = 0
         self.sim_steps = 0

@@ -452,8 +452,8 @@ class BatchSim:
     def __init__(self, scene: Scene, capacity: int, *, rotation: bool, bodies: int = 1, lanes: int | None = None):
         """``lanes``: threads per world (the tile's block size); None picks the device's default
         (``lanes_for``; at most ``TILE_LANES_BODIES`` for coupled bodies). It changes only the
-        order of the per-world sums: rounding, which stiff contact amplifies (a few 1e-5 unit over
-        two planning steps, measured in ``benchmarks/RESULTS.md``); it must be at most the cluster width
+        order of the per-world sums: rounding, which stiff contact amplifies (its size:
+        ``benchmarks/RESULTS.md``); it must be at most the cluster width
         (``SimConfig.cluster_points``) or a multiple of it, and at most ``MAX_LANES`` (``check_lanes``)."""
 
         if bodies not in (1, MAX_BODIES):

@@ -61,10 +61,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from asmwarp.assembly import Assembly, InputError
-from asmwarp.check_geometry import RIGID_TOLERANCE
 from asmwarp.config import SimConfig
-from asmwarp.io import PLAN_SCHEMA, read_plan
 from asmwarp.parts import unique_names
+from asmwarp.plan import PLAN_SCHEMA, Plan
 from asmwarp.status import StrEnum
 from asmwarp.usd_import import PART_ID_ATTR
 
@@ -91,10 +90,6 @@ class UsdExportOrder(StrEnum):
     """The removal steps (``plan["disassembly"]``)."""
     ASSEMBLY = "assembly"
     """The assembly steps (``plan["assembly_steps"]``, from ``asmwarp plan``)."""
-
-
-PHASE_KEYS = {UsdExportOrder.DISASSEMBLY: "disassembly", UsdExportOrder.ASSEMBLY: "assembly_steps"}
-"""Phase name -> the plan's key of its step list."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -175,22 +170,7 @@ def check_usd_path(path: str | os.PathLike) -> Path:
     return path
 
 
-def _matrix(value, source: str, where: str) -> np.ndarray:
-    """(4, 4) rigid frame from a plan's nested list; raises InputError naming ``source``."""
-    try:
-        m = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        m = np.full(1, np.nan)
-    if m.shape != (4, 4) or not np.all(np.isfinite(m)):
-        raise InputError(source, f"{where} is not a finite 4x4 matrix")
-    rot = m[:3, :3]
-    if (np.abs(rot.T @ rot - np.eye(3)).max() > RIGID_TOLERANCE or abs(np.linalg.det(rot) - 1.0) > RIGID_TOLERANCE
-            or np.abs(m[3] - [0.0, 0.0, 0.0, 1.0]).max() > RIGID_TOLERANCE):
-        raise InputError(source, f"{where} is not a rigid transform")
-    return m
-
-
-def _spans(plan: dict, source: str, assembly: Assembly, order: str,
+def _spans(plan: Plan, source: str, assembly: Assembly, order: str,
            config: UsdExportConfig) -> tuple[list[_Span], dict[str, tuple[int, int]]]:
     """The steps on the time line, and ``{phase: (first, last)}`` time codes of each phase."""
     if order not in UsdExportOrder.values():
@@ -198,32 +178,19 @@ def _spans(plan: dict, source: str, assembly: Assembly, order: str,
     phases = [order]
     if order == UsdExportOrder.BOTH:
         phases = [p for p in (UsdExportOrder.DISASSEMBLY, UsdExportOrder.ASSEMBLY)
-                  if p == UsdExportOrder.DISASSEMBLY or PHASE_KEYS[p] in plan]
+                  if p == UsdExportOrder.DISASSEMBLY or plan.assembly_steps is not None]
     known = set(assembly.part_ids)
     spans, ranges, t = [], {}, 0
     for phase in phases:
-        steps = plan.get(PHASE_KEYS[phase])
-        if not isinstance(steps, list):
-            raise InputError(source, f"has no list {PHASE_KEYS[phase]!r} of steps")
         first = t
-        for k, step in enumerate(steps):
-            where = f"{phase} step {k}"
-            if not (isinstance(step, dict) and isinstance(step.get("parts"), list)
-                    and isinstance(step.get("frames"), list)):
-                raise InputError(source, f"{where} is not a step with parts and frames")
-            unknown = [p for p in step["parts"] if p not in known]
+        for k, step in enumerate(plan.steps(phase, source)):
+            unknown = [p for p in step.parts if p not in known]
             if unknown:
-                raise InputError(source, f"{where} moves part(s) {', '.join(map(str, unknown))} that the assembly "
+                raise InputError(source, f"{phase} step {k + 1} moves part(s) {', '.join(unknown)} that the assembly "
                                  f"{assembly.name!r} lacks")
-            frames = []
-            for i, frame in enumerate(step["frames"]):
-                if not isinstance(frame, dict) or any(p not in frame for p in step["parts"]):
-                    raise InputError(source, f"{where} frame {i} lacks a pose of each of its parts")
-                frames.append({p: _matrix(frame[p], source, f"{where} frame {i} of {p}") for p in step["parts"]})
-            span = _Span(phase=phase, index=k, parts=list(step["parts"]), status=str(step.get("status", "")),
-                         labels=[str(a.get("label", a.get("kind", ""))) for a in step.get("actions") or []
-                                 if isinstance(a, dict)],
-                         start=t, frames=frames)
+            span = _Span(phase=phase, index=k, parts=list(step.parts), status=step.status.value,
+                         labels=[str(a.get("label", a.get("kind", ""))) for a in step.actions],
+                         start=t, frames=[{p: frame[p] for p in step.parts} for frame in step.frames])
             spans.append(span)
             t = span.end + config.step_gap
         last = spans[-1].end if spans and spans[-1].phase == phase else first
@@ -378,32 +345,24 @@ def _define_path(stage, path, span: _Span, centroids: dict[str, np.ndarray], col
         prim.SetCustomDataByKey(f"asmwarp:{key}", value)
 
 
-def _plan_to_export(plan: dict | str | os.PathLike, assembly: Assembly | None,
-                    meters_per_unit: float | None) -> tuple[str, dict, Assembly, float]:
-    """(the plan's name for messages, the plan dict, its assembly, metres per unit) of an export:
-    the plan read where a path is given, the assembly loaded where none is, the unit the plan
+def _plan_to_export(plan: Plan | dict | str | os.PathLike, assembly: Assembly | None,
+                    meters_per_unit: float | None) -> tuple[str, Plan, Assembly, float]:
+    """(the plan's name for messages, the plan, its assembly, metres per unit) of an export: the
+    plan read where a path is given, the assembly loaded where none is, the unit the plan
     recorded where none is given. Raises InputError for a file that is no plan, a recorded unit
     that is no positive length, or parts that do not match the assembly's."""
-    source = "<plan>"
-    if not isinstance(plan, dict):
-        source = str(plan)
-        plan = read_plan(plan)
-    if plan.get("schema") != PLAN_SCHEMA:
-        raise InputError(source, f"is not an asmwarp plan (expected schema {PLAN_SCHEMA!r})")
+    source = "<plan>" if isinstance(plan, (Plan, dict)) else str(plan)
+    plan = Plan.of(plan, source) if isinstance(plan, (Plan, dict)) else Plan.read(plan)
     if meters_per_unit is None:
-        recorded = (plan.get("assembly") or {}).get("meters_per_unit", 1.0)
+        recorded = plan.assembly.get("meters_per_unit", 1.0)
         if not (isinstance(recorded, (int, float)) and math.isfinite(recorded) and recorded > 0.0):
             raise InputError(source, f"records meters_per_unit {recorded!r}, not a positive length [m]")
         meters_per_unit = float(recorded)
     if assembly is None:
-        from asmwarp.check import load_plan_assembly
-
-        assembly = load_plan_assembly(plan)
-    plan_parts = plan.get("parts")
-    if not isinstance(plan_parts, list) or set(plan_parts) != set(assembly.part_ids):
-        plan_parts = plan_parts if isinstance(plan_parts, list) else []
-        missing = sorted(set(assembly.part_ids) - set(plan_parts))
-        extra = sorted(set(map(str, plan_parts)) - set(assembly.part_ids))
+        assembly = plan.load_assembly()
+    if set(plan.parts) != set(assembly.part_ids):
+        missing = sorted(set(assembly.part_ids) - set(plan.parts))
+        extra = sorted(set(plan.parts) - set(assembly.part_ids))
         raise InputError(source, f"its parts do not match assembly {assembly.name!r} (missing from the plan: "
                          f"{', '.join(missing) or '-'}; not in the assembly: {', '.join(extra) or '-'})")
     return source, plan, assembly, meters_per_unit
@@ -424,15 +383,15 @@ def _export_layer(layer, path: Path) -> None:
         raise
 
 
-def export_usd(plan: dict | str | os.PathLike, assembly: Assembly | None, path: str | os.PathLike, *,
+def export_usd(plan: Plan | dict | str | os.PathLike, assembly: Assembly | None, path: str | os.PathLike, *,
                order: str = UsdExportOrder.BOTH, meters_per_unit: float | None = None,
                config: UsdExportConfig = UsdExportConfig()) -> Path:
     """Write a plan as an animated USD stage (conventions in the module docstring).
 
     Args:
-        plan: a plan dict (schema ``asmwarp.plan/1``) or the path of a plan file.
+        plan: a Plan, its JSON (schema ``asmwarp.plan/1``) or the path of a plan file.
         assembly: the assembly the plan moves, in its input frame and units; None loads the one
-            the plan names (``asmwarp.check.load_plan_assembly``).
+            the plan names (``Plan.load_assembly``).
         path: the USD file to write: ``.usda`` (text), ``.usdc`` or ``.usd`` (binary crate).
         order: ``"both"`` (the removals, then the assembly steps when the plan has them),
             ``"disassembly"`` or ``"assembly"``.
@@ -489,10 +448,10 @@ def export_usd(plan: dict | str | os.PathLike, assembly: Assembly | None, path: 
     _define_camera(stage, root.GetPath().AppendChild("Camera"), box, config)
 
     layer = stage.GetRootLayer()
-    layer.documentation = f"asmwarp plan of {assembly.name!r} ({plan.get('status', '?')}), order {order}"
+    layer.documentation = f"asmwarp plan of {assembly.name!r} ({plan.status or '?'}), order {order}"
     layer.customLayerData = {"asmwarp": {
         "format": USD_FORMAT, "plan_schema": PLAN_SCHEMA, "assembly": assembly.name,
-        "plan_status": str(plan.get("status", "")), "order": order,
+        "plan_status": str(plan.status or ""), "order": str(order),
         "phases": {phase: {"start": float(first), "end": float(last)} for phase, (first, last) in ranges.items()},
         "step_keys": Vt.StringArray([s.key for s in spans]), "steps": steps,
     }}

@@ -232,8 +232,8 @@ class Data:
     """Moving bodies per world: 1 (``rollout``) or ``MAX_BODIES`` (``rollout_bodies``)."""
     views: dict = field(default_factory=dict, repr=False, compare=False)
     """Cache of ``rollout``'s per-thread runs of worlds: (first, end, the arrays' ids) -> Data of
-    views into these arrays (a wp.array slice costs about 15 µs of Python, a run's 14 of them
-    0.2 ms per step); the ids make a reassigned array miss the cache rather than hit a stale view."""
+    views into these arrays (slicing a wp.array costs Python time at every step, per array and
+    run); the ids make a reassigned array miss the cache rather than hit a stale view."""
     cache: dict = field(default_factory=dict, repr=False, compare=False)
     """The last ``device`` struct, keyed by the ids of the arrays it holds and its scalars."""
 
@@ -245,7 +245,8 @@ class Data:
 
 def _cached_struct(owner: Model | Data, struct: wp.codegen.Struct):
     """``owner``'s fields as a ``struct`` instance, kept in ``owner.cache`` while every array
-    field is the same object and every scalar the same value (setting a struct's fields costs tens of µs of Python a launch)."""
+    field is the same object and every scalar the same value (setting a struct's fields costs
+    Python time at every launch)."""
     values = {name: getattr(owner, name) for name in struct.vars}
     key = tuple(id(v) if isinstance(v, wp.array) else v for v in values.values())
     if owner.cache.get("key") != key:

@@ -34,7 +34,7 @@ from asmwarp.bench import (
 from asmwarp.check import check_plan
 from asmwarp.config import BenchConfig, GridPrecision
 from asmwarp.fixtures import peg_in_hole
-from asmwarp.io import read_plan
+from asmwarp.plan import read_plan
 from asmwarp.report import method_name, tables, write_report
 from asmwarp.simulation import Scene
 

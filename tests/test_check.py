@@ -10,8 +10,9 @@ import pytest
 import trimesh
 
 from asmwarp.assembly import InputError, assembly_from_meshes
-from asmwarp.check import check_plan, load_plan_assembly
+from asmwarp.check import check_plan
 from asmwarp.config import CheckConfig, SimConfig
+from asmwarp.plan import load_plan_assembly
 
 MARGIN = SimConfig().collision_margin
 TOL = CheckConfig().tolerance

@@ -128,7 +128,7 @@ def test_planner_takes_the_peg_out(request, planner, device):
     assert result.status == Status.SUCCESS, result.status
     assert result.actions and all(a["kind"] == "path" for a in result.actions)
     assert result.actions[-1]["end_frame"] == len(result.frames) - 1
-    assert 0.0 <= result.max_penetration <= max(result.thresholds.values())
+    assert 0.0 <= result.max_penetration <= max(result.penetration_threshold.values())
     report = check_plan(plan_dict, asm, CHECK)
     assert report.valid, report.format()
 

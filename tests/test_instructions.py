@@ -37,7 +37,9 @@ from asmwarp.instructions import (
     step_motions,
     write_instructions,
 )
+from asmwarp.plan import Step
 from asmwarp.sequence import plan_assembly
+from asmwarp.status import Status
 
 CONFIG = InstructionsConfig()
 SAMPLES = 20_000
@@ -350,8 +352,9 @@ def _screw(turns: float, drop: float, steps: int, z0: float) -> list[np.ndarray]
     return out
 
 
-def _step(actions, frames) -> dict:
-    return {"parts": ["nut"], "frames": [{"nut": f.tolist()} for f in frames], "actions": actions}
+def _step(actions, frames) -> Step:
+    return Step(parts=["nut"], status=Status.SUCCESS, frames=[{"nut": np.asarray(f)} for f in frames], actions=actions,
+                depth=0, nodes_expanded=0, sim_steps=0, max_penetration=0.0)
 
 
 def _action(kind, axis, start, end):
@@ -476,7 +479,7 @@ def test_sheet_of_a_step_assembly(tmp_path):
     counts the three instances of its bolt as one item."""
     pytest.importorskip("cascadio")
     from asmwarp.assembly import load_assembly
-    from asmwarp.io import PLAN_SCHEMA
+    from asmwarp.plan import PLAN_SCHEMA
 
     source = Path(__file__).resolve().parent / "data" / "bolts.step"
     asm = load_assembly(source)

@@ -61,7 +61,8 @@ def test_plan_file_follows_the_schema(peg, device, tmp_path):
     jsonschema = pytest.importorskip("jsonschema")
     asm, scene = peg
     _, plan = plan_and_check(asm, "peg", device=device, scene=scene)
-    from asmwarp.io import atomic_write_json, read_plan
+    from asmwarp.io import atomic_write_json
+    from asmwarp.plan import read_plan
 
     path = atomic_write_json(tmp_path / "plan.json", plan)
     loaded = read_plan(path)
@@ -217,7 +218,7 @@ def test_a_rejected_candidate_sends_the_search_on(device):
     gate = StrictGate(scene)
     problem = gate.problem((asm.index("slider"),), (), PlanConfig().search, rotation=False)
     first = plan_part_removal(asm, "slider", rng=np.random.default_rng(0), device=device, scene=scene)
-    assert first.status == Status.SUCCESS and first.rejected == 0
+    assert first.status == Status.SUCCESS and first.rejected_candidates == 0
     banned = first.actions[0]["label"]
     strict = problem.accept
     problem.accept = lambda segments, deadline=None: ((False, 0) if segments[0].action.label == banned
@@ -226,7 +227,7 @@ def test_a_rejected_candidate_sends_the_search_on(device):
     assert path.status == Status.SUCCESS and path.verified
     assert path.rejected >= 1 and path.segments[0].action.label != banned
     result = removal_result(scene, problem, path)
-    assert result.rejected == path.rejected
+    assert result.rejected_candidates == path.rejected
     plan = removal_plan(asm, [result], planner="bfs", config=PlanConfig(), seed=0, device=device,
                         time_s=0.0, scene=scene)
     assert plan["disassembly"][0]["rejected_candidates"] == path.rejected

@@ -21,7 +21,8 @@ from asmwarp import fixtures  # noqa: E402
 from asmwarp.assembly import InputError, load_assembly  # noqa: E402
 from asmwarp.cli import EXIT_BAD_INPUT, EXIT_OK, main  # noqa: E402
 from asmwarp.config import PlanConfig, SequenceConfig  # noqa: E402
-from asmwarp.usd_export import PART_ID_ATTR, PHASE_KEYS, UsdExportConfig, export_usd  # noqa: E402
+from asmwarp.plan import PHASE_KEYS  # noqa: E402
+from asmwarp.usd_export import PART_ID_ATTR, UsdExportConfig, export_usd  # noqa: E402
 
 ATOL = 1e-5
 """Pose and vertex agreement [input units]: float32 points and double transforms."""
