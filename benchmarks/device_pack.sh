@@ -51,7 +51,9 @@ for p in "$tmp"/site.tar.xz.*; do
   n=$((n + 1))
   mkdir ".devpk$n"
   mv "$p" ".devpk$n/"
-  grep -qx "/.devpk$n/" .git/info/exclude 2>/dev/null || echo "/.devpk$n/" >> .git/info/exclude
+  exclude=$(git rev-parse --git-path info/exclude)  # a fresh clone may have no info/ folder
+  mkdir -p "$(dirname "$exclude")"
+  grep -qx "/.devpk$n/" "$exclude" 2>/dev/null || echo "/.devpk$n/" >> "$exclude"
 done
 echo "$n" > ".devpk$n/piece-count"
 # the kernel cache, when the warp-lang here is the one sent (a cache serves only its own version)
