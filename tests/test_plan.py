@@ -208,12 +208,21 @@ def test_twist_lock_turns_into_its_stop_then_lifts_out(device):
 def test_a_rejected_candidate_sends_the_search_on(device):
     """A candidate path that the strict check refuses is no success: BFS counts it, leaves that
     branch and reports the next path that passes. Here every path whose first push is the one
-    BFS tries first is refused (a real acceptor: that rule, then the independent checker)."""
+    BFS tries first is refused (a real acceptor: that rule, then the independent checker). The
+    square peg sits in a through hole, so it also comes out the other way: the next path exists
+    on every device (in the L-channel it hung on a sideways shift within the clearance, which
+    on a GPU's rounding was no new state, and the search was exhausted there)."""
+    from asmwarp.assembly import assembly_from_meshes
     from asmwarp.disassembly import StrictGate, removal_result
+    from asmwarp.fixtures.solids import box_solid, to_trimesh
     from asmwarp.planners import run_planner
     from asmwarp.search import Budget
 
-    asm = fixtures.l_channel()
+    gap = 0.05  # the through hole's clearance [unit]
+    plate = box_solid((-3.0, -3.0, -1.0), (3.0, 3.0, 1.0)) - box_solid((-1.0 - gap, -1.0 - gap, -2.0),
+                                                                       (1.0 + gap, 1.0 + gap, 2.0))
+    peg = box_solid((-1.0, -1.0, -1.0), (1.0, 1.0, 1.0))
+    asm = assembly_from_meshes("through_peg", {"plate": to_trimesh(plate), "slider": to_trimesh(peg)})
     scene = Scene.build(asm, device=device)
     gate = StrictGate(scene)
     problem = gate.problem((asm.index("slider"),), (), PlanConfig().search, rotation=False)
