@@ -16,11 +16,12 @@ than ``SearchConfig.frame_tolerance``.
 from __future__ import annotations
 
 import time
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
+from asmwarp.actions import action_set
 from asmwarp.assembly import Assembly
 from asmwarp.check import StepVerifier
 from asmwarp.check_geometry import CheckDeadline
@@ -29,8 +30,8 @@ from asmwarp.overlap import overlaps_at_rest, refuse_overlaps
 from asmwarp.parts import BUILTIN_PREFIX
 from asmwarp.plan import Plan, Step
 from asmwarp.planners import PLANNERS, run_planner
-from asmwarp.search import Budget, PathResult, RemovalProblem, Segment
-from asmwarp.simulation import Scene
+from asmwarp.search import Budget, PathResult, PlannerBfs, RemovalProblem, Segment
+from asmwarp.simulation import Scene, default_worlds
 from asmwarp.status import Status
 
 
@@ -231,6 +232,29 @@ def plan_part_removal(assembly: Assembly, part_ids, *, rotation: bool = False, p
     result = removal_result(scene, problem, path)
     result.time_s = time.perf_counter() - t0
     return result
+
+
+def plan_removals(jobs: list[tuple[Scene, Sequence[str]]], *, rotation: bool = False,
+                  config: PlanConfig = PlanConfig(), max_time: float | None = None) -> list[Step]:
+    """BFS removals of several assemblies planned together: job i takes ``part_ids`` out of
+    its scene's assembly, and every search's worlds advance in the same launches (one per
+    planning step for all of them, ``PlannerBfs.run_many``). Each search holds as many worlds as
+    it would alone, so each step is the one ``plan_part_removal`` finds alone (bit for bit on
+    the CPU). The scenes must share one ``SimConfig`` and device; the budget (``max_time``,
+    default ``config.search.max_time``, and the expansions) is the batch's. A step's ``time_s``
+    is the batch's search time."""
+    search = config.search
+    problems = []
+    for scene, part_ids in jobs:
+        refuse_overlaps(scene)
+        ids = [part_ids] if isinstance(part_ids, str) else list(part_ids)
+        moving = tuple(scene.assembly.index(p) for p in ids)
+        problems.append(StrictGate(scene).problem(moving, (), search, rotation=rotation))
+    budget = Budget(seconds=search.max_time if max_time is None else max_time, expansions=search.max_expansions)
+    nact = len(action_set(search, rotation=rotation))
+    paths = PlannerBfs().run_many(problems, budget, max_depth=search.max_depth,
+                                  slots=default_worlds(jobs[0][0].device, nact))
+    return [removal_result(scene, problem, path) for (scene, _), problem, path in zip(jobs, problems, paths)]
 
 
 def plan_removal_file(assembly: Assembly, part_ids, *, scene: Scene, planner: str = "bfs", rotation: bool = False,

@@ -38,10 +38,11 @@ from scipy.spatial.transform import Rotation
 
 from asmwarp.actions import Action
 from asmwarp.config import DisassembledTest
+from asmwarp.device_model import POSE_ROUND_OFF
 from asmwarp.kernels.collide import pose_penetration
 from asmwarp.kernels.types import PART_ABSENT, PART_FIXED, PART_MOVING
 from asmwarp.search import IDENTITY_QUAT, Budget, PathResult, RemovalProblem, Segment, hold_to_check
-from asmwarp.simulation import POSE_ROUND_OFF, lanes_for
+from asmwarp.simulation import lanes_for
 from asmwarp.status import Status
 
 STRAIGHT_TOLERANCE = 1e-6

@@ -25,6 +25,7 @@ gives one plan.
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -184,10 +185,12 @@ class RemovalProblem:
         m = self.pose(pos, rot)
         return {i: m for i in self.moving}
 
-    def spec(self, pos: np.ndarray, rot: np.ndarray, action: Action) -> WorldSpec:
+    def spec(self, pos: np.ndarray, rot: np.ndarray, action: Action, scene: int = 0) -> WorldSpec:
+        """The world of one push from (pos, rot); ``scene``: this problem's scene's index among
+        a ``BatchSim``'s."""
         force, torque = wrench(action, self.config)
         return WorldSpec(moving=self.moving, absent=self.absent, pos=tuple(pos), rot=tuple(rot),
-                         force=force, torque=torque)
+                         force=force, torque=torque, scene=scene)
 
     def kept_step(self, step, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float] | None:
         """World ``k``'s planning step as a planner may keep it: the end state, the saved states
@@ -335,51 +338,46 @@ class PlannerBfs:
         return self.run_many([problem], budget, max_depth=max_depth)[0]
 
     def run_many(self, problems: list[RemovalProblem], budget: Budget, *, max_depth: int | None = None,
-                 capacity: int | None = None) -> list[PathResult]:
-        """Independent searches (for example, every remaining part of an assembly) sharing one
-        batch of worlds; each ends on its own success. Frontier nodes fill free world slots in
-        problem order, then FIFO, so the outcome is deterministic.
+                 capacity: int | None = None, slots: int | None = None) -> list[PathResult]:
+        """Independent searches (every remaining part of an assembly, or a part of each of several
+        assemblies) sharing one batch of worlds; each ends on its own success. Frontier nodes fill
+        free world slots in problem order, then FIFO, so the outcome is deterministic.
 
         Args:
-            problems: removal problems of one scene.
+            problems: removal problems, of one scene or of several: their worlds advance in the
+                same launches, each world as it would alone.
             budget: shared wall-clock and expansion budget.
             max_depth: pushes allowed along a path (1 = the assembled state's pushes only).
-            capacity: worlds per batch; default ``SearchConfig.max_worlds``, else one world per
-                problem and action on the CPU and ``GPU_WORLDS`` on a GPU.
+            capacity: worlds per batch; default ``SearchConfig.max_worlds``, else ``slots`` per
+                problem, else one world per problem and action on the CPU, ``GPU_WORLDS`` on a GPU.
+            slots: the most worlds one search holds at once (None: the capacity). Given what a
+                search holds alone, each expands its nodes as alone and finds the same path.
         """
         searches = [self._start(p) for p in problems]
         for s in searches:
             s.deadline = budget.deadline()
-        scene = problems[0].scene
+        scenes = []
+        for p in problems:
+            if all(p.scene is not s for s in scenes):
+                scenes.append(p.scene)
+        where = {id(s): i for i, s in enumerate(scenes)}
         cfg = problems[0].config
         nact = max(len(s.actions) for s in searches)
-        cap = capacity or cfg.max_worlds or default_worlds(scene.device, nact * len(problems))
-        sim = BatchSim(scene, cap, rotation=any(p.rotation for p in problems))
+        cap = (capacity or cfg.max_worlds or (slots * len(problems) if slots else None)
+               or default_worlds(scenes[0].device, nact * len(problems)))
+        sim = BatchSim(scenes, cap, rotation=any(p.rotation for p in problems))
         active: list[tuple[_Search, Push]] = []
-        next_pid = 0
+        pids = itertools.count()
         while True:
             if budget.out_of_time():
                 for s in searches:
                     if not s.done:
                         s.result.status = Status.TIMEOUT
                 break
-            for s in searches:  # fill free world slots with whole frontier nodes
-                while not s.done and s.queue and len(active) + len(s.actions) <= cap:
-                    if budget.out_of_expansions(s.result.nodes_expanded):
-                        break
-                    n = s.queue.popleft()
-                    if max_depth is not None and s.nodes[n].depth >= max_depth:
-                        continue
-                    if s.tainted and s.tainted.intersection(_chain(s.nodes, n)):
-                        continue
-                    s.result.nodes_expanded += 1
-                    node = s.nodes[n]
-                    for a in s.actions:
-                        active.append((s, Push(next_pid, n, a, node.pos, node.rot, Segment(a, [], [], [], []))))
-                        next_pid += 1
+            self._fill(searches, active, cap, slots or cap, budget, max_depth, pids)
             if not active:
                 break
-            sim.load([s.problem.spec(p.pos, p.rot, p.action) for s, p in active])
+            sim.load([s.problem.spec(p.pos, p.rot, p.action, where[id(s.problem.scene)]) for s, p in active])
             step = sim.step()
             still = []
             for k, (s, push) in enumerate(active):
@@ -388,7 +386,7 @@ class PlannerBfs:
                 s.result.sim_steps += 1
                 if self._advance(s, push, step, k):
                     still.append((s, push))
-            active = [(s, p) for s, p in still if not s.done]
+            active[:] = [(s, p) for s, p in still if not s.done]
             if budget.report is not None:
                 depth = max(s.result.depth_reached for s in searches)
                 budget.report(f"depth {depth} reached, {sum(s.result.nodes_expanded for s in searches)} nodes expanded")
@@ -400,6 +398,31 @@ class PlannerBfs:
             s.result.time_s = budget.elapsed()
             out.append(s.result)
         return out
+
+    @staticmethod
+    def _fill(searches: list[_Search], active: list, cap: int, slots: int, budget: Budget, max_depth: int | None,
+              pids) -> None:
+        """Add whole frontier nodes' pushes to ``active`` (search, push) while the batch has
+        ``cap`` worlds free for them and their search holds at most ``slots``; ``pids`` numbers
+        the pushes."""
+        held = {id(s): 0 for s in searches}
+        for s, _ in active:
+            held[id(s)] += 1
+        for s in searches:
+            while (not s.done and s.queue and len(active) + len(s.actions) <= cap
+                   and held[id(s)] + len(s.actions) <= slots):
+                if budget.out_of_expansions(s.result.nodes_expanded):
+                    break
+                n = s.queue.popleft()
+                if max_depth is not None and s.nodes[n].depth >= max_depth:
+                    continue
+                if s.tainted and s.tainted.intersection(_chain(s.nodes, n)):
+                    continue
+                s.result.nodes_expanded += 1
+                node = s.nodes[n]
+                for a in s.actions:
+                    active.append((s, Push(next(pids), n, a, node.pos, node.rot, Segment(a, [], [], [], []))))
+                held[id(s)] += len(s.actions)
 
     @staticmethod
     def _start(problem: RemovalProblem) -> _Search:

@@ -12,8 +12,9 @@ import functools
 import importlib
 import pkgutil
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 import trimesh
@@ -22,10 +23,10 @@ import warp as wp
 import asmwarp.kernels
 from asmwarp.assembly import Assembly, InputError
 from asmwarp.config import SdfConfig, SimConfig, cpu_threads
+from asmwarp.device_model import cluster_order, device_model, merge_models
 from asmwarp.kernels.contact import rest_depths
 from asmwarp.kernels.rollout import ROLLOUT_KERNELS, check_blocks_per_sm, check_lanes, rollout
-from asmwarp.kernels.sdf import cull_grid
-from asmwarp.kernels.types import GRID_DTYPES, MAX_BODIES, PART_ABSENT, PART_FIXED, PART_MOVING, Data, Model
+from asmwarp.kernels.types import MAX_BODIES, PART_ABSENT, PART_FIXED, PART_MOVING, Data
 from asmwarp.sdf import GridFit, SdfGrid, refined_part_sdf
 
 TILE_LANES_CUDA = 256
@@ -33,11 +34,6 @@ TILE_LANES_CUDA = 256
 TILE_LANES_BODIES = 64
 """Lanes per world of the coupled (several-body) kernel on a GPU: its per-lane accumulator is
 ``BODIES_ACC_LEN`` floats, and 64 lanes of it fit a block's 48 KB of shared memory."""
-POSE_ROUND_OFF = 1.0e-5
-"""Added to every point's limit [unit] (``Model.contact_allowance``, the pose test's allowance):
-a contact point re-posed in float32 (rotated about the centre of mass and moved back) lands
-about 1e-6 from where the assembled state measured it, and must not find itself deeper than its
-depth at rest."""
 GPU_WORLDS = 1024
 """Default world cap of a search on a GPU: warp-notes' probe peaked at 1024-8192 worlds."""
 
@@ -178,63 +174,6 @@ def _part_bodies(assembly: Assembly, meshes: list[tuple[np.ndarray, np.ndarray]]
     return bodies, hits, t_sdf
 
 
-def _device_model(bodies: list[PartBody], sim: SimConfig, device: str):
-    """The device ``Model`` of the bodies: every grid in one array (as ``sim.grid_precision``
-    stores it) with its cull grid, the contact points and their clusters, and room for the depths
-    at rest. On the CPU a float32 model aliases the host grids, which become read-only views."""
-
-    n = len(bodies)
-    starts = np.zeros(n + 1, np.int32)
-    starts[1:] = np.cumsum([len(b.points) for b in bodies])
-    offsets = np.zeros(n, np.int32)
-    sizes = [b.sdf.values.size for b in bodies]
-    offsets[1:] = np.cumsum(sizes)[:-1]
-    clusters = [cluster_bounds(b.points, sim.cluster_points) for b in bodies]
-    cluster_starts = np.zeros(n + 1, np.int32)
-    cluster_starts[1:] = np.cumsum([len(r) for _, r in clusters])
-    cluster_points = np.concatenate([np.arange(starts[i], starts[i + 1], sim.cluster_points) for i in range(n)] + [starts[-1:]])
-    grid = GRID_DTYPES[sim.grid_precision]
-    nodes = np.concatenate([b.sdf.values.ravel() for b in bodies]).astype(wp.dtype_to_numpy(grid), copy=False)
-    stored = [nodes[o:o + size].reshape(b.sdf.values.shape) for b, o, size in zip(bodies, offsets, sizes, strict=True)]
-    # the cull grids bound the values as stored, so that a cull still never hides a contact
-    culls = [cull_grid(g.astype(np.float32, copy=False)) for g in stored]
-    on_cpu = wp.get_device(device).is_cpu
-    if on_cpu and nodes.dtype == np.float32:
-        # the CPU model aliases `nodes` (copy=False below), so each host grid becomes a read-only
-        # view of it rather than a second copy of every grid
-        for b, view in zip(bodies, stored, strict=True):
-            view.flags.writeable = False
-            b.sdf = replace(b.sdf, values=view)
-    cull_offsets = np.zeros(n, np.int32)
-    cull_offsets[1:] = np.cumsum([c.size for c in culls])[:-1]
-    vec3 = lambda a: wp.array(np.asarray(a, np.float32), dtype=wp.vec3, device=device)  # noqa: E731
-    model = Model(
-        nparts=n,
-        sdf_data=wp.array(nodes, dtype=grid, device=device, copy=not on_cpu),
-        sdf_offset=wp.array(offsets, dtype=int, device=device),
-        sdf_dims=wp.array(np.array([b.sdf.dims for b in bodies], np.int32), dtype=wp.vec3i, device=device),
-        sdf_origin=vec3([b.sdf.origin for b in bodies]),
-        sdf_inv_h=vec3([1.0 / b.sdf.h for b in bodies]),
-        sdf_cull=wp.array(np.concatenate([c.ravel() for c in culls]), dtype=float, device=device),
-        sdf_cull_offset=wp.array(cull_offsets, dtype=int, device=device),
-        box_lo=vec3([b.sdf.origin for b in bodies]),
-        box_hi=vec3([b.sdf.upper for b in bodies]),
-        point_pos=vec3(np.concatenate([b.points for b in bodies])),
-        point_start=wp.array(starts, dtype=int, device=device),
-        cluster_center=vec3(np.concatenate([c for c, _ in clusters])),
-        cluster_radius=wp.array(np.concatenate([r for _, r in clusters]).astype(np.float32), dtype=float, device=device),
-        cluster_start=wp.array(cluster_starts, dtype=int, device=device),
-        cluster_point=wp.array(cluster_points.astype(np.int32), dtype=int, device=device),
-        cluster_width=sim.cluster_points,
-        point_rest_part=wp.zeros(int(starts[-1]), dtype=int, device=device),
-        point_rest_depth=wp.zeros(int(starts[-1]), dtype=float, device=device),
-        pair_rest=wp.zeros((n, n), dtype=float, device=device),
-        contact_skin=sim.contact_skin,
-        contact_allowance=sim.dead_zone_fraction * sim.collision_margin + POSE_ROUND_OFF,
-    )
-    return model
-
-
 @dataclass
 class Scene:
     """An assembly in simulation units with its device Model. Build with ``Scene.build``."""
@@ -300,7 +239,7 @@ class Scene:
         owner = np.repeat(np.arange(len(part_points), dtype=np.int32), [len(q) for q in part_points])
         bodies, hits, t_sdf = _part_bodies(assembly, meshes, part_points, owner, sim, sdf, device=device,
                                            use_cache=use_cache, threads=threads)
-        model = _device_model(bodies, sim, device)
+        model = device_model(bodies, sim, device)
         n = len(bodies)
         pen = wp.zeros((n, n), dtype=float, device=device)
         rest_depths(model, wp.array(owner, dtype=int, device=device), pen)
@@ -344,40 +283,6 @@ def contact_points(meshes: list[tuple[np.ndarray, np.ndarray]], sim: SimConfig) 
     return out
 
 
-def cluster_order(points: np.ndarray, size: int) -> np.ndarray:
-    """Order of ``points`` (n, 3) that makes each run of ``size`` consecutive points (the last
-    run may be shorter) a spatially compact cluster: split at the median of the longest extent,
-    rounded to a multiple of ``size``, until a piece holds at most ``size`` points. Returns the
-    permutation (n,)."""
-    if size < 1:
-        raise ValueError(f"cluster size must be at least 1, got {size}")
-    order = np.arange(len(points))
-    done = []
-    todo = [order]
-    while todo:
-        idx = todo.pop()
-        if len(idx) <= size:
-            done.append(idx)
-            continue
-        p = points[idx]
-        axis = int(np.argmax(p.max(axis=0) - p.min(axis=0)))
-        idx = idx[np.argsort(p[:, axis], kind="stable")]
-        cut = size * int(np.ceil(len(idx) / (2 * size)))
-        todo += [idx[cut:], idx[:cut]]  # the lower half is popped first: it comes first
-    return np.concatenate(done) if done else order
-
-
-def cluster_bounds(points: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
-    """Bounding ball of each run of ``size`` consecutive ``points`` (n, 3): centres (k, 3) at
-    the runs' box centres and radii (k,) [unit], k = ceil(n / size)."""
-    if len(points) == 0:
-        return np.zeros((0, 3)), np.zeros(0)
-    starts = np.arange(0, len(points), size)
-    centers = 0.5 * (np.minimum.reduceat(points, starts) + np.maximum.reduceat(points, starts))
-    dist = np.linalg.norm(points - np.repeat(centers, size, axis=0)[:len(points)], axis=1)
-    return centers, np.maximum.reduceat(dist, starts)
-
-
 @dataclass
 class StepResult:
     """Per-world summaries after one planning step (numpy, first ``nworld`` rows)."""
@@ -387,9 +292,10 @@ class StepResult:
     rot: np.ndarray
     """(W, 4) rotation quaternion, xyzw; (W, B, 4) with B > 1 bodies per world."""
     part_pen: np.ndarray
-    """(W, nparts) deepest penetration per non-moving part during the step [unit]."""
+    """(W, ncol) deepest penetration per non-moving part of the world's scene (column p: its
+    part p; ncol: the most parts of a scene of the batch) during the step [unit]."""
     part_excess: np.ndarray
-    """(W, nparts) deepest penetration of a point beyond its limit [unit]; > 0 means touching."""
+    """(W, ncol) deepest penetration of a point beyond its limit [unit]; > 0 means touching."""
     contact_count: np.ndarray
     """(W,) contacts exerting force at the last substep."""
     traj_pos: np.ndarray
@@ -434,6 +340,8 @@ class WorldSpec(BodySpec):
 
     absent: tuple[int, ...] = ()
     others: tuple[BodySpec, ...] = ()
+    scene: int = 0
+    """Index of the world's scene among the ``BatchSim``'s; part indices are that scene's."""
     """Further moving bodies, each pushed by its own action and in contact with the first; the
     world needs a ``BatchSim`` with ``bodies`` > ``len(others)``."""
 
@@ -443,14 +351,19 @@ class WorldSpec(BodySpec):
 
 
 class BatchSim:
-    """Up to ``capacity`` worlds of one scene, advanced together one planning step at a time.
+    """Up to ``capacity`` worlds of one scene, or of several (``WorldSpec.scene`` says whose),
+    advanced together one planning step at a time.
 
     Device arrays are allocated once; ``load`` uploads the worlds' specs and ``step`` runs one
     fused launch and reads back only per-world summaries and the saved states of the step.
+    Several scenes share one model (``merge_models``): a world visits only its own scene's
+    parts, so it steps as it would alone, bit for bit on the CPU.
     """
 
-    def __init__(self, scene: Scene, capacity: int, *, rotation: bool, bodies: int = 1, lanes: int | None = None):
-        """``lanes``: threads per world (the tile's block size); None picks the device's default
+    def __init__(self, scene: Scene | Sequence[Scene], capacity: int, *, rotation: bool, bodies: int = 1,
+                 lanes: int | None = None):
+        """``scene``: a scene, or several that share one ``SimConfig`` and device (their
+        models are merged here, once). ``lanes``: threads per world (the tile's block size); None picks the device's default
         (``lanes_for``; at most ``TILE_LANES_BODIES`` for coupled bodies). It changes only the
         order of the per-world sums: rounding, which stiff contact amplifies (its size:
         ``benchmarks/RESULTS.md``); it must be at most the cluster width
@@ -458,7 +371,13 @@ class BatchSim:
 
         if bodies not in (1, MAX_BODIES):
             raise ValueError(f"{bodies} moving bodies per world; the simulator takes 1 or {MAX_BODIES}")
-        self.scene = scene
+        self.scenes = [scene] if isinstance(scene, Scene) else list(scene)
+        scene = self.scene = self.scenes[0]
+        if any(s.sim != scene.sim or s.device != scene.device for s in self.scenes):
+            raise ValueError("scenes stepped together must share their SimConfig and device")
+        self.model = scene.model if len(self.scenes) == 1 else merge_models([s.model for s in self.scenes])
+        """The device model of every scene: scene i's parts from ``part_first[i]``."""
+        self.part_first = np.cumsum([0] + [s.nparts for s in self.scenes])[:-1].astype(np.int32)
         self.capacity = int(capacity)
         self.rotation = bool(rotation)
         self.bodies = int(bodies)
@@ -472,10 +391,13 @@ class BatchSim:
         self.threads = cpu_threads(scene.sim.cpu_threads)
         """Host threads of a CPU step (``SimConfig.cpu_threads`` resolved)."""
         self._codes = (int(PART_ABSENT), int(PART_FIXED), int(PART_MOVING))
-        d, n, w, wb = scene.device, scene.nparts, self.capacity, self.capacity * self.bodies
+        d, w, wb = scene.device, self.capacity, self.capacity * self.bodies
+        n = max(s.nparts for s in self.scenes)  # the columns of the per-part arrays
         self.data = Data(
             nworld=0,
             part_state=wp.zeros((w, n), dtype=int, device=d),
+            part_first=wp.zeros(w, dtype=int, device=d),
+            part_count=wp.zeros(w, dtype=int, device=d),
             com=wp.zeros(wb, dtype=wp.vec3, device=d),
             mass=wp.ones(wb, dtype=float, device=d),
             inertia=wp.zeros(wb, dtype=wp.mat33, device=d),
@@ -493,15 +415,15 @@ class BatchSim:
             traj_excess=wp.zeros((w, scene.sim.saved_states), dtype=float, device=d),
             bodies=self.bodies,
         )
-        self._body_cache: dict[tuple[int, ...], tuple[float, np.ndarray, np.ndarray]] = {}
+        self._body_cache: dict[tuple, tuple[float, np.ndarray, np.ndarray]] = {}
         self.steps_run = 0
         """Planning steps simulated, summed over worlds."""
 
-    def body(self, moving: tuple[int, ...]) -> tuple[float, np.ndarray, np.ndarray]:
-        """Mass, centre of mass and inertia of a moving set (cached)."""
-        key = tuple(sorted(moving))
+    def body(self, moving: tuple[int, ...], scene: int = 0) -> tuple[float, np.ndarray, np.ndarray]:
+        """Mass, centre of mass and inertia of a moving set of scene ``scene`` (cached)."""
+        key = (scene, tuple(sorted(moving)))
         if key not in self._body_cache:
-            self._body_cache[key] = self.scene.body(key)
+            self._body_cache[key] = self.scenes[scene].body(key[1])
         return self._body_cache[key]
 
     def load(self, worlds: list[WorldSpec]) -> None:
@@ -510,9 +432,11 @@ class BatchSim:
         if len(worlds) > self.capacity:
             raise ValueError(f"{len(worlds)} worlds exceed the capacity of {self.capacity}")
         absent, fixed, moving_code = self._codes
-        n, w, nb = self.scene.nparts, len(worlds), self.bodies
+        w, nb = len(worlds), self.bodies
         slots = self.capacity * nb
-        state = np.full((self.capacity, n), fixed, np.int32)
+        state = np.full(self.data.part_state.shape, absent, np.int32)
+        first = np.zeros(self.capacity, np.int32)
+        count = np.zeros(self.capacity, np.int32)
         com = np.zeros((slots, 3), np.float32)
         mass = np.ones(slots, np.float32)
         inertia = np.tile(np.eye(3, dtype=np.float32), (slots, 1, 1))
@@ -524,15 +448,19 @@ class BatchSim:
             bodies = spec.bodies()
             if len(bodies) > nb:
                 raise ValueError(f"world {k} has {len(bodies)} moving bodies; this simulator takes {nb}")
+            first[k], count[k] = self.part_first[spec.scene], self.scenes[spec.scene].nparts
+            state[k, :count[k]] = fixed
             state[k, list(spec.absent)] = absent
             for b, body in enumerate(bodies):
                 j = k * nb + b
                 state[k, list(body.moving)] = moving_code + b
-                mass[j], com[j], inertia[j] = self.body(body.moving)
+                mass[j], com[j], inertia[j] = self.body(body.moving, spec.scene)
                 pos[j], rot[j], force[j], torque[j] = body.pos, body.rot, body.force, body.torque
         d = self.data
         d.nworld = w
         d.part_state.assign(state)
+        d.part_first.assign(first)
+        d.part_count.assign(count)
         d.com.assign(com)
         d.mass.assign(mass)
         d.inertia.assign(inertia)
@@ -548,7 +476,7 @@ class BatchSim:
         d, cfg = self.data, self.scene.sim
         if d.nworld == 0:
             raise RuntimeError("no worlds loaded")
-        rollout(self.scene.model, d, kn=cfg.contact_stiffness, kd=cfg.contact_damping, dt=cfg.dt,
+        rollout(self.model, d, kn=cfg.contact_stiffness, kd=cfg.contact_damping, dt=cfg.dt,
                 nsubstep=cfg.substeps, rotation=self.rotation, block_dim=self.lanes, threads=self.threads,
                 blocks_per_sm=cfg.cuda_blocks_per_sm)
         self.steps_run += d.nworld

@@ -49,7 +49,7 @@ def _pose_penetration_kernel(grid) -> wp.Kernel:
             return
         lanes = cluster_lanes(lane, nlane, model.cluster_width)
         # no force (vec_none), only the penetrations, below no skin
-        acc, worst = moving_body_contacts(vec_none(), model, lanes, part_state_in, 0, allowance, 0.0,
+        acc, worst = moving_body_contacts(vec_none(), model, lanes, part_state_in, 0, 0, model.nparts, allowance, 0.0,
                                           model.contact_skin, com_in, pos_in[poseid], rot_in[poseid],
                                           vec_bodies(), 0.0, 0.0, 0.0, pen_out, excess_out, poseid)
         if worst > 0.0:

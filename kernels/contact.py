@@ -342,26 +342,29 @@ def pair_contacts(
 
 @wp.func
 def moving_body_contacts(
-    acc: Any, model: Any, lanes: Lanes, state: wp.array2d(dtype=int), state_row: int,
+    acc: Any, model: Any, lanes: Lanes, state: wp.array2d(dtype=int), state_row: int, first: int, count: int,
     allowance: float, skin: float, rest_shift: float, c: wp.vec3, x: wp.vec3, q: wp.quat,
     vel: vec_bodies, kn: float, kd: float, turn: float,
     pen_out: wp.array2d(dtype=float), excess_out: wp.array2d(dtype=float), out_row: int,
 ):
-    """Every pair of a part of the one moving body (``state[state_row]`` PART_MOVING, at
-    displacement x and rotation q about its centre of mass c) and a fixed part whose boxes meet,
-    as ``pair_contacts``. Writes each fixed part's deepest penetration and excess into row
-    ``out_row`` of ``pen_out`` and ``excess_out`` (atomic max). Returns the accumulator and the
-    deepest excess over every pair [unit]."""
+    """Every pair of a part of the one moving body (at displacement x and rotation q about its
+    centre of mass c) and a fixed part whose boxes meet, as ``pair_contacts``, among the
+    ``count`` parts ``first ..`` of the model (one assembly's): part ``first + j`` has state
+    ``state[state_row, j]``. Writes fixed part ``first + j``'s deepest penetration and excess into
+    column j of row ``out_row`` of ``pen_out`` and ``excess_out`` (atomic max). Returns the
+    accumulator and the deepest excess over every pair [unit]."""
     zero = wp.vec3(0.0)  # the pose of a fixed part
     still = wp.quat_identity()
     worst = float(0.0)
-    for mp in range(model.nparts):
-        if state[state_row, mp] != PART_MOVING:
+    for a in range(count):
+        if state[state_row, a] != PART_MOVING:
             continue
+        mp = first + a
         mwlo, mwhi = moved_box(model.box_lo[mp], model.box_hi[mp], c, x, q)
-        for fp in range(model.nparts):
-            if state[state_row, fp] != PART_FIXED:
+        for b in range(count):
+            if state[state_row, b] != PART_FIXED:
                 continue
+            fp = first + b
             flo = model.box_lo[fp]
             fhi = model.box_hi[fp]
             if not box_overlap(mwlo, mwhi, flo, fhi):
@@ -370,9 +373,9 @@ def moving_body_contacts(
                                           mp, 0, c, x, q, mwlo, mwhi, fp, -1, zero, zero, still, flo, fhi,
                                           vel, kn, kd, turn)
             if pen > 0.0:
-                wp.atomic_max(pen_out, out_row, fp, pen)
+                wp.atomic_max(pen_out, out_row, b, pen)
             if exc > 0.0:
-                wp.atomic_max(excess_out, out_row, fp, exc)
+                wp.atomic_max(excess_out, out_row, b, exc)
                 worst = wp.max(worst, exc)
     return acc, worst
 

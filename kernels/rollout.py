@@ -166,6 +166,8 @@ def _rollout_kernel(tiled: bool, grid, blocks: int = 1) -> wp.Kernel:
             worldid = wp.tid()
             lane = 0
             lanes = cluster_lanes(0, 1, model.cluster_width)
+        first = data.part_first[worldid]
+        nparts = data.part_count[worldid]
         c = data.com[worldid]
         m = data.mass[worldid]
         fm = data.force[worldid] * m  # the action is an acceleration: F = m a
@@ -180,7 +182,7 @@ def _rollout_kernel(tiled: bool, grid, blocks: int = 1) -> wp.Kernel:
         count = int(0)
         every = nsubstep // data.traj_pos.shape[1]  # substeps between saved states (rollout checks it divides)
         for step in range(nsubstep):
-            acc, worst = moving_body_contacts(vec_acc(), model, lanes, data.part_state, worldid,
+            acc, worst = moving_body_contacts(vec_acc(), model, lanes, data.part_state, worldid, first, nparts,
                                               model.contact_allowance, model.contact_skin, 0.0, c, x, q,
                                               set_body_row(vec_bodies(), 0, v, w), kn, kd, 1.0,
                                               data.part_pen, data.part_excess, worldid)
@@ -253,24 +255,29 @@ def bodies_contacts(acc: vec_bodies_acc, model: Any, lanes: Lanes, data: DATA_ST
                     vel: vec_bodies, kn: float, kd: float, turn: float):
     """Every pair of world ``worldid`` whose boxes meet, of a part of a moving body (body b's
     parts: ``data.part_state`` PART_MOVING + b, at centre c_b, displacement x_b, rotation q_b)
-    and a part of a later body or a fixed part, as ``pair_contacts``. Writes the deepest
-    penetration and excess of each pair into ``data.part_pen``/``part_excess`` for the second
-    part, and for the first too where both move. Returns the accumulator and the deepest excess
-    over every pair [unit]."""
+    and a part of a later body or a fixed part, among the world's parts (``data.part_first``,
+    ``part_count``: column j is the model's part first + j), as ``pair_contacts``. Writes the
+    deepest penetration and excess of each pair into ``data.part_pen``/``part_excess`` for the
+    second part, and for the first too where both move. Returns the accumulator and the deepest
+    excess over every pair [unit]."""
     worst = float(0.0)
-    for pa in range(model.nparts):
-        sa = data.part_state[worldid, pa]
+    first = data.part_first[worldid]
+    count = data.part_count[worldid]
+    for ja in range(count):
+        sa = data.part_state[worldid, ja]
         if sa < PART_MOVING:
             continue
+        pa = first + ja
         ba = sa - PART_MOVING
         ca = body_select(ba, c0, c1)
         xa = body_select(ba, x0, x1)
         qa = wp.where(ba == 0, q0, q1)
         alo, ahi = moved_box(model.box_lo[pa], model.box_hi[pa], ca, xa, qa)
-        for pb in range(model.nparts):
-            sb = data.part_state[worldid, pb]
+        for jb in range(count):
+            sb = data.part_state[worldid, jb]
             if sb == PART_ABSENT:
                 continue
+            pb = first + jb
             bb = int(-1)
             cb = wp.vec3(0.0)
             xb = wp.vec3(0.0)
@@ -289,14 +296,14 @@ def bodies_contacts(acc: vec_bodies_acc, model: Any, lanes: Lanes, data: DATA_ST
                                           pa, ba, ca, xa, qa, alo, ahi, pb, bb, cb, xb, qb, blo, bhi,
                                           vel, kn, kd, turn)
             if pen > 0.0:
-                wp.atomic_max(data.part_pen, worldid, pb, pen)
+                wp.atomic_max(data.part_pen, worldid, jb, pen)
                 if bb >= 0:
-                    wp.atomic_max(data.part_pen, worldid, pa, pen)
+                    wp.atomic_max(data.part_pen, worldid, ja, pen)
             if exc > 0.0:
-                wp.atomic_max(data.part_excess, worldid, pb, exc)
+                wp.atomic_max(data.part_excess, worldid, jb, exc)
                 worst = wp.max(worst, exc)
                 if bb >= 0:
-                    wp.atomic_max(data.part_excess, worldid, pa, exc)
+                    wp.atomic_max(data.part_excess, worldid, ja, exc)
     return acc, worst
 
 
@@ -425,7 +432,7 @@ def _world_slice(data: Data, a: int, b: int) -> Data:
     key = (a, b, tuple(id(x) for x in arrays.values()))
     if key not in data.views:
         nb = data.bodies
-        per_world = {"part_state", "part_pen", "part_excess", "contact_count", "traj_excess"}
+        per_world = {"part_state", "part_first", "part_count", "part_pen", "part_excess", "contact_count", "traj_excess"}
         views = {name: x[a:b] if name in per_world else x[a * nb: b * nb] for name, x in arrays.items()}
         data.views[key] = Data(nworld=b - a, bodies=nb, **views)
     return data.views[key]

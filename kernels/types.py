@@ -70,7 +70,8 @@ MODEL_STRUCTS = {grid: _device_struct(f"ModelArrays_{grid.__name__}", _model_fie
 """``Model`` as the kernels take it (``Model.device``), one struct per grid storage type."""
 
 DATA_STRUCT = _device_struct("DataArrays", {
-    "part_state": wp.array2d(dtype=int), "com": wp.array(dtype=wp.vec3), "mass": wp.array(dtype=float),
+    "part_state": wp.array2d(dtype=int), "part_first": wp.array(dtype=int), "part_count": wp.array(dtype=int),
+    "com": wp.array(dtype=wp.vec3), "mass": wp.array(dtype=float),
     "inertia": wp.array(dtype=wp.mat33), "pos": wp.array(dtype=wp.vec3), "rot": wp.array(dtype=wp.quat),
     "lin_vel": wp.array(dtype=wp.vec3), "ang_vel": wp.array(dtype=wp.vec3), "force": wp.array(dtype=wp.vec3),
     "torque": wp.array(dtype=wp.vec3), "part_pen": wp.array2d(dtype=float),
@@ -187,7 +188,14 @@ class Data:
 
     nworld: int
     part_state: wp.array
-    """(nworld, nparts) int: PART_ABSENT, PART_FIXED or PART_MOVING (+ body index)."""
+    """(nworld, ncol) int: PART_ABSENT, PART_FIXED or PART_MOVING (+ body index) of the world's
+    part j, the model's part ``part_first + j``, for j < ``part_count`` (ncol: the most parts of
+    an assembly in the model; a model of one assembly has first 0 and count nparts)."""
+    part_first: wp.array
+    """(nworld,) int: the model's first part of the world's assembly (a model may hold several,
+    ``asmwarp.simulation.SceneBatch``)."""
+    part_count: wp.array
+    """(nworld,) int: the parts of the world's assembly."""
     com: wp.array
     """(nworld,) vec3: moving body's centre of mass in the assembled pose [unit]."""
     mass: wp.array
@@ -209,10 +217,10 @@ class Data:
     """(nworld,) vec3: the action's angular acceleration, world frame [rad/s^2]; the kernel applies
     the torque I_world x this about the centre of mass, I_world = R I R^T at each substep."""
     part_pen: wp.array
-    """(nworld, nparts) float out: deepest penetration involving each non-moving part during the
-    last planning step [unit], >= 0."""
+    """(nworld, ncol) float out: deepest penetration involving each non-moving part (column j:
+    the world's part j, as ``part_state``) during the last planning step [unit], >= 0."""
     part_excess: wp.array
-    """(nworld, nparts) float out: deepest penetration beyond the pair's dead zone [unit], >= 0;
+    """(nworld, ncol) float out: deepest penetration beyond the pair's dead zone [unit], >= 0;
     > 0 means that part pushed the moving body (it is blocking)."""
     contact_count: wp.array
     """(nworld,) int out: contacts exerting force at the last substep."""

@@ -19,8 +19,9 @@ from scipy.spatial.transform import Rotation
 from asmwarp import fixtures
 from asmwarp.assembly import assembly_from_meshes
 from asmwarp.config import GridPrecision, SearchConfig, SimConfig, cpu_threads
+from asmwarp.device_model import cluster_bounds, cluster_order
 from asmwarp.sdf import part_sdf
-from asmwarp.simulation import BatchSim, BodySpec, Scene, WorldSpec, cluster_bounds, cluster_order
+from asmwarp.simulation import BatchSim, BodySpec, Scene, WorldSpec
 
 FORCE = 100.0
 AXES = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0), "+z": (0, 0, 1), "-z": (0, 0, -1)}
@@ -622,8 +623,8 @@ def test_an_impact_is_seen_in_its_saved_state_and_the_step_is_cut_before_it(devi
     a h n = 9.5 unit/s, by 0.9 of that substep's travel: that much overshoot happens before
     contact can push back, so it shows in the last saved state's excess only, and a planner
     keeps the nine saved states before it."""
+    from asmwarp.device_model import POSE_ROUND_OFF
     from asmwarp.search import RemovalProblem
-    from asmwarp.simulation import POSE_ROUND_OFF
 
     sim = SimConfig()
     n = 95
