@@ -164,6 +164,15 @@ class StrictGate:
         problem.accept = lambda segments, deadline=None: self.accept(problem, segments, deadline)
         return problem
 
+    def removal(self, part_ids, removed, config, *, rotation: bool) -> RemovalProblem:
+        """The problem of taking ``part_ids`` (a part id, or several moving as one body) out
+        with the parts ``removed`` gone, as ``problem``; refuses a scene whose parts overlap
+        beyond what planning can stand (``refuse_overlaps``)."""
+        refuse_overlaps(self.scene)
+        ids = [part_ids] if isinstance(part_ids, str) else list(part_ids)
+        index = self.scene.assembly.index
+        return self.problem(tuple(index(p) for p in ids), tuple(index(p) for p in removed), config, rotation=rotation)
+
     def accept(self, problem: RemovalProblem, segments: list[Segment],
                deadline: float | None = None) -> tuple[bool | None, int | None]:
         """Whether the path ``segments`` passes the strict check, and the segment of its first
@@ -217,14 +226,10 @@ def plan_part_removal(assembly: Assembly, part_ids, *, rotation: bool = False, p
     if planner not in PLANNERS:
         raise ValueError(f"unknown planner {planner!r}; use one of {', '.join(PLANNERS)}")
     t0 = time.perf_counter()
-    ids = [part_ids] if isinstance(part_ids, str) else list(part_ids)
     scene = scene or Scene.build(assembly, sim=config.sim, sdf=config.sdf, device=device)
-    refuse_overlaps(scene)
-    moving = tuple(assembly.index(p) for p in ids)
-    absent = tuple(assembly.index(p) for p in removed)
     search = config.search
     gate = gate if gate is not None and gate.scene is scene else StrictGate(scene)
-    problem = gate.problem(moving, absent, search, rotation=rotation)
+    problem = gate.removal(part_ids, removed, search, rotation=rotation)
     budget = Budget(seconds=search.max_time if max_time is None else max_time,
                     expansions=search.max_expansions, report=progress)
     depth = search.max_depth if max_depth is None else max_depth
@@ -244,12 +249,7 @@ def plan_removals(jobs: list[tuple[Scene, Sequence[str]]], *, rotation: bool = F
     default ``config.search.max_time``, and the expansions) is the batch's. A step's ``time_s``
     is the batch's search time."""
     search = config.search
-    problems = []
-    for scene, part_ids in jobs:
-        refuse_overlaps(scene)
-        ids = [part_ids] if isinstance(part_ids, str) else list(part_ids)
-        moving = tuple(scene.assembly.index(p) for p in ids)
-        problems.append(StrictGate(scene).problem(moving, (), search, rotation=rotation))
+    problems = [StrictGate(scene).removal(part_ids, (), search, rotation=rotation) for scene, part_ids in jobs]
     budget = Budget(seconds=search.max_time if max_time is None else max_time, expansions=search.max_expansions)
     nact = len(action_set(search, rotation=rotation))
     paths = PlannerBfs().run_many(problems, budget, max_depth=search.max_depth,

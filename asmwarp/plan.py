@@ -26,7 +26,7 @@ import numpy as np
 from asmwarp.errors import InputError
 from asmwarp.io import atomic_write_json
 from asmwarp.parts import BUILTIN_PREFIX
-from asmwarp.status import OK_STATUSES, Status
+from asmwarp.status import OK_STATUSES, PLAN_STATUSES, Status
 
 PLAN_SCHEMA = "asmwarp.plan/1"
 """The ``schema`` tag of every plan file."""
@@ -229,8 +229,8 @@ class Plan:
         parts = d.get("parts")
         if not isinstance(parts, list) or not all(isinstance(p, str) for p in parts):
             raise InputError(source, "has no list of part ids (parts)")
-        if d.get("status") is not None and d.get("status") not in Status.values():
-            raise InputError(source, f"has status {d.get('status')!r}, not one of {', '.join(Status.values())}")
+        if d.get("status") is not None and d.get("status") not in PLAN_STATUSES:
+            raise InputError(source, f"has status {d.get('status')!r}, not one of {', '.join(PLAN_STATUSES)}")
         lists = {}
         for phase, key in PHASE_KEYS.items():
             raw = d.get(key)
@@ -250,6 +250,14 @@ class Plan:
     def of(cls, plan: Plan | dict, source: str | os.PathLike = "<plan>") -> Plan:
         """``plan`` itself, or the plan of its JSON (``from_dict``)."""
         return plan if isinstance(plan, Plan) else cls.from_dict(plan, source)
+
+    @classmethod
+    def load(cls, plan: Plan | dict | str | os.PathLike) -> tuple[Plan, str]:
+        """(the plan, the name errors give it) of a Plan, a plan's JSON (named "<plan>") or the
+        path of a plan file (named by its path; ``read``)."""
+        if isinstance(plan, (Plan, dict)):
+            return cls.of(plan), "<plan>"
+        return cls.read(plan), str(plan)
 
     @classmethod
     def read(cls, path: str | os.PathLike) -> Plan:

@@ -256,8 +256,7 @@ def load_plan_and_assembly(plan: Plan | dict | str | os.PathLike,
                            assembly: Assembly | None) -> tuple[Plan, Assembly, str]:
     """(the plan, its assembly, the name errors give the plan) of a Plan, a plan's JSON or a plan
     file; None for ``assembly`` loads the one the plan names. Raises InputError."""
-    source = "<plan>" if isinstance(plan, (Plan, dict)) else str(plan)
-    plan = Plan.of(plan, source) if isinstance(plan, (Plan, dict)) else Plan.read(plan)
+    plan, source = Plan.load(plan)
     return plan, plan.load_assembly() if assembly is None else assembly, source
 
 

@@ -376,8 +376,8 @@ class BatchSim:
         if any(s.sim != scene.sim or s.device != scene.device for s in self.scenes):
             raise ValueError("scenes stepped together must share their SimConfig and device")
         self.model = scene.model if len(self.scenes) == 1 else merge_models([s.model for s in self.scenes])
-        """The device model of every scene: scene i's parts from ``part_first[i]``."""
-        self.part_first = np.cumsum([0] + [s.nparts for s in self.scenes])[:-1].astype(np.int32)
+        """The device model of every scene: scene i's parts from ``scene_first[i]``."""
+        self.scene_first = np.cumsum([0] + [s.nparts for s in self.scenes])[:-1].astype(np.int32)
         self.capacity = int(capacity)
         self.rotation = bool(rotation)
         self.bodies = int(bodies)
@@ -448,7 +448,7 @@ class BatchSim:
             bodies = spec.bodies()
             if len(bodies) > nb:
                 raise ValueError(f"world {k} has {len(bodies)} moving bodies; this simulator takes {nb}")
-            first[k], count[k] = self.part_first[spec.scene], self.scenes[spec.scene].nparts
+            first[k], count[k] = self.scene_first[spec.scene], self.scenes[spec.scene].nparts
             state[k, :count[k]] = fixed
             state[k, list(spec.absent)] = absent
             for b, body in enumerate(bodies):

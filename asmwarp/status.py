@@ -53,11 +53,7 @@ class Status(StrEnum):
 
 OK_STATUSES = (Status.SUCCESS, Status.ALREADY_FREE)
 """Removal step statuses whose parts are out."""
-FAILED_STATUSES = (Status.FAILURE, Status.TIMEOUT, Status.EXHAUSTED, Status.ERROR)
-"""Step statuses of a search that ended without a path."""
 PLAN_OK_STATUSES = (Status.SUCCESS, Status.DISASSEMBLED)
 """Plan statuses that claim the product was taken apart (the checker holds them to it)."""
 PLAN_STATUSES = (Status.SUCCESS, Status.DISASSEMBLED, Status.FAILURE, Status.TIMEOUT, Status.ERROR)
-"""Every status a plan may end with."""
-ASSEMBLY_STATUSES = (Status.SUCCESS, Status.UNPLANNED)
-"""Every status an assembly step may end with."""
+"""Every status a plan may end with (the schema's plan-level ``status``)."""

@@ -351,8 +351,7 @@ def _plan_to_export(plan: Plan | dict | str | os.PathLike, assembly: Assembly | 
     plan read where a path is given, the assembly loaded where none is, the unit the plan
     recorded where none is given. Raises InputError for a file that is no plan, a recorded unit
     that is no positive length, or parts that do not match the assembly's."""
-    source = "<plan>" if isinstance(plan, (Plan, dict)) else str(plan)
-    plan = Plan.of(plan, source) if isinstance(plan, (Plan, dict)) else Plan.read(plan)
+    plan, source = Plan.load(plan)
     if meters_per_unit is None:
         recorded = plan.assembly.get("meters_per_unit", 1.0)
         if not (isinstance(recorded, (int, float)) and math.isfinite(recorded) and recorded > 0.0):

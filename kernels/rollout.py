@@ -126,7 +126,7 @@ def one_body_velocity(tot: vec_acc, fm: wp.vec3, ta: wp.vec3, m: float, ib: wp.m
     """The backward-Euler velocities (v', w') of one body from the reduced contact sums ``tot``
     (``ACC_LEN``), the applied force ``fm`` and angular acceleration ``ta``, its mass m and body
     inertia ib at rotation q: A v' = M v + h F with A = M + h^2 kn S (damping, zero by default,
-    acts through ddot in the sums). Without rotation only v' is solved and w' is zero."""
+    acts through ddot in the sums). Without rotation only v' is solved and w comes back as given."""
     f = wp.vec3(tot[0], tot[1], tot[2]) + fm
     sff = sym33(tot[6], tot[7], tot[8], tot[9], tot[10], tot[11])
     kh2 = kn * dt * dt

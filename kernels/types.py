@@ -192,8 +192,8 @@ class Data:
     part j, the model's part ``part_first + j``, for j < ``part_count`` (ncol: the most parts of
     an assembly in the model; a model of one assembly has first 0 and count nparts)."""
     part_first: wp.array
-    """(nworld,) int: the model's first part of the world's assembly (a model may hold several,
-    ``asmwarp.simulation.SceneBatch``)."""
+    """(nworld,) int: the model's first part of the world's assembly (a model may hold several:
+    ``asmwarp.simulation.BatchSim`` of several scenes)."""
     part_count: wp.array
     """(nworld,) int: the parts of the world's assembly."""
     com: wp.array
