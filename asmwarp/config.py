@@ -250,7 +250,7 @@ class SearchConfig:
     """Cap on worlds integrated in one batch (frontier nodes x actions) [-]. None: one node's
     actions on the CPU, where a launch runs on one thread and a wider batch only reorders the
     same work (and starves a long push), and ``simulation.GPU_WORLDS`` on a GPU; BK-RRT's
-    batches default to one per action on every device (``search.PlannerBkRrt``)."""
+    batches default to one per action on every device (``bk_rrt.PlannerBkRrt``)."""
     disassembled: str = DisassembledTest.HULL
     """Which test decides that a part is out; see ``DisassembledTest``."""
     strict_clearance: float = 0.05

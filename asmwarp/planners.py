@@ -1,8 +1,8 @@
 """Every path planner by name, and the one way to run any of them under the strict gate.
 
-The physics-guided planners (BFS, Algorithm 1, and BK-RRT) are in ``asmwarp.search``, the
-geometric baselines of the paper's App. C in ``asmwarp.geometric``; this module only names them,
-so neither of the two imports the other.
+The physics-guided planners are in ``asmwarp.search`` (BFS, Algorithm 1) and ``asmwarp.bk_rrt``,
+the geometric baselines of the paper's App. C in ``asmwarp.geometric``; this module only names
+them, so none of them imports another.
 """
 
 from __future__ import annotations
@@ -11,7 +11,8 @@ import numpy as np
 
 from asmwarp.geometric import GEOMETRIC_PLANNERS
 from asmwarp.ompl_planners import OMPL_PLANNERS
-from asmwarp.search import Budget, PathResult, PlannerBfs, PlannerBkRrt, RemovalProblem, hold_to_check
+from asmwarp.bk_rrt import PlannerBkRrt
+from asmwarp.search import Budget, PathResult, PlannerBfs, RemovalProblem, hold_to_check
 from asmwarp.status import Status
 
 PLANNERS = {PlannerBfs.name: PlannerBfs, PlannerBkRrt.name: PlannerBkRrt, **OMPL_PLANNERS, **GEOMETRIC_PLANNERS}
