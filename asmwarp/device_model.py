@@ -121,6 +121,17 @@ def _shifted_starts(arrays: list[np.ndarray], shifts: list[int]) -> np.ndarray:
     return np.concatenate([a[:-1] + o for a, o in zip(arrays, shifts)] + [last]).astype(np.int32)
 
 
+def _appended(arrays: list, dtype) -> wp.array:
+    """1-D device arrays one after another in a new array on the first one's device."""
+    out = wp.empty(sum(a.shape[0] for a in arrays), dtype=dtype, device=arrays[0].device)
+    at = 0
+    for a in arrays:
+        if a.shape[0]:
+            wp.copy(out, a, dest_offset=at, count=a.shape[0])
+        at += a.shape[0]
+    return out
+
+
 def merge_models(models: list[Model]) -> Model:
     """The models of several scenes as one: model i's part p is the merged model's part
     ``offsets[i] + p``, offsets the running sums of ``nparts``; its grids, points and clusters
@@ -134,22 +145,21 @@ def merge_models(models: list[Model]) -> Model:
         if same != (first.cluster_width, first.contact_skin, first.contact_allowance, first.sdf_data.dtype,
                     first.sdf_data.device):
             raise ValueError("models merged into one launch must share their SimConfig and device")
+    # the index arrays are shifted on the host; every other array is appended on the device, so
+    # that merging the grids of a whole batch of scenes never copies them through the host
     get = {name: [getattr(m, name).numpy() for m in models] for name in (
-        "sdf_data", "sdf_offset", "sdf_dims", "sdf_origin", "sdf_inv_h", "sdf_cull", "sdf_cull_offset", "box_lo",
-        "box_hi", "point_pos", "point_start", "cluster_center", "cluster_radius", "cluster_start", "cluster_point",
-        "point_rest_part", "point_rest_depth", "pair_rest")}
-    parts = np.cumsum([0] + [m.nparts for m in models])
-    nodes = np.cumsum([0] + [len(a) for a in get["sdf_data"]])
-    blocks = np.cumsum([0] + [len(a) for a in get["sdf_cull"]])
-    points = np.cumsum([0] + [len(a) for a in get["point_pos"]])
-    clusters = np.cumsum([0] + [len(a) for a in get["cluster_center"]])
+        "sdf_offset", "sdf_cull_offset", "point_start", "cluster_start", "cluster_point", "point_rest_part",
+        "pair_rest")}
+    size = lambda name: np.cumsum([0] + [getattr(m, name).shape[0] for m in models])  # noqa: E731
+    parts, nodes, blocks = np.cumsum([0] + [m.nparts for m in models]), size("sdf_data"), size("sdf_cull")
+    points, clusters = size("point_pos"), size("cluster_center")
     total = int(parts[-1])
     pair_rest = np.zeros((total, total), np.float32)
     for k, block in enumerate(get["pair_rest"]):
         pair_rest[parts[k]:parts[k + 1], parts[k]:parts[k + 1]] = block
     rest_part = np.concatenate([np.where(a >= 0, a + parts[k], a) for k, a in enumerate(get["point_rest_part"])])
     device = first.sdf_data.device
-    cat = lambda name, dtype: wp.array(np.concatenate(get[name]), dtype=dtype, device=device)  # noqa: E731
+    cat = lambda name, dtype: _appended([getattr(m, name) for m in models], dtype)  # noqa: E731
     shift = lambda name, by: wp.array(np.concatenate([a + by[k] for k, a in enumerate(get[name])]).astype(np.int32),  # noqa: E731
                                       dtype=int, device=device)
     return Model(

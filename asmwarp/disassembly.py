@@ -1,7 +1,7 @@
 """Removing one part (or a group) from an assembly: the path-planning entry point and its plan.
 
 ``plan_part_removal`` builds (or reuses) a simulation ``Scene``, runs a planner from
-``asmwarp.search`` and returns a ``asmwarp.plan.Step`` whose frames are already in the input
+``asmwarp.planners`` and returns a ``asmwarp.plan.Step`` whose frames are already in the input
 assembly's own units and frame. ``removal_plan`` wraps steps into a plan file (schema
 ``asmwarp.plan/1``, through ``asmwarp.plan.Plan``).
 
@@ -16,6 +16,7 @@ than ``SearchConfig.frame_tolerance``.
 from __future__ import annotations
 
 import time
+from concurrent.futures import Future
 from typing import Callable, Sequence
 
 import numpy as np
@@ -23,6 +24,7 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from asmwarp.actions import action_set
 from asmwarp.assembly import Assembly
+from asmwarp.bfs import PlannerBfs
 from asmwarp.check import StepVerifier
 from asmwarp.check_geometry import CheckDeadline
 from asmwarp.config import CheckConfig, PlanConfig, SimConfig
@@ -30,7 +32,7 @@ from asmwarp.overlap import overlaps_at_rest, refuse_overlaps
 from asmwarp.parts import BUILTIN_PREFIX
 from asmwarp.plan import Plan, Step
 from asmwarp.planners import PLANNERS, run_planner
-from asmwarp.search import Budget, PathResult, PlannerBfs, RemovalProblem, Segment
+from asmwarp.search import Budget, PathResult, RemovalProblem, Segment
 from asmwarp.simulation import Scene, default_worlds
 from asmwarp.status import Status
 
@@ -147,21 +149,29 @@ class StrictGate:
     it: ``problem`` builds removal problems whose ``accept`` re-checks a path's step (frames as
     ``removal_result`` writes them, and the motion between them) against the parts present."""
 
-    def __init__(self, scene: Scene, config: CheckConfig = CheckConfig(), sim: SimConfig = SimConfig()):
+    def __init__(self, scene: Scene, config: CheckConfig = CheckConfig(), sim: SimConfig = SimConfig(), *,
+                 elsewhere: Callable[[dict, list[str], float | None], Future] | None = None):
         """``config`` and ``sim`` are the judge's, as ``asmwarp check`` uses them (the paper's
         margin by default), not the planner's: a planner run with a looser margin is still held
-        to the paper's."""
+        to the paper's. ``elsewhere``: starts the same check in another process, (step dict,
+        parts present, seconds left or None) -> a Future of (valid or None, frame of the first
+        violation or None), as ``check_verdict`` computes it; with it, BFS takes its verdicts
+        in when they are back (``RemovalProblem.accept_later``) and steps other searches
+        meanwhile."""
         self.scene = scene
         self.verifier = StepVerifier(scene.assembly, config, sim)
+        self.elsewhere = elsewhere
         self.checks = 0
         """Candidate paths checked."""
         self.check_s = 0.0
-        """Seconds spent checking them."""
+        """Seconds spent checking them (here; not those checked elsewhere)."""
 
     def problem(self, moving: tuple[int, ...], absent: tuple[int, ...], config, *, rotation: bool) -> RemovalProblem:
         """A ``RemovalProblem`` whose candidate paths this gate re-checks."""
         problem = RemovalProblem(self.scene, moving, absent, config, rotation=rotation)
         problem.accept = lambda segments, deadline=None: self.accept(problem, segments, deadline)
+        if self.elsewhere is not None:
+            problem.accept_later = lambda segments, deadline=None: self.accept_later(problem, segments, deadline)
         return problem
 
     def removal(self, part_ids, removed, config, *, rotation: bool) -> RemovalProblem:
@@ -173,6 +183,11 @@ class StrictGate:
         index = self.scene.assembly.index
         return self.problem(tuple(index(p) for p in ids), tuple(index(p) for p in removed), config, rotation=rotation)
 
+    def candidate(self, problem: RemovalProblem, segments: list[Segment]) -> tuple[Step, list[str]]:
+        """A candidate path as the step ``removal_result`` writes, and the parts present around it."""
+        step = removal_result(self.scene, problem, PathResult(Status.SUCCESS, segments))
+        return step, [self.scene.part_ids[i] for i in range(self.scene.nparts) if i not in problem.absent]
+
     def accept(self, problem: RemovalProblem, segments: list[Segment],
                deadline: float | None = None) -> tuple[bool | None, int | None]:
         """Whether the path ``segments`` passes the strict check, and the segment of its first
@@ -180,20 +195,51 @@ class StrictGate:
         ``deadline`` (a ``time.perf_counter()`` value: the search's budget) the check stops and
         the verdict is None: not judged, so the path cannot be reported."""
         t0 = time.perf_counter()
-        step = removal_result(self.scene, problem, PathResult(Status.SUCCESS, segments))
-        present = [self.scene.part_ids[i] for i in range(self.scene.nparts) if i not in problem.absent]
+        step, present = self.candidate(problem, segments)
         try:
-            report = self.verifier.check_step(step.to_dict(), present, deadline=deadline)
-        except CheckDeadline:
-            return None, None
+            valid, frame = check_verdict(self.verifier, step.to_dict(), present, deadline)
         finally:
             self.checks += 1
             self.check_s += time.perf_counter() - t0
-        bad = None
-        if report.first_violation is not None:
-            frame = int(report.first_violation["frame"])
-            bad = next((n for n, a in enumerate(step.actions) if a["start_frame"] <= frame < a["end_frame"]), None)
-        return report.valid, bad
+        return valid, violated_segment(step, frame)
+
+    def accept_later(self, problem: RemovalProblem, segments: list[Segment],
+                     deadline: float | None = None) -> Future:
+        """``accept``'s verdict as a Future, the check started ``elsewhere``."""
+        step, present = self.candidate(problem, segments)
+        left = None if deadline is None else max(deadline - time.perf_counter(), 0.0)
+        self.checks += 1
+        verdict: Future = Future()
+
+        def take(inner: Future) -> None:
+            try:
+                valid, frame = inner.result()
+            except BaseException as exc:  # the other process failed: the search records it
+                verdict.set_exception(exc)
+                return
+            verdict.set_result((valid, violated_segment(step, frame)))
+
+        self.elsewhere(step.to_dict(), present, left).add_done_callback(take)
+        return verdict
+
+
+def check_verdict(verifier: StepVerifier, step: dict, present: list[str],
+                  deadline: float | None = None) -> tuple[bool | None, int | None]:
+    """The strict check of one removal step: (valid, or None when it did not finish by
+    ``deadline``; the frame of its first violation, or None)."""
+    try:
+        report = verifier.check_step(step, present, deadline=deadline)
+    except CheckDeadline:
+        return None, None
+    frame = None if report.first_violation is None else int(report.first_violation["frame"])
+    return report.valid, frame
+
+
+def violated_segment(step: Step, frame: int | None) -> int | None:
+    """The segment (action) of a step in which its frame ``frame`` lies, or None."""
+    if frame is None:
+        return None
+    return next((n for n, a in enumerate(step.actions) if a["start_frame"] <= frame < a["end_frame"]), None)
 
 
 def plan_part_removal(assembly: Assembly, part_ids, *, rotation: bool = False, planner: str = "bfs",

@@ -4,7 +4,7 @@ When neither part of an interlocked pair comes out alone, nor the pair as one ri
 member gets its own action and the simulator integrates both bodies together
 (``BatchSim(bodies=2)``: a contact between them acts on both, so one can turn the other). The
 search is Algorithm 1 over *joint* actions, with the BFS planner's push rules
-(``asmwarp.search``): a push ends when it stalls, cycles or is cut, and a new state unlike any
+(``asmwarp.bfs``): a push ends when it stalls, cycles or is cut, and a new state unlike any
 searched before becomes a node one level deeper. A joint state is both members' displacements
 and rotations, similar to another when each member's is.
 

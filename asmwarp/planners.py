@@ -1,6 +1,6 @@
 """Every path planner by name, and the one way to run any of them under the strict gate.
 
-The physics-guided planners are in ``asmwarp.search`` (BFS, Algorithm 1) and ``asmwarp.bk_rrt``,
+The physics-guided planners are in ``asmwarp.bfs`` (BFS, Algorithm 1) and ``asmwarp.bk_rrt``,
 the geometric baselines of the paper's App. C in ``asmwarp.geometric``; this module only names
 them, so none of them imports another.
 """
@@ -9,10 +9,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from asmwarp.bfs import PlannerBfs
+from asmwarp.bk_rrt import PlannerBkRrt
 from asmwarp.geometric import GEOMETRIC_PLANNERS
 from asmwarp.ompl_planners import OMPL_PLANNERS
-from asmwarp.bk_rrt import PlannerBkRrt
-from asmwarp.search import Budget, PathResult, PlannerBfs, RemovalProblem, hold_to_check
+from asmwarp.search import Budget, PathResult, RemovalProblem, hold_to_check
 from asmwarp.status import Status
 
 PLANNERS = {PlannerBfs.name: PlannerBfs, PlannerBkRrt.name: PlannerBkRrt, **OMPL_PLANNERS, **GEOMETRIC_PLANNERS}

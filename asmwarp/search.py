@@ -1,45 +1,28 @@
-"""Physics-guided search for a removal path (paper §4.2, Algorithm 1): the problem, its budget
-and its result, shared by every planner, and BFS itself (BK-RRT is in ``asmwarp.bk_rrt``).
+"""What every removal planner shares: the problem (``RemovalProblem``), its budget, the path it
+finds (``Segment``, ``PathResult``), the strict gate held to a path (``hold_to_check``) and the
+tree helpers of the physics-guided searches. The planners themselves are BFS (Algorithm 1,
+``asmwarp.bfs``), BK-RRT (``asmwarp.bk_rrt``) and the geometric baselines (``asmwarp.planners``
+names them all).
 
-BFS advances many *worlds* per launch: a world is one push (a search node and an action).
 States are the moving body's centre-of-mass displacement and rotation from the assembled pose,
 in simulation units.
-
-BFS (Algorithm 1). Expanding a node starts one push per action. A push applies its action one
-planning step (0.1 s, velocities zeroed first) at a time, and ends when
-  - the body is disassembled: success;
-  - it *cycles*: its state is similar (delta_t, delta_r) to one of its own earlier states from
-    which it has since travelled more than twice the threshold along its action (a ring spun
-    once around its shaft); rattling in place within the threshold is not a cycle;
-  - it *stalls*: a step moved it along its action by less than ``stall_ratio`` of free flight
-    (its first step, or ``stall_patience`` steps in a row later);
-  - or it reaches ``max_push_steps``.
-Every step's state enters a similarity index. A push that stalled or was cut at a state unlike
-any searched before, by any branch (the paper's similarity test), is enqueued as a node one
-level deeper; one that cycled, at a state unlike every node of the tree (a screw that has
-threaded out and spins in place). The similarity test does not cut a push while it moves:
-with the paper's delta_r = 0.5 rad, a screw turning 0.1 rad per step would look like the force pushes beside it
-and be cut before it can unscrew. Frontier nodes are expanded concurrently, up to
-``max_worlds`` pushes in flight, so a GPU stays full; the processing order is fixed, so a seed
-gives one plan.
 """
 
 from __future__ import annotations
 
-import itertools
 import time
-from collections import deque
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from asmwarp.actions import Action, action_set, wrench
+from asmwarp.actions import Action, wrench
 from asmwarp.config import SearchConfig, StallMeasure
 from asmwarp.separation import SeparationTest
-from asmwarp.similarity import StateIndex, quat_distance
-from asmwarp.simulation import BatchSim, Scene, WorldSpec, default_worlds, pose_matrix
+from asmwarp.similarity import StateIndex
+from asmwarp.simulation import Scene, WorldSpec, pose_matrix
 from asmwarp.status import Status
 
 IDENTITY_QUAT = np.array([0.0, 0.0, 0.0, 1.0])
@@ -154,11 +137,14 @@ class RemovalProblem:
 
     ``accept``, when set, re-checks every path that reaches a disassembled state before a planner
     reports it (``asmwarp.disassembly.StrictGate``); a rejected path is not a success, and BFS
-    and BK-RRT go on searching."""
+    and BK-RRT go on searching. ``accept_later``, when set, is the same check started elsewhere
+    (a process pool): it returns a Future of ``accept``'s verdict, and BFS takes it in when it
+    is back (``BfsBatch``); the other planners use ``accept``."""
 
     def __init__(self, scene: Scene, moving: tuple[int, ...], absent: tuple[int, ...], config: SearchConfig,
                  *, rotation: bool, accept: Acceptor | None = None):
         self.accept = accept
+        self.accept_later: Callable[[list[Segment], float | None], Future] | None = None
         self.scene = scene
         self.moving = tuple(moving)
         self.absent = tuple(absent)
@@ -250,15 +236,6 @@ class RemovalProblem:
 
 
 @dataclass
-class _Node:
-    parent: int | None
-    pos: np.ndarray
-    rot: np.ndarray
-    depth: int
-    segment: Segment | None
-
-
-@dataclass
 class Push:
     """One push in flight: an action applied from a tree node, one planning step at a time
     (BFS here; ``asmwarp.interlock`` pushes several bodies with one joint action)."""
@@ -279,8 +256,9 @@ class Push:
     """Index entry -> ``travel`` when this push stored it."""
 
 
-def _chain(nodes: list[_Node], idx: int | None) -> list[int]:
-    """Indices of the nodes from the root's child down to ``idx``, one per segment of its path."""
+def node_chain(nodes: list, idx: int | None) -> list[int]:
+    """Indices of the nodes (each with ``parent`` and ``segment``) from the root's child down to
+    ``idx``, one per segment of its path."""
     out = []
     while idx is not None and nodes[idx].segment is not None:
         out.append(idx)
@@ -303,211 +281,4 @@ def ended_state_is_new(index: StateIndex, node_index: StateIndex, pos, rot, pid:
 def node_path(nodes: list, idx: int, tail: Segment | None = None) -> list[Segment]:
     """The segments from the root of a search tree down to node ``idx`` (each node has
     ``parent`` and ``segment``, the push that reached it), then ``tail`` if given."""
-    return [nodes[i].segment for i in _chain(nodes, idx)] + ([] if tail is None else [tail])
-
-
-@dataclass
-class _Search:
-    """One problem's BFS state inside a shared batch."""
-
-    problem: RemovalProblem
-    actions: list[Action]
-    index: StateIndex
-    nodes: list[_Node]
-    queue: deque
-    result: PathResult
-    pen_of_node: dict
-    node_index: StateIndex
-    """The states of the tree's nodes (owner: node index)."""
-    best: tuple = (0.0, 0)
-    """(distance from the start, node index) of the best partial path."""
-    tainted: set = field(default_factory=set)
-    """Nodes whose segment broke a candidate path under the strict check: none of their
-    descendants is expanded."""
-    done: bool = False
-    deadline: float | None = None
-    """When the search's budget runs out (``Budget.deadline``): a candidate's check stops there."""
-
-
-class PlannerBfs:
-    """Algorithm 1 with batched pushes (see the module docstring)."""
-
-    name = "bfs"
-
-    def run(self, problem: RemovalProblem, rng: np.random.Generator, budget: Budget,
-            max_depth: int | None = None) -> PathResult:
-        return self.run_many([problem], budget, max_depth=max_depth)[0]
-
-    def run_many(self, problems: list[RemovalProblem], budget: Budget, *, max_depth: int | None = None,
-                 capacity: int | None = None, slots: int | None = None) -> list[PathResult]:
-        """Independent searches (every remaining part of an assembly, or a part of each of several
-        assemblies) sharing one batch of worlds; each ends on its own success. Frontier nodes fill
-        free world slots in problem order, then FIFO, so the outcome is deterministic.
-
-        Args:
-            problems: removal problems, of one scene or of several: their worlds advance in the
-                same launches, each world as it would alone.
-            budget: shared wall-clock and expansion budget.
-            max_depth: pushes allowed along a path (1 = the assembled state's pushes only).
-            capacity: worlds per batch; default ``SearchConfig.max_worlds``, else ``slots`` per
-                problem, else one world per problem and action on the CPU, ``GPU_WORLDS`` on a GPU.
-            slots: the most worlds one search holds at once (None: the capacity). Given what a
-                search holds alone, each expands its nodes as alone and finds the same path.
-        """
-        searches = [self._start(p) for p in problems]
-        for s in searches:
-            s.deadline = budget.deadline()
-        scenes = []
-        for p in problems:
-            if all(p.scene is not s for s in scenes):
-                scenes.append(p.scene)
-        where = {id(s): i for i, s in enumerate(scenes)}
-        cfg = problems[0].config
-        nact = max(len(s.actions) for s in searches)
-        cap = (capacity or cfg.max_worlds or (slots * len(problems) if slots else None)
-               or default_worlds(scenes[0].device, nact * len(problems)))
-        sim = BatchSim(scenes, cap, rotation=any(p.rotation for p in problems))
-        active: list[tuple[_Search, Push]] = []
-        pids = itertools.count()
-        while True:
-            if budget.out_of_time():
-                for s in searches:
-                    if not s.done:
-                        s.result.status = Status.TIMEOUT
-                break
-            self._fill(searches, active, cap, slots or cap, budget, max_depth, pids)
-            if not active:
-                break
-            sim.load([s.problem.spec(p.pos, p.rot, p.action, where[id(s.problem.scene)]) for s, p in active])
-            step = sim.step()
-            still = []
-            for k, (s, push) in enumerate(active):
-                if s.done:
-                    continue
-                s.result.sim_steps += 1
-                if self._advance(s, push, step, k):
-                    still.append((s, push))
-            active[:] = [(s, p) for s, p in still if not s.done]
-            if budget.report is not None:
-                depth = max(s.result.depth_reached for s in searches)
-                budget.report(f"depth {depth} reached, {sum(s.result.nodes_expanded for s in searches)} nodes expanded")
-        out = []
-        for s in searches:
-            if not s.done:
-                s.result.segments = node_path(s.nodes, s.best[1])
-                s.result.max_penetration = s.pen_of_node[s.best[1]]
-            s.result.time_s = budget.elapsed()
-            out.append(s.result)
-        return out
-
-    @staticmethod
-    def _fill(searches: list[_Search], active: list, cap: int, slots: int, budget: Budget, max_depth: int | None,
-              pids) -> None:
-        """Add whole frontier nodes' pushes to ``active`` (search, push) while the batch has
-        ``cap`` worlds free for them and their search holds at most ``slots``; ``pids`` numbers
-        the pushes."""
-        held = {id(s): 0 for s in searches}
-        for s, _ in active:
-            held[id(s)] += 1
-        for s in searches:
-            while (not s.done and s.queue and len(active) + len(s.actions) <= cap
-                   and held[id(s)] + len(s.actions) <= slots):
-                if budget.out_of_expansions(s.result.nodes_expanded):
-                    break
-                n = s.queue.popleft()
-                if max_depth is not None and s.nodes[n].depth >= max_depth:
-                    continue
-                if s.tainted and s.tainted.intersection(_chain(s.nodes, n)):
-                    continue
-                s.result.nodes_expanded += 1
-                node = s.nodes[n]
-                for a in s.actions:
-                    active.append((s, Push(next(pids), n, a, node.pos, node.rot, Segment(a, [], [], [], []))))
-                held[id(s)] += len(s.actions)
-
-    @staticmethod
-    def _start(problem: RemovalProblem) -> _Search:
-        cfg = problem.config
-        actions = action_set(cfg, rotation=problem.rotation)
-        index = StateIndex(cfg.translation_threshold, cfg.rotation_threshold, rotation=problem.rotation)
-        index.add(np.zeros(3), IDENTITY_QUAT, owner=ROOT_OWNER)
-        node_index = StateIndex(cfg.translation_threshold, cfg.rotation_threshold, rotation=problem.rotation)
-        node_index.add(np.zeros(3), IDENTITY_QUAT, owner=0)
-        search = _Search(problem, actions, index, [_Node(None, np.zeros(3), IDENTITY_QUAT.copy(), 0, None)],
-                         deque([0]), PathResult(Status.EXHAUSTED, [], directions_tried=[a.label for a in actions]),
-                         {0: 0.0}, node_index)
-        if problem.separated(np.eye(4)):
-            search.result.status = Status.ALREADY_FREE
-            search.done = True
-        return search
-
-    @staticmethod
-    def _advance(s: _Search, push: Push, step, k: int) -> bool:
-        """Process world ``k``'s planning step for ``push``; whether the push goes on."""
-        problem, cfg, index, result = s.problem, s.problem.config, s.index, s.result
-        push.max_pen = max(push.max_pen, float(step.part_pen[k].max()))
-        push.touched |= problem.touched(step.part_excess[k])
-        node = s.nodes[push.node]
-        if node.depth == 0:
-            result.blocking[push.action.label] = sorted(set(result.blocking.get(push.action.label, ())) | push.touched)
-        kept = problem.kept_step(step, k)
-        if kept is None:  # it overshoots within its first saved state: it stops where it was
-            return PlannerBfs._stop(s, push, cycled=False)
-        pos, rot, sub_pos, sub_rot, share = kept
-        moved = problem.progress(push.action, push.pos, push.rot, pos, rot, share)
-        push.pos, push.rot = pos, rot
-        push.segment.pos.append(pos)
-        push.segment.rot.append(rot)
-        push.segment.sub_pos.append(sub_pos)
-        push.segment.sub_rot.append(sub_rot)
-        if problem.separated(problem.pose(pos, rot)):
-            segments = node_path(s.nodes, push.node, push.segment)
-            valid, bad = problem.accept(segments, s.deadline) if problem.accept is not None else (True, None)
-            if valid is None:  # the budget ran out while it was checked: nothing can be reported
-                result.status = Status.TIMEOUT
-                s.done = True
-                return False
-            if not valid:
-                result.rejected += 1
-                chain = _chain(s.nodes, push.node)
-                if bad is not None and bad < len(chain):
-                    s.tainted.add(chain[bad])
-                return False
-            result.status = Status.SUCCESS
-            result.segments = segments
-            result.verified = problem.accept is not None
-            result.max_penetration = max(s.pen_of_node[push.node], push.max_pen)
-            result.depth_reached = max(result.depth_reached, node.depth + 1)
-            s.done = True
-            return False
-        push.travel += moved * problem.free_motion(push.action, push.rot) * share
-        lag = 2.0 * (cfg.translation_threshold if push.action.kind == "force" else 2.0 * cfg.rotation_threshold)
-        cycled = index.similar(pos, rot, keep=lambda i: i in push.travel_at and push.travel - push.travel_at[i] > lag)
-        push.slow = push.slow + 1 if moved < cfg.stall_ratio else 0
-        first = len(push.segment.pos) == 1
-        stalled = push.slow >= (1 if first else cfg.stall_patience)
-        capped = len(push.segment.pos) >= cfg.max_push_steps
-        entry = index.add(pos, rot, owner=push.pid)
-        push.travel_at[entry] = push.travel
-        if not (cycled or stalled or capped):
-            return True
-        return PlannerBfs._stop(s, push, cycled=cycled)
-
-    @staticmethod
-    def _stop(s: _Search, push: Push, *, cycled: bool) -> bool:
-        """End ``push`` at its current state: a node one level deeper if it moved there and the
-        state is new (``ended_state_is_new``). Returns False."""
-        if not push.segment.pos:
-            return False
-        pos, rot, node = push.pos, push.rot, s.nodes[push.node]
-        if ended_state_is_new(s.index, s.node_index, pos, rot, push.pid, cycled=cycled):
-            s.nodes.append(_Node(push.node, pos, rot, node.depth + 1, push.segment))
-            idx = len(s.nodes) - 1
-            s.node_index.add(pos, rot, owner=idx)
-            s.pen_of_node[idx] = max(s.pen_of_node[push.node], push.max_pen)
-            s.queue.append(idx)
-            s.result.depth_reached = max(s.result.depth_reached, node.depth + 1)
-            dist = float(np.linalg.norm(pos)) + s.problem.size * float(quat_distance(rot, IDENTITY_QUAT))
-            if dist > s.best[0]:
-                s.best = (dist, idx)
-        return False
+    return [nodes[i].segment for i in node_chain(nodes, idx)] + ([] if tail is None else [tail])

@@ -1,7 +1,7 @@
 """Disassembly sequence planning (paper §4.3, Algorithm 2), with the random and queue baselines.
 
 ``plan_sequence`` removes parts one at a time until one part (the base: by default the largest,
-which never moves) is left. Each removal is a path search (``asmwarp.search``) with the parts
+which never moves) is left. Each removal is a path search (``asmwarp.planners``) with the parts
 already removed absent.
 
 prog-queue (the paper's): every part starts at BFS depth 1; a part that fails comes back at the
@@ -37,6 +37,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from asmwarp.assembly import Assembly
+from asmwarp.bfs import PlannerBfs
 from asmwarp.check import check_plan
 from asmwarp.config import PlanConfig, QueueOrder, SequenceConfig, SequencePlanner
 from asmwarp.disassembly import plan_removal_file, removal_plan
@@ -45,7 +46,7 @@ from asmwarp.overlap import refuse_overlaps, volume_overlaps
 from asmwarp.plan import Step
 from asmwarp.planners import PLANNERS
 from asmwarp.rigid import rigid_groups
-from asmwarp.search import Budget, PlannerBfs
+from asmwarp.search import Budget
 from asmwarp.sequence_search import SequenceSearch
 from asmwarp.simulation import Scene
 from asmwarp.status import PLAN_OK_STATUSES, Status
@@ -251,15 +252,15 @@ def plan_assembly(assembly: Assembly, *, planner: str = PlannerBfs.name,
                                          config=config, rng=rng, seed=seed, progress=news)
         if assemble and result.success:
             _add_assembly_steps(plan, assembly, start_poses=start_poses, seed=seed)
-        return _held_to_check(plan, assembly)
+        return checked_plan(plan, assembly)
     result = plan_sequence(assembly, seq_planner=seq_planner, rotation=rotation, config=config, seq=seq, rng=rng,
                            device=scene.device, scene=scene, planner=planner, progress=progress, rigid=rigid)
     plan = sequence_plan(assembly, result, config=config, seed=seed, device=scene.device, scene=scene,
                          assemble=assemble, start_poses=start_poses)
-    return _held_to_check(plan, assembly)
+    return checked_plan(plan, assembly)
 
 
-def _held_to_check(plan: dict, assembly: Assembly) -> dict:
+def checked_plan(plan: dict, assembly: Assembly) -> dict:
     """The plan, re-checked whole by the independent checker when it claims success (the
     removals are checked one by one as they are found; this also covers interlocking moves and
     the assembly steps): one that fails becomes a ``failure`` whose ``check`` says why."""

@@ -13,13 +13,14 @@ from typing import Callable, Sequence
 import numpy as np
 
 from asmwarp.actions import action_set
+from asmwarp.bfs import PlannerBfs
 from asmwarp.config import PlanConfig, QueueOrder, SequenceConfig, SequencePlanner
 from asmwarp.disassembly import StrictGate, removal_result
 from asmwarp.kernels.types import MAX_BODIES
 from asmwarp.plan import Step
 from asmwarp.planners import run_planner
 from asmwarp.rigid import RigidGroup
-from asmwarp.search import Budget, PathResult, PlannerBfs, RemovalProblem
+from asmwarp.search import Budget, PathResult, RemovalProblem
 from asmwarp.simulation import Scene
 from asmwarp.status import Status
 

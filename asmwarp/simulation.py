@@ -1,7 +1,8 @@
 """Host side of the simulator: an assembly turned into device data, and batched planning steps.
 
 ``Scene`` normalises an assembly into the simulation cube, builds contact points, mass
-properties and SDF grids, and measures each pair's initial penetration (the adaptive threshold).
+properties and SDF grids, and measures each pair's initial penetration (the adaptive threshold);
+``prepare_scene`` is its host half, which a worker process can make (``ScenePrep``).
 ``BatchSim`` owns per-world state for up to ``capacity`` worlds and advances them one planning
 step at a time through ``asmwarp.kernels.rollout``.
 """
@@ -12,7 +13,7 @@ import functools
 import importlib
 import pkgutil
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Sequence
 
@@ -153,23 +154,57 @@ def combine_bodies(parts: list[PartBody]) -> tuple[float, np.ndarray, np.ndarray
     return mass, com, inertia
 
 
-def _part_bodies(assembly: Assembly, meshes: list[tuple[np.ndarray, np.ndarray]], part_points: list[np.ndarray],
-                 owner: np.ndarray, sim: SimConfig, sdf: SdfConfig, *, device: str, use_cache: bool,
+@dataclass
+class ScenePrep:
+    """The host half of a ``Scene`` (``prepare_scene``): everything but the SDF grids and the
+    device data, picklable, so that a worker process can make it while the device is busy."""
+
+    assembly: Assembly
+    sim: SimConfig
+    center: np.ndarray
+    """(3,) input-frame point mapped to the simulation origin [input unit]."""
+    scale: float
+    """Simulation units per input unit."""
+    meshes: list[tuple[np.ndarray, np.ndarray]]
+    """Per part, (V, 3) vertices [unit] and (F, 3) faces in simulation units."""
+    points: list[np.ndarray]
+    """Per part, its (N_i, 3) contact points [unit] (``contact_points``)."""
+    mass: list[tuple[float, np.ndarray, np.ndarray]]
+    """Per part, its mass, (3,) centre of mass [unit] and (3, 3) inertia (``mass_properties``)."""
+    prep_s: float
+    """Seconds it took."""
+
+
+def prepare_scene(assembly: Assembly, sim: SimConfig = SimConfig()) -> ScenePrep:
+    """Normalise an assembly into the simulation cube, sample its contact points and compute its
+    parts' mass properties: ``Scene.build``'s host work before the grids."""
+    t0 = time.perf_counter()
+    lo, hi = assembly.bounds()
+    center = 0.5 * (lo + hi)
+    scale = sim.box_size / float(np.max(hi - lo))
+    meshes = [((np.asarray(p.mesh.vertices, float) - center) * scale, np.asarray(p.mesh.faces, np.int64))
+              for p in assembly.parts]
+    mass = [mass_properties(trimesh.Trimesh(v, f, process=False), sim.density) for v, f in meshes]
+    return ScenePrep(assembly, sim, center, scale, meshes, contact_points(meshes, sim), mass,
+                     time.perf_counter() - t0)
+
+
+def _part_bodies(prep: ScenePrep, owner: np.ndarray, sdf: SdfConfig, *, device: str, use_cache: bool,
                  threads: int) -> tuple[list[PartBody], int, float]:
     """Each part's body in simulation units: mass properties, its SDF grid (refined until it
     reads the other parts' contact points closely enough; cached) and its contact points in
     cluster order. Returns (bodies, SDF cache hits, seconds spent on the grids)."""
-    every_point = np.concatenate(part_points)
+    every_point = np.concatenate(prep.points)
     bodies = []
     hits, t_sdf = 0, 0.0
-    for p, (part, (v, f), points) in enumerate(zip(assembly.parts, meshes, part_points, strict=True)):
-        mass, com, inertia = mass_properties(trimesh.Trimesh(v, f, process=False), sim.density)
+    for p, (part, (v, f), points, (mass, com, inertia)) in enumerate(
+            zip(prep.assembly.parts, prep.meshes, prep.points, prep.mass, strict=True)):
         ts = time.perf_counter()
         grid, hit, fit = refined_part_sdf(v, f, every_point[owner != p], sdf, device=device, use_cache=use_cache,
                                           threads=threads)
         t_sdf += time.perf_counter() - ts
         hits += int(hit)
-        points = points[cluster_order(points, sim.cluster_points)]
+        points = points[cluster_order(points, prep.sim.cluster_points)]
         bodies.append(PartBody(part.id, v, f, points, mass, com, inertia, grid, fit))
     return bodies, hits, t_sdf
 
@@ -225,28 +260,28 @@ class Scene:
     def build(cls, assembly: Assembly, *, sim: SimConfig = SimConfig(), sdf: SdfConfig = SdfConfig(),
               device: str | None = None, use_cache: bool = True) -> "Scene":
         """Normalise, subdivide, build SDFs (cached) and measure initial penetrations."""
+        return cls.finish(prepare_scene(assembly, sim), sdf=sdf, device=device, use_cache=use_cache)
 
+    @classmethod
+    def finish(cls, prep: ScenePrep, *, sdf: SdfConfig = SdfConfig(), device: str | None = None,
+               use_cache: bool = True) -> "Scene":
+        """The scene of a prepared assembly (``prepare_scene``): its SDF grids (from the cache,
+        else built on ``device``), its device model and its pairs' penetrations at rest."""
         device = device or default_device()
+        sim = prep.sim
         threads = cpu_threads(sim.cpu_threads)  # the SDF builds share the planning step's cores
         t0 = time.perf_counter()
-        lo, hi = assembly.bounds()
-        center = 0.5 * (lo + hi)
-        scale = sim.box_size / float(np.max(hi - lo))
-        meshes = [((np.asarray(p.mesh.vertices, float) - center) * scale, np.asarray(p.mesh.faces, np.int64))
-                  for p in assembly.parts]
-        part_points = contact_points(meshes, sim)
         # the part owning each contact point (clustering below reorders within a part only)
-        owner = np.repeat(np.arange(len(part_points), dtype=np.int32), [len(q) for q in part_points])
-        bodies, hits, t_sdf = _part_bodies(assembly, meshes, part_points, owner, sim, sdf, device=device,
-                                           use_cache=use_cache, threads=threads)
+        owner = np.repeat(np.arange(len(prep.points), dtype=np.int32), [len(q) for q in prep.points])
+        bodies, hits, t_sdf = _part_bodies(prep, owner, sdf, device=device, use_cache=use_cache, threads=threads)
         model = device_model(bodies, sim, device)
         n = len(bodies)
         pen = wp.zeros((n, n), dtype=float, device=device)
         rest_depths(model, wp.array(owner, dtype=int, device=device), pen)
         one_sided = pen.numpy().astype(np.float64)
         initial = np.maximum(one_sided, one_sided.T)
-        timings = {"build_s": time.perf_counter() - t0, "sdf_s": t_sdf, "sdf_cache_hits": hits}
-        return cls(assembly, sim, sdf, device, center, scale, bodies, model, initial, timings)
+        timings = {"build_s": prep.prep_s + time.perf_counter() - t0, "sdf_s": t_sdf, "sdf_cache_hits": hits}
+        return cls(prep.assembly, sim, sdf, device, prep.center, prep.scale, bodies, model, initial, timings)
 
 
 def contact_points(meshes: list[tuple[np.ndarray, np.ndarray]], sim: SimConfig) -> list[np.ndarray]:
@@ -307,6 +342,10 @@ class StepResult:
     traj_excess: np.ndarray
     """(W, K) deepest excess of a point over its limit [unit] in the substeps that end at each
     saved state (``Data.traj_excess``)."""
+
+    def row(self, world: int) -> "StepResult":
+        """World ``world``'s summaries alone, as the one world (index 0) of a StepResult."""
+        return StepResult(**{f.name: getattr(self, f.name)[world:world + 1] for f in fields(self)})
 
     def kept_states(self, world: int, limit: float) -> int:
         """How many of world ``world``'s K saved states a planner may keep: those before the

@@ -2,7 +2,8 @@
 models merged, ``device_model.merge_models``), each visiting only its own scene's parts. Every
 world then steps bit for bit as it does alone (a world's arithmetic is its own, on the CPU and
 in a GPU block), and searches of several assemblies planned together (``PlannerBfs.run_many``)
-find the same paths as each planned by itself."""
+find the same paths as each planned by itself, also when they join a batch already stepping and
+wait for verdicts checked elsewhere (``BfsBatch``, the batched executor of ``asmwarp bench``)."""
 
 from __future__ import annotations
 
@@ -13,9 +14,10 @@ import pytest
 
 from asmwarp import fixtures
 from asmwarp.actions import action_set
+from asmwarp.bfs import PlannerBfs
 from asmwarp.config import PlanConfig, SimConfig
 from asmwarp.disassembly import StrictGate
-from asmwarp.search import Budget, PlannerBfs
+from asmwarp.search import Budget
 from asmwarp.simulation import BatchSim, Scene, WorldSpec, default_worlds
 from asmwarp.status import Status
 
@@ -105,3 +107,75 @@ def test_removals_planned_together_are_the_removals_planned_alone(scenes):
         plan = removal_plan(scene.assembly, [step], planner="bfs", config=PlanConfig(), seed=0, device=scene.device,
                             time_s=step.time_s, scene=scene)
         assert check_plan(plan, scene.assembly).valid
+
+
+class _FirstRefused:
+    """A strict check that refuses the first candidate path it is given and judges the rest
+    with the independent checker: the same rule for a check run at once and one run elsewhere."""
+
+    def __init__(self, scene):
+        from asmwarp.check import StepVerifier
+
+        self.verifier = StepVerifier(scene.assembly)
+        self.calls = 0
+
+    def __call__(self, step: dict, present: list[str], left: float | None):
+        from asmwarp.disassembly import check_verdict
+
+        self.calls += 1
+        if self.calls == 1:
+            return False, 0  # its first frame: the first push's segment broke it
+        return check_verdict(self.verifier, step, present)
+
+
+def _at_once(gate, problem, rule):
+    """``rule`` as the check a gate runs at once (``RemovalProblem.accept``)."""
+    from asmwarp.disassembly import violated_segment
+
+    def accept(segments, deadline=None):
+        step, present = gate.candidate(problem, segments)
+        valid, frame = rule(step.to_dict(), present, None)
+        return valid, violated_segment(step, frame)
+
+    return accept
+
+
+def test_searches_that_join_late_and_wait_for_verdicts_find_the_paths_they_find_alone(scenes):
+    """``BfsBatch``: searches that join a running batch, and whose candidates are checked in
+    another thread (``StrictGate(elsewhere=...)``: BFS holds the search's pushes until the
+    verdict is back and steps the others meanwhile), end exactly as each search alone with the
+    check run at once; each refuses its first candidate, so the held pushes are taken up again."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from asmwarp.bfs import BfsBatch
+
+    config = PlanConfig().search
+    slots = default_worlds(scenes[0].device, len(action_set(config, rotation=False)))
+    alone = []
+    for scene in scenes:
+        rule = _FirstRefused(scene)
+        gate = StrictGate(scene)
+        part = scene.assembly.index(scene.assembly.meta["removal"]["part"])
+        problem = gate.problem((part,), (), config, rotation=False)
+        problem.accept = _at_once(gate, problem, rule)
+        alone.append(PlannerBfs().run(problem, np.random.default_rng(0), Budget(seconds=300.0)))
+    with ThreadPoolExecutor(2) as pool:
+        batch = BfsBatch(slots * len(scenes), rotation=False, slots=slots)
+        searches = []
+        for i, scene in enumerate(scenes):
+            rule = _FirstRefused(scene)
+            gate = StrictGate(scene, elsewhere=lambda step, present, left, rule=rule: pool.submit(rule, step, present, left))
+            part = scene.assembly.index(scene.assembly.meta["removal"]["part"])
+            searches.append(batch.add(gate.problem((part,), (), config, rotation=False), Budget(seconds=300.0)))
+            for _ in range(2 * i):  # the later ones join a batch that is already stepping
+                batch.step()
+        while batch.live:
+            batch.step()
+    for name, a, s in zip(NAMES, alone, searches, strict=True):
+        t = s.result
+        assert t.status == a.status and t.rejected == a.rejected == 1, name
+        assert (t.nodes_expanded, t.sim_steps, t.depth_reached) == (a.nodes_expanded, a.sim_steps, a.depth_reached)
+        assert [g.action.label for g in t.segments] == [g.action.label for g in a.segments], name
+        for sa, st in zip(a.segments, t.segments, strict=True):
+            assert all(np.array_equal(x, y) for x, y in zip(sa.pos + sa.rot, st.pos + st.rot, strict=True)), name
+    assert sum(a.status == Status.SUCCESS for a in alone) >= 2  # paths found after the refusal

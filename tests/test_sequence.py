@@ -12,9 +12,10 @@ import trimesh
 
 from asmwarp import fixtures
 from asmwarp.assembly import assembly_from_meshes, load_assembly
+from asmwarp.bfs import PlannerBfs
 from asmwarp.check import check_plan
 from asmwarp.config import CheckConfig, PlanConfig, SequenceConfig
-from asmwarp.search import Budget, PlannerBfs, RemovalProblem
+from asmwarp.search import Budget, RemovalProblem
 from asmwarp.sequence import blocking_cycles, plan_assembly, plan_sequence, sequence_plan
 from asmwarp.simulation import Scene
 from asmwarp.status import Status
