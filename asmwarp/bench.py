@@ -26,16 +26,16 @@ Executors: ``local`` runs tasks on a pool of spawned processes (a worker that di
 its own task with it: the pool is rebuilt and the task recorded as an error; a worker whose
 parent dies, even by SIGKILL, ends too: see ``die_with_parent``); ``ray`` submits
 the same task function to a Ray cluster (``ray.init(address=...)``), asking for a GPU per task
-when the device is CUDA.
+when the device is CUDA; ``batched`` (``asmwarp.batched``, the default on a GPU) streams every
+two-part search through one shared batch of worlds on the device, with loading, checking and
+writing in worker processes beside it.
 """
 
 from __future__ import annotations
 
-import json
 import multiprocessing
 import os
 import time
-import traceback
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, replace
@@ -46,78 +46,35 @@ from asmwarp.config import (
     BenchConfig,
     GridPrecision,
     PlanConfig,
-    SearchConfig,
     SequenceConfig,
     SequencePlanner,
-    SimConfig,
     apply_overrides,
 )
 from asmwarp.config import cpu_threads as resolve_threads
 from asmwarp.io import TEMP_SUFFIX
-from asmwarp.status import OK_STATUSES, PLAN_OK_STATUSES, Status
+from asmwarp.status import Status
+from asmwarp.tasks import (
+    RESUME_SETTINGS,
+    Item,
+    Task,
+    error_record,
+    read_result,
+    run_name,
+    run_task,
+    task_setting,
+    write_record,
+)
 from asmwarp.workers import die_with_parent
 
-RESULT_SCHEMA = "asmwarp.bench-result/1"
+EXECUTORS = ("auto", "local", "batched", "ray")
+"""``run_bench``'s executors: local processes, the batched device executor (``asmwarp.batched``),
+Ray, or auto (batched on a GPU, else local)."""
 ROTATION_CATEGORIES = {"screw": "screw", "puzzle": "puzzle", "others": "others", "general": "others"}
 """A truth category -> the paper's rotational category (Table 2); ../shared/data says 'general'
 for the paper's 'others'."""
 NOT_PART_FORMATS = frozenset({"zip", "bz2", "tar.gz", "tar.bz2", "xyz", "dxf"})
 """trimesh formats that are archives, point clouds or drawings, never a part's solid."""
 TWO_PART, ROTATIONAL, MULTI_PART = "two-part", "rotational", "multi-part"
-RESUME_SETTINGS = ("max_time", "path_time", "device", "allow_open", "grid_precision", "overrides")
-"""Task fields that shape a result: a resumed record must match the run in each (see ``run_bench``)."""
-RESUME_DEFAULTS = {"grid_precision": GridPrecision.FLOAT32, "overrides": []}
-"""What a record written before the field existed was made with."""
-@dataclass(frozen=True)
-class Item:
-    """One assembly of a dataset."""
-
-    id: str
-    """Folder relative to the dataset root, '/'-separated."""
-    path: str
-    """Absolute folder path."""
-    kind: str
-    """'two-part', 'rotational' or 'multi-part'."""
-    category: str
-    """The truth's category (for example 'screw'), else the kind."""
-    parts: int
-    """Part count [-]."""
-
-
-@dataclass(frozen=True)
-class Task:
-    """One plan to make: an assembly, a planner and a seed."""
-
-    item: Item
-    planner: str
-    seq_planner: str
-    rotation: bool
-    seed: int
-    max_time: float
-    """Budget [s]: the path budget of a two-part or rotational assembly, the sequence budget of a
-    multi-part one."""
-    path_time: float
-    """Budget of one path search inside a sequence [s]."""
-    device: str
-    allow_open: bool
-    """Accept meshes that are not watertight (real data before ``asmwarp prepare``)."""
-    plan_path: str
-    result_path: str
-    cpu_threads: int = 0
-    """Host threads of the task's CPU planning steps and SDF builds (``SimConfig.cpu_threads``): a local run
-    gives each of its worker processes an equal share of the cores, a Ray task the one CPU it asks for."""
-    grid_precision: str = GridPrecision.FLOAT32
-    """Storage of the task's SDF grids in its planning steps (``SimConfig.grid_precision``)."""
-    overrides: tuple[str, ...] = ()
-    """``SECTION.FIELD=VALUE`` changes to the planner's configuration (``asmwarp.config.apply_overrides``);
-    the independent check after the plan keeps the defaults."""
-
-
-def run_name(planner: str, seq_planner: str, rotation: bool) -> str:
-    """The log sub-folder of a planner configuration, for example 'bfs+prog-queue+rot'."""
-    return "+".join([planner, seq_planner] + (["rot"] if rotation else []))
-
-
 def _mesh_files(folder: Path, formats: set[str]) -> list[Path]:
     return [f for f in folder.iterdir() if f.is_file() and f.suffix.lower().lstrip(".") in formats]
 
@@ -210,78 +167,6 @@ def make_tasks(items: list[Item], log_dir: str | os.PathLike, *, planner: str, s
                               max_time=budget, path_time=min(path_time, budget), device=device, allow_open=allow_open,
                               plan_path=f"{stem}.plan.json", result_path=f"{stem}.result.json"))
     return tasks
-
-
-def read_result(path: str | os.PathLike) -> dict | None:
-    """A task's result record, or None when it is missing or unreadable (the task is redone).
-
-    A record written before a setting of ``RESUME_DEFAULTS`` existed gets that default.
-    """
-    try:
-        record = json.loads(Path(path).read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
-        return None
-    if not isinstance(record, dict) or record.get("schema") != RESULT_SCHEMA:
-        return None
-    return {**RESUME_DEFAULTS, **record}  # a record older than a setting says what it was made with
-
-
-def _record(task: Task, **fields) -> dict:
-    item = task.item
-    return {
-        "schema": RESULT_SCHEMA, "assembly": item.id, "path": item.path, "kind": item.kind,
-        "category": item.category, "parts": item.parts, "planner": task.planner, "seq_planner": task.seq_planner,
-        "rotation": task.rotation, "seed": task.seed, **{key: _setting(task, key) for key in RESUME_SETTINGS},
-        "plan": Path(task.plan_path).name, **fields,
-    }
-
-
-def run_task(task: Task) -> dict:
-    """Plan, write and re-check one assembly; return (and write) its result record.
-
-    Runs in a worker process. Every exception is caught and recorded, so one bad assembly never
-    stops a run; only the death of the process itself escapes (the executor records it).
-    """
-    import numpy as np
-    import warp as wp
-
-    from asmwarp.assembly import load_assembly
-    from asmwarp.check import check_plan
-    from asmwarp.io import atomic_write_json
-    from asmwarp.sequence import plan_assembly
-
-    wp.config.log_level = wp.LOG_ERROR  # a worker's module-load lines would drown the progress bar
-    t0 = time.perf_counter()
-    try:
-        assembly = load_assembly(task.item.path, allow_open=task.allow_open)
-        two_part = len(assembly.parts) == 2
-        config, seq = apply_overrides(
-            task.overrides,
-            PlanConfig(sim=SimConfig(cpu_threads=task.cpu_threads, grid_precision=task.grid_precision),
-                       search=SearchConfig(max_time=task.max_time if two_part else task.path_time)),
-            SequenceConfig(path_time=task.path_time, sequence_time=task.max_time))
-        plan = plan_assembly(assembly, planner=task.planner, seq_planner=task.seq_planner, rotation=task.rotation,
-                             config=config, seq=seq, rng=np.random.default_rng(task.seed), seed=task.seed,
-                             device=task.device, assemble=False)
-        atomic_write_json(task.plan_path, plan)
-        report = check_plan(plan, assembly)
-        removed = sum(len(s["parts"]) for s in plan["disassembly"] if s["status"] in OK_STATUSES)
-        record = _record(
-            task, status=plan["status"], valid=report.valid, success=plan["status"] in PLAN_OK_STATUSES and report.valid,
-            removed=removed, time_s=plan["time_s"], check_s=report.time_s, wall_s=time.perf_counter() - t0,
-            check_problems=report.problems[:5], error=None,
-        )
-    except Exception as exc:  # recorded, and the run goes on (see the module docstring)
-        record = error_record(task, f"{type(exc).__name__}: {exc}", traceback.format_exc(),
-                              wall_s=time.perf_counter() - t0)
-    _write_record(task, record)
-    return record
-
-
-def error_record(task: Task, error: str, trace: str = "", *, wall_s: float = 0.0) -> dict:
-    """The record of a task that raised or whose worker died."""
-    return _record(task, status=Status.ERROR, valid=False, success=False, removed=0, time_s=wall_s, check_s=0.0,
-                   wall_s=wall_s, check_problems=[], error=error, traceback=trace)
 
 
 class Progress:
@@ -382,7 +267,7 @@ def _run_local(todo: list[Task], workers: int, progress: Progress) -> list[dict]
             lost, _ = _pool_run([task], 1, progress, records)
             if lost:
                 record = error_record(task, "the worker process died while planning this assembly")
-                _write_record(task, record)
+                write_record(task, record)
                 records.append(record)
                 progress.started()
                 progress.finished(record)
@@ -390,12 +275,6 @@ def _run_local(todo: list[Task], workers: int, progress: Progress) -> list[dict]
         lost, queue = _pool_run(queue, workers, progress, records)
         suspects.extend(lost)
     return records
-
-
-def _write_record(task: Task, record: dict) -> None:
-    from asmwarp.io import atomic_write_json
-
-    atomic_write_json(task.result_path, record)
 
 
 def _run_ray(todo: list[Task], progress: Progress, *, address: str | None, config: BenchConfig) -> list[dict]:
@@ -419,7 +298,7 @@ def _run_ray(todo: list[Task], progress: Progress, *, address: str | None, confi
                 record = ray.get(ref)
             except ray.exceptions.RayError as exc:  # the worker died, retries spent
                 record = error_record(task, f"ray task failed: {type(exc).__name__}: {exc}")
-                _write_record(task, record)
+                write_record(task, record)
             records.append(record)
             progress.finished(record)
     return records
@@ -437,8 +316,8 @@ def _refuse_bad_settings(planner: str, seq_planner: str, executor: str, grid_pre
     if seq_planner not in SequencePlanner.values():
         have = ", ".join(SequencePlanner.values())
         raise InputError(f"--seq-planner {seq_planner}", f"is not a sequence planner (have: {have})")
-    if executor not in ("local", "ray"):
-        raise InputError(f"--executor {executor}", "must be 'local' or 'ray'")
+    if executor not in EXECUTORS:
+        raise InputError(f"--executor {executor}", f"must be one of {', '.join(EXECUTORS)}")
     if grid_precision not in GridPrecision.values():
         raise InputError(f"--grid-precision {grid_precision}", f"is not a grid precision (have: {', '.join(GridPrecision.values())})")
     try:
@@ -447,10 +326,20 @@ def _refuse_bad_settings(planner: str, seq_planner: str, executor: str, grid_pre
         raise InputError("--set", str(exc)) from None
 
 
+def _executor(executor: str, device: str, workers: int | None) -> tuple[str, int]:
+    """The executor and the worker count a run uses: 'auto' is batched on a GPU, else local; no
+    count is 1 for local, every core but one beside the batched executor's device process."""
+    if executor == "auto":
+        executor = "batched" if device.startswith("cuda") else "local"
+    if workers is None:
+        workers = max(1, resolve_threads(0) - 1) if executor == "batched" else 1
+    return executor, workers
+
+
 def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner: str = "bfs",
               seq_planner: str = SequencePlanner.PROG_QUEUE, rotation: bool = False, seeds: list[int] = (0,),
               max_time: float | None = None, device: str = "cpu",
-              workers: int = 1, executor: str = "local", ray_address: str | None = None,
+              workers: int | None = None, executor: str = "auto", ray_address: str | None = None,
               progress: bool = True, allow_open: bool = False, config: BenchConfig = BenchConfig(),
               cpu_threads: int | None = None, grid_precision: str = GridPrecision.FLOAT32,
               redo_errors: bool = False, overrides: Sequence[str] = ()) -> BenchSummary:
@@ -465,8 +354,10 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
         seeds: one task per assembly and seed.
         max_time: one budget for every task [s]; default the per-kind budgets of ``config``.
         device: Warp device of every task.
-        workers: local processes at once.
-        executor: 'local' or 'ray'.
+        workers: local processes at once; for ``batched``, its worker processes beside the
+            device. Default: 1 for ``local``, every core but one for ``batched``.
+        executor: 'local', 'ray', 'batched' (``asmwarp.batched``: every two-part search in one
+            shared batch on the device), or 'auto': batched on a GPU, else local.
         ray_address: a Ray cluster's address; default a local Ray instance.
         progress: show the progress bar.
         allow_open: accept meshes that are not watertight.
@@ -488,6 +379,7 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
         A BenchSummary. Results are in the log folder; ``asmwarp.report`` tabulates them.
     """
     _refuse_bad_settings(planner, seq_planner, executor, grid_precision, overrides)
+    executor, workers = _executor(executor, device, workers)
     t0 = time.perf_counter()
     log = Path(log_dir)
     items = discover(dataset)
@@ -495,8 +387,9 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
                        max_time=max_time, path_time=config.path_time, device=device, allow_open=allow_open,
                        config=config)
     # share the cores out: W local workers get cores // W threads each, a Ray task its one CPU
+    # the batched executor's device process steps every search (on the CPU, with every core)
     threads = cpu_threads if cpu_threads is not None else (
-        1 if executor == "ray" else max(1, resolve_threads(0) // max(1, workers)))
+        1 if executor == "ray" else 0 if executor == "batched" else max(1, resolve_threads(0) // max(1, workers)))
     tasks = [replace(t, cpu_threads=threads, grid_precision=grid_precision, overrides=tuple(overrides)) for t in tasks]
     old = {t.result_path: read_result(t.result_path) for t in tasks}
     if redo_errors:  # a record to replace is as good as none
@@ -510,6 +403,10 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
     try:
         if executor == "ray":
             new = _run_ray(todo, bar, address=ray_address, config=config) if todo else []
+        elif executor == "batched":
+            from asmwarp.batched import run_batched  # loads Warp, which the other executors' parent never needs
+
+            new = run_batched(todo, workers, bar, config) if todo else []
         else:
             new = _run_local(todo, max(1, workers), bar) if todo else []
     finally:
@@ -525,14 +422,8 @@ def settings_differ(task: Task, record: dict) -> list[str]:
     A setting the record lacks (one written by an older version, and not in ``RESUME_DEFAULTS``,
     which ``read_result`` fills in) counts as matching.
     """
-    return [f"{key}: {record[key]} in the log vs {_setting(task, key)} now" for key in RESUME_SETTINGS
-            if record.get(key, _setting(task, key)) != _setting(task, key)]
-
-
-def _setting(task: Task, key: str):
-    """A task's setting as its JSON record holds it (a tuple as a list)."""
-    value = getattr(task, key)
-    return list(value) if isinstance(value, tuple) else value
+    return [f"{key}: {record[key]} in the log vs {task_setting(task, key)} now" for key in RESUME_SETTINGS
+            if record.get(key, task_setting(task, key)) != task_setting(task, key)]
 
 
 def _refuse_other_settings(log: Path, tasks: list[Task], old: dict[str, dict | None]) -> None:

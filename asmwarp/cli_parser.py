@@ -185,8 +185,12 @@ def add_bench(sub, commands: Commands) -> None:
                    "(default 120)")
     p.add_argument("--seeds", default="0", help="comma-separated seeds, one task each (default 0)")
     p.add_argument("--log-dir", required=True, help="plans and result records; re-running resumes")
-    p.add_argument("--workers", type=int, default=1, help="local processes at once (default 1)")
-    p.add_argument("--executor", default="local", choices=["local", "ray"])
+    p.add_argument("--workers", type=int, default=None, help="local processes at once (default 1); batched: "
+                   "worker processes beside the device (default every core but one)")
+    p.add_argument("--executor", default="auto", choices=["auto", "local", "batched", "ray"],
+                   help="auto (default): batched on a GPU, else local; batched: every two-part search of the "
+                   "dataset in one shared batch of worlds on the device, loading, checking and writing in "
+                   "the worker processes")
     p.add_argument("--ray-address", default=None, help="Ray cluster address (default: start a local Ray)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--allow-open", action="store_true", help="accept meshes that are not watertight")

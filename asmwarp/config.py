@@ -515,6 +515,12 @@ class BenchConfig:
     onto one card."""
     ray_local_cpus: int | None = None
     """CPUs of a local Ray instance [-]; None lets Ray use every core."""
+    batched_searches: int = 64
+    """The batched executor's live searches at most (``asmwarp.batched``) [-]: the assemblies
+    whose worlds share one launch. Each holds as many worlds as it would alone, so the batch's
+    capacity is this many times one search's cap."""
+    batched_prepared: int = 2
+    """Assemblies each of the batched executor's worker processes prepares ahead of the device [-]."""
     budget_points: int = 50
     """Time budgets at which the success-against-budget plot is sampled [-]."""
     histogram_bins: int = 30

@@ -16,3 +16,8 @@ class InputError(ValueError):
         self.path = str(path)
         self.reason = reason
         super().__init__(f"{self.path}: {reason}")
+
+    def __reduce__(self):
+        """Pickle by the file and the reason, so that the error a worker process raises reaches
+        its parent as itself (``asmwarp.batched``'s lanes)."""
+        return type(self), (self.path, self.reason)

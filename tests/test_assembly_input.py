@@ -262,3 +262,13 @@ def test_two_files_with_the_same_part_id(tmp_path):
     with pytest.raises(InputError) as excinfo:
         load_assembly(tmp_path)
     assert_input_error(excinfo, tmp_path.name, "share the part id(s) a")
+
+
+def test_an_input_error_survives_pickling():
+    """A worker process's InputError reaches its parent as itself: file, reason and message."""
+    import pickle
+
+    err = pickle.loads(pickle.dumps(InputError("parts/peg.obj", "cannot be read as a mesh")))
+    assert isinstance(err, InputError)
+    assert (err.path, err.reason, str(err)) == ("parts/peg.obj", "cannot be read as a mesh",
+                                                "parts/peg.obj: cannot be read as a mesh")

@@ -21,7 +21,6 @@ import pytest
 
 from asmwarp.assembly import InputError, load_assembly
 from asmwarp.bench import (
-    RESULT_SCHEMA,
     discover,
     make_tasks,
     read_result,
@@ -37,6 +36,7 @@ from asmwarp.fixtures import peg_in_hole
 from asmwarp.plan import read_plan
 from asmwarp.report import method_name, tables, write_report
 from asmwarp.simulation import Scene
+from asmwarp.tasks import RESULT_SCHEMA
 
 BUDGET_S = 60.0
 """Budget of each benchmark task here [s]: the peg comes out in well under a second."""
@@ -394,3 +394,39 @@ def test_unreadable_record_means_not_done(tmp_path):
     assert read_result(path) is None
     path.write_text(json.dumps({"schema": "something-else"}))
     assert read_result(path) is None
+
+
+def test_batched_executor_writes_the_plans_the_local_one_writes(bench_run, tmp_path):
+    """The batched executor (``asmwarp.batched``: every two-part search in one shared batch of
+    worlds, loading, candidate checks, plan checks and writes in worker processes) leaves, for
+    every task, the plan the local executor leaves: on the CPU the same statuses, actions and
+    frames bit for bit. The corrupt assembly is recorded with its error, naming its file, and
+    the run goes on; a three-part assembly (a sequence) runs whole in a worker."""
+    import shutil
+
+    from asmwarp.fixtures import stack
+
+    _, local_logs, root = bench_run
+    data = tmp_path / "data"
+    shutil.copytree(root, data)
+    stack(layers=3).save(data / "multi" / "stack3")
+    logs = tmp_path / "logs"
+    summary = run_bench(data, logs, seeds=[0], max_time=BUDGET_S, workers=2, progress=False, executor="batched",
+                        device="cpu")
+    assert (summary.total, summary.ran, summary.errors, summary.succeeded) == (4, 4, 1, 3)
+    records = {r["assembly"]: r for r in read_results(logs)}
+    assert "peg.obj" in records["two/broken"]["error"] and records["two/broken"]["status"] == "error"
+    run = run_name("bfs", "prog-queue", False)
+    assert not (logs / run / "two" / "broken" / "seed0.plan.json").exists()
+    for aid in ("two/peg0", "two/peg1"):
+        mine, theirs = read_plan(logs / run / aid / "seed0.plan.json"), read_plan(local_logs / run / aid / "seed0.plan.json")
+        assert records[aid]["success"] and records[aid]["valid"]
+        assert mine["status"] == theirs["status"] == "success"
+        for a, b in zip(mine["disassembly"], theirs["disassembly"], strict=True):
+            assert (a["parts"], a["status"], a["actions"], a["times"]) == (b["parts"], b["status"], b["actions"], b["times"])
+            assert np.array_equal(np.asarray([list(f.values()) for f in a["frames"]]),
+                                  np.asarray([list(f.values()) for f in b["frames"]]))
+    stack3 = records["multi/stack3"]
+    assert stack3["success"] and stack3["removed"] == 2
+    assert check_plan(read_plan(logs / run / "multi" / "stack3" / "seed0.plan.json"), load_assembly(stack3["path"])).valid
+    assert not list(logs.rglob("*.tmp"))

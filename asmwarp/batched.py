@@ -1,0 +1,295 @@
+"""``asmwarp bench``'s batched executor: the BFS path searches of a dataset's two-part assemblies
+(rotational ones included) streamed through one shared batch of worlds on one device
+(``asmwarp.bfs.BfsBatch``), with the host work beside it in worker processes.
+
+Each task has a *lane*, one worker process (task i: lane i mod workers), which
+  1. loads its assembly and prepares its scene on the host (``simulation.prepare_scene``), up to
+     ``BenchConfig.batched_prepared`` assemblies ahead of the device;
+  2. runs the strict check of each of its candidate paths (``disassembly.StrictGate`` with
+     ``elsewhere``) while the batch steps the other searches on;
+  3. writes its plan, re-checks it with the independent checker and writes its record
+     (``tasks.record_plan``), while the device plans the next assemblies.
+One lane per task keeps an assembly's meshes and check geometry in one process. This process
+finishes each scene on the device (SDF grids from the shared cache, built on the device on a
+miss), adds its search to the batch as soon as it is ready, at most
+``BenchConfig.batched_searches`` at once, and writes nothing itself.
+
+Each search holds as many worlds as it would alone (``BfsBatch``), so its plan is the one
+``asmwarp plan`` makes alone: bit for bit on the CPU. A task the batch does not take (another
+planner, or three parts or more: a sequence) runs whole in a lane (``tasks.run_task``) after
+the batched ones. A task that fails is recorded with its error and the run goes on; a lane that
+dies is replaced, and the tasks it held are recorded as errors.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import time
+import traceback
+from collections import OrderedDict, deque
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, as_completed, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+from functools import partial
+
+import numpy as np
+
+from asmwarp.actions import action_set
+from asmwarp.bfs import BfsBatch, BfsSearch, PlannerBfs
+from asmwarp.config import BenchConfig
+from asmwarp.disassembly import StrictGate, check_verdict, removal_plan, removal_result
+from asmwarp.search import Budget, RemovalProblem
+from asmwarp.simulation import Scene, default_worlds, prepare_scene
+from asmwarp.tasks import Task, error_record, plan_configs, record_plan, run_task, write_record
+from asmwarp.workers import die_with_parent
+
+LANE_ASSEMBLIES = 8
+"""Assemblies a lane keeps loaded, with their check geometry, most recently used [-]: those it
+is preparing, checking and finishing at once."""
+
+
+def batched(task: Task) -> bool:
+    """Whether the batched executor plans ``task`` in its shared batch: a BFS path search of a
+    two-part assembly."""
+    return task.planner == PlannerBfs.name and task.item.parts == 2
+
+
+# --------------------------------------------------------------------------------------------
+# what a lane runs
+
+_LOADED: OrderedDict = OrderedDict()
+"""A lane's loaded assemblies: (folder, allow_open) -> (Assembly, StepVerifier)."""
+
+
+def _lane_assembly(task: Task):
+    """The task's assembly and its strict checker in this lane, loaded once."""
+    from asmwarp.assembly import load_assembly
+    from asmwarp.check import StepVerifier
+
+    key = (task.item.path, task.allow_open)
+    if key not in _LOADED:
+        assembly = load_assembly(task.item.path, allow_open=task.allow_open)
+        _LOADED[key] = (assembly, StepVerifier(assembly))
+    _LOADED.move_to_end(key)
+    while len(_LOADED) > LANE_ASSEMBLIES:
+        _LOADED.popitem(last=False)
+    return _LOADED[key]
+
+
+def lane_prepare(task: Task):
+    """Load a task's assembly and prepare its scene on the host (``ScenePrep``)."""
+    import warp as wp
+
+    wp.config.log_level = wp.LOG_ERROR
+    assembly, _ = _lane_assembly(task)
+    config, _ = plan_configs(task, two_part=True)
+    return prepare_scene(assembly, config.sim)
+
+
+def lane_verdict(task: Task, step: dict, present: list[str], left: float | None) -> tuple[bool | None, int | None]:
+    """The strict check of a candidate step of the task (``disassembly.check_verdict``), within
+    ``left`` seconds (None: no limit)."""
+    _, verifier = _lane_assembly(task)
+    return check_verdict(verifier, step, present, None if left is None else time.perf_counter() + left)
+
+
+def lane_finish(task: Task, plan: dict, elapsed: float) -> dict:
+    """Hold a planned task's plan to the whole-plan check (``sequence.checked_plan``), write it,
+    re-check it and write its record (``tasks.record_plan``); ``elapsed``: the task's seconds
+    so far."""
+    from asmwarp.sequence import checked_plan
+
+    started = time.perf_counter() - elapsed
+    try:
+        assembly, _ = _lane_assembly(task)
+        return record_plan(task, checked_plan(plan, assembly), assembly, started)
+    except Exception as exc:  # recorded, and the run goes on
+        record = error_record(task, f"{type(exc).__name__}: {exc}", traceback.format_exc(),
+                              wall_s=time.perf_counter() - started)
+        write_record(task, record)
+        return record
+
+
+# --------------------------------------------------------------------------------------------
+# the device process
+
+
+@dataclass
+class _Job:
+    """A batched task on its way through the device process."""
+
+    task: Task
+    lane: int
+    started: float
+    """``time.perf_counter()`` when its preparation was submitted."""
+    scene: Scene | None = None
+    problem: RemovalProblem | None = None
+    search: BfsSearch | None = None
+
+
+class Lanes:
+    """``count`` worker processes, each a pool of one (``die_with_parent``); a lane that dies is
+    replaced by a fresh one on its next task."""
+
+    def __init__(self, count: int):
+        self.pools: list[ProcessPoolExecutor | None] = [None] * max(1, int(count))
+
+    def __len__(self) -> int:
+        return len(self.pools)
+
+    def submit(self, lane: int, fn, *args) -> Future:
+        pool = self.pools[lane]
+        if pool is None or getattr(pool, "_broken", False):
+            pool = self.pools[lane] = ProcessPoolExecutor(
+                max_workers=1, mp_context=multiprocessing.get_context("spawn"), initializer=die_with_parent,
+                initargs=(os.getpid(),))
+        return pool.submit(fn, *args)
+
+    def shutdown(self) -> None:
+        for pool in self.pools:
+            if pool is not None:
+                pool.shutdown(wait=True, cancel_futures=True)
+
+
+class Stream:
+    """The batched tasks streamed through the device: prepared in their lanes, searched in the
+    shared batches (one per rotation mode and world cap), finished in their lanes."""
+
+    def __init__(self, tasks: list[Task], lanes: Lanes, progress, config: BenchConfig):
+        self.lanes, self.progress, self.config = lanes, progress, config
+        self.todo = deque(tasks)
+        self.count = 0
+        self.preparing: deque[tuple[_Job, Future]] = deque()
+        self.searching: dict[int, _Job] = {}
+        """id(search) -> its job."""
+        self.finishing: dict[Future, _Job] = {}
+        self.batches: dict[tuple[bool, int], BfsBatch] = {}
+        self.records: list[dict] = []
+
+    def run(self) -> list[dict]:
+        while self.todo or self.preparing or self.searching or self.finishing:
+            self._prepare()
+            self._join()
+            stepped = self._step()
+            self._collect()
+            if not stepped:
+                self._wait()
+        return self.records
+
+    def _prepare(self) -> None:
+        ahead = self.config.batched_prepared * len(self.lanes)
+        while self.todo and len(self.preparing) < ahead:
+            task = self.todo.popleft()
+            job = _Job(task, self.count % len(self.lanes), time.perf_counter())
+            self.count += 1
+            self.preparing.append((job, self.lanes.submit(job.lane, lane_prepare, task)))
+            self.progress.started()
+
+    def _join(self) -> None:
+        """Add the prepared assemblies' searches to their batches, in submission order."""
+        while self.preparing and self.preparing[0][1].done() and len(self.searching) < self.config.batched_searches:
+            job, future = self.preparing.popleft()
+            try:
+                self._start(job, future.result())
+            except Exception as exc:  # a bad input or a dead lane: this task's record, and on
+                self._fail(job, exc)
+
+    def _start(self, job: _Job, prep) -> None:
+        task = job.task
+        config, _ = plan_configs(task, two_part=True)
+        job.scene = Scene.finish(prep, sdf=config.sdf, device=task.device)
+        volume = [abs(float(b.mass)) for b in job.scene.bodies]
+        moving = job.scene.part_ids[int(np.argmin(volume))]  # as plan_assembly picks it
+        gate = StrictGate(job.scene, elsewhere=partial(self._check, job))
+        job.problem = gate.removal(moving, (), config.search, rotation=task.rotation)
+        slots = default_worlds(task.device, len(action_set(config.search, rotation=task.rotation)))
+        key = (task.rotation, slots)
+        if key not in self.batches:
+            self.batches[key] = BfsBatch(slots * self.config.batched_searches, rotation=task.rotation, slots=slots,
+                                         max_depth=config.search.max_depth)
+        budget = Budget(seconds=config.search.max_time, expansions=config.search.max_expansions)
+        job.search = self.batches[key].add(job.problem, budget)
+        self.searching[id(job.search)] = job
+
+    def _check(self, job: _Job, step: dict, present: list[str], left: float | None) -> Future:
+        return self.lanes.submit(job.lane, lane_verdict, job.task, step, present, left)
+
+    def _step(self) -> bool:
+        """One planning step of every batch with searches; whether any launched."""
+        stepped = False
+        for batch in self.batches.values():
+            if not batch.live:
+                continue
+            before = batch.launches
+            for search in batch.step(block=False):
+                self._end(self.searching.pop(id(search)))
+            stepped |= batch.launches > before
+        return stepped
+
+    def _end(self, job: _Job) -> None:
+        task, result = job.task, job.search.result
+        if job.search.error is not None:
+            self._fail(job, RuntimeError(job.search.error))
+            return
+        config, _ = plan_configs(task, two_part=True)
+        step = removal_result(job.scene, job.problem, result)
+        step.time_s = result.time_s
+        plan = removal_plan(job.scene.assembly, [step], planner=task.planner, config=config, seed=task.seed,
+                            device=job.scene.device, time_s=result.time_s, scene=job.scene)
+        self.finishing[self.lanes.submit(job.lane, lane_finish, task, plan, time.perf_counter() - job.started)] = job
+
+    def _collect(self) -> None:
+        for future in [f for f in self.finishing if f.done()]:
+            job = self.finishing.pop(future)
+            try:
+                record = future.result()
+            except Exception as exc:  # the lane died while it finished the task
+                self._fail(job, exc)
+                continue
+            self.records.append(record)
+            self.progress.finished(record)
+
+    def _fail(self, job: _Job, exc: BaseException) -> None:
+        reason = "the worker process died" if isinstance(exc, BrokenProcessPool) else f"{type(exc).__name__}: {exc}"
+        record = error_record(job.task, reason, "".join(traceback.format_exception(exc)),
+                              wall_s=time.perf_counter() - job.started)
+        write_record(job.task, record)
+        self.records.append(record)
+        self.progress.finished(record)
+
+    def _wait(self) -> None:
+        """Nothing launched: wait for the next thing any step waits on (a prepared assembly, a
+        verdict, a finished record), at most until the nearest search deadline."""
+        joinable = self.preparing and len(self.searching) < self.config.batched_searches
+        futures = ([self.preparing[0][1]] if joinable else []) + list(self.finishing)
+        for batch in self.batches.values():
+            futures += batch.verdicts()
+        deadlines = [job.search.budget.deadline() for job in self.searching.values()]
+        deadlines = [d for d in deadlines if d is not None]
+        timeout = max(0.0, min(deadlines) - time.perf_counter()) if deadlines else None
+        if futures:
+            wait(futures, timeout=timeout, return_when=FIRST_COMPLETED)
+
+
+def run_batched(todo: list[Task], workers: int, progress, config: BenchConfig = BenchConfig()) -> list[dict]:
+    """Run ``todo`` with the batched executor (see the module docstring) on ``workers`` lanes;
+    returns their records (each also written beside its plan)."""
+    lanes = Lanes(workers)
+    try:
+        records = Stream([t for t in todo if batched(t)], lanes, progress, config).run()
+        whole = {lanes.submit(k % len(lanes), run_task, t): t for k, t in enumerate(t for t in todo if not batched(t))}
+        progress.started(len(whole))
+        for future in as_completed(whole):
+            task = whole[future]
+            try:
+                record = future.result()
+            except BrokenProcessPool:
+                record = error_record(task, "the worker process died while planning this assembly")
+                write_record(task, record)
+            records.append(record)
+            progress.finished(record)
+    finally:
+        lanes.shutdown()
+    return records
+
