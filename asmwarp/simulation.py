@@ -472,10 +472,10 @@ class BatchSim:
             raise ValueError(f"{len(worlds)} worlds exceed the capacity of {self.capacity}")
         absent, fixed, moving_code = self._codes
         w, nb = len(worlds), self.bodies
-        slots = self.capacity * nb
-        state = np.full(self.data.part_state.shape, absent, np.int32)
-        first = np.zeros(self.capacity, np.int32)
-        count = np.zeros(self.capacity, np.int32)
+        slots = w * nb  # only the loaded worlds' rows are written: the kernels read no others
+        state = np.full((w, self.data.part_state.shape[1]), absent, np.int32)
+        first = np.zeros(w, np.int32)
+        count = np.zeros(w, np.int32)
         com = np.zeros((slots, 3), np.float32)
         mass = np.ones(slots, np.float32)
         inertia = np.tile(np.eye(3, dtype=np.float32), (slots, 1, 1))
@@ -497,16 +497,10 @@ class BatchSim:
                 pos[j], rot[j], force[j], torque[j] = body.pos, body.rot, body.force, body.torque
         d = self.data
         d.nworld = w
-        d.part_state.assign(state)
-        d.part_first.assign(first)
-        d.part_count.assign(count)
-        d.com.assign(com)
-        d.mass.assign(mass)
-        d.inertia.assign(inertia)
-        d.pos.assign(pos)
-        d.rot.assign(rot)
-        d.force.assign(force)
-        d.torque.assign(torque)
+        for name, host in (("part_state", state), ("part_first", first), ("part_count", count), ("com", com),
+                           ("mass", mass), ("inertia", inertia), ("pos", pos), ("rot", rot), ("force", force),
+                           ("torque", torque)):
+            _upload(getattr(d, name), host)
 
     def advance(self) -> None:
         """One planning step of the loaded worlds from their current velocities, left on the
@@ -541,6 +535,13 @@ class BatchSim:
             traj_rot=d.traj_rot.numpy()[: w * nb].astype(np.float64).reshape(lead + (k, 4)),
             traj_excess=d.traj_excess.numpy()[:w].astype(np.float64),
         )
+
+
+def _upload(dest: wp.array, host: np.ndarray) -> None:
+    """Write ``host`` (rows of ``dest``'s elements: a (n, 3) array for a vec3 array) into the first
+    ``len(host)`` rows of the device array ``dest``."""
+    if len(host):
+        wp.copy(dest, wp.array(host, dtype=dest.dtype, device="cpu"), count=len(host) * int(np.prod(dest.shape[1:])))
 
 
 def pose_matrix(com: np.ndarray, pos: np.ndarray, quat_xyzw: np.ndarray) -> np.ndarray:
