@@ -24,6 +24,8 @@
 #               cache first (a pass of cache hits after throughput): on 2026-12-21 a run that
 #               skipped it built every grid inside the one-core plans and ran out of its 560 s
 #   worlds      bench_sequence's peg boards of 20 and 50 parts, prog-queue, at world caps 1024 (the GPU default), 12 and 96
+#   dataset     bench_throughput over DS_DATASET: 16 CPU processes, then asmwarp bench's batched executor
+#               on the GPU (one shared batch, 15 worker processes) with a warm and a cold SDF cache
 #   rotational  asmwarp bench --rotation over ROT_DATASET (or ROT_COUNT generated rotational items), ROT_TIME s a
 #               path, ROT_WORKERS processes on the host's CPU cores; the report (results.csv, table2.csv) comes back
 # THROUGHPUT_CONFIGS overrides the throughput stage's configs (bench_throughput's syntax; for
@@ -120,6 +122,18 @@ for stage in $stages; do
           --log-dir "$logs" --workers "${ROT_WORKERS:-14}" --no-progress --allow-open --device cpu \
           ${ROT_SET:+--set "$ROT_SET"} 2>&1 | grep -v "^Module" | tail -5 | tee "$OUT/$name.log"
       asmwarp report "$logs" --out "$OUT/$name" 2>&1 | tail -3 ;;
+    dataset)
+      # a dataset through asmwarp bench whole: 16 CPU processes against the batched executor (every
+      # two-part search in one shared batch on the GPU, 15 worker processes beside it), warm SDF
+      # cache and cold; DS_DATASET (default: .tp/data.tar.xz unpacked into /tmp/tpdata, the 100
+      # generated two-part assemblies and ../shared/data's AutoMate, packed as RESULTS.md says)
+      ds=${DS_DATASET:-/tmp/tpdata}
+      [ -d "$ds" ] || python3 -c 'import sys, tarfile; tarfile.open(sys.argv[1], "r:xz").extractall("/tmp", filter="data")' \
+          "$R/.tp/data.tar.xz"
+      (cd benchmarks && timeout "${DS_LIMIT:-560}" python3 bench_throughput.py --dataset "$ds" --allow-open \
+          --max-time "${DS_TIME:-60}" --work /tmp/asmwarp_ds \
+          --configs "${DS_CONFIGS:-cpu:16,cuda:15/batched,cuda:15/batched!cold}" --out "$OUT/bench_dataset.json") \
+          2>&1 | grep -v "^Module" | tee "$OUT/bench_dataset.log" ;;
     *) echo "unknown stage $stage" >&2 ;;
   esac
 done
