@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import queue
 import time
 import traceback
 from collections import OrderedDict, deque
@@ -38,12 +39,23 @@ import numpy as np
 from asmwarp.actions import action_set
 from asmwarp.bfs import BfsBatch, BfsSearch, PlannerBfs
 from asmwarp.config import BenchConfig
-from asmwarp.disassembly import StrictGate, check_verdict, removal_plan, removal_result
+from asmwarp.disassembly import StrictGate, check_verdict, removal_plan
 from asmwarp.search import Budget, RemovalProblem
 from asmwarp.simulation import Scene, default_worlds, prepare_scene
 from asmwarp.tasks import Task, error_record, plan_configs, record_plan, run_task, write_record
 from asmwarp.workers import die_with_parent
 
+STAGES = ("join", "scene", "step", "simulate", "end", "wait")
+"""Where the device process's time goes: joining searches (of it, finishing scenes on the device),
+stepping the batches (of it, simulating: loading the worlds, the launch and reading back; the
+rest is the search's host work), ending searches (their steps and plans), and waiting for the
+lanes (the rest of the loop: collecting records, waiting for a prepared assembly, a verdict or a
+record)."""
+GPU_SHARDS = 4
+"""Device processes sharing one GPU when ``BenchConfig.batched_shards`` is None [-]: the measured
+best of 1, 2, 4 and 8 (benchmarks/RESULTS.md)."""
+SHARD_POLL_S = 1.0
+"""How often the run's process looks whether its device processes are still alive [s]."""
 LANE_ASSEMBLIES = 8
 """Assemblies a lane keeps loaded, with their check geometry, most recently used [-]: those it
 is preparing, checking and finishing at once."""
@@ -124,6 +136,7 @@ class _Job:
     started: float
     """``time.perf_counter()`` when its preparation was submitted."""
     scene: Scene | None = None
+    gate: StrictGate | None = None
     problem: RemovalProblem | None = None
     search: BfsSearch | None = None
 
@@ -166,15 +179,24 @@ class Stream:
         self.finishing: dict[Future, _Job] = {}
         self.batches: dict[tuple[bool, int], BfsBatch] = {}
         self.records: list[dict] = []
+        self.seconds = dict.fromkeys(STAGES, 0.0)
+        """Seconds this process spent in each of ``STAGES``."""
 
     def run(self) -> list[dict]:
         while self.todo or self.preparing or self.searching or self.finishing:
             self._prepare()
+            t0 = time.perf_counter()
             self._join()
+            t1 = time.perf_counter()
             stepped = self._step()
+            t2 = time.perf_counter()
             self._collect()
             if not stepped:
                 self._wait()
+            self.seconds["join"] += t1 - t0
+            self.seconds["step"] += t2 - t1
+            self.seconds["wait"] += time.perf_counter() - t2
+        self.seconds["simulate"] = sum(b.sim_s for b in self.batches.values())
         return self.records
 
     def _prepare(self) -> None:
@@ -187,7 +209,12 @@ class Stream:
             self.progress.started()
 
     def _join(self) -> None:
-        """Add the prepared assemblies' searches to their batches, in submission order."""
+        """Add the prepared assemblies' searches to their batches, in submission order: at once
+        when no search is live, else ``BenchConfig.batched_join`` at a time (each join merges the
+        batch's models again), or the last ones."""
+        ready = next((k for k, (_, f) in enumerate(self.preparing) if not f.done()), len(self.preparing))
+        if self.searching and ready < min(self.config.batched_join, len(self.preparing)):
+            return
         while self.preparing and self.preparing[0][1].done() and len(self.searching) < self.config.batched_searches:
             job, future = self.preparing.popleft()
             try:
@@ -198,10 +225,12 @@ class Stream:
     def _start(self, job: _Job, prep) -> None:
         task = job.task
         config, _ = plan_configs(task, two_part=True)
+        t0 = time.perf_counter()
         job.scene = Scene.finish(prep, sdf=config.sdf, device=task.device)
+        self.seconds["scene"] += time.perf_counter() - t0
         volume = [abs(float(b.mass)) for b in job.scene.bodies]
         moving = job.scene.part_ids[int(np.argmin(volume))]  # as plan_assembly picks it
-        gate = StrictGate(job.scene, elsewhere=partial(self._check, job))
+        job.gate = gate = StrictGate(job.scene, elsewhere=partial(self._check, job))
         job.problem = gate.removal(moving, (), config.search, rotation=task.rotation)
         slots = default_worlds(task.device, len(action_set(config.search, rotation=task.rotation)))
         key = (task.rotation, slots)
@@ -228,12 +257,18 @@ class Stream:
         return stepped
 
     def _end(self, job: _Job) -> None:
+        t0 = time.perf_counter()
+        self._plan(job)
+        self.seconds["end"] += time.perf_counter() - t0
+
+    def _plan(self, job: _Job) -> None:
+        """An ended search's plan, sent to its lane to be checked and written."""
         task, result = job.task, job.search.result
         if job.search.error is not None:
             self._fail(job, RuntimeError(job.search.error))
             return
         config, _ = plan_configs(task, two_part=True)
-        step = removal_result(job.scene, job.problem, result)
+        step = job.gate.result(job.problem, result)
         step.time_s = result.time_s
         plan = removal_plan(job.scene.assembly, [step], planner=task.planner, config=config, seed=task.seed,
                             device=job.scene.device, time_s=result.time_s, scene=job.scene)
@@ -261,8 +296,8 @@ class Stream:
     def _wait(self) -> None:
         """Nothing launched: wait for the next thing any step waits on (a prepared assembly, a
         verdict, a finished record), at most until the nearest search deadline."""
-        joinable = self.preparing and len(self.searching) < self.config.batched_searches
-        futures = ([self.preparing[0][1]] if joinable else []) + list(self.finishing)
+        unready = [f for _, f in self.preparing if not f.done()][:1]
+        futures = (unready if len(self.searching) < self.config.batched_searches else []) + list(self.finishing)
         for batch in self.batches.values():
             futures += batch.verdicts()
         deadlines = [job.search.budget.deadline() for job in self.searching.values()]
@@ -272,12 +307,93 @@ class Stream:
             wait(futures, timeout=timeout, return_when=FIRST_COMPLETED)
 
 
-def run_batched(todo: list[Task], workers: int, progress, config: BenchConfig = BenchConfig()) -> list[dict]:
-    """Run ``todo`` with the batched executor (see the module docstring) on ``workers`` lanes;
-    returns their records (each also written beside its plan)."""
+class _Relay:
+    """A shard's progress, sent to the run's process: ('started', n) and ('finished', record)."""
+
+    def __init__(self, messages):
+        self.messages = messages
+
+    def started(self, n: int = 1) -> None:
+        self.messages.put(("started", n))
+
+    def finished(self, record: dict) -> None:
+        self.messages.put(("finished", record))
+
+
+def shard_main(parent_pid: int, tasks: list[Task], workers: int, config: BenchConfig, messages) -> None:
+    """One device process of a sharded run (``BenchConfig.batched_shards``): its tasks streamed
+    through its own batch with ``workers`` lanes, every record and finally ('done', seconds per
+    stage) sent on ``messages``. It ends with the run's process (``die_with_parent``)."""
+    import warp as wp
+
+    die_with_parent(parent_pid)
+    wp.config.log_level = wp.LOG_ERROR
     lanes = Lanes(workers)
     try:
-        records = Stream([t for t in todo if batched(t)], lanes, progress, config).run()
+        stream = Stream(tasks, lanes, _Relay(messages), config)
+        stream.run()
+    finally:
+        lanes.shutdown()
+    messages.put(("done", stream.seconds))
+
+
+def _sharded(tasks: list[Task], workers: int, progress, config: BenchConfig, shards: int) -> tuple[list[dict], dict]:
+    """``tasks`` dealt round-robin to ``shards`` device processes (``shard_main``), each with its
+    share of the ``workers`` lanes; their records, and their seconds per stage summed. The tasks of
+    a device process that died without a record are recorded as errors."""
+    ctx = multiprocessing.get_context("spawn")
+    messages = ctx.Queue()
+    deals = [tasks[k::shards] for k in range(shards)]
+    procs = [ctx.Process(target=shard_main, args=(os.getpid(), deal, max(1, workers // shards), config, messages),
+                         name=f"asmwarp-shard-{k}") for k, deal in enumerate(deals) if deal]
+    for proc in procs:
+        proc.start()
+    records, seconds, done = [], dict.fromkeys(STAGES, 0.0), 0
+    while done < len(procs):
+        try:
+            kind, body = messages.get(timeout=SHARD_POLL_S)
+        except queue.Empty:
+            if all(not p.is_alive() for p in procs):
+                break  # one died without its 'done': its unrecorded tasks are errors below
+            continue
+        if kind == "started":
+            progress.started(body)
+        elif kind == "finished":
+            records.append(body)
+            progress.finished(body)
+        else:
+            done += 1
+            for stage, value in body.items():
+                seconds[stage] += value
+    for proc in procs:
+        proc.join()
+    have = {(r["assembly"], r["seed"]) for r in records}
+    for task in tasks:
+        if (task.item.id, task.seed) not in have:
+            record = error_record(task, "the device process died while planning this assembly")
+            write_record(task, record)
+            records.append(record)
+            progress.started()
+            progress.finished(record)
+    return records, seconds
+
+
+def run_batched(todo: list[Task], workers: int, progress,
+                config: BenchConfig = BenchConfig()) -> tuple[list[dict], dict[str, float]]:
+    """Run ``todo`` with the batched executor (see the module docstring) on ``workers`` lanes,
+    in ``BenchConfig.batched_shards`` device processes. Returns their records (each also written beside its plan) and the
+    seconds the device processes spent in each of ``STAGES``."""
+    mine = [t for t in todo if batched(t)]
+    shards = config.batched_shards
+    if shards is None:
+        shards = GPU_SHARDS if mine and mine[0].device.startswith("cuda") else 1
+    lanes = Lanes(workers)
+    try:
+        if shards > 1:
+            records, seconds = _sharded(mine, workers, progress, config, shards)
+        else:
+            stream = Stream(mine, lanes, progress, config)
+            records, seconds = stream.run(), stream.seconds
         whole = {lanes.submit(k % len(lanes), run_task, t): t for k, t in enumerate(t for t in todo if not batched(t))}
         progress.started(len(whole))
         for future in as_completed(whole):
@@ -291,5 +407,4 @@ def run_batched(todo: list[Task], workers: int, progress, config: BenchConfig = 
             progress.finished(record)
     finally:
         lanes.shutdown()
-    return records
-
+    return records, seconds

@@ -38,7 +38,7 @@ import os
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Sequence
 
@@ -213,6 +213,9 @@ class BenchSummary:
     """Tasks (old and new) that raised or whose worker died [-]."""
     time_s: float
     """Wall-clock time of this call [s]."""
+    stages: dict = field(default_factory=dict)
+    """The batched executor's device process: seconds in each stage (``asmwarp.batched.STAGES``);
+    empty for the other executors."""
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -400,20 +403,22 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
     todo = [t for t in tasks if old[t.result_path] is None]
     done = [r for r in old.values() if r is not None]
     bar = Progress(len(tasks), len(done), sum(not r["success"] for r in done), enabled=progress)
+    stages: dict = {}
     try:
         if executor == "ray":
             new = _run_ray(todo, bar, address=ray_address, config=config) if todo else []
         elif executor == "batched":
             from asmwarp.batched import run_batched  # loads Warp, which the other executors' parent never needs
 
-            new = run_batched(todo, workers, bar, config) if todo else []
+            new, stages = run_batched(todo, workers, bar, config) if todo else ([], {})
         else:
             new = _run_local(todo, max(1, workers), bar) if todo else []
     finally:
         bar.close()
     every = done + new
     return BenchSummary(total=len(tasks), skipped=len(done), ran=len(new), succeeded=sum(r["success"] for r in every),
-                        errors=sum(r["status"] == Status.ERROR for r in every), time_s=time.perf_counter() - t0)
+                        errors=sum(r["status"] == Status.ERROR for r in every), time_s=time.perf_counter() - t0,
+                        stages=stages)
 
 
 def settings_differ(task: Task, record: dict) -> list[str]:

@@ -114,7 +114,7 @@ class BfsBatch:
     Frontier nodes fill free world slots in the order the searches joined, then FIFO, so the
     outcome is deterministic; a search holds at most ``slots`` worlds, and given what it holds
     alone it expands its nodes as alone and finds the same path (bit for bit on the CPU). The
-    worlds' ``BatchSim`` is rebuilt over the live searches' scenes when a new scene joins.
+    worlds' ``BatchSim`` steps the live searches' scenes, merged again when a new scene joins.
 
     A problem with ``accept_later`` has its candidate paths checked elsewhere (a process pool):
     its search holds its pushes until the verdict is back while the other searches step on, and
@@ -134,6 +134,8 @@ class BfsBatch:
         self.sim: BatchSim | None = None
         self.launches = 0
         """Planning steps launched [-]."""
+        self.sim_s = 0.0
+        """Seconds spent simulating: loading the worlds, the launch and reading the step back."""
         self._pids = itertools.count()
 
     def add(self, problem: RemovalProblem, budget: Budget) -> BfsSearch:
@@ -179,8 +181,11 @@ class BfsBatch:
         """Step the pushes ``stepping`` one planning step and process each world's result."""
         sim = self._batch_sim()
         where = {id(scene): i for i, scene in enumerate(sim.scenes)}
-        sim.load([s.problem.spec(p.pos, p.rot, p.action, where[id(s.problem.scene)]) for s, p in stepping])
+        specs = [s.problem.spec(p.pos, p.rot, p.action, where[id(s.problem.scene)]) for s, p in stepping]
+        t0 = time.perf_counter()
+        sim.load(specs)
         step = sim.step()
+        self.sim_s += time.perf_counter() - t0
         self.launches += 1
         waiting = [(s, p) for s, p in self.active if s.pending is not None]
         still = []
@@ -202,7 +207,11 @@ class BfsBatch:
         for s in self.searches:
             if all(s.problem.scene is not c for c in scenes):
                 scenes.append(s.problem.scene)
-        if self.sim is None or any(all(c is not have for have in self.sim.scenes) for c in scenes):
+        if self.sim is not None and all(any(c is have for have in self.sim.scenes) for c in scenes):
+            return self.sim
+        if self.sim is not None and max(c.nparts for c in scenes) <= self.sim.columns:
+            self.sim.set_scenes(scenes)  # the worlds' arrays stay; only the models are merged again
+        else:
             self.sim = BatchSim(scenes, self.capacity, rotation=self.rotation)
         return self.sim
 

@@ -521,6 +521,14 @@ class BenchConfig:
     capacity is this many times one search's cap."""
     batched_prepared: int = 2
     """Assemblies each of the batched executor's worker processes prepares ahead of the device [-]."""
+    batched_shards: int | None = None
+    """Device processes of the batched executor [-], each streaming its share of the tasks
+    through its own batch with its share of the worker processes, so that the searches' host
+    work (one Python thread per process) keeps pace with the GPU. None: ``batched.GPU_SHARDS`` on
+    a GPU, 1 on the CPU (whose cores one process's batch already uses)."""
+    batched_join: int = 8
+    """Prepared assemblies the batched executor lets join a stepping batch at once [-]: each join
+    merges the batch's models again."""
     budget_points: int = 50
     """Time budgets at which the success-against-budget plot is sampled [-]."""
     histogram_bins: int = 30

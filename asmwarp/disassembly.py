@@ -109,8 +109,9 @@ def frame_indices(P: list, Q: list, T: list[float], ends: list[bool], radius, to
     return sorted(kept)
 
 
-def removal_result(scene: Scene, problem: RemovalProblem, path: PathResult) -> Step:
-    """A path in simulation units as a removal step in the input's units and frame."""
+def _frames(scene: Scene, problem: RemovalProblem, path: PathResult) -> tuple[list[dict], list[float], list[dict]]:
+    """A path's frames (part id -> (4, 4) input-frame pose, ``frame_indices``), their times [s]
+    and its actions, each with the frames it spans."""
     P, Q, T, S, E = _states(scene, path)
     if len(np.shape(P[0])) == 1:
         verts = np.concatenate([scene.bodies[i].hull_vertices for i in problem.moving])
@@ -133,10 +134,20 @@ def removal_result(scene: Scene, problem: RemovalProblem, path: PathResult) -> S
         mine = [f for f, k in enumerate(seg_of) if k == n]
         entry.update(start_frame=mine[0] - 1, end_frame=mine[-1])
         actions.append(entry)
+    return frames, [T[k] for k in keep], actions
+
+
+def removal_result(scene: Scene, problem: RemovalProblem, path: PathResult, *, like: Step | None = None) -> Step:
+    """A path in simulation units as a removal step in the input's units and frame. ``like``: a
+    step already made of the same segments (the candidate a gate checked), whose frames, times
+    and actions are taken as they are."""
+    frames, times, actions = (like.frames, like.times, like.actions) if like is not None \
+        else _frames(scene, problem, path)
+    ids = [scene.part_ids[i] for i in problem.moving]
     units = 1.0 / scene.scale
     thresholds = {scene.part_ids[f]: max(scene.threshold(m, f) for m in problem.moving) * units
                   for f in problem.fixed}
-    return Step(parts=ids, status=path.status, frames=frames, times=[T[k] for k in keep], actions=actions,
+    return Step(parts=ids, status=path.status, frames=frames, times=times, actions=actions,
                 depth=path.depth, nodes_expanded=path.nodes_expanded, sim_steps=path.sim_steps,
                 max_penetration=path.max_penetration * units, penetration_threshold=thresholds,
                 rejected_candidates=path.rejected, time_s=path.time_s, directions_tried=path.directions_tried,
@@ -161,6 +172,8 @@ class StrictGate:
         self.scene = scene
         self.verifier = StepVerifier(scene.assembly, config, sim)
         self.elsewhere = elsewhere
+        self.last: tuple[list[Segment], Step] | None = None
+        """The candidate path checked last, and its step."""
         self.checks = 0
         """Candidate paths checked."""
         self.check_s = 0.0
@@ -186,7 +199,14 @@ class StrictGate:
     def candidate(self, problem: RemovalProblem, segments: list[Segment]) -> tuple[Step, list[str]]:
         """A candidate path as the step ``removal_result`` writes, and the parts present around it."""
         step = removal_result(self.scene, problem, PathResult(Status.SUCCESS, segments))
+        self.last = (segments, step)
         return step, [self.scene.part_ids[i] for i in range(self.scene.nparts) if i not in problem.absent]
+
+    def result(self, problem: RemovalProblem, path: PathResult) -> Step:
+        """``removal_result`` of a search's path, with the frames of the candidate this gate
+        checked last when the path is that candidate (a success)."""
+        like = self.last[1] if self.last is not None and self.last[0] is path.segments else None
+        return removal_result(self.scene, problem, path, like=like)
 
     def accept(self, problem: RemovalProblem, segments: list[Segment],
                deadline: float | None = None) -> tuple[bool | None, int | None]:
@@ -280,7 +300,7 @@ def plan_part_removal(assembly: Assembly, part_ids, *, rotation: bool = False, p
                     expansions=search.max_expansions, report=progress)
     depth = search.max_depth if max_depth is None else max_depth
     path = run_planner(planner, problem, rng, budget, max_depth=depth)
-    result = removal_result(scene, problem, path)
+    result = gate.result(problem, path)
     result.time_s = time.perf_counter() - t0
     return result
 

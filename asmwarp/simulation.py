@@ -410,13 +410,11 @@ class BatchSim:
 
         if bodies not in (1, MAX_BODIES):
             raise ValueError(f"{bodies} moving bodies per world; the simulator takes 1 or {MAX_BODIES}")
-        self.scenes = [scene] if isinstance(scene, Scene) else list(scene)
-        scene = self.scene = self.scenes[0]
-        if any(s.sim != scene.sim or s.device != scene.device for s in self.scenes):
-            raise ValueError("scenes stepped together must share their SimConfig and device")
-        self.model = scene.model if len(self.scenes) == 1 else merge_models([s.model for s in self.scenes])
-        """The device model of every scene: scene i's parts from ``scene_first[i]``."""
-        self.scene_first = np.cumsum([0] + [s.nparts for s in self.scenes])[:-1].astype(np.int32)
+        scenes = [scene] if isinstance(scene, Scene) else list(scene)
+        scene = self.scene = scenes[0]
+        self.columns = max(s.nparts for s in scenes)
+        """Parts of the largest scene the worlds' per-part arrays have room for."""
+        self.set_scenes(scenes)
         self.capacity = int(capacity)
         self.rotation = bool(rotation)
         self.bodies = int(bodies)
@@ -430,8 +428,7 @@ class BatchSim:
         self.threads = cpu_threads(scene.sim.cpu_threads)
         """Host threads of a CPU step (``SimConfig.cpu_threads`` resolved)."""
         self._codes = (int(PART_ABSENT), int(PART_FIXED), int(PART_MOVING))
-        d, w, wb = scene.device, self.capacity, self.capacity * self.bodies
-        n = max(s.nparts for s in self.scenes)  # the columns of the per-part arrays
+        d, w, wb, n = scene.device, self.capacity, self.capacity * self.bodies, self.columns
         self.data = Data(
             nworld=0,
             part_state=wp.zeros((w, n), dtype=int, device=d),
@@ -454,9 +451,23 @@ class BatchSim:
             traj_excess=wp.zeros((w, scene.sim.saved_states), dtype=float, device=d),
             bodies=self.bodies,
         )
-        self._body_cache: dict[tuple, tuple[float, np.ndarray, np.ndarray]] = {}
         self.steps_run = 0
         """Planning steps simulated, summed over worlds."""
+
+    def set_scenes(self, scenes: Sequence[Scene]) -> None:
+        """Step the worlds of ``scenes`` from now on (``WorldSpec.scene`` indexes them), keeping
+        the worlds' arrays: the scenes must share the first scene's ``SimConfig`` and device and
+        have at most ``columns`` parts. Their models are merged (``merge_models``) once here."""
+        scenes = list(scenes)
+        if any(s.sim != self.scene.sim or s.device != self.scene.device for s in scenes):
+            raise ValueError("scenes stepped together must share their SimConfig and device")
+        if max(s.nparts for s in scenes) > self.columns:
+            raise ValueError(f"a scene of {max(s.nparts for s in scenes)} parts; these worlds have room for {self.columns}")
+        self.scenes, self.scene = scenes, scenes[0]
+        self.model = scenes[0].model if len(scenes) == 1 else merge_models([s.model for s in scenes])
+        """The device model of every scene: scene i's parts from ``scene_first[i]``."""
+        self.scene_first = np.cumsum([0] + [s.nparts for s in scenes])[:-1].astype(np.int32)
+        self._body_cache: dict[tuple, tuple[float, np.ndarray, np.ndarray]] = {}
 
     def body(self, moving: tuple[int, ...], scene: int = 0) -> tuple[float, np.ndarray, np.ndarray]:
         """Mass, centre of mass and inertia of a moving set of scene ``scene`` (cached)."""

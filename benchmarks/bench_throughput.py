@@ -11,13 +11,14 @@ A config ``DEVICE:WORKERS`` runs every assembly with ``WORKERS`` processes at on
 compares one plan at a time on one core and on sixteen; a suffix ``@float16`` plans on
 half-precision grids (``SimConfig.grid_precision``), so ``cpu:2,cpu:2@float16`` compares the
 grids' storage; ``/batched`` runs ``asmwarp bench --executor batched`` (every two-part search in
-one shared batch on the device, with WORKERS worker processes beside it; default ``/local``, one
-plan per process), and ``!cold`` gives the run an empty SDF cache of its own, so that it builds
-every grid itself: ``cpu:16,cuda:15/batched,cuda:15/batched!cold``. Every config gets its own
-log folder, so each plans everything from scratch. SDF grids come from the shared cache, filled
-by a priming pass over the dataset (on a GPU when a config uses one) before any timing
-(``--no-prime`` to skip), and Warp's kernels are compiled by a one-item warm-up run per device,
-so no config pays for either (``--prime-device cuda`` primes a CPU-only run on the GPU).
+one shared batch on the device, with WORKERS worker processes beside it; ``/batchedN``: in N
+device processes, ``BenchConfig.batched_shards``; default ``/local``, one plan per process), and
+``!cold`` gives the run an empty SDF cache of its own, so that it builds every grid itself:
+``cpu:16,cuda:15/batched,cuda:15/batched!cold``. Every config gets its own log folder, so each plans
+everything from scratch. SDF grids come from the shared cache, filled by a priming pass over the
+dataset (on a GPU when a config uses one) before any timing (``--no-prime`` to skip), and Warp's
+kernels are compiled by a one-item warm-up run per device, so no config pays for either
+(``--prime-device cuda`` primes a CPU-only run on the GPU).
 
 Validation before a config is reported: it planned every assembly, no task raised,
 and every plan that claims success passed ``asmwarp check`` (``bench`` counts a plan that fails
@@ -66,6 +67,8 @@ class Config(NamedTuple):
     """``asmwarp bench``'s executor: local processes, or batched (one shared batch on the device)."""
     cold: bool = False
     """Run with an empty SDF cache of its own (every grid built inside the run)."""
+    shards: int | None = None
+    """The batched executor's device processes (``BenchConfig.batched_shards``; None: its default)."""
 
 
 def parse_configs(text: str) -> list[Config]:
@@ -78,15 +81,18 @@ def parse_configs(text: str) -> list[Config]:
         item, _, precision = item.partition("@")
         device, _, spec = item.partition(":")
         workers, _, threads = spec.partition("x")
+        shards = executor.removeprefix("batched") if executor.startswith("batched") else ""
         out.append(Config(device, int(workers or 1), int(threads) if threads else None,
-                          precision or GridPrecision.FLOAT32, executor or "local", cold == "cold"))
+                          precision or GridPrecision.FLOAT32, executor.rstrip("0123456789") or "local", cold == "cold",
+                          int(shards) if shards else None))
     return out
 
 
 def config_name(config: Config) -> str:
     return (f"{config.device.replace(':', '')}_w{config.workers}" + ("" if config.threads is None else f"_t{config.threads}")
             + ("" if config.precision == GridPrecision.FLOAT32 else f"_{config.precision}")
-            + ("" if config.executor == "local" else f"_{config.executor}") + ("_cold" if config.cold else ""))
+            + ("" if config.executor == "local" else f"_{config.executor}{config.shards or ''}")
+            + ("_cold" if config.cold else ""))
 
 
 def prime(dataset: Path, device: str, allow_open: bool = False) -> float:
@@ -124,7 +130,7 @@ def run_config(dataset: Path, work: Path, config: Config, max_time: float, allow
         os.environ[CACHE_ENV] = str(cold)
     try:
         summary = run_bench(dataset, log, device=config.device, workers=config.workers, max_time=max_time,
-                            progress=False, config=BenchConfig(), cpu_threads=config.threads,
+                            progress=False, config=BenchConfig(batched_shards=config.shards), cpu_threads=config.threads,
                             grid_precision=config.precision, executor=config.executor, allow_open=allow_open)
     finally:
         if config.cold:
@@ -134,7 +140,8 @@ def run_config(dataset: Path, work: Path, config: Config, max_time: float, allow
                 os.environ[CACHE_ENV] = saved
     records = read_results(log)
     return {"name": name, "device": config.device, "workers": config.workers, "threads": config.threads,
-            "executor": config.executor, "cold": config.cold, "wall_s": summary.time_s, "records": records}
+            "executor": config.executor, "cold": config.cold, "wall_s": summary.time_s, "records": records,
+            "stages": summary.stages}
 
 
 def validate(runs: list[dict], count: int) -> list[str]:
@@ -207,6 +214,8 @@ def main() -> int:
         emit(results, f"{name}.plan_s_mean", float(np.mean(times)))
         emit(results, f"{name}.plan_s_p{P90}", float(np.percentile(times, P90)))
         emit(results, f"{name}.task_s_median", float(np.median([r["wall_s"] for r in run["records"]])))
+        for stage, seconds in run["stages"].items():  # the batched executor's device process
+            emit(results, f"{name}.device_process.{stage}_s", seconds)
         won = {r["assembly"] for r in run["records"] if r["success"]}
         if base is None:
             base = (plan, run["wall_s"], won)

@@ -430,3 +430,26 @@ def test_batched_executor_writes_the_plans_the_local_one_writes(bench_run, tmp_p
     assert stack3["success"] and stack3["removed"] == 2
     assert check_plan(read_plan(logs / run / "multi" / "stack3" / "seed0.plan.json"), load_assembly(stack3["path"])).valid
     assert not list(logs.rglob("*.tmp"))
+
+
+def test_batched_executor_in_device_processes_writes_the_same_plans(bench_run, tmp_path):
+    """Sharded (``BenchConfig.batched_shards``): the tasks dealt to two device processes, each
+    with its own batch and worker process, leave the local executor's plans bit for bit."""
+    import shutil
+
+    _, local_logs, root = bench_run
+    data = tmp_path / "data"
+    for k in range(2):
+        shutil.copytree(root / "two" / f"peg{k}", data / "two" / f"peg{k}")
+    logs = tmp_path / "logs"
+    summary = run_bench(data, logs, seeds=[0], max_time=BUDGET_S, workers=2, progress=False, executor="batched",
+                        device="cpu", config=BenchConfig(batched_shards=2))
+    assert (summary.total, summary.errors, summary.succeeded) == (2, 0, 2)
+    assert summary.stages["simulate"] > 0.0  # both device processes reported their stages
+    run = run_name("bfs", "prog-queue", False)
+    for aid in ("two/peg0", "two/peg1"):
+        mine, theirs = read_plan(logs / run / aid / "seed0.plan.json"), read_plan(local_logs / run / aid / "seed0.plan.json")
+        for a, b in zip(mine["disassembly"], theirs["disassembly"], strict=True):
+            assert (a["parts"], a["status"], a["actions"], a["times"]) == (b["parts"], b["status"], b["actions"], b["times"])
+            assert np.array_equal(np.asarray([list(f.values()) for f in a["frames"]]),
+                                  np.asarray([list(f.values()) for f in b["frames"]]))
