@@ -15,7 +15,8 @@ miss), adds its search to the batch as soon as it is ready, at most
 ``BenchConfig.batched_searches`` at once, and writes nothing itself.
 
 Each search holds as many worlds as it would alone (``BfsBatch``), so its plan is the one
-``asmwarp plan`` makes alone: bit for bit on the CPU. A task the batch does not take (another
+``asmwarp plan`` makes alone: bit for bit on the CPU. On a GPU several device processes
+(``BenchConfig.batched_shards``) each stream a share of the tasks with a share of the lanes. A task the batch does not take (another
 planner, or three parts or more: a sequence) runs whole in a lane (``tasks.run_task``) after
 the batched ones. A task that fails is recorded with its error and the run goes on; a lane that
 dies is replaced, and the tasks it held are recorded as errors.
@@ -52,8 +53,9 @@ rest is the search's host work), ending searches (their steps and plans), and wa
 lanes (the rest of the loop: collecting records, waiting for a prepared assembly, a verdict or a
 record)."""
 GPU_SHARDS = 4
-"""Device processes sharing one GPU when ``BenchConfig.batched_shards`` is None [-]: the measured
-best of 1, 2, 4 and 8 (benchmarks/RESULTS.md)."""
+"""Device processes sharing one GPU when ``BenchConfig.batched_shards`` is None [-]: one cannot
+keep up with its searches' host work, and with two or four the workers are the limit
+(benchmarks/RESULTS.md)."""
 SHARD_POLL_S = 1.0
 """How often the run's process looks whether its device processes are still alive [s]."""
 LANE_ASSEMBLIES = 8

@@ -329,14 +329,20 @@ def _refuse_bad_settings(planner: str, seq_planner: str, executor: str, grid_pre
         raise InputError("--set", str(exc)) from None
 
 
-def _executor(executor: str, device: str, workers: int | None) -> tuple[str, int]:
-    """The executor and the worker count a run uses: 'auto' is batched on a GPU, else local; no
-    count is 1 for local, every core but one beside the batched executor's device process."""
+def _executor(executor: str, device: str, workers: int | None, threads: int | None,
+              config: BenchConfig) -> tuple[str, int, int]:
+    """The executor, the worker count and each task's CPU threads a run uses: 'auto' is batched
+    on a GPU, else local; no count is 1 for local, ``BenchConfig.batched_workers_per_core`` per
+    core for batched; no thread count shares the cores out (W local workers get cores // W
+    each, a Ray task its one CPU, the batched executor's device process, which steps every
+    search, all of them)."""
     if executor == "auto":
         executor = "batched" if device.startswith("cuda") else "local"
     if workers is None:
-        workers = max(1, resolve_threads(0) - 1) if executor == "batched" else 1
-    return executor, workers
+        workers = max(1, round(resolve_threads(0) * config.batched_workers_per_core)) if executor == "batched" else 1
+    if threads is None:
+        threads = 1 if executor == "ray" else 0 if executor == "batched" else max(1, resolve_threads(0) // max(1, workers))
+    return executor, workers, threads
 
 
 def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner: str = "bfs",
@@ -358,7 +364,8 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
         max_time: one budget for every task [s]; default the per-kind budgets of ``config``.
         device: Warp device of every task.
         workers: local processes at once; for ``batched``, its worker processes beside the
-            device. Default: 1 for ``local``, every core but one for ``batched``.
+            device. Default: 1 for ``local``, ``BenchConfig.batched_workers_per_core`` per core
+            for ``batched``.
         executor: 'local', 'ray', 'batched' (``asmwarp.batched``: every two-part search in one
             shared batch on the device), or 'auto': batched on a GPU, else local.
         ray_address: a Ray cluster's address; default a local Ray instance.
@@ -382,17 +389,13 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
         A BenchSummary. Results are in the log folder; ``asmwarp.report`` tabulates them.
     """
     _refuse_bad_settings(planner, seq_planner, executor, grid_precision, overrides)
-    executor, workers = _executor(executor, device, workers)
+    executor, workers, threads = _executor(executor, device, workers, cpu_threads, config)
     t0 = time.perf_counter()
     log = Path(log_dir)
     items = discover(dataset)
     tasks = make_tasks(items, log, planner=planner, seq_planner=seq_planner, rotation=rotation, seeds=list(seeds),
                        max_time=max_time, path_time=config.path_time, device=device, allow_open=allow_open,
                        config=config)
-    # share the cores out: W local workers get cores // W threads each, a Ray task its one CPU
-    # the batched executor's device process steps every search (on the CPU, with every core)
-    threads = cpu_threads if cpu_threads is not None else (
-        1 if executor == "ray" else 0 if executor == "batched" else max(1, resolve_threads(0) // max(1, workers)))
     tasks = [replace(t, cpu_threads=threads, grid_precision=grid_precision, overrides=tuple(overrides)) for t in tasks]
     old = {t.result_path: read_result(t.result_path) for t in tasks}
     if redo_errors:  # a record to replace is as good as none

@@ -186,7 +186,7 @@ def add_bench(sub, commands: Commands) -> None:
     p.add_argument("--seeds", default="0", help="comma-separated seeds, one task each (default 0)")
     p.add_argument("--log-dir", required=True, help="plans and result records; re-running resumes")
     p.add_argument("--workers", type=int, default=None, help="local processes at once (default 1); batched: "
-                   "worker processes beside the device (default every core but one)")
+                   "worker processes beside the device (default 1.25 per core)")
     p.add_argument("--executor", default="auto", choices=["auto", "local", "batched", "ray"],
                    help="auto (default): batched on a GPU, else local; batched: every two-part search of the "
                    "dataset in one shared batch of worlds on the device, loading, checking and writing in "

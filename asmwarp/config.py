@@ -526,6 +526,10 @@ class BenchConfig:
     through its own batch with its share of the worker processes, so that the searches' host
     work (one Python thread per process) keeps pace with the GPU. None: ``batched.GPU_SHARDS`` on
     a GPU, 1 on the CPU (whose cores one process's batch already uses)."""
+    batched_workers_per_core: float = 1.25
+    """The batched executor's worker processes per host core when ``--workers`` is not given [-]:
+    more workers than cores, since the device processes beside them mostly wait on the GPU
+    (20 did better than 15 on 16 cores, benchmarks/RESULTS.md)."""
     batched_join: int = 8
     """Prepared assemblies the batched executor lets join a stepping batch at once [-]: each join
     merges the batch's models again."""
