@@ -35,12 +35,10 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from functools import partial
 
-import numpy as np
-
 from asmwarp.actions import action_set
 from asmwarp.bfs import BfsBatch, BfsSearch, PlannerBfs
 from asmwarp.config import BenchConfig
-from asmwarp.disassembly import StrictGate, check_verdict, removal_plan
+from asmwarp.disassembly import StrictGate, check_verdict, removal_plan, two_part_moving
 from asmwarp.search import Budget, RemovalProblem
 from asmwarp.simulation import Scene, default_worlds, prepare_scene
 from asmwarp.tasks import Task, error_record, plan_configs, record_plan, run_task, write_record
@@ -230,10 +228,8 @@ class Stream:
         t0 = time.perf_counter()
         job.scene = Scene.finish(prep, sdf=config.sdf, device=task.device)
         self.seconds["scene"] += time.perf_counter() - t0
-        volume = [abs(float(b.mass)) for b in job.scene.bodies]
-        moving = job.scene.part_ids[int(np.argmin(volume))]  # as plan_assembly picks it
         job.gate = gate = StrictGate(job.scene, elsewhere=partial(self._check, job))
-        job.problem = gate.removal(moving, (), config.search, rotation=task.rotation)
+        job.problem = gate.removal(two_part_moving(job.scene), (), config.search, rotation=task.rotation)
         slots = default_worlds(task.device, len(action_set(config.search, rotation=task.rotation)))
         key = (task.rotation, slots)
         if key not in self.batches:

@@ -305,6 +305,12 @@ def plan_part_removal(assembly: Assembly, part_ids, *, rotation: bool = False, p
     return result
 
 
+def two_part_moving(scene: Scene) -> str:
+    """The part a two-part assembly's one path search takes out: the smaller by volume (the
+    larger stays, as the base of a sequence does)."""
+    return scene.part_ids[int(np.argmin([abs(float(b.mass)) for b in scene.bodies]))]
+
+
 def plan_removals(jobs: list[tuple[Scene, Sequence[str]]], *, rotation: bool = False,
                   config: PlanConfig = PlanConfig(), max_time: float | None = None) -> list[Step]:
     """BFS removals of several assemblies planned together: job i takes ``part_ids`` out of

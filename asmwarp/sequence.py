@@ -40,7 +40,7 @@ from asmwarp.assembly import Assembly
 from asmwarp.bfs import PlannerBfs
 from asmwarp.check import check_plan
 from asmwarp.config import PlanConfig, QueueOrder, SequenceConfig, SequencePlanner
-from asmwarp.disassembly import plan_removal_file, removal_plan
+from asmwarp.disassembly import plan_removal_file, removal_plan, two_part_moving
 from asmwarp.errors import InputError
 from asmwarp.overlap import refuse_overlaps, volume_overlaps
 from asmwarp.plan import Step
@@ -245,8 +245,7 @@ def plan_assembly(assembly: Assembly, *, planner: str = PlannerBfs.name,
     """
     scene = scene or Scene.build(assembly, sim=config.sim, sdf=config.sdf, device=device)
     if len(assembly.parts) == 2:
-        volume = [abs(float(b.mass)) for b in scene.bodies]
-        moving = assembly.part_ids[int(np.argmin(volume))]
+        moving = two_part_moving(scene)
         news = None if progress is None else (lambda text: progress(f"searching {moving}: {text}"))
         result, plan = plan_removal_file(assembly, moving, scene=scene, planner=planner, rotation=rotation,
                                          config=config, rng=rng, seed=seed, progress=news)
