@@ -152,12 +152,15 @@ class Lanes:
         return len(self.pools)
 
     def submit(self, lane: int, fn, *args) -> Future:
-        pool = self.pools[lane]
-        if pool is None or getattr(pool, "_broken", False):
-            pool = self.pools[lane] = ProcessPoolExecutor(
-                max_workers=1, mp_context=multiprocessing.get_context("spawn"), initializer=die_with_parent,
-                initargs=(os.getpid(),))
-        return pool.submit(fn, *args)
+        """``fn(*args)`` in lane ``lane``, started afresh when it has none or its process died."""
+        if self.pools[lane] is not None:
+            try:
+                return self.pools[lane].submit(fn, *args)
+            except BrokenProcessPool:  # its process died: what it held is already failed
+                self.pools[lane].shutdown(wait=False)
+        self.pools[lane] = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
+                                               initializer=die_with_parent, initargs=(os.getpid(),))
+        return self.pools[lane].submit(fn, *args)
 
     def shutdown(self) -> None:
         for pool in self.pools:

@@ -453,3 +453,21 @@ def test_batched_executor_in_device_processes_writes_the_same_plans(bench_run, t
             assert (a["parts"], a["status"], a["actions"], a["times"]) == (b["parts"], b["status"], b["actions"], b["times"])
             assert np.array_equal(np.asarray([list(f.values()) for f in a["frames"]]),
                                   np.asarray([list(f.values()) for f in b["frames"]]))
+
+
+def test_a_batched_worker_that_dies_is_started_afresh():
+    """The batched executor's lane whose process dies fails what it held (the run records those
+    tasks as errors) and runs its next task in a fresh process."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    from asmwarp.batched import Lanes
+
+    lanes = Lanes(1)
+    try:
+        first = lanes.submit(0, os.getpid).result(timeout=BUDGET_S)
+        with pytest.raises(BrokenProcessPool):
+            lanes.submit(0, os._exit, 3).result(timeout=BUDGET_S)
+        second = lanes.submit(0, os.getpid).result(timeout=BUDGET_S)
+        assert second not in (first, os.getpid())
+    finally:
+        lanes.shutdown()
