@@ -319,7 +319,7 @@ def plan_removals(jobs: list[tuple[Scene, Sequence[str]]], *, rotation: bool = F
     it would alone, so each step is the one ``plan_part_removal`` finds alone (bit for bit on
     the CPU). The scenes must share one ``SimConfig`` and device; the budget (``max_time``,
     default ``config.search.max_time``, and the expansions) is the batch's. A step's ``time_s``
-    is the batch's search time."""
+    is the time from the batch's start to the end of its own search."""
     search = config.search
     problems = [StrictGate(scene).removal(part_ids, (), search, rotation=rotation) for scene, part_ids in jobs]
     budget = Budget(seconds=search.max_time if max_time is None else max_time, expansions=search.max_expansions)
