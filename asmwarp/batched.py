@@ -16,10 +16,11 @@ miss), adds its search to the batch as soon as it is ready, at most
 
 Each search holds as many worlds as it would alone (``BfsBatch``), so its plan is the one
 ``asmwarp plan`` makes alone: bit for bit on the CPU. On a GPU several device processes
-(``BenchConfig.batched_shards``) each stream a share of the tasks with a share of the lanes. A task the batch does not take (another
-planner, or three parts or more: a sequence) runs whole in a lane (``tasks.run_task``) after
-the batched ones. A task that fails is recorded with its error and the run goes on; a lane that
-dies is replaced, and the tasks it held are recorded as errors.
+(``BenchConfig.batched_shards``) each stream a share of the tasks with a share of the lanes. A
+task the batch does not take (another planner, or three parts or more: a sequence) runs whole
+in a lane (``tasks.run_task``) after the batched ones, as many at once as there were device
+processes (each opens a CUDA context of its own). A task that fails is recorded with its error
+and the run goes on; a lane that dies is replaced, and the tasks it held are recorded as errors.
 """
 
 from __future__ import annotations
@@ -395,7 +396,9 @@ def run_batched(todo: list[Task], workers: int, progress,
         else:
             stream = Stream(mine, lanes, progress, config)
             records, seconds = stream.run(), stream.seconds
-        whole = {lanes.submit(k % len(lanes), run_task, t): t for k, t in enumerate(t for t in todo if not batched(t))}
+        # at most as many at once as there were device processes: each opens its own CUDA context
+        width = max(1, min(len(lanes), shards))
+        whole = {lanes.submit(k % width, run_task, t): t for k, t in enumerate(t for t in todo if not batched(t))}
         progress.started(len(whole))
         for future in as_completed(whole):
             task = whole[future]
