@@ -38,9 +38,9 @@ from functools import partial
 
 from asmwarp.actions import action_set
 from asmwarp.bfs import BfsBatch, BfsSearch, PlannerBfs
-from asmwarp.config import BenchConfig
+from asmwarp.config import BenchConfig, PlanConfig
 from asmwarp.disassembly import StrictGate, check_verdict, removal_plan, two_part_moving
-from asmwarp.search import Budget, RemovalProblem
+from asmwarp.search import Budget, RemovalProblem, seconds_until
 from asmwarp.simulation import Scene, default_worlds, prepare_scene
 from asmwarp.tasks import Task, error_record, plan_configs, record_plan, run_task, write_record
 from asmwarp.workers import die_with_parent
@@ -136,6 +136,7 @@ class _Job:
     lane: int
     started: float
     """``time.perf_counter()`` when its preparation was submitted."""
+    config: PlanConfig | None = None
     scene: Scene | None = None
     gate: StrictGate | None = None
     problem: RemovalProblem | None = None
@@ -192,14 +193,17 @@ class Stream:
             t0 = time.perf_counter()
             self._join()
             t1 = time.perf_counter()
-            stepped = self._step()
+            stepped, ended = self._step()
             t2 = time.perf_counter()
+            for job in ended:
+                self._end(job)
+            t3 = time.perf_counter()
             self._collect()
             if not stepped:
                 self._wait()
-            self.seconds["join"] += t1 - t0
-            self.seconds["step"] += t2 - t1
-            self.seconds["wait"] += time.perf_counter() - t2
+            for stage, seconds in (("join", t1 - t0), ("step", t2 - t1), ("end", t3 - t2),
+                                   ("wait", time.perf_counter() - t3)):
+                self.seconds[stage] += seconds
         self.seconds["simulate"] = sum(b.sim_s for b in self.batches.values())
         return self.records
 
@@ -228,7 +232,7 @@ class Stream:
 
     def _start(self, job: _Job, prep) -> None:
         task = job.task
-        config, _ = plan_configs(task, two_part=True)
+        job.config = config = plan_configs(task, two_part=True)[0]
         t0 = time.perf_counter()
         job.scene = Scene.finish(prep, sdf=config.sdf, device=task.device)
         self.seconds["scene"] += time.perf_counter() - t0
@@ -246,33 +250,27 @@ class Stream:
     def _check(self, job: _Job, step: dict, present: list[str], left: float | None) -> Future:
         return self.lanes.submit(job.lane, lane_verdict, job.task, step, present, left)
 
-    def _step(self) -> bool:
-        """One planning step of every batch with searches; whether any launched."""
-        stepped = False
+    def _step(self) -> tuple[bool, list[_Job]]:
+        """One planning step of every batch with searches: whether any launched, and the jobs
+        whose searches ended."""
+        stepped, ended = False, []
         for batch in self.batches.values():
             if not batch.live:
                 continue
             before = batch.launches
-            for search in batch.step(block=False):
-                self._end(self.searching.pop(id(search)))
+            ended += [self.searching.pop(id(search)) for search in batch.step(block=False)]
             stepped |= batch.launches > before
-        return stepped
+        return stepped, ended
 
     def _end(self, job: _Job) -> None:
-        t0 = time.perf_counter()
-        self._plan(job)
-        self.seconds["end"] += time.perf_counter() - t0
-
-    def _plan(self, job: _Job) -> None:
         """An ended search's plan, sent to its lane to be checked and written."""
         task, result = job.task, job.search.result
         if job.search.error is not None:
             self._fail(job, RuntimeError(job.search.error))
             return
-        config, _ = plan_configs(task, two_part=True)
         step = job.gate.result(job.problem, result)
         step.time_s = result.time_s
-        plan = removal_plan(job.scene.assembly, [step], planner=task.planner, config=config, seed=task.seed,
+        plan = removal_plan(job.scene.assembly, [step], planner=task.planner, config=job.config, seed=task.seed,
                             device=job.scene.device, time_s=result.time_s, scene=job.scene)
         self.finishing[self.lanes.submit(job.lane, lane_finish, task, plan, time.perf_counter() - job.started)] = job
 
@@ -300,13 +298,12 @@ class Stream:
         verdict, a finished record), at most until the nearest search deadline."""
         unready = [f for _, f in self.preparing if not f.done()][:1]
         futures = (unready if len(self.searching) < self.config.batched_searches else []) + list(self.finishing)
+        deadlines = []
         for batch in self.batches.values():
             futures += batch.verdicts()
-        deadlines = [job.search.budget.deadline() for job in self.searching.values()]
-        deadlines = [d for d in deadlines if d is not None]
-        timeout = max(0.0, min(deadlines) - time.perf_counter()) if deadlines else None
+            deadlines += [d] if (d := batch.next_deadline()) is not None else []
         if futures:
-            wait(futures, timeout=timeout, return_when=FIRST_COMPLETED)
+            wait(futures, timeout=seconds_until(min(deadlines, default=None)), return_when=FIRST_COMPLETED)
 
 
 class _Relay:
@@ -350,7 +347,7 @@ def _sharded(tasks: list[Task], workers: int, progress, config: BenchConfig, sha
                          name=f"asmwarp-shard-{k}") for k, deal in enumerate(deals) if deal]
     for proc in procs:
         proc.start()
-    records, seconds, done = [], dict.fromkeys(STAGES, 0.0), 0
+    records, seconds, done, started = [], dict.fromkeys(STAGES, 0.0), 0, 0
     while done < len(procs):
         try:
             kind, body = messages.get(timeout=SHARD_POLL_S)
@@ -359,6 +356,7 @@ def _sharded(tasks: list[Task], workers: int, progress, config: BenchConfig, sha
                 break  # one died without its 'done': its unrecorded tasks are errors below
             continue
         if kind == "started":
+            started += body
             progress.started(body)
         elif kind == "finished":
             records.append(body)
@@ -370,12 +368,16 @@ def _sharded(tasks: list[Task], workers: int, progress, config: BenchConfig, sha
     for proc in procs:
         proc.join()
     have = {(r["assembly"], r["seed"]) for r in records}
+    running = started - len(records)  # started in a device process that died: shown as running
     for task in tasks:
         if (task.item.id, task.seed) not in have:
             record = error_record(task, "the device process died while planning this assembly")
             write_record(task, record)
             records.append(record)
-            progress.started()
+            if running:
+                running -= 1
+            else:
+                progress.started()
             progress.finished(record)
     return records, seconds
 

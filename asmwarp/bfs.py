@@ -45,6 +45,7 @@ from asmwarp.search import (
     ended_state_is_new,
     node_chain,
     node_path,
+    seconds_until,
 )
 from asmwarp.similarity import StateIndex, quat_distance
 from asmwarp.simulation import BatchSim, Scene, default_worlds
@@ -58,7 +59,6 @@ class _Node:
     rot: np.ndarray
     depth: int
     segment: Segment | None
-
 
 
 @dataclass
@@ -246,6 +246,12 @@ class BfsBatch:
         """The verdicts the live searches wait for (to wait on beside other work)."""
         return [s.pending.verdict for s in self.searches if s.pending is not None and not s.done]
 
+    def next_deadline(self) -> float | None:
+        """The ``time.perf_counter()`` at which the first live search's budget runs out, or None:
+        a wait for verdicts ends there at the latest, for ``step`` to end that search."""
+        deadlines = [s.deadline for s in self.searches if s.deadline is not None]
+        return min(deadlines) if deadlines else None
+
     def _resolve(self, *, block: bool) -> None:
         """Take in the verdicts that are back (with ``block``, wait for the first, at most until
         the nearest deadline): a search ends on a valid path, or marks the broken branch and
@@ -254,9 +260,7 @@ class BfsBatch:
         if not waiting:
             return
         if block:
-            deadlines = [s.deadline for s in waiting if s.deadline is not None]
-            timeout = max(0.0, min(deadlines) - time.perf_counter()) if deadlines else None
-            wait([s.pending.verdict for s in waiting], timeout=timeout, return_when=FIRST_COMPLETED)
+            wait(self.verdicts(), timeout=seconds_until(self.next_deadline()), return_when=FIRST_COMPLETED)
         for s in waiting:
             if not s.pending.verdict.done():
                 continue

@@ -32,7 +32,7 @@ from asmwarp.overlap import overlaps_at_rest, refuse_overlaps
 from asmwarp.parts import BUILTIN_PREFIX
 from asmwarp.plan import Plan, Step
 from asmwarp.planners import PLANNERS, run_planner
-from asmwarp.search import Budget, PathResult, RemovalProblem, Segment
+from asmwarp.search import Budget, PathResult, RemovalProblem, Segment, seconds_until
 from asmwarp.simulation import Scene, default_worlds
 from asmwarp.status import Status
 
@@ -227,7 +227,7 @@ class StrictGate:
                      deadline: float | None = None) -> Future:
         """``accept``'s verdict as a Future, the check started ``elsewhere``."""
         step, present = self.candidate(problem, segments)
-        left = None if deadline is None else max(deadline - time.perf_counter(), 0.0)
+        left = seconds_until(deadline)
         self.checks += 1
         verdict: Future = Future()
 
@@ -321,12 +321,13 @@ def plan_removals(jobs: list[tuple[Scene, Sequence[str]]], *, rotation: bool = F
     default ``config.search.max_time``, and the expansions) is the batch's. A step's ``time_s``
     is the time from the batch's start to the end of its own search."""
     search = config.search
-    problems = [StrictGate(scene).removal(part_ids, (), search, rotation=rotation) for scene, part_ids in jobs]
+    gates = [StrictGate(scene) for scene, _ in jobs]
+    problems = [gate.removal(part_ids, (), search, rotation=rotation) for gate, (_, part_ids) in zip(gates, jobs)]
     budget = Budget(seconds=search.max_time if max_time is None else max_time, expansions=search.max_expansions)
     nact = len(action_set(search, rotation=rotation))
     paths = PlannerBfs().run_many(problems, budget, max_depth=search.max_depth,
                                   slots=default_worlds(jobs[0][0].device, nact))
-    return [removal_result(scene, problem, path) for (scene, _), problem, path in zip(jobs, problems, paths)]
+    return [gate.result(problem, path) for gate, problem, path in zip(gates, problems, paths)]
 
 
 def plan_removal_file(assembly: Assembly, part_ids, *, scene: Scene, planner: str = "bfs", rotation: bool = False,

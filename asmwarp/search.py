@@ -59,6 +59,12 @@ class Budget:
         return self.expansions is not None and expanded >= self.expansions
 
 
+def seconds_until(deadline: float | None) -> float | None:
+    """Seconds from now until a ``time.perf_counter()`` deadline (never below 0), None for none:
+    the timeout of a wait that must end by the deadline."""
+    return None if deadline is None else max(deadline - time.perf_counter(), 0.0)
+
+
 def hold_to_check(problem: "RemovalProblem", result: "PathResult", budget: Budget) -> bool:
     """Hold a successful path that its planner did not re-check itself to ``problem.accept``: it
     stays ``SUCCESS`` and becomes ``verified`` when it passes, ends ``REJECTED`` (``rejected`` + 1)
@@ -128,8 +134,6 @@ Acceptor = Callable[[list[Segment], "float | None"], "tuple[bool | None, int | N
 """A strict re-check of a candidate path (``disassembly.StrictGate``): (segments, deadline) ->
 (valid, index of the segment of the first violation or None); valid is None when the check did
 not finish by the deadline (a ``time.perf_counter()`` value, the search's budget)."""
-"""A strict re-check of a candidate path from the assembled state: (valid, index of the first
-segment that breaks it, or None when it is the last or unknown)."""
 
 
 class RemovalProblem:

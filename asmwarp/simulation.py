@@ -379,10 +379,10 @@ class WorldSpec(BodySpec):
 
     absent: tuple[int, ...] = ()
     others: tuple[BodySpec, ...] = ()
-    scene: int = 0
-    """Index of the world's scene among the ``BatchSim``'s; part indices are that scene's."""
     """Further moving bodies, each pushed by its own action and in contact with the first; the
     world needs a ``BatchSim`` with ``bodies`` > ``len(others)``."""
+    scene: int = 0
+    """Index of the world's scene among the ``BatchSim``'s; part indices are that scene's."""
 
     def bodies(self) -> tuple[BodySpec, ...]:
         """Every moving body of the world, the first one first."""

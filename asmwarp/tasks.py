@@ -98,11 +98,10 @@ def task_record(task: Task, **fields) -> dict:
     }
 
 
-def plan_configs(task: Task, two_part: bool, sim: SimConfig | None = None) -> tuple[PlanConfig, SequenceConfig]:
+def plan_configs(task: Task, two_part: bool) -> tuple[PlanConfig, SequenceConfig]:
     """The planner's configuration of a task: its threads, grid precision and budgets (the path
-    budget of a two-part assembly is its whole budget), then its overrides. ``sim``: the
-    simulation configuration to start from (default the task's threads and precision)."""
-    sim = sim or SimConfig(cpu_threads=task.cpu_threads, grid_precision=task.grid_precision)
+    budget of a two-part assembly is its whole budget), then its overrides."""
+    sim = SimConfig(cpu_threads=task.cpu_threads, grid_precision=task.grid_precision)
     return apply_overrides(task.overrides,
                            PlanConfig(sim=sim, search=SearchConfig(max_time=task.max_time if two_part else task.path_time)),
                            SequenceConfig(path_time=task.path_time, sequence_time=task.max_time))

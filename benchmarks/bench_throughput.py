@@ -42,6 +42,7 @@ import tempfile
 import time
 from pathlib import Path
 from typing import NamedTuple
+from unittest import mock
 
 import numpy as np
 
@@ -123,21 +124,14 @@ def run_config(dataset: Path, work: Path, config: Config, max_time: float, allow
     name = config_name(config)
     log = work / f"logs_{name}"
     shutil.rmtree(log, ignore_errors=True)
-    saved = os.environ.get(CACHE_ENV)
-    if config.cold:  # an empty cache of its own: the run builds every grid
-        cold = work / f"sdf_cache_{name}"
-        shutil.rmtree(cold, ignore_errors=True)
-        os.environ[CACHE_ENV] = str(cold)
-    try:
+    cache = {}
+    if config.cold:  # an empty cache of its own: the run (and its spawned workers) builds every grid
+        cache = {CACHE_ENV: str(work / f"sdf_cache_{name}")}
+        shutil.rmtree(cache[CACHE_ENV], ignore_errors=True)
+    with mock.patch.dict(os.environ, cache):
         summary = run_bench(dataset, log, device=config.device, workers=config.workers, max_time=max_time,
                             progress=False, config=BenchConfig(batched_shards=config.shards), cpu_threads=config.threads,
                             grid_precision=config.precision, executor=config.executor, allow_open=allow_open)
-    finally:
-        if config.cold:
-            if saved is None:
-                os.environ.pop(CACHE_ENV, None)
-            else:
-                os.environ[CACHE_ENV] = saved
     records = read_results(log)
     return {"name": name, "device": config.device, "workers": config.workers, "threads": config.threads,
             "executor": config.executor, "cold": config.cold, "wall_s": summary.time_s, "records": records,
