@@ -48,10 +48,10 @@ from asmwarp.config import (
     PlanConfig,
     SequenceConfig,
     SequencePlanner,
-    apply_overrides,
 )
 from asmwarp.config import cpu_threads as resolve_threads
 from asmwarp.io import TEMP_SUFFIX
+from asmwarp.overrides import apply_overrides
 from asmwarp.status import Status
 from asmwarp.tasks import (
     RESUME_SETTINGS,
@@ -377,7 +377,7 @@ def run_bench(dataset: str | os.PathLike, log_dir: str | os.PathLike, *, planner
         grid_precision: storage of every plan's SDF grids (``SimConfig.grid_precision``).
         redo_errors: run the tasks whose record is an error again, replacing those records.
         overrides: ``SECTION.FIELD=VALUE`` changes to every planner's configuration
-            (``asmwarp.config.apply_overrides``); the check after each plan keeps the defaults.
+            (``asmwarp.overrides.apply_overrides``); the check after each plan keeps the defaults.
 
     Raises:
         InputError: a bad planner, executor, precision or override, or a log folder holding results made

@@ -42,7 +42,8 @@ import numpy as np
 from asmwarp.assembly import Assembly
 from asmwarp.check_geometry import ExactChecker, Motion, PairState, clear_geometry_cache, walk_pair
 from asmwarp.check_report import CheckReport, StepCheck
-from asmwarp.config import CheckConfig, SimConfig
+from asmwarp.check_stability import check_stability
+from asmwarp.config import CheckConfig, GravityConfig, SimConfig
 from asmwarp.plan import RIGID_TOLERANCE, parse_matrix
 from asmwarp.status import OK_STATUSES, PLAN_OK_STATUSES, Status
 
@@ -160,7 +161,7 @@ def _step_key(verifier: StepVerifier, step: dict, present: list[str], kind: str)
 
 
 def check_plan(plan: dict, assembly: Assembly, config: CheckConfig = CheckConfig(),
-               sim: SimConfig = SimConfig()) -> CheckReport:
+               sim: SimConfig = SimConfig(), gravity: GravityConfig = GravityConfig()) -> CheckReport:
     """Re-check every step of a plan, its frames and the motion between them, against the
     assembly's meshes with exact distances.
 
@@ -173,12 +174,15 @@ def check_plan(plan: dict, assembly: Assembly, config: CheckConfig = CheckConfig
         config: the checker's sampling.
         sim: the simulation parameters whose ``collision_margin`` and ``box_size`` set the
             threshold; the plan's own copies are never read.
+        gravity: the stability check's parameters, for a gravity-aware plan (one with a
+            ``gravity`` block): every step's stand is simulated again (``check_stability``).
 
     Returns:
         A ``CheckReport``; ``valid`` is False when any frame is malformed, any point penetrates
         beyond its limit at a frame or between two, a successful disassembly step does not end
         separated, a part id is unknown or removed twice, the plan claims success while a step
-        failed, or a successful sequence leaves more than its base in place.
+        failed, a successful sequence leaves more than its base in place, or a gravity-aware
+        plan's step does not stand.
     """
     t_start = time.perf_counter()
     problems: list[str] = []
@@ -217,6 +221,8 @@ def check_plan(plan: dict, assembly: Assembly, config: CheckConfig = CheckConfig
 
     for sc in steps_out:
         problems.extend(f"{sc.label}: {p}" for p in sc.problems)
+    if "gravity" in plan and plan_status in PLAN_OK_STATUSES:
+        problems.extend(check_stability(plan, assembly, gravity, sim))
 
     max_pen = max((s.max_penetration for s in steps_out), default=0.0)
     return CheckReport(

@@ -69,7 +69,8 @@ def _device(arg: str | None) -> str:
 def _plan_config(args, seq=None):
     """(PlanConfig, SequenceConfig or None): a command's arguments with its ``--set`` items
     applied, to ``seq`` too where the command plans a sequence (``apply_overrides``)."""
-    from asmwarp.config import PlanConfig, SearchConfig, SimConfig, apply_overrides
+    from asmwarp.config import PlanConfig, SearchConfig, SimConfig
+    from asmwarp.overrides import apply_overrides
 
     threads = getattr(args, "cpu_threads", None)
     if threads is not None and threads < 0:
@@ -140,6 +141,41 @@ def _print_input_notes(plan: dict) -> None:
               "deepens any of its points")
 
 
+def _gravity_config(args):
+    """The ``GravityConfig`` of ``plan --gravity``'s options, or None without ``--gravity``;
+    refuses options that only a gravity-aware plan takes, and path planners it does not use."""
+    from asmwarp.config import GravityConfig
+
+    if not getattr(args, "gravity", False):
+        given = [flag for flag, value in (("--base-part", args.base_part), ("--max-grippers", args.max_grippers),
+                                          ("--up", args.up)) if value is not None]
+        if given:
+            raise InputError(" ".join(given), "only a gravity-aware plan takes it: add --gravity")
+        return None
+    if args.planner != "bfs" or args.rigid or args.interlock:
+        raise InputError("--gravity", "plans its paths with bfs, one part at a time (no --planner, --rigid or "
+                         "--interlock)")
+    changes = {k: v for k, v in (("max_grippers", args.max_grippers), ("up", args.up)) if v is not None}
+    try:
+        return GravityConfig(**changes)
+    except ValueError as exc:
+        raise InputError("--gravity", str(exc)) from None
+
+
+def _print_stability(plan: dict) -> None:
+    """A gravity-aware plan's grippers and the steps that hold parts (assembly order)."""
+    if "gravity" not in plan:
+        return
+    base = plan["gravity"].get("base_part")
+    print(f"  gravity: at most {plan['max_grippers']} gripper(s) at a time"
+          + (f", {base} held by a fixture" if base else ""))
+    steps = plan.get("assembly_steps") or plan["disassembly"]
+    for step in steps:
+        record = step.get("stability") or {}
+        if record.get("held"):
+            print(f"  placing {'+'.join(step['parts'])}: hold {', '.join(record['held'])}")
+
+
 def cmd_plan(args) -> int:
     from asmwarp.config import SequenceConfig
     from asmwarp.io import atomic_write_json
@@ -159,14 +195,23 @@ def cmd_plan(args) -> int:
         from asmwarp.reverse import read_start_poses
 
         start = read_start_poses(args.start_poses)
+    gravity = _gravity_config(args)
     scene = Scene.build(asm, sim=config.sim, sdf=config.sdf, device=device)
-    budget = seq.sequence_time if len(asm.parts) > 2 else args.path_time
+    budget = seq.sequence_time if len(asm.parts) > 2 or gravity else args.path_time
+    rng = np.random.default_rng(args.seed)
     with LiveLine(budget, enabled=not args.quiet) as live:
         live.update(f"planning {len(asm.parts)} parts")
-        plan = plan_assembly(asm, planner=args.planner, seq_planner=args.seq_planner, rotation=args.rotation,
-                             config=config, seq=seq, rng=np.random.default_rng(args.seed), seed=args.seed,
-                             device=device, scene=scene, assemble=not args.no_assembly, start_poses=start,
-                             progress=live.update, rigid=args.rigid)
+        if gravity is not None:
+            from asmwarp.gravity_sequence import plan_gravity
+
+            plan = plan_gravity(asm, scene=scene, config=config, seq=seq, gravity=gravity, rotation=args.rotation,
+                                rng=rng, seed=args.seed, base_part=args.base_part, assemble=not args.no_assembly,
+                                start_poses=start, progress=live.update)
+        else:
+            plan = plan_assembly(asm, planner=args.planner, seq_planner=args.seq_planner, rotation=args.rotation,
+                                 config=config, seq=seq, rng=rng, seed=args.seed, device=device, scene=scene,
+                                 assemble=not args.no_assembly, start_poses=start, progress=live.update,
+                                 rigid=args.rigid)
     atomic_write_json(args.out, plan)
     _export_usd(plan, asm, args.usd)
     removed = [pid for s in plan["disassembly"] if s["status"] in OK_STATUSES for pid in s["parts"]]
@@ -188,6 +233,7 @@ def cmd_plan(args) -> int:
         if step.get("blocking"):
             print(f"  blocking parts per action: {json.dumps(step['blocking'])}")
     _print_input_notes(plan)
+    _print_stability(plan)
     for step in plan.get("assembly_steps", []):
         if step["status"] != Status.SUCCESS:
             why = step.get("reason") or "no collision-free path from its start pose"
@@ -307,11 +353,16 @@ def cmd_instructions(args) -> int:
 
 def cmd_check(args) -> int:
     from asmwarp.check import check_plan
+    from asmwarp.config import GravityConfig
     from asmwarp.plan import load_plan_assembly, read_plan
 
     plan = read_plan(args.plan)
     asm = load_plan_assembly(plan, args.assembly)
-    report = check_plan(plan, asm)
+    try:
+        gravity = GravityConfig() if args.max_grippers is None else GravityConfig(max_grippers=args.max_grippers)
+    except ValueError as exc:
+        raise InputError("--max-grippers", str(exc)) from None
+    report = check_plan(plan, asm, gravity=gravity)
     print(report.format())
     return EXIT_OK if report.valid else EXIT_FAILED
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 import argparse
 from collections.abc import Callable
 
-from asmwarp.config import GridPrecision, QueueOrder, SequenceConfig
+from asmwarp.config import UP_AXES, GravityConfig, GridPrecision, QueueOrder, SequenceConfig
 from asmwarp.planners import PLANNERS
 
 ASSEMBLY_HELP = ("assembly folder (one mesh per part), a USD or STEP file (every Mesh or solid is a part), "
@@ -114,6 +114,7 @@ def add_plan(sub, commands: Commands) -> None:
     p.add_argument("--rigid", action="append", default=[], metavar="PATTERN",
                    help="move the parts of each sub-assembly of a STEP product tree whose name matches this glob "
                         "as one body (a bought bearing); with no tree, the part ids that match; repeatable")
+    add_gravity_options(p)
     run_options(p)
     p.add_argument("--strict", action="store_true", help="stricter 'disassembled' test (bounding boxes apart)")
     p.add_argument("--seed", type=int, default=0)
@@ -125,11 +126,26 @@ def add_plan(sub, commands: Commands) -> None:
     p.set_defaults(func=commands["cmd_plan"])
 
 
+def add_gravity_options(p) -> None:
+    """``plan --gravity`` and its options."""
+    gravity = GravityConfig()
+    p.add_argument("--gravity", action="store_true", help="a sequence whose every step stands on the ground under "
+                   "gravity, with the fewest parts held (ASAP); each step's stability is re-simulated by the check")
+    p.add_argument("--max-grippers", type=int, default=None,
+                   help=f"with --gravity: grippers available, one for the moving part (default {gravity.max_grippers})")
+    p.add_argument("--base-part", default=None, help="with --gravity: the part a fixture holds throughout; the "
+                   "product then stays as assembled (default: none, every part rests on the ground)")
+    p.add_argument("--up", default=None, choices=UP_AXES,
+                   help=f"with --gravity: the assembled frame's up axis (default {gravity.up})")
+
+
 def add_check(sub, commands: Commands) -> None:
     """``asmwarp check``."""
     p = sub.add_parser("check", help="re-check a plan with exact mesh distances (independent of the simulator)")
     p.add_argument("plan")
     p.add_argument("--assembly", default=None, help="assembly folder (default: the one the plan names)")
+    p.add_argument("--max-grippers", type=int, default=None,
+                   help=f"grippers a gravity-aware plan may use (default {GravityConfig().max_grippers})")
     p.set_defaults(func=commands["cmd_check"])
 
 

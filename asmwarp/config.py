@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 from asmwarp.status import StrEnum
 
@@ -383,54 +383,6 @@ class PlanConfig:
                 "search": config_to_dict(self.search)}
 
 
-def apply_overrides(items: Sequence[str], plan: PlanConfig,
-                    seq: "SequenceConfig | None" = None) -> tuple[PlanConfig, "SequenceConfig | None"]:
-    """Copies of ``plan`` and ``seq`` with fields set from ``SECTION.FIELD=VALUE`` strings
-    (``sim.dead_zone_fraction=0``), SECTION one of sim, sdf, search, and sequence where ``seq``
-    is given. A value is read as the field's default is typed (a number, a bool as true/false, a
-    string), and 'none' sets an optional field to None. Raises ValueError naming the item for an
-    unknown section or field or a bad value."""
-    configs: dict[str, Any] = {"sim": plan.sim, "sdf": plan.sdf, "search": plan.search}
-    if seq is not None:
-        configs["sequence"] = seq
-    changes: dict[str, dict[str, Any]] = {}
-    for item in items:
-        key, sep, text = item.partition("=")
-        section, dot, name = key.strip().partition(".")
-        if not sep or not dot:
-            raise ValueError(f"{item!r} is not SECTION.FIELD=VALUE (for example sim.dead_zone_fraction=0)")
-        if section not in configs:
-            raise ValueError(f"{item!r}: no section {section!r} (have {', '.join(configs)})")
-        current = configs[section]
-        fields = {f.name: f for f in dataclasses.fields(current)}
-        if name not in fields:
-            raise ValueError(f"{item!r}: {type(current).__name__} has no field {name!r}")
-        changes.setdefault(section, {})[name] = _parse_value(item, text.strip(), getattr(current, name),
-                                                             fields[name].type)
-    new = {section: dataclasses.replace(configs[section], **values) for section, values in changes.items()}
-    seq = new.pop("sequence", seq)
-    return dataclasses.replace(plan, **new), seq
-
-
-def _parse_value(item: str, text: str, default: Any, annotation: str) -> Any:
-    """``text`` as a value of a field whose default is ``default`` (annotation as written)."""
-    if text.lower() == "none":
-        if default is None or "None" in str(annotation):
-            return None
-        raise ValueError(f"{item!r}: the field is not optional")
-    kind = str if isinstance(default, StrEnum) else type(default)  # a named choice: its config says which
-    if default is None:  # an optional number: int | None or float | None
-        kind = int if str(annotation).startswith("int") else float
-    try:
-        if kind is bool:
-            if text.lower() not in ("true", "false"):
-                raise ValueError(text)
-            return text.lower() == "true"
-        return kind(float(text)) if kind is int and float(text).is_integer() else kind(text)
-    except ValueError:
-        raise ValueError(f"{item!r}: {text!r} is not a {kind.__name__}") from None
-
-
 class SequencePlanner(StrEnum):
     """Names of the sequence planners (paper §4.3 and §6.3)."""
 
@@ -488,6 +440,72 @@ class SequenceConfig:
     def __post_init__(self):
         if self.queue_order not in QueueOrder.values():
             raise ValueError(f"queue_order {self.queue_order!r}: use one of {', '.join(QueueOrder.values())}")
+
+
+UP_AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
+"""The directions of the assembled frame that ``GravityConfig.up`` may name."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class GravityConfig:
+    """Gravity-aware sequences: the stability check of every step (ASAP, Tian et al., ICRA 2024).
+
+    Path planning never uses any of this; it stays frictionless and gravity-free. Gravity is
+    given in simulation units, as ASAP gives 9.8 in its beam kit's own units: every assembly is
+    normalised to a ``SimConfig.box_size`` cube, so a 10-unit product falls as a 10-metre one
+    would. Only whether a part falls matters, not how fast: a part that tips or slides keeps
+    moving under any gravity, and one second of it moves a free part 4.9 units, far past
+    ``fall_fraction`` of the box."""
+
+    gravity: float = 9.8
+    """Gravitational acceleration [unit/s^2]; ASAP's (0, 0, -9.8), along -``up``."""
+    up: str = "+z"
+    """The assembled frame's axis that points up when the product stands as assembled
+    (``UP_AXES``); the identity ground pose stands it so."""
+    duration: float = 1.0
+    """Simulated time of one stability check [s]; ASAP's."""
+    dt: float = 1.0e-3
+    """Time step of the planner's stability checks [s]; ASAP's (BDF1)."""
+    check_dt: float = 5.0e-4
+    """Time step of the independent check's re-simulation [s]: finer than ``dt``, so that a plan
+    that stands only by the planner's step size is caught."""
+    friction: float = 0.5
+    """Coulomb coefficient mu between parts and with the ground [-]; ASAP's."""
+    friction_damping: float = 1.0e3
+    """Tangential damping k_t of one contact [mass/s] (the law: -k_t v_t, capped at mu |f_n|):
+    k_n * dt, so that a sticking contact resists sliding over one step as its normal stiffness
+    resists sinking."""
+    fall_fraction: float = 0.01
+    """A part has fallen when any of its points moved more than this fraction of the box
+    (``SimConfig.box_size``: 0.1 unit) [-]; ASAP's 0.2 units is about 1% of its beam kit."""
+    contact_window: float = 0.05
+    """The first and the last this many seconds of a check are where contacts are taken [s]: a
+    part that touched a part (or the ground) in the first and touches it in neither the last has
+    lost that contact, and one that touched nothing at first is disconnected; both fell."""
+    point_spacing: float = 0.5
+    """Spacing of the stability check's contact points [unit]: each part's mesh subdivided to
+    edges this long (the paper's ``SimConfig.max_edge``), so that two faces that meet where no
+    vertex lies (beams crossing) still find their support."""
+    max_grippers: int = 3
+    """Grippers available [-]: one holds the moving part, the others hold placed parts; ASAP's."""
+    exhaustive_stands: int = 4096
+    """Most stands (held sets x ground poses) of one sub-assembly checked at once for the true
+    least held set [-]; beyond it the held set grows greedily, ASAP's rule (the heaviest fallen
+    part of each group of fallen parts that touch)."""
+    stable_poses: int = 3
+    """Ground poses tried per sub-assembly without a base part [-]: the assembled one (``up``)
+    and the most probable resting poses of its convex hull (``trimesh.poses``); ASAP's 3."""
+
+    def __post_init__(self):
+        if self.up not in UP_AXES:
+            raise ValueError(f"up {self.up!r}: use one of {', '.join(UP_AXES)}")
+        if self.max_grippers < 1:
+            raise ValueError(f"max_grippers must be at least 1 (the moving part's), got {self.max_grippers}")
+        if not 0 < self.dt <= self.duration or not 0 < self.check_dt <= self.duration:
+            raise ValueError(f"dt {self.dt} and check_dt {self.check_dt} must be positive and at most the duration "
+                             f"{self.duration}")
+        if not 0 < self.contact_window <= 0.5 * self.duration:
+            raise ValueError(f"contact_window {self.contact_window} must be positive and at most half the duration")
 
 
 @dataclass(frozen=True, kw_only=True)

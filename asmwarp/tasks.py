@@ -12,7 +12,8 @@ import traceback
 from dataclasses import dataclass
 from pathlib import Path
 
-from asmwarp.config import GridPrecision, PlanConfig, SearchConfig, SequenceConfig, SimConfig, apply_overrides
+from asmwarp.config import GridPrecision, PlanConfig, SearchConfig, SequenceConfig, SimConfig
+from asmwarp.overrides import apply_overrides
 from asmwarp.status import OK_STATUSES, PLAN_OK_STATUSES, Status
 
 RESULT_SCHEMA = "asmwarp.bench-result/1"
@@ -63,7 +64,7 @@ class Task:
     grid_precision: str = GridPrecision.FLOAT32
     """Storage of the task's SDF grids in its planning steps (``SimConfig.grid_precision``)."""
     overrides: tuple[str, ...] = ()
-    """``SECTION.FIELD=VALUE`` changes to the planner's configuration (``asmwarp.config.apply_overrides``);
+    """``SECTION.FIELD=VALUE`` changes to the planner's configuration (``asmwarp.overrides.apply_overrides``);
     the independent check after the plan keeps the defaults."""
 
 

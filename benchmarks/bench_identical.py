@@ -68,7 +68,10 @@ def main(argv=None) -> int:
     differ = []
     print(f"{'assembly':18s} {'status':10s} same  wall_s")
     for n, r in runs.items():
-        same = n in ref and (ref[n]["digest"], ref[n]["status"]) == (r["digest"], r["status"])
+        if n not in ref:  # a built-in added after the reference was written: nothing to compare it with
+            print(f"{n:18s} {r['status']:10s} new   {r['wall_s']:6.1f}")
+            continue
+        same = (ref[n]["digest"], ref[n]["status"]) == (r["digest"], r["status"])
         print(f"{n:18s} {r['status']:10s} {'yes' if same else 'NO ':4s} {r['wall_s']:6.1f}")
         if not same:
             differ.append(n)

@@ -258,6 +258,92 @@ def add_contact(acc: vec_none, n: wp.vec3, p: wp.vec3, po: int, cwo: wp.vec3, ps
     return acc
 
 
+STAND_ACC_LEN = 46
+"""Length of the stand accumulator (``kernels/stability.py``): the contact wrench (6), the contacts' share of the 6 x 6
+system row by row (36), the contact count (1), and the friction law's constants as the caller
+sets them (k_t, mu, h: 3), so that the shared point loop needs no signature of its own."""
+ACC_WRENCH = 0
+ACC_MATRIX = 6
+ACC_COUNT = 42
+ACC_KT = 43
+ACC_MU = 44
+ACC_DT = 45
+vec_stand = wp.types.vector(length=STAND_ACC_LEN, dtype=wp.float32)
+
+MIN_SLIP = wp.constant(1.0e-9)
+"""Tangential speeds below this [unit/s] are treated as sticking: the friction damping is k_t."""
+
+
+@wp.func
+def add_outer(acc: vec_stand, lin: wp.vec3, ang: wp.vec3, weight: float):
+    """acc's matrix += weight * a a^T with a = [lin; ang]."""
+    a = vec_bodies()
+    for k in range(3):
+        a[k] = lin[k]
+        a[3 + k] = ang[k]
+    for i in range(6):
+        for j in range(6):
+            acc[ACC_MATRIX + 6 * i + j] += weight * a[i] * a[j]
+    return acc
+
+
+@wp.func
+def add_wrench(acc: vec_stand, lin: wp.vec3, ang: wp.vec3, weight: float):
+    """acc's wrench += weight * [lin; ang]."""
+    for k in range(3):
+        acc[ACC_WRENCH + k] += weight * lin[k]
+        acc[ACC_WRENCH + 3 + k] += weight * ang[k]
+    return acc
+
+
+@wp.func
+def tangent_basis(n: wp.vec3):
+    """Two unit vectors orthogonal to the unit vector n and to each other."""
+    t1 = wp.cross(n, wp.vec3(1.0, 0.0, 0.0))
+    if wp.length(t1) < 0.5:
+        t1 = wp.cross(n, wp.vec3(0.0, 1.0, 0.0))
+    t1 = wp.normalize(t1)
+    return t1, wp.cross(n, t1)
+
+
+@wp.func
+def add_contact(acc: vec_stand, n: wp.vec3, p: wp.vec3, po: int, cwo: wp.vec3, ps: int, cws: wp.vec3,  # noqa: F811 (overload)
+                vel: vec_bodies, e: float, kn: float, kd: float, turn: float):
+    """A stand's contact: body slot 0 (velocity ``vel[0:6]``) is the free part being solved, on
+    either side; slot 1 (``vel[6:12]``) is another free part, whose velocity is known; slot -1
+    is held. The normal force ``(kn - kd ddot) e`` and ASAP's friction act on slot 0; the
+    friction's damping is linearised, and the other side's motion enters the right-hand side."""
+    nb = n
+    r = p - cwo
+    ro = p - cws
+    other = ps
+    if ps == 0:
+        nb = -n
+        r = p - cws
+        ro = p - cwo
+        other = po
+    u1 = wp.vec3(0.0)
+    if other == 1:
+        u1 = wp.vec3(vel[6], vel[7], vel[8]) + wp.cross(wp.vec3(vel[9], vel[10], vel[11]), ro)
+    u = wp.vec3(vel[0], vel[1], vel[2]) + wp.cross(wp.vec3(vel[3], vel[4], vel[5]), r) - u1
+    ddot = wp.dot(nb, u)
+    fn = wp.max((kn - kd * ddot) * e, 0.0)
+    h = acc[ACC_DT]
+    acc = add_wrench(acc, nb, wp.cross(r, nb), fn)
+    acc = add_outer(acc, nb, wp.cross(r, nb), h * h * kn)
+    slip = wp.length(u - nb * ddot)
+    c = acc[ACC_KT]
+    if c * slip > acc[ACC_MU] * fn:
+        c = acc[ACC_MU] * fn / wp.max(slip, MIN_SLIP)
+    t1, t2 = tangent_basis(nb)
+    acc = add_outer(acc, t1, wp.cross(r, t1), h * c)
+    acc = add_outer(acc, t2, wp.cross(r, t2), h * c)
+    acc = add_wrench(acc, t1, wp.cross(r, t1), c * wp.dot(t1, u1))
+    acc = add_wrench(acc, t2, wp.cross(r, t2), c * wp.dot(t2, u1))
+    acc[ACC_COUNT] += 1.0
+    return acc
+
+
 @wp.func
 def points_in_sdf(
     acc: Any, pen: float, exc: float, model: Any, lanes: Lanes, point_part: int, sdf_part: int,

@@ -201,7 +201,7 @@ def test_deterministic_and_registry():
     a, b = fx.builtin("bolt_and_nut"), fx.bolt_and_nut()
     for pa, pb in zip(a.parts, b.parts):
         assert np.array_equal(pa.mesh.vertices, pb.mesh.vertices) and np.array_equal(pa.mesh.faces, pb.mesh.faces)
-    assert sorted(fx.BUILTIN) == sorted(NAMES + ["box_with_lid", "pinned_plate", "stack"])
+    assert sorted(fx.BUILTIN) == sorted(NAMES + ["box_with_lid", "pinned_plate", "stack", "counterweight"])
     with pytest.raises(KeyError) as info:
         fx.builtin("nope")
     for n in NAMES:
