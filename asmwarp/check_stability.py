@@ -4,7 +4,8 @@ Every step's ``stability`` claims that while the step's part moves, the parts ar
 the ground in the step's ground pose with the step's held parts (and the base) held. The check
 simulates each such stand again, built from the assembly and the checker's own configuration (a
 ``SimConfig``, an ``SdfConfig`` and a ``GravityConfig`` of defaults unless the caller gives
-others), at ``GravityConfig.check_dt``, finer than the planner's step. From the plan it takes
+others), at ``GravityConfig.check_dt``, finer than the planner's step, by ASAP's rule alone (the planner
+also requires each stand to settle, ``GravityConfig.settle_to_plan``). From the plan it takes
 only what the plan decided: which parts are present (from its steps), which are held, the base
 and the ground pose's rotation; it recomputes the ground's height, every displacement, and the
 grippers each step needs against the checker's ``max_grippers``.
@@ -77,7 +78,8 @@ def check_stability(plan: dict, assembly: Assembly, gravity: GravityConfig = Gra
         fixed = held + ([base] if base is not None and base in present else [])
         stands.append(Stand(tuple(sorted(index[p] for p in present)), tuple(sorted(index[p] for p in fixed)), pose))
         labels.append(label)
-    for label, standing in zip(labels, Stander(scene, gravity).settle(stands, dt=gravity.check_dt), strict=True):
+    judge = Stander(scene, gravity, judge=True)
+    for label, standing in zip(labels, judge.settle(stands, dt=gravity.check_dt), strict=True):
         if not standing.stable:
             moved = ", ".join(f"{ids[i]} {standing.moved[i] / scene.scale:.3g}" for i in standing.fallen)
             problems.append(f"{label}: does not stand when simulated again at dt {gravity.check_dt} s: {moved} "

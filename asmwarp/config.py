@@ -480,8 +480,22 @@ class GravityConfig:
     (``SimConfig.box_size``: 0.1 unit) [-]; ASAP's 0.2 units is about 1% of its beam kit."""
     contact_window: float = 0.05
     """The first and the last this many seconds of a check are where contacts are taken [s]: a
-    part that touched a part (or the ground) in the first and touches it in neither the last has
-    lost that contact, and one that touched nothing at first is disconnected; both fell."""
+    part that touched a part (or the ground) in the first and not in the last has lost that
+    contact, and one that touches nothing in the last is disconnected; both fell."""
+    plan_fraction: float = 0.5
+    """The planner's own fall limit as a fraction of the check's [-]: a stand the planner accepts
+    moved at most half as far as the check allows, so that a part that drops right about the
+    limit (a pin hanging a clearance above its seat) is not passed by one time step and failed by
+    the other."""
+    settle_to_plan: bool = True
+    """The planner accepts a stand only if it also settled within the duration (every free part
+    came to rest, ``rest_speed``), not merely stayed within the fall limit: a table top on two
+    diagonal legs tips so slowly off its balance that one second of it may not reach the limit at
+    one time step and pass it at another. The independent check keeps ASAP's rule alone."""
+    rest_speed: float = 0.01
+    """A check ends early once, after two contact windows, every free part's points have moved
+    slower than this for a window [unit/s] and no faster at its end than at its start: they have
+    settled (a part tipping off a balance is slow but speeding up)."""
     point_spacing: float = 0.5
     """Spacing of the stability check's contact points [unit]: each part's mesh subdivided to
     edges this long (the paper's ``SimConfig.max_edge``), so that two faces that meet where no

@@ -17,13 +17,16 @@ bound: the physics is deterministic.
 
 Ground pose: the product keeps one pose throughout, the whole product's. With a base part
 (``--base-part``) it is as assembled, ``up`` up, and the base is held throughout by a fixture, not
-a gripper. Without one it is the first of ``ground_poses`` (as assembled, then the most probable
-resting poses) in which the whole product stands with the fewest held. A sub-assembly is never
+a gripper. Without one, each of ``ground_poses`` (as assembled, then the most probable resting
+poses) in which the whole product stands within the bound is searched in turn: a table is built
+upside down, on its top. A sub-assembly is never
 turned over between steps: parts that only rest on one another would fall apart in the turn.
 Each remainder rests on the ground under its own lowest point.
 
-Path planning is the paper's: gravity-free and frictionless, in the assembled frame. The ground
-is not an obstacle to the paths.
+Path planning is the paper's: gravity-free and frictionless, in the assembled frame. It knows no
+ground, so a removal whose moving part goes below the ground the parts present stand on (beyond
+the paper's collision margin, at a frame) is refused, and the search tries the next candidate.
+The part left last is the base part, else the largest (``SequenceConfig.keep_base``).
 """
 
 from __future__ import annotations
@@ -70,9 +73,12 @@ class GravitySearch:
         volume = [abs(float(b.mass)) for b in scene.bodies]
         self.order = sorted(range(scene.nparts), key=lambda i: (volume[i], scene.part_ids[i]))
         """Candidates are tried smallest first among those needing as few held parts."""
+        self.last = base if base is not None else (self.order[-1] if seq.keep_base else None)
+        """The part never removed: the base part, else the largest (``SequenceConfig.keep_base``,
+        as the gravity-free planner keeps it), else none (any one part may be the last)."""
         self.removals: dict[tuple[int, frozenset], Step | None] = {}
-        self.dead: set[tuple[frozenset, int]] = set()
-        """(parts present, bound) states from which no sequence was found within the bound."""
+        self.dead: set[tuple[frozenset, int, int]] = set()
+        """(parts present, bound, ground pose) states from which no sequence was found within the bound."""
         self.stuck: tuple[int, dict[str, str]] = (scene.nparts + 1, {})
         """The fewest parts present at a state the search could not get past, and why each part
         could not come out there."""
@@ -80,37 +86,44 @@ class GravitySearch:
         """How the whole product stands (the last assembly step's result)."""
         self.root_pose = np.eye(3)
         """(3, 3) the whole product's ground pose."""
+        self.pose_index = 0
         self.bound = 0
         self.attempts = 0
         self.stand_checks = 0
 
     def run(self, budget: Budget) -> tuple[str, list[GravityRemoval]]:
-        """The sequence: status and its removals in order."""
+        """The sequence: status and its removals in order. Each bound on the held parts, 0 first,
+        is tried in every ground pose the whole product stands in within it (``ground_poses``'
+        order: as assembled first)."""
         every = frozenset(range(self.scene.nparts))
+        whole = tuple(sorted(every))
+        poses = ground_poses(self.scene, whole, self.gravity, base=self.base)
         for bound in range(self.gravity.max_grippers):
             self.bound = bound
-            self.progress(f"searching with at most {bound} part(s) held")
-            poses = ground_poses(self.scene, tuple(sorted(every)), self.gravity, base=self.base)
-            self.final = least_held(self.stander, [(tuple(sorted(every)), poses)], limit=bound, base=self.base)[0]
-            self.stand_checks += 1
-            if self.final.held is None:
-                continue
-            self.root_pose = poses[self.final.pose_index]
-            found = self._dfs(every, budget)
-            if found is not None:
-                return Status.SUCCESS, found
-            if budget.out_of_time():
-                return Status.TIMEOUT, []
+            finals = least_held(self.stander, [(whole, [p]) for p in poses], limit=bound, base=self.base)
+            self.stand_checks += len(poses)
+            for k, final in enumerate(finals):
+                if final.held is None:
+                    if k == 0 and self.stuck[0] > len(every):
+                        self.stuck = (len(every), {"the finished product": self._falls(final)})
+                    continue
+                self.progress(f"searching with at most {bound} part(s) held, ground pose {k}")
+                self.final, self.root_pose, self.pose_index = final, poses[k], k
+                found = self._dfs(every, budget)
+                if found is not None:
+                    return Status.SUCCESS, found
+                if budget.out_of_time():
+                    return Status.TIMEOUT, []
         return Status.FAILURE, []
 
     def _dfs(self, present: frozenset, budget: Budget) -> list[GravityRemoval] | None:
-        if len(present) == 1 or present == {self.base}:
+        if len(present) == 1:
             return []
-        key = (present, self.bound)
+        key = (present, self.bound, self.pose_index)
         if key in self.dead or budget.out_of_time():
             return None
         scene = self.scene
-        cands = [p for p in self.order if p in present and p != self.base]
+        cands = [p for p in self.order if p in present and p != self.last]
         rests = [tuple(sorted(present - {p})) for p in cands]
         holds = least_held(self.stander, [(r, [self.root_pose]) for r in rests], limit=self.bound, base=self.base)
         self.stand_checks += len(rests)
@@ -123,7 +136,7 @@ class GravitySearch:
                 continue
             step = self._removal(part, present, budget)
             if step is None:
-                why[scene.part_ids[part]] = "no path out"
+                why[scene.part_ids[part]] = "no path out above the ground"
                 continue
             rest = self._dfs(frozenset(hold.present), budget)
             if rest is not None:
@@ -143,7 +156,8 @@ class GravitySearch:
                 + (f"; {', '.join(ids[i] for i in t.disconnected)} touch nothing" if t.disconnected else ""))
 
     def _removal(self, part: int, present: frozenset, budget: Budget) -> Step | None:
-        """The part's removal from the parts present (searched once), or None."""
+        """The part's removal from the parts present (searched once, whatever the ground pose),
+        or None where there is none or it goes through this pose's ground."""
         key = (part, present)
         if key not in self.removals:
             absent = tuple(i for i in range(self.scene.nparts) if i not in present)
@@ -160,7 +174,21 @@ class GravitySearch:
                 if path.status in (Status.SUCCESS, Status.ALREADY_FREE):
                     self.removals[key] = self.gate.result(problem, path)
                     break
-        return self.removals[key]
+        step = self.removals[key]
+        return None if step is None or self._through_ground(step, present) else step
+
+    def _through_ground(self, step: Step, present: frozenset) -> bool:
+        """Whether a removal's moving part goes below the ground the parts present stand on, at
+        any of its frames (the path planner knows no ground: such a path is refused)."""
+        asm, up = self.scene.assembly, self.root_pose[2]
+        ground = min(float(np.min(asm.parts[i].mesh.vertices @ up)) for i in present)
+        tolerance = self.scene.sim.collision_margin / self.scene.scale  # the paper's margin, input units
+        for pid in step.parts:
+            hull = np.asarray(asm.parts[asm.index(pid)].mesh.convex_hull.vertices)
+            lowest = min(float(np.min((hull @ f[pid][:3, :3].T + f[pid][:3, 3]) @ up)) for f in step.frames)
+            if lowest < ground - tolerance:
+                return True
+        return False
 
 
 def stability_record(scene: Scene, hold: Hold, pose: np.ndarray, *, moving: bool = True) -> dict:

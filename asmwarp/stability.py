@@ -8,10 +8,14 @@ whose +z is up. The product rests on a ground plane under its lowest point; grav
 ``GravityConfig.duration`` and reports per part how far it moved and which contacts it lost.
 
 A free part has *fallen* when any of its points moved more than ``GravityConfig.fall_fraction``
-of the box, when it lost a contact it had at the start, or when it touched nothing at the start
-(disconnected: it must be held). ``Stander.settle`` simulates them; ``least_held`` finds the fewest parts that must be held for the
-rest to stand: every held set up to the limit in one batch where there are few enough
-(``GravityConfig.exhaustive_stands``), the true minimum; ASAP's greedy rule beyond.
+of the box, when it lost a contact it had at the start, or when it touches nothing at the end
+(disconnected: it must be held). ASAP counts a part that touches nothing at the start as
+disconnected; here one that drops less than the fall limit onto a part below and rests there
+stands, as a washer drawn floating a clearance above the one below it would.
+
+``least_held`` finds the fewest parts that must be held for the rest to stand: every held set up
+to the limit in one batch where there are few enough (``GravityConfig.exhaustive_stands``), the
+true minimum; ASAP's greedy rule beyond.
 
 Masses are density x volume (``SimConfig.density``), not the planner's unit mass: how a stack
 bears its load depends on the parts' weights.
@@ -72,11 +76,12 @@ class Standing:
     moved: dict[int, float]
     """Free part -> the largest displacement any of its points reached [unit]."""
     fallen: tuple[int, ...]
-    """Free parts that fell (moved too far, lost a contact, or touched nothing at the start)."""
+    """Free parts that fell (moved too far, lost a contact, or touch nothing at the end)."""
     lost: dict[int, tuple[int, ...]]
     """Fallen part -> the parts (``GROUND`` for the ground) it touched at the start and no longer."""
     disconnected: tuple[int, ...]
-    """Free parts that touched nothing at the start."""
+    """Free parts that touch nothing at the end (a part that dropped a little onto another, less
+    than the fall limit, is not)."""
     touching: dict[int, tuple[int, ...]]
     """Free part -> what it touched at the start."""
     height: float
@@ -102,8 +107,13 @@ class Stander:
     ``GravityConfig.point_spacing`` apart (the planner's dense contact band is not needed to
     find what holds a part up, and costs five times the points), built once; ``settle``."""
 
-    def __init__(self, scene: Scene, config: GravityConfig = GravityConfig()):
+    def __init__(self, scene: Scene, config: GravityConfig = GravityConfig(), *, judge: bool = False):
+        """``judge``: the independent check's rule, ASAP's alone; without it, the planner's, which
+        is stricter: ``GravityConfig.plan_fraction`` of the fall limit, and a stand must settle
+        (``GravityConfig.settle_to_plan``), not only stay within the limit."""
         self.scene, self.config = scene, config
+        self.settle_to_stand = config.settle_to_plan and not judge
+        """Whether a stand that did not come to rest within the duration has fallen."""
         sim = scene.sim
         bodies = []
         for b in scene.bodies:
@@ -117,30 +127,43 @@ class Stander:
                     wp.zeros((n, n), dtype=float, device=scene.device))
         self.radius = np.array([float(np.max(np.linalg.norm(b.hull_vertices - b.com, axis=1))) for b in bodies])
         """(nparts,) each part's largest distance from its centre of mass [unit]."""
-        self.limit = config.fall_fraction * sim.box_size
+        self.limit = config.fall_fraction * sim.box_size * (1.0 if judge else config.plan_fraction)
         """The displacement past which a part has fallen [unit]."""
 
     def settle(self, stands: list[Stand], *, dt: float | None = None) -> list[Standing]:
         """Simulate every stand for ``config.duration`` at time step ``dt`` (default
         ``config.dt``) [s], in one launch, and judge which free parts fell. A stand ends early
-        once a part has moved past the fall limit: it has fallen whatever comes after."""
+        once a part has moved past the fall limit (it has fallen whatever comes after) or once it
+        has settled. Where a stand must settle (``settle_to_stand``) and did not, its parts still
+        moving have fallen."""
         scene, config = self.scene, self.config
         if not stands:
             return []
         dt = config.dt if dt is None else dt
+        window = max(1, int(round(config.contact_window / dt)))
+        nsubstep = max(1, int(round(config.duration / dt)))
         arrays, height = self._arrays(stands)
         sim = scene.sim
         settle_stands(self.model, arrays, kn=sim.contact_stiffness, kd=sim.contact_damping,
                       kt=config.friction_damping, mu=config.friction, dt=dt,
-                      nsubstep=max(1, int(round(config.duration / dt))),
-                      window=max(1, int(round(config.contact_window / dt))), allowance=self.model.contact_allowance,
-                      fall_limit=self.limit,
+                      nsubstep=nsubstep, window=window, allowance=self.model.contact_allowance, fall_limit=self.limit,
+                      rest_speed=config.rest_speed,
                       threads=cpu_threads(sim.cpu_threads) if wp.get_device(scene.device).is_cpu else 1)
         moved = arrays["moved"].numpy()
         start = arrays["touch_start"].numpy().astype(bool)
-        end = arrays["touch_end"].numpy().astype(bool)
-        return [_judge(stand, moved[k], start[k], end[k], self.limit, float(height[k]))
-                for k, stand in enumerate(stands)]
+        ran = arrays["steps_run"].numpy()
+        end = arrays["touch_last"].numpy() > (ran - window)[:, None, None]
+        speed = (np.linalg.norm(arrays["lin_vel"].numpy(), axis=2)
+                 + np.linalg.norm(arrays["ang_vel"].numpy(), axis=2) * self.radius)
+        out = []
+        for k, stand in enumerate(stands):
+            standing = _judge(stand, moved[k], start[k], end[k], self.limit, float(height[k]))
+            if self.settle_to_stand and standing.stable and ran[k] >= nsubstep:
+                free = [i for i in stand.present if i not in stand.held]
+                moving = tuple(i for i in free if speed[k, i] >= config.rest_speed)
+                standing.fallen = moving or (max(free, key=lambda i: speed[k, i]),)
+            out.append(standing)
+        return out
 
     def _arrays(self, stands: list[Stand]) -> tuple[dict, np.ndarray]:
         """The stand kernel's arrays of ``stands`` (``settle_stands``), and their ground heights."""
@@ -173,23 +196,26 @@ class Stander:
             "ang_vel": wp.zeros((s, n), dtype=wp.vec3, device=device),
             "moved": wp.zeros((s, n), dtype=float, device=device),
             "touch_start": wp.zeros((s, n, n + 1), dtype=int, device=device),
-            "touch_end": wp.zeros((s, n, n + 1), dtype=int, device=device),
+            "touch_last": wp.zeros((s, n, n + 1), dtype=int, device=device),
+            "steps_run": wp.zeros(s, dtype=int, device=device),
         }
         return arrays, height
 
 
 def _judge(stand: Stand, moved: np.ndarray, start: np.ndarray, end: np.ndarray, limit: float,
            height: float) -> Standing:
-    """A stand's verdict from its (ncol,) displacements and (ncol, ncol + 1) contact flags."""
+    """A stand's verdict from its (ncol,) displacements and (ncol, ncol + 1) contacts of its first
+    and of its last window."""
     n = len(moved)
     free = [i for i in stand.present if i not in stand.held]
     name = lambda j: GROUND if j == n else j  # noqa: E731
     touching = {i: tuple(name(j) for j in np.nonzero(start[i])[0]) for i in free}
     lost = {i: tuple(name(j) for j in np.nonzero(start[i] & ~end[i])[0]) for i in free}
-    disconnected = tuple(i for i in free if not touching[i])
+    disconnected = tuple(i for i in free if not end[i].any())
     if any(moved[i] > limit for i in free):  # the stand stopped there: its last contacts are not its end's
         lost = {i: () for i in free}
-    fallen = tuple(i for i in free if moved[i] > limit or lost[i] or not touching[i])
+        disconnected = ()
+    fallen = tuple(i for i in free if moved[i] > limit or lost[i] or i in disconnected)
     return Standing(stand, {i: float(moved[i]) for i in free}, fallen, {i: lost[i] for i in fallen if lost[i]},
                     disconnected, touching, height)
 

@@ -21,8 +21,8 @@ One thread advances one stand through every step, so that no host sync is needed
 
 Per stand and part the kernel reports the largest displacement any of its points reached (the
 bound ``|x| + 2 |sin(theta / 2)| r`` of a body moved by x and turned by theta, r the part's
-radius about its centre of mass) and which parts, and the ground, it touched in the first and in the
-last window of steps.
+radius about its centre of mass) and which parts, and the ground, it touched in the first window
+of steps and when last. A stand ends early once a part has fallen, or once every part has settled.
 """
 
 from __future__ import annotations
@@ -98,13 +98,13 @@ def world_inertia(ib: wp.mat33, q: wp.quat):
 
 
 @wp.func
-def record_touch(touch_start: wp.array3d(dtype=int), touch_end: wp.array3d(dtype=int), wid: int, b: int, o: int,
-                 flag: int):
-    """Mark column b's contact with column o (bit 1 of flag: the first window, bit 2: the last)."""
-    if (flag & 1) != 0:
+def record_touch(touch_start: wp.array3d(dtype=int), touch_last: wp.array3d(dtype=int), wid: int, b: int, o: int,
+                 step: int, window: int):
+    """Column b touches column o at ``step``: mark it in ``touch_start`` if the step is one of the
+    first ``window``, and keep ``step + 1`` in ``touch_last``."""
+    if step < window:
         touch_start[wid, b, o] = 1
-    if (flag & 2) != 0:
-        touch_end[wid, b, o] = 1
+    touch_last[wid, b, o] = step + 1
 
 
 @wp.func
@@ -112,10 +112,10 @@ def others_contacts(acc: vec_stand, model: Any, lanes: Lanes, wid: int, b: int, 
                     state: wp.array2d(dtype=int), com: wp.array(dtype=wp.vec3), pos: wp.array2d(dtype=wp.vec3),
                     rot: wp.array2d(dtype=wp.quat), lin_vel: wp.array2d(dtype=wp.vec3),
                     ang_vel: wp.array2d(dtype=wp.vec3), vel: vec_bodies, kn: float, kd: float, allowance: float,
-                    touch_start: wp.array3d(dtype=int), touch_end: wp.array3d(dtype=int), flag: int):
+                    touch_start: wp.array3d(dtype=int), touch_last: wp.array3d(dtype=int), step: int, window: int):
     """Stand ``wid``'s free column b (velocity ``vel[0:6]``) against every other part present
     whose box meets its box, held or free (``pair_contacts``, a free one as slot 1 with its
-    velocity in ``vel[6:12]``), the touches recorded as ``flag`` says (``record_touch``)."""
+    velocity in ``vel[6:12]``), the touches recorded (``record_touch``)."""
     bp = first + b
     cb = com[bp]
     xb = pos[wid, b]
@@ -146,8 +146,8 @@ def others_contacts(acc: vec_stand, model: Any, lanes: Lanes, wid: int, b: int, 
         before = acc[ACC_COUNT]
         acc, pen, exc = pair_contacts(acc, model, lanes, allowance, model.contact_skin, 0.0,
                                       bp, 0, cb, xb, qb, blo, bhi, op, slot, co, xo, qo, olo, ohi, vel, kn, kd, 1.0)
-        if flag != 0 and acc[ACC_COUNT] > before:
-            record_touch(touch_start, touch_end, wid, b, o, flag)
+        if acc[ACC_COUNT] > before:
+            record_touch(touch_start, touch_last, wid, b, o, step, window)
     return acc
 
 
@@ -163,31 +163,36 @@ def _stand_kernel(grid) -> wp.Kernel:
         gravity: wp.array(dtype=wp.vec3), up: wp.array(dtype=wp.vec3), height: wp.array(dtype=float),
         pos: wp.array2d(dtype=wp.vec3), rot: wp.array2d(dtype=wp.quat),
         lin_vel: wp.array2d(dtype=wp.vec3), ang_vel: wp.array2d(dtype=wp.vec3),
-        moved: wp.array2d(dtype=float), touch_start: wp.array3d(dtype=int), touch_end: wp.array3d(dtype=int),
+        moved: wp.array2d(dtype=float), touch_start: wp.array3d(dtype=int), touch_last: wp.array3d(dtype=int),
+        steps_run: wp.array(dtype=int),
         kn: float, kd: float, kt: float, mu: float, dt: float, nsubstep: int, window: int, allowance: float,
-        fall_limit: float,
+        fall_limit: float, rest_speed: float,
     ):
         """Advance stand ``world0 + tid`` by ``nsubstep`` steps of ``dt``. Column j of a stand is the
         model's part ``part_first + j`` (``com``, ``mass``, ``inertia``, ``radius`` are per model
         part); ``pos`` .. ``ang_vel`` and ``moved`` are per stand and column, updated in place;
-        ``touch_start`` / ``touch_end`` (stand, column, column or ncol for the ground) are set to 1
-        for every contact a free part has in the first ``window`` steps and in the last ``window``
-        (a window, not one step, so that a resting contact that flickers is not read as lost). A
-        stand stops once a part has moved more than ``fall_limit`` [unit]: it has fallen."""
+        ``touch_start`` (stand, column, column or ncol for the ground) is set to 1 for every contact
+        a free part has in the first ``window`` steps, ``touch_last`` to the last step (from 1)
+        it had it, and ``steps_run`` to the steps the stand ran: a contact is the end's if it was
+        seen in its last ``window`` steps (a window, not one step, so that a resting contact that
+        flickers is not read as lost). A stand stops once a part has moved more than
+        ``fall_limit`` [unit] (it has fallen), or once, after two windows, every free part's points
+        have moved slower than ``rest_speed`` [unit/s] for a window and no faster at its end than
+        at its start (it has settled; a part tipping off a balance is slow but speeding up)."""
         wid = wp.tid() + world0
         first = part_first[wid]
         count = part_count[wid]
         ground = touch_start.shape[2] - 1
         lanes = cluster_lanes(0, 1, model.cluster_width)
         fell = int(0)
+        quiet = int(0)
+        ran = int(0)
+        calm = float(0.0)  # the speed a quiet window started at
         for step in range(nsubstep):
-            if fell != 0:
+            if fell != 0 or (step >= 2 * window and quiet >= window):
                 break
-            flag = int(0)
-            if step < window:
-                flag = 1
-            if step >= nsubstep - window:
-                flag = flag + 2
+            ran = step + 1
+            fast = float(0.0)
             for b in range(count):
                 if state[wid, b] != PART_MOVING:
                     continue
@@ -206,11 +211,11 @@ def _stand_kernel(grid) -> wp.Kernel:
                 acc[ACC_MU] = mu
                 acc[ACC_DT] = dt
                 acc = others_contacts(acc, model, lanes, wid, b, first, count, state, com, pos, rot, lin_vel, ang_vel,
-                                      vel, kn, kd, allowance, touch_start, touch_end, flag)
+                                      vel, kn, kd, allowance, touch_start, touch_last, step, window)
                 before = acc[ACC_COUNT]
                 acc = ground_contacts(acc, model, bp, cb, xb, qb, vel, up[wid], height[wid], kn, kd)
-                if flag != 0 and acc[ACC_COUNT] > before:
-                    record_touch(touch_start, touch_end, wid, b, ground, flag)
+                if acc[ACC_COUNT] > before:
+                    record_touch(touch_start, touch_last, wid, b, ground, step, window)
                 v, w = solve_body(acc, mass[bp], world_inertia(inertia[bp], qb), vb, wb, gravity[wid], dt)
                 qb = integrate_rotation(qb, w, dt)
                 xb = xb + v * dt
@@ -222,6 +227,18 @@ def _stand_kernel(grid) -> wp.Kernel:
                 moved[wid, b] = wp.max(moved[wid, b], wp.length(xb) + 2.0 * turned * radius[bp])
                 if moved[wid, b] > fall_limit:
                     fell = 1
+                fast = wp.max(fast, wp.length(v) + wp.length(w) * radius[bp])
+            if fast >= rest_speed:
+                quiet = 0
+            elif quiet == 0:
+                quiet = 1
+                calm = fast
+            else:
+                quiet += 1
+                if quiet > window and fast > calm:  # slow but speeding up: tipping from a balance
+                    quiet = 1
+                    calm = fast
+        steps_run[wid] = ran
 
     return grid_kernel(stand_kernel, "stand_kernel", grid)
 
@@ -231,21 +248,22 @@ STAND_KERNELS = {grid: _stand_kernel(grid) for grid in GRID_DTYPES.values()}
 
 
 def settle_stands(model: Model, arrays: dict, *, kn: float, kd: float, kt: float, mu: float, dt: float,
-                  nsubstep: int, window: int, allowance: float, fall_limit: float, threads: int = 1) -> None:
+                  nsubstep: int, window: int, allowance: float, fall_limit: float, rest_speed: float,
+                  threads: int = 1) -> None:
     """Advance every stand of ``arrays`` (the kernel's arrays by argument name: ``state`` (S,
-    ncol) ... ``touch_end`` (S, ncol, ncol + 1); see ``stand_kernel``) by ``nsubstep`` steps of
-    ``dt`` [s], one thread a stand. ``moved`` and the touch flags must be zeroed by the caller.
+    ncol) ... ``steps_run`` (S,); see ``stand_kernel``) by at most ``nsubstep`` steps of ``dt``
+    [s], one thread a stand. ``moved`` and the touch arrays must be zeroed by the caller.
     On the CPU ``threads`` > 1 shares the stands out over that many host threads; a stand's
     result does not depend on it."""
     names = ("state", "part_first", "part_count", "com", "mass", "inertia", "radius", "gravity", "up", "height",
-             "pos", "rot", "lin_vel", "ang_vel", "moved", "touch_start", "touch_end")
+             "pos", "rot", "lin_vel", "ang_vel", "moved", "touch_start", "touch_last", "steps_run")
     device = arrays["state"].device
     kernel = STAND_KERNELS[model.sdf_data.dtype]
     nstand = arrays["state"].shape[0]
 
     def launch(a: int, b: int) -> None:
         wp.launch(kernel, dim=b - a, inputs=[model.device(), a, *[arrays[n] for n in names],
-                                             kn, kd, kt, mu, dt, nsubstep, window, allowance, fall_limit],
+                                             kn, kd, kt, mu, dt, nsubstep, window, allowance, fall_limit, rest_speed],
                   device=device)
 
     if nstand == 0:

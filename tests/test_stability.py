@@ -50,7 +50,7 @@ def test_free_fall_is_backward_euler(tower, dt):
     """A block held up by nothing falls g h^2 n (n + 1) / 2 in n steps of h from rest, and is
     judged disconnected (it touches nothing)."""
     config = GravityConfig(duration=0.1, contact_window=0.01)
-    stander = Stander(tower.scene, config)
+    stander = Stander(tower.scene, config, judge=True)
     n = int(round(config.duration / dt))
     standing = stander.settle([Stand((0, 2), (0,), UP)], dt=dt)[0]
     expected = config.gravity * dt * dt * n * (n + 1) / 2.0
