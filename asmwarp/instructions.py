@@ -43,7 +43,16 @@ from PIL import Image, ImageDraw
 from scipy.spatial.transform import Rotation
 
 from asmwarp.assembly import Assembly, InputError
-from asmwarp.instructions_text import BomRow, InstructionsConfig, Motion, axis_name, bill_of_materials, sentence, step_motions
+from asmwarp.instructions_text import (
+    BomRow,
+    InstructionsConfig,
+    Motion,
+    axis_name,
+    bill_of_materials,
+    sentence,
+    standing_note,
+    step_motions,
+)
 from asmwarp.io import atomic_write_bytes
 from asmwarp.kernels.render import Camera
 from asmwarp.plan import Plan, Step
@@ -80,6 +89,7 @@ th, td { border: 1px solid #bbb; padding: 0.3em 0.6em; text-align: left; }
 .step img { float: left; margin-right: 1.5em; border: 1px solid #ddd; max-width: 100%; height: auto; }
 .note { color: #555; font-size: 0.9em; }
 .warning { color: #a00; }
+.hold { color: #a50; font-weight: bold; }
 @media (max-width: 40em) { body { margin: 1em auto; } .step img { float: none; margin: 0 0 0.5em 0; } }
 """
 """Style of ``index.html``, inside the page so that it needs no other file. On a phone's width
@@ -148,6 +158,15 @@ class InstructionStep:
     """The parts in front of it are drawn see-through (no view showed half of it)."""
     inset: bool = False
     """The picture has a close-up inset of where it goes (it covers little of the picture)."""
+    held: list[str] = field(default_factory=list)
+    """Placed parts to hold while this one goes in (a gravity-aware plan's ``stability``)."""
+
+    @property
+    def hold_note(self) -> str:
+        """What to hold during the step, in words (empty when nothing)."""
+        if not self.held:
+            return ""
+        return f"Hold {', '.join(self.held)} in place (marked in the picture) until this step is done: it does not stand alone."
 
     @property
     def directions(self) -> str:
@@ -179,6 +198,8 @@ class InstructionSheet:
     one_piece: list[str] = field(default_factory=list)
     """A line per rigid group of the plan (``sequence.rigid_groups``): parts that come as one
     piece, and why."""
+    standing: str = ""
+    """A gravity-aware plan's ground pose, base part and grippers, in words (empty otherwise)."""
 
 
 def _is_axis(value) -> bool:
@@ -234,6 +255,7 @@ def instruction_sheet(plan: Plan | dict, assembly: Assembly, *, source: str = "<
                              units=str(info.get("units") or assembly.meta.get("units", "input units")), base=base, bom=bom,
                              one_piece=[f"{g['name']} ({', '.join(g['parts'])}) comes as one piece: {g['why']}."
                                         for g in groups])
+    sheet.standing = standing_note(plan.extra.get("gravity"), plan.extra.get("max_grippers"), config)
     for number, step in enumerate(raw, start=1):
         parts = list(step.parts)
         box = np.concatenate([assembly.parts[assembly.index(p)].mesh.bounds for p in parts])
@@ -243,7 +265,8 @@ def instruction_sheet(plan: Plan | dict, assembly: Assembly, *, source: str = "<
         sheet.steps.append(InstructionStep(
             number=number, parts=parts, items=[item[p] for p in parts], status=step.status,
             motions=motions, touches=touching(assembly, parts, placed, tolerance, distances),
-            image=f"step_{number:0{digits}d}.png", approach_frame=_approach_frame(step, max(len(step.frames), 1))))
+            image=f"step_{number:0{digits}d}.png", approach_frame=_approach_frame(step, max(len(step.frames), 1)),
+            held=list((step.extra.get("stability") or {}).get("held", []))))
         if step.status in OK_STATUSES + (Status.UNPLANNED,):
             placed += parts
     return sheet
@@ -321,6 +344,8 @@ def render_steps(plan: Plan | dict, assembly: Assembly, sheet: InstructionSheet,
     meshes = part_meshes(assembly, device)
     poses = np.stack([s.poses[info.approach_frame] for info, s in zip(sheet.steps, steps)])
     shade = np.stack([step_colors(s, colors, rc) for s in steps])
+    for k, info in enumerate(sheet.steps):
+        shade[k, [assembly.index(p) for p in info.held]] = config.held_color
     shown = np.stack([s.visible for s in steps])
     moving = np.stack([s.moving for s in steps])
     chosen: list[_View | None] = [None] * len(steps)
@@ -402,11 +427,11 @@ def markdown(sheet: InstructionSheet) -> str:
              "|---|---|---|---|---|"]
     lines += [f"| {r.item} | {r.name} | {r.count} | {', '.join(r.parts)} | {_size_text(r.size)} |" for r in sheet.bom]
     lines += [""] + [line for note in sheet.one_piece for line in (note, "")]
-    lines += [f"Start with: {', '.join(sheet.base) or 'nothing'}.", ""]
+    lines += [f"Start with: {', '.join(sheet.base) or 'nothing'}.", ""] + ([sheet.standing, ""] if sheet.standing else [])
     for step in sheet.steps:
         names = ", ".join(_part_label(p, i, sheet.bom) for p, i in zip(step.parts, step.items))
         lines += [f"## Step {step.number}: {names}", "", f"![Step {step.number}]({step.image})", "", step.view_note, "",
-                  step.directions, ""]
+                  step.directions, ""] + ([step.hold_note, ""] if step.held else [])
         if step.status not in OK_STATUSES:
             lines += [f"Warning: the plan did not find this step ({step.status}).", ""]
         lines += [f"Touches: {', '.join(step.touches) or 'nothing placed'}.", ""]
@@ -426,7 +451,8 @@ def page(sheet: InstructionSheet, config: InstructionsConfig = InstructionsConfi
             f"<table><tr><th>item</th><th>part</th><th>quantity</th><th>part ids</th><th>size [{e(sheet.units)}]</th>"
             f"</tr>\n{rows}\n</table>",
             *(f"<p class=\"note\">{e(note)}</p>" for note in sheet.one_piece),
-            f"<p>Start with: {e(', '.join(sheet.base) or 'nothing')}.</p>"]
+            f"<p>Start with: {e(', '.join(sheet.base) or 'nothing')}.</p>",
+            *([f"<p class=\"note\">{e(sheet.standing)}</p>"] if sheet.standing else [])]
     for step in sheet.steps:
         names = ", ".join(_part_label(p, i, sheet.bom) for p, i in zip(step.parts, step.items))
         warning = (f"<p class=\"warning\">Warning: the plan did not find this step ({e(step.status)}).</p>"
@@ -435,6 +461,7 @@ def page(sheet: InstructionSheet, config: InstructionsConfig = InstructionsConfi
                     f"height=\"{rc.panel_height}\" alt=\"Step {step.number}: {e(names)}\">"
                     f"<h2>Step {step.number}: {e(names)}</h2><p class=\"note\">{e(step.view_note)}</p>"
                     f"<p class=\"directions\">{e(step.directions)}</p>{warning}"
+                    + (f"<p class=\"hold\">{e(step.hold_note)}</p>" if step.held else "") +
                     f"<p>Touches: {e(', '.join(step.touches) or 'nothing placed')}.</p></div>")
     return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
             "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">"
@@ -557,22 +584,6 @@ def run_cli(args: argparse.Namespace) -> int:
     return 0
 
 
-__all__ = [
-    "BomRow",
-    "InstructionSheet",
-    "InstructionStep",
-    "InstructionsConfig",
-    "Motion",
-    "PartDistances",
-    "add_arguments",
-    "axis_name",
-    "bill_of_materials",
-    "instruction_sheet",
-    "markdown",
-    "page",
-    "render_steps",
-    "run_cli",
-    "step_motions",
-    "touching",
-    "write_instructions",
-]
+__all__ = ["BomRow", "InstructionSheet", "InstructionStep", "InstructionsConfig", "Motion", "PartDistances",
+           "add_arguments", "axis_name", "bill_of_materials", "instruction_sheet", "markdown", "page", "render_steps",
+           "run_cli", "step_motions", "touching", "write_instructions"]

@@ -81,6 +81,9 @@ class InstructionsConfig:
     """Width of the inset, as a share of the picture's [-]."""
     inset_margin: float = 0.5
     """Margin around the new part in the inset, as a share of its extent [-]."""
+    held_color: tuple[float, float, float] = (0.95, 0.6, 0.1)
+    """RGB in [0, 1] of the placed parts a gravity-aware plan's step holds (the others are
+    ``render.fixed_color``)."""
 
     def __post_init__(self):
         if self.touch_tolerance < 0.0 or self.bom_rtol < 0.0:
@@ -229,6 +232,20 @@ def axis_name(v, config: InstructionsConfig = InstructionsConfig(), *, signed: b
         return "(" + ", ".join(number_text(c, config.vector_decimals) for c in v) + ")"
     sign = "+" if v[k] > 0 else MINUS
     return (sign if signed else "") + AXIS_LETTERS[k]
+
+
+def standing_note(gravity: dict | None, max_grippers: int | None, config: InstructionsConfig = InstructionsConfig()) -> str:
+    """How a gravity-aware plan (its ``gravity`` block and ``max_grippers``) stands the product, in
+    words: which axis of the drawing is up, what a fixture holds, and how many hands the busiest
+    step needs; empty for a plan without gravity."""
+    if not gravity or not gravity.get("final"):
+        return ""
+    up = np.asarray(gravity["final"]["ground_pose"], np.float64)[2, :3]
+    base = gravity.get("base_part")
+    return (f"Work on a flat table with the drawing's {axis_name(up, config)} axis up"
+            + (f" and {base} clamped to it" if base else "")
+            + f". Every step stands under gravity as shown; the busiest needs {max_grippers} hand(s), one for the part "
+            "that moves.")
 
 
 def _canonical(axis: np.ndarray) -> np.ndarray:

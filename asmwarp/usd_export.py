@@ -46,6 +46,12 @@ Conventions:
   keys in playback order) and ``steps`` (``{key: {phase, index, parts, status, actions, start,
   end, path}}``, keyed ``<phase>_<index:03d>``; ``actions`` are the action labels, ``path`` the
   step's BasisCurves prim or ``""``). Sdf has no list-of-dictionaries type, hence the keys.
+* **Gravity** (a plan from ``plan --gravity``): each step's entry in ``steps`` also holds
+  ``held``, the parts held while it moves; each part's Xform has a time-sampled bool
+  ``asmwarp:held``, true over the steps that hold it, and its Mesh's display colour turns
+  ``UsdExportConfig.held_color`` then; ``/Assembly/Ground`` is the ground plane (a square Mesh
+  where the plan's ground pose puts z = 0, in the assembled frame); and ``customLayerData``'s
+  ``gravity`` holds the ground pose, the base part and ``max_grippers``.
 """
 
 from __future__ import annotations
@@ -123,6 +129,10 @@ class UsdExportConfig:
     frame_margin: float = 0.1
     """Room left around the framed box: it is grown about its centre by this fraction before the
     camera fits it into the view [-]."""
+    held_color: tuple[float, float, float] = (0.95, 0.6, 0.1)
+    """Display colour of a part while a gravity-aware plan's step holds it [RGB in 0..1]."""
+    ground_size: float = 1.5
+    """Edge of the ground plane's square as a multiple of the framed box's diagonal [-]."""
     clip_slack: float = 2.0
     """The clipping range reaches this factor nearer and farther than the framed box's bounding
     sphere [-]."""
@@ -148,6 +158,8 @@ class _Span:
     """Time code of the step's frame 0."""
     frames: list[dict[str, np.ndarray]]
     """Per saved frame, moving part id -> (4, 4) frame [input units]."""
+    held: list[str]
+    """Parts held while the step moves (a gravity-aware plan's ``stability``), else empty."""
 
     @property
     def end(self) -> int:
@@ -190,7 +202,8 @@ def _spans(plan: Plan, source: str, assembly: Assembly, order: str,
                                  f"{assembly.name!r} lacks")
             span = _Span(phase=phase, index=k, parts=list(step.parts), status=step.status.value,
                          labels=[str(a.get("label", a.get("kind", ""))) for a in step.actions],
-                         start=t, frames=[{p: frame[p] for p in step.parts} for frame in step.frames])
+                         start=t, frames=[{p: frame[p] for p in step.parts} for frame in step.frames],
+                         held=list((step.extra.get("stability") or {}).get("held", [])))
             spans.append(span)
             t = span.end + config.step_gap
         last = spans[-1].end if spans and spans[-1].phase == phase else first
@@ -288,8 +301,10 @@ def _corners(box: np.ndarray) -> np.ndarray:
     return np.array([[box[i, 0], box[j, 1], box[k, 2]] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
 
 
-def _define_part(stage, path, part, color, keys: dict[int, np.ndarray]) -> None:
-    """The part's Xform with its time-sampled translate and orient, and its Mesh child."""
+def _define_part(stage, path, part, color, keys: dict[int, np.ndarray], held: list[tuple[int, int]] = (),
+                 held_color=None) -> None:
+    """The part's Xform with its time-sampled translate and orient, and its Mesh child; over the
+    ``held`` (start, end) time ranges its ``asmwarp:held`` is true and its colour ``held_color``."""
     from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 
     xform = UsdGeom.Xform.Define(stage, path)
@@ -320,7 +335,48 @@ def _define_part(stage, path, part, color, keys: dict[int, np.ndarray]) -> None:
     mesh.SetNormalsInterpolation(UsdGeom.Tokens.faceVarying)
     mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
     mesh.CreateExtentAttr(UsdGeom.PointBased.ComputeExtent(points))
-    mesh.CreateDisplayColorPrimvar(UsdGeom.Tokens.constant).Set(Vt.Vec3fArray([Gf.Vec3f(*color)]))
+    shade = mesh.CreateDisplayColorPrimvar(UsdGeom.Tokens.constant)
+    shade.Set(Vt.Vec3fArray([Gf.Vec3f(*color)]))
+    if held:
+        flag = xform.GetPrim().CreateAttribute("asmwarp:held", Sdf.ValueTypeNames.Bool, custom=True)
+        flag.Set(False, Usd.TimeCode(0))
+        shade.Set(Vt.Vec3fArray([Gf.Vec3f(*color)]), Usd.TimeCode(0))
+        for start, end in held:  # bools and this colour are held, not interpolated, between samples
+            for time, on in ((start, True), (end + 1, False)):
+                flag.Set(on, Usd.TimeCode(time))
+                shade.Set(Vt.Vec3fArray([Gf.Vec3f(*(held_color if on else color))]), Usd.TimeCode(time))
+
+
+def _define_gravity(stage, root, plan: Plan, box: np.ndarray, config: UsdExportConfig) -> dict:
+    """A gravity-aware plan's ground plane under ``root`` and its ``customLayerData`` entry
+    (``{"gravity": {ground_pose, base_part, max_grippers}}``); nothing for another plan."""
+    from pxr import Vt
+
+    gravity = plan.extra.get("gravity") or {}
+    if not gravity.get("final"):
+        return {}
+    ground = np.asarray(gravity["final"]["ground_pose"], np.float64)
+    _define_ground(stage, root.AppendChild("Ground"), ground, box, config.ground_size * float(np.linalg.norm(box[1] - box[0])))
+    return {"gravity": {"ground_pose": Vt.DoubleArray(ground.ravel().tolist()), "base_part": gravity.get("base_part") or "",
+                        "max_grippers": int(plan.extra.get("max_grippers") or 0)}}
+
+
+def _define_ground(stage, path, pose: np.ndarray, box: np.ndarray, size: float) -> None:
+    """A square Mesh on the plane that the ground pose (input frame -> world, z = 0 the ground)
+    puts at z = 0, centred under the framed box's centre, ``size`` on a side."""
+    from pxr import UsdGeom, Vt
+
+    inverse = np.linalg.inv(pose)
+    centre = pose[:3, :3] @ (0.5 * (box[0] + box[1])) + pose[:3, 3]
+    half = 0.5 * size
+    corners = np.array([[centre[0] + sx * half, centre[1] + sy * half, 0.0, 1.0]
+                        for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+    points = Vt.Vec3fArray.FromNumpy(np.ascontiguousarray((corners @ inverse.T)[:, :3], dtype=np.float32))
+    mesh = UsdGeom.Mesh.Define(stage, path)
+    mesh.CreatePointsAttr(points)
+    mesh.CreateFaceVertexCountsAttr(Vt.IntArray([4]))
+    mesh.CreateFaceVertexIndicesAttr(Vt.IntArray([0, 1, 2, 3]))
+    mesh.CreateExtentAttr(UsdGeom.PointBased.ComputeExtent(points))
 
 
 def _define_path(stage, path, span: _Span, centroids: dict[str, np.ndarray], colors: dict, width: float) -> None:
@@ -431,7 +487,9 @@ def export_usd(plan: Plan | dict | str | os.PathLike, assembly: Assembly | None,
     names = _prim_names(assembly.part_ids)
     colors = dict(zip(assembly.part_ids, _colors(len(assembly.parts), config)))
     for part in assembly.parts:
-        _define_part(stage, parts_scope.AppendChild(names[part.id]), part, colors[part.id], keys[part.id])
+        held = [(span.start, span.end) for span in spans if part.id in span.held]
+        _define_part(stage, parts_scope.AppendChild(names[part.id]), part, colors[part.id], keys[part.id], held,
+                     config.held_color)
     centroids = {p.id: np.asarray(p.mesh.centroid, dtype=np.float64) for p in assembly.parts}
     width = config.path_width * float(np.linalg.norm(box[1] - box[0]))
     steps, curve_paths = {}, {}
@@ -443,8 +501,9 @@ def export_usd(plan: Plan | dict | str | os.PathLike, assembly: Assembly | None,
         steps[span.key] = {"phase": span.phase, "index": span.index, "parts": Vt.StringArray(span.parts),
                            "status": span.status, "actions": Vt.StringArray(span.labels),
                            "start": float(span.start), "end": float(span.end),
-                           "path": str(curve_paths.get(span.key, ""))}
+                           "path": str(curve_paths.get(span.key, "")), "held": Vt.StringArray(span.held)}
     _define_camera(stage, root.GetPath().AppendChild("Camera"), box, config)
+    gravity = _define_gravity(stage, root.GetPath(), plan, box, config)
 
     layer = stage.GetRootLayer()
     layer.documentation = f"asmwarp plan of {assembly.name!r} ({plan.status or '?'}), order {order}"
@@ -453,6 +512,7 @@ def export_usd(plan: Plan | dict | str | os.PathLike, assembly: Assembly | None,
         "plan_status": str(plan.status or ""), "order": str(order),
         "phases": {phase: {"start": float(first), "end": float(last)} for phase, (first, last) in ranges.items()},
         "step_keys": Vt.StringArray([s.key for s in spans]), "steps": steps,
+        **gravity,
     }}
     _export_layer(layer, path)
     return path

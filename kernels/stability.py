@@ -43,6 +43,7 @@ from .contact import (
     cluster_lanes,
     moved_box,
     pair_contacts,
+    set_body_row,
     vec_stand,
 )
 from .rollout import integrate_rotation
@@ -151,6 +152,40 @@ def others_contacts(acc: vec_stand, model: Any, lanes: Lanes, wid: int, b: int, 
     return acc
 
 
+@wp.func
+def integrate_body(acc: vec_stand, m: float, ib: wp.mat33, r: float, g: wp.vec3, dt: float, wid: int, b: int,
+                   pos: wp.array2d(dtype=wp.vec3), rot: wp.array2d(dtype=wp.quat), lin_vel: wp.array2d(dtype=wp.vec3),
+                   ang_vel: wp.array2d(dtype=wp.vec3), moved: wp.array2d(dtype=float)):
+    """One backward-Euler step of column b of stand ``wid`` (mass m, body inertia ib, radius r)
+    from its accumulated contacts and gravity g, written back; returns its largest displacement
+    so far and the speed bound of its points [unit, unit/s]."""
+    q = rot[wid, b]
+    v, w = solve_body(acc, m, world_inertia(ib, q), lin_vel[wid, b], ang_vel[wid, b], g, dt)
+    q = integrate_rotation(q, w, dt)
+    x = pos[wid, b] + v * dt
+    pos[wid, b] = x
+    rot[wid, b] = q
+    lin_vel[wid, b] = v
+    ang_vel[wid, b] = w
+    turned = wp.length(wp.vec3(q[0], q[1], q[2]))
+    most = wp.max(moved[wid, b], wp.length(x) + 2.0 * turned * r)
+    moved[wid, b] = most
+    return most, wp.length(v) + wp.length(w) * r
+
+
+@wp.func
+def count_quiet(fast: float, rest_speed: float, quiet: int, calm: float, window: int):
+    """The steps a stand has been quiet for, and the speed its quiet spell started at, after a
+    step whose fastest point moved at ``fast``: quiet while slower than ``rest_speed``; a spell
+    that would reach ``window`` steps while faster than it began (slow but speeding up: tipping
+    off a balance) begins again instead."""
+    if fast >= rest_speed:
+        return 0, calm
+    if quiet == 0 or (quiet + 1 >= window and fast > calm):
+        return 1, fast
+    return quiet + 1, calm
+
+
 def _stand_kernel(grid) -> wp.Kernel:
     """The stand kernel, reading ``grid`` nodes."""
 
@@ -200,12 +235,7 @@ def _stand_kernel(grid) -> wp.Kernel:
                 cb = com[bp]
                 xb = pos[wid, b]
                 qb = rot[wid, b]
-                vel = vec_bodies()
-                vb = lin_vel[wid, b]
-                wb = ang_vel[wid, b]
-                for k in range(3):
-                    vel[k] = vb[k]
-                    vel[3 + k] = wb[k]
+                vel = set_body_row(vec_bodies(), 0, lin_vel[wid, b], ang_vel[wid, b])
                 acc = vec_stand()
                 acc[ACC_KT] = kt
                 acc[ACC_MU] = mu
@@ -216,28 +246,12 @@ def _stand_kernel(grid) -> wp.Kernel:
                 acc = ground_contacts(acc, model, bp, cb, xb, qb, vel, up[wid], height[wid], kn, kd)
                 if acc[ACC_COUNT] > before:
                     record_touch(touch_start, touch_last, wid, b, ground, step, window)
-                v, w = solve_body(acc, mass[bp], world_inertia(inertia[bp], qb), vb, wb, gravity[wid], dt)
-                qb = integrate_rotation(qb, w, dt)
-                xb = xb + v * dt
-                pos[wid, b] = xb
-                rot[wid, b] = qb
-                lin_vel[wid, b] = v
-                ang_vel[wid, b] = w
-                turned = wp.length(wp.vec3(qb[0], qb[1], qb[2]))
-                moved[wid, b] = wp.max(moved[wid, b], wp.length(xb) + 2.0 * turned * radius[bp])
-                if moved[wid, b] > fall_limit:
+                mb, speed = integrate_body(acc, mass[bp], inertia[bp], radius[bp], gravity[wid], dt, wid, b,
+                                           pos, rot, lin_vel, ang_vel, moved)
+                if mb > fall_limit:
                     fell = 1
-                fast = wp.max(fast, wp.length(v) + wp.length(w) * radius[bp])
-            if fast >= rest_speed:
-                quiet = 0
-            elif quiet == 0:
-                quiet = 1
-                calm = fast
-            else:
-                quiet += 1
-                if quiet > window and fast > calm:  # slow but speeding up: tipping from a balance
-                    quiet = 1
-                    calm = fast
+                fast = wp.max(fast, speed)
+            quiet, calm = count_quiet(fast, rest_speed, quiet, calm, window)
         steps_run[wid] = ran
 
     return grid_kernel(stand_kernel, "stand_kernel", grid)

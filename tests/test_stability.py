@@ -197,3 +197,43 @@ def test_cli_plans_with_gravity_and_refuses_bad_options(tmp_path):
     lone = subprocess.run([sys.executable, "-m", "asmwarp.cli", "plan", "builtin:counterweight", "--max-grippers",
                            "2", "--device", "cpu", "--out", str(tmp_path / "y.json")], capture_output=True, text=True)
     assert lone.returncode == 2 and "--gravity" in lone.stderr
+
+
+def test_the_sheet_and_the_usd_mark_the_held_part(counterweight_plan, tmp_path):
+    """The instruction sheet says to hold the beam while the weight goes on, paints it the hold
+    colour, and says which way is up; the USD marks it held over that step's time range only and
+    lays the ground plane under the slab (z = -1.5 in the centred input frame)."""
+    import colorsys
+
+    from asmwarp.instructions import InstructionsConfig, instruction_sheet, render_steps
+
+    asm, plan = counterweight_plan
+    sheet = instruction_sheet(plan, asm)
+    steps = {tuple(s.parts): s for s in sheet.steps}
+    assert steps[("weight",)].held == ["beam"] and "Hold beam" in steps[("weight",)].hold_note
+    assert steps[("beam",)].held == [] and steps[("beam",)].hold_note == ""
+    assert "+Z axis up and slab clamped" in sheet.standing
+    picture = np.asarray(render_steps(plan, asm, sheet)[1], np.float64).reshape(-1, 3) / 255.0
+    hue = colorsys.rgb_to_hsv(*InstructionsConfig().held_color)[0]
+    hsv = np.array([colorsys.rgb_to_hsv(*p) for p in picture[::7]])
+    assert np.mean((np.abs(hsv[:, 0] - hue) < 0.02) & (hsv[:, 1] > 0.5)) > 0.02
+    usd = pytest.importorskip("pxr.Usd")
+    from asmwarp.usd_export import export_usd
+
+    stage = usd.Stage.Open(str(export_usd(plan, asm, tmp_path / "plan.usda")))
+    held = stage.GetPrimAtPath("/Assembly/Parts/beam").GetAttribute("asmwarp:held")
+    data = stage.GetRootLayer().customLayerData["asmwarp"]["steps"]
+    weight_in = next(v for v in data.values() if v["phase"] == "assembly" and list(v["parts"]) == ["weight"])
+    beam_in = next(v for v in data.values() if v["phase"] == "assembly" and list(v["parts"]) == ["beam"])
+    assert held.Get(weight_in["start"]) and held.Get(weight_in["end"]) and not held.Get(beam_in["end"])
+    points = np.asarray(stage.GetPrimAtPath("/Assembly/Ground").GetAttribute("points").Get())
+    assert np.allclose(points[:, 2], -1.5, atol=1e-5)
+
+
+def test_a_gravity_plan_follows_the_schema(counterweight_plan):
+    jsonschema = pytest.importorskip("jsonschema")
+    import json
+    from importlib import resources
+
+    schema = json.loads(resources.files("asmwarp").joinpath("schemas/plan.schema.json").read_text())
+    jsonschema.validate(counterweight_plan[1], schema)
