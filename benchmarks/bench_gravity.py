@@ -10,7 +10,11 @@ For every product:
 2. the gravity-aware plan (``plan --gravity``) of the same product; the independent check
    simulates each of its stands again at ``GravityConfig.check_dt``; a step it rejects falls.
 3. the gravity-aware plan's stands, timed as one batch (one launch) and one launch each, after
-   checking that both give the same verdicts and displacements.
+   checking that both give the same verdicts and displacements (under the load of ``--jobs``).
+
+First, with nothing else running, ``--timing`` product's every held set of up to two parts, as
+``least_held`` batches them, is timed the same way: the time per stability evaluation batched
+against one at a time.
 
 Only disassembly is planned (``assemble`` off): the assembly paths from start poses (Alg. 3) do
 not change with gravity, and the stands are the same. Rows go to ``results.csv`` and the whole
@@ -18,7 +22,7 @@ run with its machine to ``bench_gravity.json`` under ``--out``.
 
     python benchmarks/bench_gravity.py --out benchmarks/results/DIR --device cpu \\
         [--assemblies builtin:counterweight ../shared/data/multi/beam_assembly ...] [--dataset DIR]
-        [--path-time 60] [--sequence-time 1800]
+        [--path-time 60] [--sequence-time 1800] [--jobs 1] [--timing builtin:counterweight]
 """
 
 from __future__ import annotations
@@ -26,6 +30,8 @@ from __future__ import annotations
 import argparse
 import csv
 import io
+import itertools
+import multiprocessing
 import time
 from pathlib import Path
 
@@ -73,15 +79,15 @@ def _gravity_stands(plan: dict, scene, base: str | None) -> list:
 
 
 def run_one(source: str, args) -> dict:
-    from asmwarp.config import GravityConfig, PlanConfig, SequenceConfig
+    from asmwarp.config import GravityConfig, PlanConfig, SequenceConfig, SimConfig
     from asmwarp.gravity_sequence import plan_gravity
     from asmwarp.sequence import plan_assembly
     from asmwarp.simulation import Scene
     from asmwarp.stability import Stand, Stander, up_rotation
 
     asm = _load(source)
-    scene = Scene.build(asm, device=args.device)
-    config, gravity = PlanConfig(), GravityConfig()
+    config, gravity = PlanConfig(sim=SimConfig(cpu_threads=args.cpu_threads)), GravityConfig()
+    scene = Scene.build(asm, sim=config.sim, device=args.device)
     seq = SequenceConfig(path_time=args.path_time, sequence_time=args.sequence_time)
     row = {"product": source, "parts": len(asm.parts)}
     t0 = time.perf_counter()
@@ -122,6 +128,31 @@ def _timing(stander, stands: list) -> dict:
             "one_at_a_time_over_batched": single / batched if batched > 0 else None, "same_verdicts": same}
 
 
+def _run_safe(job: tuple) -> dict:
+    """``run_one`` of (source, args); a product's failure is its row's, the run goes on."""
+    source, args = job
+    try:
+        return run_one(source, args)
+    except Exception as exc:
+        return {"product": source, "error": f"{type(exc).__name__}: {exc}"}
+
+
+def timing(source: str, device: str) -> dict:
+    """Every held set of at most two parts of ``source``, as assembled, timed as one batch and one
+    stand at a time (``_timing``), after a first batch that loads the kernel."""
+    from asmwarp.config import GravityConfig
+    from asmwarp.simulation import Scene
+    from asmwarp.stability import Stand, Stander, up_rotation
+
+    scene = Scene.build(_load(source), device=device)
+    stander = Stander(scene)
+    every = tuple(range(scene.nparts))
+    stands = [Stand(every, held, up_rotation(GravityConfig().up)) for k in range(3)
+              for held in itertools.combinations(every, k)]
+    stander.settle(stands[:1])
+    return {"product": source, "parts": scene.nparts, **_timing(stander, stands)}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--assemblies", nargs="*", default=[], help="assembly folders, files or builtin:NAME")
@@ -130,6 +161,9 @@ def main(argv=None) -> int:
     ap.add_argument("--path-time", type=float, default=60.0)
     ap.add_argument("--sequence-time", type=float, default=1800.0)
     ap.add_argument("--out", type=Path, required=True, help="folder for results.csv and bench_gravity.json")
+    ap.add_argument("--jobs", type=int, default=1, help="products planned at once, one process each")
+    ap.add_argument("--cpu-threads", type=int, default=0, help="SimConfig.cpu_threads of each product (0: every core)")
+    ap.add_argument("--timing", default=None, help="the product whose held sets are timed batched against one at a time")
     args = ap.parse_args(argv)
     sources = list(args.assemblies)
     if args.dataset is not None:
@@ -138,14 +172,15 @@ def main(argv=None) -> int:
     results["meta"]["warm_up_s"] = warm_up(args.device)
     rows = []
     args.out.mkdir(parents=True, exist_ok=True)
-    for source in sources:
-        try:
-            row = run_one(source, args)
-        except Exception as exc:  # a product's failure is its row's, the run goes on
-            row = {"product": source, "error": f"{type(exc).__name__}: {exc}"}
-        rows.append(row)
-        print(" ".join(f"{k}={row.get(k)}" for k in COLUMNS if k in row), flush=True)
-        _write(args.out, rows, results)
+    if args.timing:  # first, with nothing else running
+        results["timing"] = timing(args.timing, args.device)
+        print(f"timing {results['timing']}", flush=True)
+    jobs = [(source, args) for source in sources]
+    with multiprocessing.get_context("spawn").Pool(max(1, args.jobs)) as pool:
+        for row in pool.imap(_run_safe, jobs):
+            rows.append(row)
+            print(" ".join(f"{k}={row.get(k)}" for k in COLUMNS if k in row), flush=True)
+            _write(args.out, rows, results)
     ok = [r for r in rows if r.get("gravity_status") == "success"]
     report.emit(results, "products", len(rows))
     report.emit(results, "gravity_planned_and_valid", sum(bool(r["gravity_valid"]) for r in ok))
