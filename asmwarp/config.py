@@ -475,6 +475,12 @@ class GravityConfig:
     """Tangential damping k_t of one contact [mass/s] (the law: -k_t v_t, capped at mu |f_n|):
     k_n * dt, so that a sticking contact resists sliding over one step as its normal stiffness
     resists sinking."""
+    settle_time: float = 0.2
+    """The first this many seconds only let the parts settle [s]: displacements count from where
+    they are then, and contacts "at the start" are those just after. CAD draws parts a clearance
+    above their seats (the generated dataset's parts sit about 1% of the box above theirs, ASAP's
+    whole fall limit); in 0.2 s a part drops 0.2 unit, so one dropping that far and still moving
+    has fallen, and one resting on its seat stands. ASAP judges from the pose as drawn: 0."""
     fall_fraction: float = 0.01
     """A part has fallen when any of its points moved more than this fraction of the box
     (``SimConfig.box_size``: 0.1 unit) [-]; ASAP's 0.2 units is about 1% of its beam kit."""
@@ -518,8 +524,9 @@ class GravityConfig:
         if not 0 < self.dt <= self.duration or not 0 < self.check_dt <= self.duration:
             raise ValueError(f"dt {self.dt} and check_dt {self.check_dt} must be positive and at most the duration "
                              f"{self.duration}")
-        if not 0 < self.contact_window <= 0.5 * self.duration:
-            raise ValueError(f"contact_window {self.contact_window} must be positive and at most half the duration")
+        if not 0 < self.contact_window or self.settle_time < 0 or self.settle_time + 2 * self.contact_window > self.duration:
+            raise ValueError(f"contact_window {self.contact_window} must be positive and settle_time {self.settle_time} "
+                             f"at least 0, with two windows after it within the duration {self.duration}")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -7,11 +7,12 @@ whose +z is up. The product rests on a ground plane under its lowest point; grav
 -z. ``Stander.settle`` simulates many stands in one launch (``asmwarp.kernels.stability``) for
 ``GravityConfig.duration`` and reports per part how far it moved and which contacts it lost.
 
-A free part has *fallen* when any of its points moved more than ``GravityConfig.fall_fraction``
-of the box, when it lost a contact it had at the start, or when it touches nothing at the end
-(disconnected: it must be held). ASAP counts a part that touches nothing at the start as
-disconnected; here one that drops less than the fall limit onto a part below and rests there
-stands, as a washer drawn floating a clearance above the one below it would.
+The parts are first let settle for ``GravityConfig.settle_time``: CAD draws parts a clearance
+above their seats, and a washer drops onto the one below. A free part has then *fallen* when any
+of its points moves more than ``GravityConfig.fall_fraction`` of the box from where it settled,
+when it loses a contact it had just after settling, or when it touches nothing at the end
+(disconnected: it must be held). ASAP judges from the pose as drawn and holds any part that
+touches nothing at the start.
 
 ``least_held`` finds the fewest parts that must be held for the rest to stand: every held set up
 to the limit in one batch where there are few enough (``GravityConfig.exhaustive_stands``), the
@@ -142,11 +143,12 @@ class Stander:
         dt = config.dt if dt is None else dt
         window = max(1, int(round(config.contact_window / dt)))
         nsubstep = max(1, int(round(config.duration / dt)))
+        settle = int(round(config.settle_time / dt))
         arrays, height = self._arrays(stands)
         sim = scene.sim
         settle_stands(self.model, arrays, kn=sim.contact_stiffness, kd=sim.contact_damping,
                       kt=config.friction_damping, mu=config.friction, dt=dt,
-                      nsubstep=nsubstep, window=window, allowance=self.model.contact_allowance, fall_limit=self.limit,
+                      nsubstep=nsubstep, settle=settle, window=window, allowance=self.model.contact_allowance, fall_limit=self.limit,
                       rest_speed=config.rest_speed,
                       threads=cpu_threads(sim.cpu_threads) if wp.get_device(scene.device).is_cpu else 1)
         moved = arrays["moved"].numpy()
@@ -198,6 +200,8 @@ class Stander:
             "touch_start": wp.zeros((s, n, n + 1), dtype=int, device=device),
             "touch_last": wp.zeros((s, n, n + 1), dtype=int, device=device),
             "steps_run": wp.zeros(s, dtype=int, device=device),
+            "ref_pos": wp.zeros((s, n), dtype=wp.vec3, device=device),
+            "ref_rot": wp.array(quats, dtype=wp.quat, device=device),
         }
         return arrays, height
 

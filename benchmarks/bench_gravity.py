@@ -163,21 +163,23 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, required=True, help="folder for results.csv and bench_gravity.json")
     ap.add_argument("--jobs", type=int, default=1, help="products planned at once, one process each")
     ap.add_argument("--cpu-threads", type=int, default=0, help="SimConfig.cpu_threads of each product (0: every core)")
+    ap.add_argument("--only", default=None, help="only the dataset items whose folder name contains this")
     ap.add_argument("--timing", default=None, help="the product whose held sets are timed batched against one at a time")
     args = ap.parse_args(argv)
     sources = list(args.assemblies)
     if args.dataset is not None:
-        sources += sorted(str(p) for p in args.dataset.rglob("truth.json") for p in [p.parent])
+        sources += sorted(str(p.parent) for p in args.dataset.rglob("truth.json")
+                          if args.only is None or args.only in p.parent.name)
     results: dict = {"meta": machine_meta(args.device), "args": {k: str(v) for k, v in vars(args).items()}}
     results["meta"]["warm_up_s"] = warm_up(args.device)
-    rows = []
+    rows: list[dict] = []
     args.out.mkdir(parents=True, exist_ok=True)
     if args.timing:  # first, with nothing else running
         results["timing"] = timing(args.timing, args.device)
         print(f"timing {results['timing']}", flush=True)
     jobs = [(source, args) for source in sources]
     with multiprocessing.get_context("spawn").Pool(max(1, args.jobs)) as pool:
-        for row in pool.imap(_run_safe, jobs):
+        for row in pool.imap_unordered(_run_safe, jobs):  # as each ends: a run cut short keeps them
             rows.append(row)
             print(" ".join(f"{k}={row.get(k)}" for k in COLUMNS if k in row), flush=True)
             _write(args.out, rows, results)
@@ -186,6 +188,7 @@ def main(argv=None) -> int:
     report.emit(results, "gravity_planned_and_valid", sum(bool(r["gravity_valid"]) for r in ok))
     report.emit(results, "free_steps_falling", sum(r.get("free_falling", 0) for r in rows))
     report.emit(results, "gravity_steps_falling", sum(r.get("gravity_falling", 0) for r in rows))
+    rows.sort(key=lambda r: r["product"])
     _write(args.out, rows, results)
     return 0
 

@@ -29,8 +29,8 @@
 #   rotational  asmwarp bench --rotation over ROT_DATASET (or ROT_COUNT generated rotational items), ROT_TIME s a
 #               path, ROT_WORKERS processes on the host's CPU cores; the report (results.csv, table2.csv) comes back
 #   gravity     the CUDA tests of test_stability, and bench_gravity's batched stand timing on CUDA (GR_TIMING)
-#   gravityset  bench_gravity over GR_COUNT generated multi-part items on the host's CPU, GR_JOBS at once on one
-#               core each (one thread a stand is the CPU's form), GR_LIMIT s
+#   gravityset  bench_gravity over GR_COUNT generated multi-part items (those named GR_ONLY) on the host's CPU,
+#               GR_JOBS at once on one core each (one thread a stand is the CPU's form), GR_LIMIT s
 # THROUGHPUT_CONFIGS overrides the throughput stage's configs (bench_throughput's syntax; for
 # example cpu:16,cuda:8,cuda:8@float16 adds 8 plans at once on half-precision grids).
 # TP_DATASET=DIR makes throughput and cpu1 plan that folder of assemblies instead of generating 100
@@ -132,7 +132,7 @@ for stage in $stages; do
     gravityset)
       gen=/tmp/asmwarp_gravity_gen
       [ -d "$gen/multi-part" ] || asmwarp dataset generate "$gen" --kind multi-part --count "${GR_COUNT:-30}" --seed 0 2>&1 | tail -1
-      (cd benchmarks && timeout "${GR_LIMIT:-400}" python3 bench_gravity.py --device cpu --dataset "$gen" --jobs "${GR_JOBS:-16}" \
+      (cd benchmarks && timeout "${GR_LIMIT:-400}" python3 bench_gravity.py --device cpu --dataset "$gen" --jobs "${GR_JOBS:-16}" ${GR_ONLY:+--only "$GR_ONLY"} \
           --cpu-threads 1 --path-time 60 --sequence-time 1800 --out "$OUT/gravity") 2>&1 | grep -v "^Module" | tail -40 ;;
     dataset)
       # a dataset through asmwarp bench whole: 16 CPU processes against the batched executor (every

@@ -19,10 +19,12 @@ damping are linearised into the body's 6 x 6 system ``(M + h^2 k_n sum a a^T + h
 after another within a step (Gauss-Seidel), each against the others as they have moved so far.
 One thread advances one stand through every step, so that no host sync is needed.
 
-Per stand and part the kernel reports the largest displacement any of its points reached (the
-bound ``|x| + 2 |sin(theta / 2)| r`` of a body moved by x and turned by theta, r the part's
-radius about its centre of mass) and which parts, and the ground, it touched in the first window
-of steps and when last. A stand ends early once a part has fallen, or once every part has settled.
+The parts are first let settle for ``settle`` steps (a part drawn a clearance above its seat
+drops onto it). From then on the kernel reports, per stand and part, the largest displacement any
+of its points reached from where it settled (the bound ``|x| + 2 |sin(theta / 2)| r`` of a body
+moved by x and turned by theta, r the part's radius about its centre of mass), and which parts,
+and the ground, it touched in the first window of steps after settling and when last. A stand
+ends early once a part has fallen, or once every part has come to rest.
 """
 
 from __future__ import annotations
@@ -100,10 +102,10 @@ def world_inertia(ib: wp.mat33, q: wp.quat):
 
 @wp.func
 def record_touch(touch_start: wp.array3d(dtype=int), touch_last: wp.array3d(dtype=int), wid: int, b: int, o: int,
-                 step: int, window: int):
+                 step: int, settle: int, window: int):
     """Column b touches column o at ``step``: mark it in ``touch_start`` if the step is one of the
-    first ``window``, and keep ``step + 1`` in ``touch_last``."""
-    if step < window:
+    ``window`` from ``settle`` on, and keep ``step + 1`` in ``touch_last``."""
+    if step >= settle and step < settle + window:
         touch_start[wid, b, o] = 1
     touch_last[wid, b, o] = step + 1
 
@@ -113,7 +115,8 @@ def others_contacts(acc: vec_stand, model: Any, lanes: Lanes, wid: int, b: int, 
                     state: wp.array2d(dtype=int), com: wp.array(dtype=wp.vec3), pos: wp.array2d(dtype=wp.vec3),
                     rot: wp.array2d(dtype=wp.quat), lin_vel: wp.array2d(dtype=wp.vec3),
                     ang_vel: wp.array2d(dtype=wp.vec3), vel: vec_bodies, kn: float, kd: float, allowance: float,
-                    touch_start: wp.array3d(dtype=int), touch_last: wp.array3d(dtype=int), step: int, window: int):
+                    touch_start: wp.array3d(dtype=int), touch_last: wp.array3d(dtype=int), step: int, settle: int,
+                    window: int):
     """Stand ``wid``'s free column b (velocity ``vel[0:6]``) against every other part present
     whose box meets its box, held or free (``pair_contacts``, a free one as slot 1 with its
     velocity in ``vel[6:12]``), the touches recorded (``record_touch``)."""
@@ -148,17 +151,19 @@ def others_contacts(acc: vec_stand, model: Any, lanes: Lanes, wid: int, b: int, 
         acc, pen, exc = pair_contacts(acc, model, lanes, allowance, model.contact_skin, 0.0,
                                       bp, 0, cb, xb, qb, blo, bhi, op, slot, co, xo, qo, olo, ohi, vel, kn, kd, 1.0)
         if acc[ACC_COUNT] > before:
-            record_touch(touch_start, touch_last, wid, b, o, step, window)
+            record_touch(touch_start, touch_last, wid, b, o, step, settle, window)
     return acc
 
 
 @wp.func
 def integrate_body(acc: vec_stand, m: float, ib: wp.mat33, r: float, g: wp.vec3, dt: float, wid: int, b: int,
                    pos: wp.array2d(dtype=wp.vec3), rot: wp.array2d(dtype=wp.quat), lin_vel: wp.array2d(dtype=wp.vec3),
-                   ang_vel: wp.array2d(dtype=wp.vec3), moved: wp.array2d(dtype=float)):
+                   ang_vel: wp.array2d(dtype=wp.vec3), moved: wp.array2d(dtype=float), ref_pos: wp.array2d(dtype=wp.vec3),
+                   ref_rot: wp.array2d(dtype=wp.quat), measure: int):
     """One backward-Euler step of column b of stand ``wid`` (mass m, body inertia ib, radius r)
     from its accumulated contacts and gravity g, written back; returns its largest displacement
-    so far and the speed bound of its points [unit, unit/s]."""
+    from its settled pose (``ref_pos``/``ref_rot``) so far, taken only where ``measure``, and the
+    speed bound of its points [unit, unit/s]."""
     q = rot[wid, b]
     v, w = solve_body(acc, m, world_inertia(ib, q), lin_vel[wid, b], ang_vel[wid, b], g, dt)
     q = integrate_rotation(q, w, dt)
@@ -167,9 +172,11 @@ def integrate_body(acc: vec_stand, m: float, ib: wp.mat33, r: float, g: wp.vec3,
     rot[wid, b] = q
     lin_vel[wid, b] = v
     ang_vel[wid, b] = w
-    turned = wp.length(wp.vec3(q[0], q[1], q[2]))
-    most = wp.max(moved[wid, b], wp.length(x) + 2.0 * turned * r)
-    moved[wid, b] = most
+    most = moved[wid, b]
+    if measure != 0:
+        turn = q * wp.quat_inverse(ref_rot[wid, b])
+        most = wp.max(most, wp.length(x - ref_pos[wid, b]) + 2.0 * wp.length(wp.vec3(turn[0], turn[1], turn[2])) * r)
+        moved[wid, b] = most
     return most, wp.length(v) + wp.length(w) * r
 
 
@@ -199,19 +206,21 @@ def _stand_kernel(grid) -> wp.Kernel:
         pos: wp.array2d(dtype=wp.vec3), rot: wp.array2d(dtype=wp.quat),
         lin_vel: wp.array2d(dtype=wp.vec3), ang_vel: wp.array2d(dtype=wp.vec3),
         moved: wp.array2d(dtype=float), touch_start: wp.array3d(dtype=int), touch_last: wp.array3d(dtype=int),
-        steps_run: wp.array(dtype=int),
-        kn: float, kd: float, kt: float, mu: float, dt: float, nsubstep: int, window: int, allowance: float,
-        fall_limit: float, rest_speed: float,
+        steps_run: wp.array(dtype=int), ref_pos: wp.array2d(dtype=wp.vec3), ref_rot: wp.array2d(dtype=wp.quat),
+        kn: float, kd: float, kt: float, mu: float, dt: float, nsubstep: int, settle: int, window: int,
+        allowance: float, fall_limit: float, rest_speed: float,
     ):
         """Advance stand ``world0 + tid`` by ``nsubstep`` steps of ``dt``. Column j of a stand is the
         model's part ``part_first + j`` (``com``, ``mass``, ``inertia``, ``radius`` are per model
         part); ``pos`` .. ``ang_vel`` and ``moved`` are per stand and column, updated in place;
-        ``touch_start`` (stand, column, column or ncol for the ground) is set to 1 for every contact
-        a free part has in the first ``window`` steps, ``touch_last`` to the last step (from 1)
+        ``ref_pos``/``ref_rot`` take each free part's pose at step ``settle``, and ``moved`` the
+        largest displacement from it after; ``touch_start`` (stand, column, column or ncol for the
+        ground) is set to 1 for every contact a free part has in the ``window`` steps from
+        ``settle``, ``touch_last`` to the last step (from 1)
         it had it, and ``steps_run`` to the steps the stand ran: a contact is the end's if it was
         seen in its last ``window`` steps (a window, not one step, so that a resting contact that
         flickers is not read as lost). A stand stops once a part has moved more than
-        ``fall_limit`` [unit] (it has fallen), or once, after two windows, every free part's points
+        ``fall_limit`` [unit] (it has fallen), or once, two windows after settling, every free part's points
         have moved slower than ``rest_speed`` [unit/s] for a window and no faster at its end than
         at its start (it has settled; a part tipping off a balance is slow but speeding up)."""
         wid = wp.tid() + world0
@@ -224,7 +233,7 @@ def _stand_kernel(grid) -> wp.Kernel:
         ran = int(0)
         calm = float(0.0)  # the speed a quiet window started at
         for step in range(nsubstep):
-            if fell != 0 or (step >= 2 * window and quiet >= window):
+            if fell != 0 or (step >= settle + 2 * window and quiet >= window):
                 break
             ran = step + 1
             fast = float(0.0)
@@ -235,19 +244,23 @@ def _stand_kernel(grid) -> wp.Kernel:
                 cb = com[bp]
                 xb = pos[wid, b]
                 qb = rot[wid, b]
+                if step == settle:  # settled: displacements count from here
+                    ref_pos[wid, b] = xb
+                    ref_rot[wid, b] = qb
                 vel = set_body_row(vec_bodies(), 0, lin_vel[wid, b], ang_vel[wid, b])
                 acc = vec_stand()
                 acc[ACC_KT] = kt
                 acc[ACC_MU] = mu
                 acc[ACC_DT] = dt
                 acc = others_contacts(acc, model, lanes, wid, b, first, count, state, com, pos, rot, lin_vel, ang_vel,
-                                      vel, kn, kd, allowance, touch_start, touch_last, step, window)
+                                      vel, kn, kd, allowance, touch_start, touch_last, step, settle, window)
                 before = acc[ACC_COUNT]
                 acc = ground_contacts(acc, model, bp, cb, xb, qb, vel, up[wid], height[wid], kn, kd)
                 if acc[ACC_COUNT] > before:
-                    record_touch(touch_start, touch_last, wid, b, ground, step, window)
+                    record_touch(touch_start, touch_last, wid, b, ground, step, settle, window)
                 mb, speed = integrate_body(acc, mass[bp], inertia[bp], radius[bp], gravity[wid], dt, wid, b,
-                                           pos, rot, lin_vel, ang_vel, moved)
+                                           pos, rot, lin_vel, ang_vel, moved, ref_pos, ref_rot,
+                                           wp.where(step >= settle, 1, 0))
                 if mb > fall_limit:
                     fell = 1
                 fast = wp.max(fast, speed)
@@ -262,7 +275,7 @@ STAND_KERNELS = {grid: _stand_kernel(grid) for grid in GRID_DTYPES.values()}
 
 
 def settle_stands(model: Model, arrays: dict, *, kn: float, kd: float, kt: float, mu: float, dt: float,
-                  nsubstep: int, window: int, allowance: float, fall_limit: float, rest_speed: float,
+                  nsubstep: int, settle: int, window: int, allowance: float, fall_limit: float, rest_speed: float,
                   threads: int = 1) -> None:
     """Advance every stand of ``arrays`` (the kernel's arrays by argument name: ``state`` (S,
     ncol) ... ``steps_run`` (S,); see ``stand_kernel``) by at most ``nsubstep`` steps of ``dt``
@@ -270,14 +283,15 @@ def settle_stands(model: Model, arrays: dict, *, kn: float, kd: float, kt: float
     On the CPU ``threads`` > 1 shares the stands out over that many host threads; a stand's
     result does not depend on it."""
     names = ("state", "part_first", "part_count", "com", "mass", "inertia", "radius", "gravity", "up", "height",
-             "pos", "rot", "lin_vel", "ang_vel", "moved", "touch_start", "touch_last", "steps_run")
+             "pos", "rot", "lin_vel", "ang_vel", "moved", "touch_start", "touch_last", "steps_run", "ref_pos", "ref_rot")
     device = arrays["state"].device
     kernel = STAND_KERNELS[model.sdf_data.dtype]
     nstand = arrays["state"].shape[0]
 
     def launch(a: int, b: int) -> None:
         wp.launch(kernel, dim=b - a, inputs=[model.device(), a, *[arrays[n] for n in names],
-                                             kn, kd, kt, mu, dt, nsubstep, window, allowance, fall_limit, rest_speed],
+                                             kn, kd, kt, mu, dt, nsubstep, settle, window, allowance, fall_limit,
+                                             rest_speed],
                   device=device)
 
     if nstand == 0:

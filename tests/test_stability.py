@@ -49,7 +49,7 @@ def tower(device):
 def test_free_fall_is_backward_euler(tower, dt):
     """A block held up by nothing falls g h^2 n (n + 1) / 2 in n steps of h from rest, and is
     judged disconnected (it touches nothing)."""
-    config = GravityConfig(duration=0.1, contact_window=0.01)
+    config = GravityConfig(duration=0.1, contact_window=0.01, settle_time=0.0)  # displacement from rest
     stander = Stander(tower.scene, config, judge=True)
     n = int(round(config.duration / dt))
     standing = stander.settle([Stand((0, 2), (0,), UP)], dt=dt)[0]
@@ -62,15 +62,18 @@ def test_free_fall_is_backward_euler(tower, dt):
 def test_a_stack_stands_and_a_batch_is_each_stand_alone(tower):
     """The tower stands on the ground with nothing held, each block touching the ones beside it
     and sinking into the one below by the contact's dead zone (``Model.contact_allowance``; the
-    ground has none) and no more; stands simulated in one batch give what each gives alone, bit
-    for bit."""
+    ground has none) and no more: from the pose as drawn (no settling time) block k sinks k dead
+    zones, and from where it settled it does not move. Stands simulated in one batch give what
+    each gives alone, bit for bit."""
     stands = [Stand((0, 1, 2), (), UP), Stand((0, 2), (), UP), Stand((0, 1), (0,), UP)]
     batch = tower.settle(stands)
     whole = batch[0]
+    assert whole.stable and max(whole.moved.values()) < 1e-4
+    drawn = Stander(tower.scene, GravityConfig(settle_time=0.0)).settle(stands[:1])[0]
     sink = tower.model.contact_allowance
-    assert whole.stable and whole.moved[0] < 2e-4
+    assert drawn.stable and drawn.moved[0] < 2e-4
     for k in (1, 2):
-        assert whole.moved[k] == pytest.approx(k * sink, abs=2e-4)
+        assert drawn.moved[k] == pytest.approx(k * sink, abs=2e-4)
     assert set(whole.touching[0]) == {1, GROUND} and set(whole.touching[1]) == {0, 2} and whole.touching[2] == (1,)
     for stand, together in zip(stands, batch):
         alone = tower.settle([stand])[0]
