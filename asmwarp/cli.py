@@ -167,6 +167,10 @@ def _print_stability(plan: dict) -> None:
     if "gravity" not in plan:
         return
     base = plan["gravity"].get("base_part")
+    if plan["status"] not in (Status.SUCCESS, Status.DISASSEMBLED):
+        print(f"  gravity: no sequence whose every step stands with at most "
+              f"{plan['gravity']['config']['max_grippers']} gripper(s)" + (f", {base} held by a fixture" if base else ""))
+        return
     print(f"  gravity: at most {plan['max_grippers']} gripper(s) at a time"
           + (f", {base} held by a fixture" if base else ""))
     steps = plan.get("assembly_steps") or plan["disassembly"]

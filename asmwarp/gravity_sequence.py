@@ -49,6 +49,9 @@ from asmwarp.simulation import Scene
 from asmwarp.stability import Hold, Stander, ground_poses, least_held
 from asmwarp.status import Status
 
+GRAVITY_PLANNER = "gravity-dfs"
+"""The sequence planner's name in a gravity-aware plan."""
+
 
 @dataclass
 class GravityRemoval:
@@ -232,7 +235,7 @@ def plan_gravity(assembly: Assembly, *, scene: Scene, config: PlanConfig, seq: S
     search = GravitySearch(scene, config, seq, gravity, rotation=rotation, rng=rng, base=base, progress=progress)
     status, removals = search.run(Budget(seconds=seq.sequence_time))
     ids = scene.part_ids
-    out = {i for r in removals for i in (r.part,)}
+    out = {r.part for r in removals}
     remaining = [ids[i] for i in range(scene.nparts) if i not in out]
     result = SequenceResult(status=status, steps=[r.step for r in removals], remaining=remaining,
                             reasons=search.stuck[1] if status != Status.SUCCESS else {}, blocked_by={}, precedence={},
@@ -248,9 +251,5 @@ def plan_gravity(assembly: Assembly, *, scene: Scene, config: PlanConfig, seq: S
                        "stand_checks": search.stand_checks,
                        "final": stability_record(scene, search.final, search.root_pose, moving=False) if search.final else None}
     return checked_plan(plan, assembly)
-
-
-GRAVITY_PLANNER = "gravity-dfs"
-"""The sequence planner's name in a gravity-aware plan."""
 
 __all__ = ["GRAVITY_PLANNER", "GravityRemoval", "GravitySearch", "plan_gravity", "stability_record"]
