@@ -162,24 +162,6 @@ def _gravity_config(args):
         raise InputError("--gravity", str(exc)) from None
 
 
-def _print_stability(plan: dict) -> None:
-    """A gravity-aware plan's grippers and the steps that hold parts (assembly order)."""
-    if "gravity" not in plan:
-        return
-    base = plan["gravity"].get("base_part")
-    if plan["status"] not in (Status.SUCCESS, Status.DISASSEMBLED):
-        print(f"  gravity: no sequence whose every step stands with at most "
-              f"{plan['gravity']['config']['max_grippers']} gripper(s)" + (f", {base} held by a fixture" if base else ""))
-        return
-    print(f"  gravity: at most {plan['max_grippers']} gripper(s) at a time"
-          + (f", {base} held by a fixture" if base else ""))
-    steps = plan.get("assembly_steps") or plan["disassembly"]
-    for step in steps:
-        record = step.get("stability") or {}
-        if record.get("held"):
-            print(f"  placing {'+'.join(step['parts'])}: hold {', '.join(record['held'])}")
-
-
 def cmd_plan(args) -> int:
     from asmwarp.config import SequenceConfig
     from asmwarp.io import atomic_write_json
@@ -237,7 +219,10 @@ def cmd_plan(args) -> int:
         if step.get("blocking"):
             print(f"  blocking parts per action: {json.dumps(step['blocking'])}")
     _print_input_notes(plan)
-    _print_stability(plan)
+    if gravity is not None:
+        from asmwarp.gravity_sequence import stability_summary
+
+        print("\n".join(stability_summary(plan)))
     for step in plan.get("assembly_steps", []):
         if step["status"] != Status.SUCCESS:
             why = step.get("reason") or "no collision-free path from its start pose"

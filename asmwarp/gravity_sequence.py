@@ -18,8 +18,8 @@ bound: the physics is deterministic.
 Ground pose: the product keeps one pose throughout, the whole product's. With a base part
 (``--base-part``) it is as assembled, ``up`` up, and the base is held throughout by a fixture, not
 a gripper. Without one, each of ``ground_poses`` (as assembled, then the most probable resting
-poses) in which the whole product stands within the bound is searched in turn: a table is built
-upside down, on its top. A sub-assembly is never
+poses) in which the whole product stands within the bound is searched in turn: one that cannot
+be built standing as drawn may be built on its side or its top. A sub-assembly is never
 turned over between steps: parts that only rest on one another would fall apart in the turn.
 Each remainder rests on the ground under its own lowest point.
 
@@ -252,4 +252,19 @@ def plan_gravity(assembly: Assembly, *, scene: Scene, config: PlanConfig, seq: S
                        "final": stability_record(scene, search.final, search.root_pose, moving=False) if search.final else None}
     return checked_plan(plan, assembly)
 
-__all__ = ["GRAVITY_PLANNER", "GravityRemoval", "GravitySearch", "plan_gravity", "stability_record"]
+def stability_summary(plan: dict) -> list[str]:
+    """A gravity-aware plan in lines for the command line: the grippers it needs and the base's
+    fixture, then each step that holds parts (assembly order), or that no sequence stands."""
+    gravity = plan["gravity"]
+    base = f", {gravity['base_part']} held by a fixture" if gravity.get("base_part") else ""
+    if plan["status"] not in (Status.SUCCESS, Status.DISASSEMBLED):
+        return [f"  gravity: no sequence whose every step stands with at most {gravity['config']['max_grippers']} "
+                f"gripper(s){base}"]
+    steps = plan.get("assembly_steps") or plan["disassembly"]
+    return [f"  gravity: at most {plan['max_grippers']} gripper(s) at a time{base}"] + [
+        f"  placing {'+'.join(s['parts'])}: hold {', '.join(s['stability']['held'])}"
+        for s in steps if (s.get("stability") or {}).get("held")]
+
+
+__all__ = ["GRAVITY_PLANNER", "GravityRemoval", "GravitySearch", "plan_gravity", "stability_record",
+           "stability_summary"]
