@@ -105,8 +105,8 @@ def ground_height(scene: Scene, present, pose: np.ndarray) -> float:
 
 class Stander:
     """A scene's stability check: a contact model of its own, with points spaced
-    ``GravityConfig.point_spacing`` apart (the planner's dense contact band is not needed to
-    find what holds a part up, and costs five times the points), built once; ``settle``."""
+    ``GravityConfig.point_spacing`` apart (the planner's dense contact band, many times the
+    points, is not needed to find what holds a part up), built once; ``settle``."""
 
     def __init__(self, scene: Scene, config: GravityConfig = GravityConfig(), *, judge: bool = False):
         """``judge``: the independent check's rule, ASAP's alone; without it, the planner's, which
