@@ -139,11 +139,7 @@ def others_contacts(acc: vec_stand, model: Any, lanes: Lanes, wid: int, b: int, 
             co = com[op]
             xo = pos[wid, o]
             qo = rot[wid, o]
-            vo = lin_vel[wid, o]
-            wo = ang_vel[wid, o]
-            for k in range(3):
-                vel[6 + k] = vo[k]
-                vel[9 + k] = wo[k]
+            vel = set_body_row(vel, 1, lin_vel[wid, o], ang_vel[wid, o])
         olo, ohi = moved_box(model.box_lo[op], model.box_hi[op], co, xo, qo)
         if not box_overlap(blo, bhi, olo, ohi):
             continue
