@@ -119,6 +119,13 @@ class SimConfig:
     the impact cut (``SearchConfig.overshoot_fraction``) no room for the grid's error at a stop
     (the twist lock); the strict check (``asmwarp.check``, exact distances) still holds every
     point to its depth at rest plus the whole margin. Measured in the README ("A dead zone")."""
+    overlap_dead_zone_fraction: float = 0.75
+    """A pair that overlaps at rest by more than the dead zone has its overlap (plus the skin) as
+    its dead zone, up to this fraction of ``collision_margin`` [-] (``device_model.overlap_slack``;
+    at or below ``dead_zone_fraction``: off): 1 + ``contact_skin`` / margin less
+    ``SearchConfig.overshoot_fraction``, so that a state the impact cut keeps stays within the
+    strict check's bound. A deviation from the paper: threads drawn into each other jam a screw
+    at once otherwise (README, "Overlap at rest")."""
     contact_skin: float = 0.0025
     """Contact acts this far before each part's SDF surface [unit] (``Model.contact_skin``; rest
     depths are measured to the same skin, so parts in contact at rest launch nothing). A

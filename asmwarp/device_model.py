@@ -11,6 +11,7 @@ import numpy as np
 import warp as wp
 
 from asmwarp.config import SimConfig
+from asmwarp.kernels.contact import rest_depths
 from asmwarp.kernels.sdf import cull_grid
 from asmwarp.kernels.types import GRID_DTYPES, Model
 
@@ -72,12 +73,42 @@ def device_model(bodies: list, sim: SimConfig, device: str) -> Model:
         point_rest_part=wp.zeros(int(starts[-1]), dtype=int, device=device),
         point_rest_depth=wp.zeros(int(starts[-1]), dtype=float, device=device),
         pair_rest=wp.zeros((n, n), dtype=float, device=device),
+        pair_slack=wp.zeros((n, n), dtype=float, device=device),
         contact_skin=sim.contact_skin,
         contact_allowance=sim.dead_zone_fraction * sim.collision_margin + POSE_ROUND_OFF,
     )
     return model
 
 
+def measure_rest(model: Model, point_part: np.ndarray, sim: SimConfig) -> np.ndarray:
+    """Measure the assembled pose into ``model``: each point's depth at rest and each pair's
+    (``rest_depths``), then each pair's slack (``overlap_slack``). ``point_part``: (npoints,)
+    the part owning each point. Returns the (nparts, nparts) overlap at rest [unit], symmetric:
+    the deepest penetration of either part's points into the other's SDF surface."""
+    n = model.nparts
+    pen = wp.zeros((n, n), dtype=float, device=model.point_pos.device)
+    rest_depths(model, wp.array(np.asarray(point_part, np.int32), dtype=int, device=pen.device), pen)
+    one_sided = pen.numpy().astype(np.float64)
+    overlap = np.maximum(one_sided, one_sided.T)
+    model.pair_slack.assign(overlap_slack(overlap, sim).astype(np.float32))
+    return overlap
+
+
+def overlap_slack(overlap: np.ndarray, sim: SimConfig) -> np.ndarray:
+    """(n, n) extra dead zone of each pair [unit] (``Model.pair_slack``) from its overlap at rest
+    (n, n) [unit]. A pair that overlaps by more than the dead zone d (``sim.dead_zone_fraction``
+    of the margin) is a CAD overlap, not a touch the grid reads as one: its dead zone becomes
+    the overlap plus the contact skin (a point that was outside the overlap has that depth below
+    the skin once it slides in as deep as the overlap), at most ``sim.overlap_dead_zone_fraction``
+    of the margin; the slack is what that adds to d. Threads drawn into each other otherwise jam
+    a screw at once: every point that turns into the overlapping flank is pushed back, though no
+    point need go deeper than its own depth at rest plus the margin, the strict check's bound
+    (README, "Overlap at rest")."""
+    base = sim.dead_zone_fraction * sim.collision_margin
+    cap = max(sim.overlap_dead_zone_fraction * sim.collision_margin, base)
+    slack = np.where(overlap > base, np.clip(overlap + sim.contact_skin, base, cap) - base, 0.0)
+    np.fill_diagonal(slack, 0.0)
+    return slack
 
 
 def cluster_order(points: np.ndarray, size: int) -> np.ndarray:
@@ -149,14 +180,15 @@ def merge_models(models: list[Model]) -> Model:
     # that merging the grids of a whole batch of scenes never copies them through the host
     get = {name: [getattr(m, name).numpy() for m in models] for name in (
         "sdf_offset", "sdf_cull_offset", "point_start", "cluster_start", "cluster_point", "point_rest_part",
-        "pair_rest")}
+        "pair_rest", "pair_slack")}
     size = lambda name: np.cumsum([0] + [getattr(m, name).shape[0] for m in models])  # noqa: E731
     parts, nodes, blocks = np.cumsum([0] + [m.nparts for m in models]), size("sdf_data"), size("sdf_cull")
     points, clusters = size("point_pos"), size("cluster_center")
     total = int(parts[-1])
-    pair_rest = np.zeros((total, total), np.float32)
-    for k, block in enumerate(get["pair_rest"]):
-        pair_rest[parts[k]:parts[k + 1], parts[k]:parts[k + 1]] = block
+    pair_rest, pair_slack = np.zeros((total, total), np.float32), np.zeros((total, total), np.float32)
+    for k, (rest, slack) in enumerate(zip(get["pair_rest"], get["pair_slack"], strict=True)):
+        pair_rest[parts[k]:parts[k + 1], parts[k]:parts[k + 1]] = rest
+        pair_slack[parts[k]:parts[k + 1], parts[k]:parts[k + 1]] = slack
     rest_part = np.concatenate([np.where(a >= 0, a + parts[k], a) for k, a in enumerate(get["point_rest_part"])])
     device = first.sdf_data.device
     cat = lambda name, dtype: _appended([getattr(m, name) for m in models], dtype)  # noqa: E731
@@ -176,5 +208,6 @@ def merge_models(models: list[Model]) -> Model:
         point_rest_part=wp.array(rest_part.astype(np.int32), dtype=int, device=device),
         point_rest_depth=cat("point_rest_depth", float),
         pair_rest=wp.array(pair_rest, dtype=float, device=device),
+        pair_slack=wp.array(pair_slack, dtype=float, device=device),
         contact_skin=first.contact_skin, contact_allowance=first.contact_allowance,
     )

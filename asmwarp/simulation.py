@@ -24,8 +24,7 @@ import warp as wp
 import asmwarp.kernels
 from asmwarp.assembly import Assembly, InputError
 from asmwarp.config import SdfConfig, SimConfig, cpu_threads
-from asmwarp.device_model import cluster_order, device_model, merge_models
-from asmwarp.kernels.contact import rest_depths
+from asmwarp.device_model import cluster_order, device_model, measure_rest, merge_models
 from asmwarp.kernels.rollout import ROLLOUT_KERNELS, check_blocks_per_sm, check_lanes, rollout
 from asmwarp.kernels.types import MAX_BODIES, PART_ABSENT, PART_FIXED, PART_MOVING, Data
 from asmwarp.sdf import GridFit, SdfGrid, refined_part_sdf
@@ -275,11 +274,7 @@ class Scene:
         owner = np.repeat(np.arange(len(prep.points), dtype=np.int32), [len(q) for q in prep.points])
         bodies, hits, t_sdf = _part_bodies(prep, owner, sdf, device=device, use_cache=use_cache, threads=threads)
         model = device_model(bodies, sim, device)
-        n = len(bodies)
-        pen = wp.zeros((n, n), dtype=float, device=device)
-        rest_depths(model, wp.array(owner, dtype=int, device=device), pen)
-        one_sided = pen.numpy().astype(np.float64)
-        initial = np.maximum(one_sided, one_sided.T)
+        initial = measure_rest(model, owner, sim)
         timings = {"build_s": prep.prep_s + time.perf_counter() - t0, "sdf_s": t_sdf, "sdf_cache_hits": hits}
         return cls(prep.assembly, sim, sdf, device, prep.center, prep.scale, bodies, model, initial, timings)
 

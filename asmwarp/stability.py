@@ -32,8 +32,7 @@ import trimesh
 import warp as wp
 
 from asmwarp.config import GravityConfig, cpu_threads
-from asmwarp.device_model import cluster_order, device_model
-from asmwarp.kernels.contact import rest_depths
+from asmwarp.device_model import cluster_order, device_model, measure_rest
 from asmwarp.kernels.stability import settle_stands
 from asmwarp.kernels.types import PART_ABSENT, PART_FIXED, PART_MOVING
 from asmwarp.simulation import Scene, combine_bodies
@@ -122,10 +121,7 @@ class Stander:
             points = np.unique(np.round(points, 9), axis=0)
             bodies.append(replace(b, points=points[cluster_order(points, sim.cluster_points)]))
         self.model = device_model(bodies, sim, scene.device)
-        owner = np.repeat(np.arange(len(bodies), dtype=np.int32), [len(b.points) for b in bodies])
-        n = len(bodies)
-        rest_depths(self.model, wp.array(owner, dtype=int, device=scene.device),
-                    wp.zeros((n, n), dtype=float, device=scene.device))
+        measure_rest(self.model, np.repeat(np.arange(len(bodies)), [len(b.points) for b in bodies]), sim)
         self.radius = np.array([float(np.max(np.linalg.norm(b.hull_vertices - b.com, axis=1))) for b in bodies])
         """(nparts,) each part's largest distance from its centre of mass [unit]."""
         self.limit = config.fall_fraction * sim.box_size * (1.0 if judge else config.plan_fraction)

@@ -365,11 +365,14 @@ def points_in_sdf(
     depths, measured below the model's skin, are shifted by ``rest_shift`` = the model's skin
     less this one.
 
+    A point's allowance is ``allowance`` plus the pair's ``Model.pair_slack``.
+
     Returns the accumulator with every contact beyond its point's limit (``point_limit``) added
     (``add_contact``: the contact normal n points out of the SDF's part), the deepest
     penetration ``pen`` of the SDF's own surface [unit] and the deepest excess over a point's
     limit ``exc`` [unit], each the larger of the value passed in and this call's."""
     pair_rest = model.pair_rest[point_part, sdf_part]
+    limit_add = allowance + model.pair_slack[point_part, sdf_part]
     offset = model.sdf_offset[sdf_part]
     dims = model.sdf_dims[sdf_part]
     origin = model.sdf_origin[sdf_part]
@@ -396,7 +399,7 @@ def points_in_sdf(
             if depth <= 0.0:
                 continue
             pen = wp.max(pen, -s[0])
-            e = depth - point_limit(model.point_rest_part, model.point_rest_depth, i, sdf_part, pair_rest, allowance,
+            e = depth - point_limit(model.point_rest_part, model.point_rest_depth, i, sdf_part, pair_rest, limit_add,
                                     rest_shift)
             if e <= 0.0:
                 continue

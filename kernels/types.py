@@ -60,7 +60,8 @@ def _model_fields(grid) -> dict:
         "sdf_origin": vec3, "sdf_inv_h": vec3, "sdf_cull": floats, "sdf_cull_offset": ints, "box_lo": vec3,
         "box_hi": vec3, "point_pos": vec3, "point_start": ints, "cluster_center": vec3, "cluster_radius": floats,
         "cluster_start": ints, "cluster_point": ints, "cluster_width": int, "point_rest_part": ints,
-        "point_rest_depth": floats, "pair_rest": wp.array2d(dtype=float), "contact_skin": float,
+        "point_rest_depth": floats, "pair_rest": wp.array2d(dtype=float), "pair_slack": wp.array2d(dtype=float),
+        "contact_skin": float,
         "contact_allowance": float,
     }
 
@@ -161,6 +162,10 @@ class Model:
     """(nparts, nparts) float: the deepest of part a's points in part b's SDF at rest among the
     points whose ``point_rest_part`` is not b [unit], usually 0 (a point that overlaps two parts
     at rest): the rest depth of every other point of a in b."""
+    pair_slack: wp.array
+    """(nparts, nparts) float, symmetric: added to ``contact_allowance`` for a's points in b's
+    SDF [unit]; more than 0 only where the pair overlaps at rest by more than the allowance
+    (``SimConfig.overlap_dead_zone_fraction``)."""
     contact_skin: float
     """Depth below a part's SDF surface at which its contact surface lies [unit]
     (``SimConfig.contact_skin``): every depth the kernels compare with a limit is skin - SDF,

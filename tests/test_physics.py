@@ -562,8 +562,15 @@ def test_initial_overlap_up_to_the_threshold_launches_nothing(device):
     np.testing.assert_allclose(rest[-1].pos[0], 0.0, atol=1e-6)
     pressed = push(scene, "a", (FORCE, 0.0, 0.0), steps=5)
     assert all(np.isfinite(r.pos).all() for r in pressed)
-    # it may close the dead zone, then the penalty holds it within the threshold
-    assert pressed[-1].pos[0, 0] <= SimConfig().collision_margin
+    # an overlap past the dead zone widens the pair's dead zone to its cap (the overlap plus the
+    # skin is more): it may close that, then the penalty holds it, a sink of at most m a / k_n
+    # (one contact carrying the whole push)
+    sim = scene.sim
+    slack = scene.model.pair_slack.numpy()
+    widened = (sim.overlap_dead_zone_fraction - sim.dead_zone_fraction) * sim.collision_margin
+    assert slack[0, 1] == slack[1, 0] == pytest.approx(widened)
+    sink = sim.body_mass * FORCE / sim.contact_stiffness
+    assert pressed[-1].pos[0, 0] <= scene.model.contact_allowance + slack[0, 1] + sink
     assert max(r.part_pen[0].max() for r in pressed) <= scene.threshold(0, 1)
 
 
