@@ -80,17 +80,20 @@ def device_model(bodies: list, sim: SimConfig, device: str) -> Model:
     return model
 
 
-def measure_rest(model: Model, point_part: np.ndarray, sim: SimConfig) -> np.ndarray:
+def measure_rest(model: Model, point_part: np.ndarray, sim: SimConfig, *, widen: bool = True) -> np.ndarray:
     """Measure the assembled pose into ``model``: each point's depth at rest and each pair's
-    (``rest_depths``), then each pair's slack (``overlap_slack``). ``point_part``: (npoints,)
-    the part owning each point. Returns the (nparts, nparts) overlap at rest [unit], symmetric:
-    the deepest penetration of either part's points into the other's SDF surface."""
+    (``rest_depths``), then, with ``widen``, each pair's slack (``overlap_slack``; without, none:
+    a stand settles in place, and the widening is for parts that slide along an overlap).
+    ``point_part``: (npoints,) the part owning each point. Returns the (nparts, nparts) overlap at
+    rest [unit], symmetric: the deepest penetration of either part's points into the other's SDF
+    surface."""
     n = model.nparts
     pen = wp.zeros((n, n), dtype=float, device=model.point_pos.device)
     rest_depths(model, wp.array(np.asarray(point_part, np.int32), dtype=int, device=pen.device), pen)
     one_sided = pen.numpy().astype(np.float64)
     overlap = np.maximum(one_sided, one_sided.T)
-    model.pair_slack.assign(overlap_slack(overlap, sim).astype(np.float32))
+    if widen:
+        model.pair_slack.assign(overlap_slack(overlap, sim).astype(np.float32))
     return overlap
 
 

@@ -121,7 +121,7 @@ class Stander:
             points = np.unique(np.round(points, 9), axis=0)
             bodies.append(replace(b, points=points[cluster_order(points, sim.cluster_points)]))
         self.model = device_model(bodies, sim, scene.device)
-        measure_rest(self.model, np.repeat(np.arange(len(bodies)), [len(b.points) for b in bodies]), sim)
+        measure_rest(self.model, np.repeat(np.arange(len(bodies)), [len(b.points) for b in bodies]), sim, widen=False)
         self.radius = np.array([float(np.max(np.linalg.norm(b.hull_vertices - b.com, axis=1))) for b in bodies])
         """(nparts,) each part's largest distance from its centre of mass [unit]."""
         self.limit = config.fall_fraction * sim.box_size * (1.0 if judge else config.plan_fraction)

@@ -619,8 +619,38 @@ def test_a_push_does_not_deepen_an_overlap_at_rest(sunk_bar):
                      rot, *out, lanes=lanes_for(d), prefix=False)
     excess = out[1].numpy().max(axis=1)
     assert list(excess > 0.0) == [False, False, False, True]
-    # the overhang sunk to the cube's top (no skin in the pose test), less the allowance of its limit
-    assert excess[3] == pytest.approx(sunk - scene.model.contact_allowance, abs=5e-3)
+    # the overhang sunk to the cube's top (no skin in the pose test), less the allowance of its
+    # limit: the dead zone, widened to its cap for this pair (it overlaps far more)
+    widened = scene.model.contact_allowance + scene.model.pair_slack.numpy()[0, 1]
+    assert scene.model.pair_slack.numpy()[0, 1] > 0.0
+    assert excess[3] == pytest.approx(sunk - widened, abs=5e-3)
+
+
+@pytest.mark.parametrize("widened", [True, False])
+def test_a_shallow_cad_overlap_widens_its_pairs_dead_zone(device, widened):
+    """A bar sunk 0.004 unit into a 2-cube's top (past the 0.0025 dead zone, less than the cap
+    of 0.0075 less the skin) is a CAD overlap: its pair's dead zone becomes the overlap plus the
+    skin, so sliding the bar over the cube, which sinks its overhang no deeper than its sunk part
+    sits at rest, is free flight (a nut's thread turning into the flank drawn into the bolt's).
+    With the widening off (the cap at the plain dead zone) the overhang's first points past the
+    cube's edge are pushed up at once, and the bar is thrown off the cube."""
+    sim = SimConfig() if widened else SimConfig(overlap_dead_zone_fraction=SimConfig().dead_zone_fraction)
+    sunk = 0.004  # [unit]; the assembly's box is 4 input units long: 2.5 units per input unit
+    cube = trimesh.creation.box(bounds=[[-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]])
+    bar = trimesh.creation.box(bounds=[[0.0, -0.5, 1.0 - sunk / 2.5], [3.0, 0.5, 1.5]])
+    scene = Scene.build(assembly_from_meshes("shallow_bar", {"cube": cube, "bar": bar}), sim=sim, device=device)
+    assert scene.scale == pytest.approx(2.5)
+    assert scene.initial_penetration[0, 1] == pytest.approx(sunk, abs=1e-4)
+    slack = scene.model.pair_slack.numpy()[0, 1]
+    assert slack == pytest.approx(sunk if widened else 0.0, abs=1e-4)
+    moved = push(scene, "bar", (-FORCE, 0.0, 0.0), steps=1)[-1]
+    if widened:
+        np.testing.assert_allclose(moved.pos[0], (-free_flight(sim.substeps, FORCE, sim.dt), 0.0, 0.0),
+                                   rtol=1e-6, atol=1e-6)
+        assert moved.part_pen[0].max() <= scene.threshold(0, 1)
+        assert moved.part_excess[0].max() == 0.0  # no point went past its limit
+    else:  # the cube pushed the overhang up as it passed the edge and threw the bar clear
+        assert moved.pos[0, 2] > sunk
 
 
 def test_an_impact_is_seen_in_its_saved_state_and_the_step_is_cut_before_it(device):
