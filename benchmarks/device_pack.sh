@@ -24,7 +24,9 @@ set -euo pipefail
 root=$(git rev-parse --show-toplevel)
 cd "$root"
 # a call carries 64 MiB: the working tree (tracked files), a margin, and one piece
-tree=$(git ls-files -z | xargs -0 du -cb | tail -1 | cut -f1)
+# (the tree's size on disk, in whole blocks, as the device tool counts it: a piece sized by the
+# tracked files' bytes alone was refused)
+tree=$(git ls-files -z | xargs -0 du -c --block-size=1 | tail -1 | cut -f1)
 piece=${PIECE_BYTES:-$((64 * 1024 * 1024 - tree - 1000000))}
 here=$(python3 -c 'import importlib.metadata as m; print(m.version("warp-lang"))' 2>/dev/null || true)
 warp=${WARP_VERSION:-$here}
