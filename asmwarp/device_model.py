@@ -109,9 +109,7 @@ def overlap_slack(overlap: np.ndarray, sim: SimConfig) -> np.ndarray:
     (README, "Overlap at rest")."""
     base = sim.dead_zone_fraction * sim.collision_margin
     cap = max(sim.overlap_dead_zone_fraction * sim.collision_margin, base)
-    slack = np.where(overlap > base, np.clip(overlap + sim.contact_skin, base, cap) - base, 0.0)
-    np.fill_diagonal(slack, 0.0)
-    return slack
+    return np.where(overlap > base, np.clip(overlap + sim.contact_skin, base, cap) - base, 0.0)
 
 
 def cluster_order(points: np.ndarray, size: int) -> np.ndarray:

@@ -252,6 +252,7 @@ def plan_gravity(assembly: Assembly, *, scene: Scene, config: PlanConfig, seq: S
                        "final": stability_record(scene, search.final, search.root_pose, moving=False) if search.final else None}
     return checked_plan(plan, assembly)
 
+
 def stability_summary(plan: dict) -> list[str]:
     """A gravity-aware plan in lines for the command line: the grippers it needs and the base's
     fixture, then each step that holds parts (assembly order), or that no sequence stands."""
