@@ -40,9 +40,10 @@ from typing import Any
 import numpy as np
 
 from asmwarp.assembly import Assembly
-from asmwarp.check_geometry import ExactChecker, Motion, PairState, clear_geometry_cache, walk_pair
+from asmwarp.check_geometry import ExactChecker, Motion, PairState, clear_geometry_cache
 from asmwarp.check_report import CheckReport, StepCheck
 from asmwarp.check_stability import check_stability
+from asmwarp.check_walk import walk_pair
 from asmwarp.config import CheckConfig, GravityConfig, SimConfig
 from asmwarp.plan import RIGID_TOLERANCE, parse_matrix
 from asmwarp.status import OK_STATUSES, PLAN_OK_STATUSES, Status
@@ -487,12 +488,13 @@ def _check_motion(checker: ExactChecker, sc: StepCheck, parsed: list[dict[str, n
         motions = {m: [Motion.between(run[k][m], run[k + 1][m], pivots[m], checker.geom(m).points)
                        for k in range(len(run) - 1)] for m in moving}
         for st in states.values():
-            fv = walk_pair(checker, st, run, {p: motions[p] for p in (st.a, st.b) if p in motions}, start, sc, budget,
-                           deadline)
+            fv = walk_pair(checker, st, run, {p: motions[p] for p in (st.a, st.b) if p in motions}, pivots, start, sc,
+                           budget, deadline)
             if fv is not None and (first_violation is None or (fv["frame"], fv["s"]) < (first_violation["frame"], first_violation["s"])):
                 first_violation = fv
     if budget[0] > checker.config.max_poses:
-        sc.problems.append(f"needs more than {checker.config.max_poses} checked poses (CheckConfig.max_poses): not checked")
+        sc.problems.append(f"needs more than {checker.config.max_poses} rounds of measurement (CheckConfig.max_poses): "
+                           "not checked")
     if first_violation is not None:
         fv = first_violation
         sc.first_violation = fv

@@ -28,7 +28,9 @@ class StepCheck:
     frames_checked: int = 0
     """Frames whose penetration was measured (malformed frames are skipped)."""
     poses_checked: int = 0
-    """Poses between frames whose penetration was measured, summed over pairs."""
+    """Rounds of measurement that measured a point between frames, summed over pairs and their
+    two directions (``asmwarp.check_walk``: each round measures every point due, each at its
+    own pose)."""
     max_penetration: float = 0.0
     """Largest penetration depth over all frames and pairs [input units]."""
     max_frame: int | None = None
@@ -42,7 +44,7 @@ class StepCheck:
     initial_penetration: dict[str, float] = field(default_factory=dict)
     """Other part id -> penetration in the assembled state [input units]."""
     violations: int = 0
-    """Number of (frame, pair) penetrations above their threshold."""
+    """Number of measurements of a point beyond its limit."""
     first_violation: dict[str, Any] | None = None
     """``{frame, moving, other, penetration, threshold}`` of the first violation, if any."""
     separated: bool | None = None

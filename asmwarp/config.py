@@ -367,8 +367,9 @@ class CheckConfig:
     SDF is 1-Lipschitz, so nothing between two checked poses exceeds them by more than half of
     it: the check's only allowance beyond the paper's threshold (``tolerance``)."""
     max_poses: int = 200_000
-    """Poses checked along one step at most [-]; a step that needs more is reported as not
-    checked (invalid), never passed unchecked."""
+    """Rounds of measurement along one step at most [-] (each measures every point due, at its
+    own pose); a step that needs more is reported as not checked (invalid), never passed
+    unchecked."""
 
     @property
     def tolerance(self) -> float:

@@ -26,7 +26,7 @@ from asmwarp.actions import action_set
 from asmwarp.assembly import Assembly
 from asmwarp.bfs import PlannerBfs
 from asmwarp.check import StepVerifier
-from asmwarp.check_geometry import CheckDeadline
+from asmwarp.check_walk import CheckDeadline
 from asmwarp.config import CheckConfig, PlanConfig, SimConfig
 from asmwarp.overlap import overlaps_at_rest, refuse_overlaps
 from asmwarp.parts import BUILTIN_PREFIX
