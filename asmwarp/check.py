@@ -162,7 +162,8 @@ def _step_key(verifier: StepVerifier, step: dict, present: list[str], kind: str)
 
 
 def check_plan(plan: dict, assembly: Assembly, config: CheckConfig = CheckConfig(),
-               sim: SimConfig = SimConfig(), gravity: GravityConfig = GravityConfig()) -> CheckReport:
+               sim: SimConfig = SimConfig(), gravity: GravityConfig = GravityConfig(),
+               deadline: float | None = None) -> CheckReport:
     """Re-check every step of a plan, its frames and the motion between them, against the
     assembly's meshes with exact distances.
 
@@ -177,6 +178,8 @@ def check_plan(plan: dict, assembly: Assembly, config: CheckConfig = CheckConfig
             threshold; the plan's own copies are never read.
         gravity: the stability check's parameters, for a gravity-aware plan (one with a
             ``gravity`` block): every step's stand is simulated again (``check_stability``).
+        deadline: a ``time.perf_counter()`` value past which a step's check raises
+            ``CheckDeadline`` (the plan is then not judged either way); None: no limit.
 
     Returns:
         A ``CheckReport``; ``valid`` is False when any frame is malformed, any point penetrates
@@ -212,9 +215,9 @@ def check_plan(plan: dict, assembly: Assembly, config: CheckConfig = CheckConfig
         assembly_steps = []
 
     removed_at: dict[str, int] = {}
-    present = _disassembly_checks(verifier, disassembly, universe, removed_at, steps_out)
+    present = _disassembly_checks(verifier, disassembly, universe, removed_at, steps_out, deadline)
     placed_at: dict[str, int] = {}
-    _assembly_checks(verifier, assembly_steps, universe, placed_at, steps_out)
+    _assembly_checks(verifier, assembly_steps, universe, placed_at, steps_out, deadline)
 
     if plan_status in PLAN_OK_STATUSES:
         unplaced = [p for p in universe if p in removed_at and p not in placed_at] if assembly_steps else []
@@ -243,12 +246,12 @@ def check_plan(plan: dict, assembly: Assembly, config: CheckConfig = CheckConfig
 
 
 def _disassembly_checks(verifier: StepVerifier, steps: list, universe: list[str], removed_at: dict[str, int],
-                        out: list[StepCheck]) -> list[str]:
+                        out: list[StepCheck], deadline: float | None) -> list[str]:
     """Check the disassembly steps in order, the parts removed by earlier steps absent; appends
     their checks to ``out``, records ``removed_at`` and returns the parts left in place."""
     present = list(universe)
     for i, step in enumerate(steps):
-        sc = verifier.check_step(step, present, "disassembly", i, removed_at)
+        sc = verifier.check_step(step, present, "disassembly", i, removed_at, deadline)
         out.append(sc)
         if sc.status in OK_STATUSES:
             for p in sc.parts:
@@ -258,14 +261,14 @@ def _disassembly_checks(verifier: StepVerifier, steps: list, universe: list[str]
 
 
 def _assembly_checks(verifier: StepVerifier, steps: list, universe: list[str], placed_at: dict[str, int],
-                     out: list[StepCheck]) -> None:
+                     out: list[StepCheck], deadline: float | None) -> None:
     """Check the assembly steps in order: the parts no step moves (the base) are in place from the
     start, and each step adds its parts to the fixed set of the steps after it. Appends their
     checks to ``out`` and records ``placed_at``."""
     stepped = {p for step in steps if isinstance(step, dict) for p in step.get("parts", []) or []}
     placed: list[str] = [p for p in universe if p not in stepped] if steps else []
     for i, step in enumerate(steps):
-        sc = verifier.check_step(step, placed, "assembly", i, placed_at)
+        sc = verifier.check_step(step, placed, "assembly", i, placed_at, deadline)
         out.append(sc)
         if sc.status in OK_STATUSES + (Status.UNPLANNED,):
             for p in sc.parts:

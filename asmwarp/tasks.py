@@ -139,17 +139,30 @@ def run_task(task: Task) -> dict:
 def record_plan(task: Task, plan: dict, assembly, started: float) -> dict:
     """Write a task's plan, re-check it with the independent checker against ``assembly``, and
     write (and return) its record; ``started``: the ``time.perf_counter()`` at which the task
-    began (for its wall time)."""
+    began (for its wall time).
+
+    A claimed success is checked whole, however long that takes. The partial path of any other
+    outcome is checked within the task's own budget (``max_time``): it only says whether what
+    the planner did was clean, and a long screw's partial path would otherwise hold its worker
+    for longer than the search. Past that, its ``valid`` is None (not checked)."""
     from asmwarp.check import check_plan
+    from asmwarp.check_walk import CheckDeadline
     from asmwarp.io import atomic_write_json
 
     atomic_write_json(task.plan_path, plan)
-    report = check_plan(plan, assembly)
+    success = plan["status"] in PLAN_OK_STATUSES
+    t0 = time.perf_counter()
+    try:
+        report = check_plan(plan, assembly, deadline=None if success else t0 + task.max_time)
+        valid, check_s, problems = report.valid, report.time_s, report.problems[:5]
+    except CheckDeadline as exc:
+        valid, check_s = None, time.perf_counter() - t0
+        problems = [f"the partial path was not checked within the task's budget ({task.max_time:g} s): {exc}"]
     removed = sum(len(s["parts"]) for s in plan["disassembly"] if s["status"] in OK_STATUSES)
     record = task_record(
-        task, status=plan["status"], valid=report.valid, success=plan["status"] in PLAN_OK_STATUSES and report.valid,
-        removed=removed, time_s=plan["time_s"], check_s=report.time_s, wall_s=time.perf_counter() - started,
-        check_problems=report.problems[:5], error=None,
+        task, status=plan["status"], valid=valid, success=success and bool(valid), removed=removed,
+        time_s=plan["time_s"], check_s=check_s, wall_s=time.perf_counter() - started, check_problems=problems,
+        error=None,
     )
     write_record(task, record)
     return record

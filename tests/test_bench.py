@@ -30,13 +30,13 @@ from asmwarp.bench import (
     settings_differ,
     size_class,
 )
-from asmwarp.check import check_plan
+from asmwarp.check import check_plan, clear_caches
 from asmwarp.config import BenchConfig, GridPrecision
 from asmwarp.fixtures import peg_in_hole
 from asmwarp.plan import read_plan
 from asmwarp.report import method_name, tables, write_report
 from asmwarp.simulation import Scene
-from asmwarp.tasks import RESULT_SCHEMA
+from asmwarp.tasks import RESULT_SCHEMA, record_plan
 
 BUDGET_S = 60.0
 """Budget of each benchmark task here [s]: the peg comes out in well under a second."""
@@ -106,6 +106,29 @@ def test_local_run_records_every_task_and_checks_plans(bench_run):
         assert plan["status"] == "success" and plan["seed"] == 0
         assert check_plan(plan, load_assembly(rec["path"])).valid  # re-checked here, independently
     assert not list(logs.rglob("*.tmp"))
+
+
+def test_a_failed_plan_is_checked_within_its_budget(bench_run, tmp_path):
+    """A failure's partial path is checked within the task's own budget, and past it recorded
+    as not checked; a claimed success is checked whole, whatever the budget."""
+    _, logs, root = bench_run
+    task = next(t for t in make_tasks(discover(root), logs, planner="bfs", seq_planner="prog-queue", rotation=False,
+                                      seeds=[0], max_time=BUDGET_S, path_time=BenchConfig().path_time, device="cpu")
+                if t.item.id == "two/peg0")
+    success = read_plan(Path(task.plan_path))
+    failure = json.loads(json.dumps(success))
+    failure["status"] = failure["disassembly"][0]["status"] = "failure"
+    assembly = load_assembly(task.item.path)
+    out = {"plan_path": str(tmp_path / "seed0.plan.json"), "result_path": str(tmp_path / "seed0.result.json")}
+    records = {}
+    for name, plan, budget in (("late", failure, 0.0), ("roomy", failure, BUDGET_S), ("success", success, 0.0)):
+        clear_caches()
+        records[name] = record_plan(replace(task, max_time=budget, **out), plan, assembly, time.perf_counter())
+    assert records["late"]["valid"] is None and not records["late"]["success"]
+    assert "not checked within the task's budget (0 s)" in records["late"]["check_problems"][0]
+    assert records["roomy"]["valid"] is True and not records["roomy"]["success"]
+    assert records["success"]["valid"] is True and records["success"]["success"]
+    assert read_result(out["result_path"]) == records["success"]
 
 
 def test_rerun_on_the_same_logs_redoes_nothing(bench_run):
