@@ -4,8 +4,8 @@ surface point, and a part's motion between two saved frames (the walk along it i
 ``asmwarp.check_walk``).
 
 It shares no code with the simulator: exact distances on the triangle meshes (libigl's AABB
-tree, trimesh's inside test by rays; the separation test on convex hulls through python-fcl),
-in the input assembly's own frame and units.
+tree, trimesh's inside test by rays, python-fcl's surface distance; the separation test on
+convex hulls), in the input assembly's own frame and units.
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ from __future__ import annotations
 from collections import OrderedDict
 from dataclasses import dataclass
 
+import fcl
 import igl
 import numpy as np
 import trimesh
@@ -32,7 +33,7 @@ point that starts on the other part's surface and slides along it measures 1e-18
 
 class PartGeometry:
     """Cached per-part data, all in the part's assembled coordinates [input units]: surface
-    points, an inside test, an exact distance query, bounds and convex hull."""
+    points, an inside test, exact point and surface distance queries, bounds and convex hull."""
 
     def __init__(self, mesh: trimesh.Trimesh, edge: float):
         self.mesh = mesh
@@ -54,6 +55,12 @@ class PartGeometry:
         """(3,) centre of mass at uniform density (of the hull for an open mesh) [input units]."""
         self.mass = float(abs(body.volume))
         """Volume, the mass at unit density [input units^3]: weights a group's centre of mass."""
+        model = fcl.BVHModel()
+        model.beginModel(len(verts), len(faces))
+        model.addSubModel(verts, faces)
+        model.endModel()
+        self.fcl = fcl.CollisionObject(model, fcl.Transform())
+        """The mesh for exact surface-to-surface distances (python-fcl)."""
         self._hull: np.ndarray | None = None
 
     @property

@@ -28,9 +28,9 @@ class StepCheck:
     frames_checked: int = 0
     """Frames whose penetration was measured (malformed frames are skipped)."""
     poses_checked: int = 0
-    """Rounds of measurement that measured a point between frames, summed over pairs and their
-    two directions (``asmwarp.check_walk``: each round measures every point due, each at its
-    own pose)."""
+    """Poses between frames where a pair was checked, summed over pairs (``asmwarp.check_walk``:
+    a pose common to every point of the pair, or a round that measures each point due at its
+    own)."""
     max_penetration: float = 0.0
     """Largest penetration depth over all frames and pairs [input units]."""
     max_frame: int | None = None

@@ -23,7 +23,9 @@ from __future__ import annotations
 import time
 from typing import Any
 
+import fcl
 import numpy as np
+import trimesh
 from scipy.spatial.transform import Rotation
 
 from asmwarp.check_geometry import ROUND_OFF, ExactChecker, Motion, PairState
@@ -91,21 +93,22 @@ class Track:
 
 class Sweep:
     """One direction of a pair along a run: the points of part ``own`` against the surface of
-    part ``other``, each point walked at its own pace (see the module docstring)."""
+    part ``other``. Each point keeps its remaining clearance ``r``: how far it may still travel
+    before it could pass its limit (0 or less: it is due for a measurement)."""
 
-    def __init__(self, checker: ExactChecker, own: str, other: str, limit: np.ndarray,
-                 tracks: dict[str, Track], intervals: int):
+    def __init__(self, checker: ExactChecker, own: str, other: str, limit: np.ndarray, tracks: dict[str, Track]):
         self.points = checker.geom(own).points
         self.surface = checker.geom(other)
         self.limit = limit
         self.own, self.other = tracks.get(own), tracks.get(other)
-        self.K = intervals
         self.step = checker.motion_step
         n = len(self.points)
-        self.k = np.zeros(n, np.int64)
+        self.k = 0
         self.s = np.zeros(n)
-        self.clear = np.zeros(n)
-        self.rate = self.rates(np.arange(n))
+        self.r = np.zeros(n)
+        self.rate = np.zeros(n)
+        """(N,) bound on each point's path over the current interval [input units] (set where
+        the points go at their own pace)."""
         self.post = np.zeros(n, bool)
         """Points past their limit: from then on measured at frames only, for the report."""
         self.seen = np.zeros(n, bool)
@@ -117,12 +120,32 @@ class Sweep:
         self.travel = np.zeros(n)
         """Path each point has travelled since it was last measured [input units]."""
 
+    def begin(self, k: int) -> None:
+        """Start interval k (k = the run's last frame: still) with every point at its start."""
+        self.k = k
+        self.s[:] = 0.0
+
+    def rates(self, idx: np.ndarray) -> np.ndarray:
+        """(n,) bound on how much points ``idx``'s depth changes over the current interval."""
+        k, p = np.full(len(idx), self.k), self.points[idx]
+        own = np.zeros(len(idx)) if self.own is None else self.own.own_rate(k, p)
+        if self.other is None:
+            return own
+        w0 = p if self.own is None else self.own.world(k, np.zeros(len(idx)), p)
+        return own + self.other.surface_rate(k, w0, own)
+
+    def place(self, idx: np.ndarray) -> np.ndarray:
+        """(n, 3) points ``idx`` at their s, in ``other``'s assembled coordinates."""
+        k, s = np.full(len(idx), self.k), self.s[idx]
+        w = self.points[idx] if self.own is None else self.own.world(k, s, self.points[idx])
+        return w if self.other is None else self.other.local(k, s, w)
+
     def depth(self, idx: np.ndarray) -> np.ndarray:
-        """(n,) signed depth of points ``idx`` in ``other`` at their (k, s), positive inside
-        [input units]: exact inside ``other``'s bounding box; outside it, minus the distance to
-        the box, a bound that only shortens a clearance. A point of a closed surface keeps the
-        side it was on while its path since then is shorter than its two distances from the
-        surface (it cannot have crossed it); only the others take the inside test."""
+        """(n,) signed depth of points ``idx`` in ``other`` at their s, positive inside [input
+        units]: exact inside ``other``'s bounding box; outside it, minus the distance to the box,
+        a bound that only shortens a clearance. A point of a closed surface keeps the side it was
+        on while its path since then is shorter than its two distances from the surface (it
+        cannot have crossed it); only the others take the inside test."""
         y = self.place(idx)
         lo, hi = self.surface.bounds
         gap = np.linalg.norm(np.maximum(np.maximum(lo - y, y - hi), 0.0), axis=1)
@@ -136,101 +159,192 @@ class Sweep:
         self.seen[idx], self.gap[idx], self.inside[idx], self.travel[idx] = True, gap, inside, 0.0
         return np.where(inside, gap, -gap)
 
-    def place(self, idx: np.ndarray) -> np.ndarray:
-        """(n, 3) points ``idx`` at their (k, s), in ``other``'s assembled coordinates."""
-        w = self.points[idx] if self.own is None else self.own.world(self.k[idx], self.s[idx], self.points[idx])
-        return w if self.other is None else self.other.local(self.k[idx], self.s[idx], w)
+    def move(self, idx: np.ndarray, path: np.ndarray) -> np.ndarray:
+        """Move points ``idx`` on by ``path`` (n,) of their own path, at most to the interval's
+        end; returns those that stopped short of it (due for a measurement there)."""
+        left = (1.0 - self.s[idx]) * self.rate[idx]
+        short = path < left
+        go = np.minimum(path, left)
+        self.s[idx] = np.where(short, self.s[idx] + path / np.where(self.rate[idx] > 0.0, self.rate[idx], 1.0), 1.0)
+        self.r[idx] -= go
+        self.travel[idx] += go
+        return idx[short]
 
-    def rates(self, idx: np.ndarray) -> np.ndarray:
-        """(n,) bound on how much points ``idx``'s depth changes over their interval k."""
-        k, p = self.k[idx], self.points[idx]
-        own = np.zeros(len(idx)) if self.own is None else self.own.own_rate(k, p)
-        if self.other is None:
-            return own
-        w0 = p if self.own is None else self.own.world(k, np.zeros(len(idx)), p)
-        return own + self.other.surface_rate(k, w0, own)
 
-    def advance(self, idx: np.ndarray) -> np.ndarray:
-        """Move points ``idx`` (just measured) to where each must be measured next; returns
-        those that are still to be measured in this run."""
-        jump = self.post[idx]
-        path = np.where(jump, np.inf, np.maximum(self.clear[idx], self.step))
-        covered = np.where(jump, -np.inf, self.clear[idx])  # path the clearance covers
-        moving = np.ones(len(idx), bool)
-        keep = np.ones(len(idx), bool)
-        while moving.any():
-            m = np.flatnonzero(moving)
-            i = idx[m]
-            left = (1.0 - self.s[i]) * self.rate[i]
-            land = (path[m] <= left) & ~jump[m]
-            lm, li = m[land], i[land]
-            self.s[li] = np.minimum(self.s[li] + path[lm] / np.where(self.rate[li] > 0.0, self.rate[li], 1.0), 1.0)
-            self.travel[li] += path[lm]
-            moving[lm] = False
-            hop, hi = m[~land], i[~land]
-            self.travel[hi] += left[~land]
-            path[hop] -= left[~land]
-            covered[hop] -= left[~land]
-            self.k[hi] += 1
-            self.s[hi] = 0.0
-            end = self.k[hi] >= self.K
-            # at the run's last frame: measured there unless the clearance covered the way to it
-            done = end & (covered[hop] >= 0.0)
-            keep[hop[done]] = False
-            moving[hop[end]] = False
-            go = hop[~end]
-            moving[go] = ~jump[go]
-            if len(go):
-                self.rate[idx[go]] = self.rates(idx[go])
-        return idx[keep & (self.k[idx] <= self.K)]
+class Walk:
+    """The checking of one pair along a run, both directions at once (``walk_pair``)."""
+
+    def __init__(self, checker: ExactChecker, pair: PairState, tracks: dict[str, Track], first_frame: int,
+                 sc: StepCheck, budget: list[int], deadline: float | None):
+        self.checker, self.pair, self.tracks = checker, pair, tracks
+        self.first_frame, self.sc, self.budget, self.deadline = first_frame, sc, budget, deadline
+        self.sweeps = (Sweep(checker, pair.a, pair.b, pair.limit_ab, tracks),
+                       Sweep(checker, pair.b, pair.a, pair.limit_ba, tracks))
+        self.first: dict[str, Any] | None = None
+        self.touching = False
+        """Whether the last interval ended with a point within a motion step of its limit: the
+        surfaces' gap is not asked for then (it would be about 0, and in contact it is the
+        slowest query)."""
+
+    def over_budget(self) -> bool:
+        if self.deadline is not None and time.perf_counter() > self.deadline:
+            raise CheckDeadline(f"step not judged by its deadline ({self.budget[0]} rounds of measurement)")
+        self.budget[0] += 1
+        return self.budget[0] > self.checker.config.max_poses
+
+    def measure(self, sweep: Sweep, idx: np.ndarray) -> None:
+        """Measure points ``idx`` of ``sweep`` where they are: update the maxima, the counts, the
+        first violation and their clearances."""
+        if not len(idx):
+            return
+        sd = sweep.depth(idx)
+        excess = sd - sweep.limit[idx]
+        sc, pair, k = self.sc, self.pair, sweep.k
+        s = sweep.s[idx]
+        deepest = int(np.argmax(sd))
+        if sd[deepest] > sc.max_penetration:
+            sc.max_penetration, sc.max_frame = float(sd[deepest]), self.first_frame + k
+            sc.max_part, sc.max_moving_part = pair.b, pair.a
+        over = excess > ROUND_OFF * self.checker.units
+        sc.violations += int(over.sum())
+        new = np.flatnonzero(over & ~sweep.post[idx])
+        if len(new):
+            j = new[np.argmin(s[new])]
+            if self.first is None or (k, float(s[j])) < (self.first["frame"] - self.first_frame, self.first["s"]):
+                self.first = {"frame": self.first_frame + k, "s": float(s[j]), "moving": pair.a, "other": pair.b,
+                              "penetration": float(sd[j]), "threshold": pair.threshold, "excess": float(excess[j])}
+            sweep.post[idx[new]] = True
+        sweep.r[idx] = -excess
+
+    def box_gap(self, k: int, s: float) -> float:
+        """Distance between the two parts' bounding boxes at parameter s of interval k (in the
+        second part's frame, the first's box moved): a lower bound of their surfaces' [input
+        units]."""
+        ga, gb = self.checker.geom(self.pair.a), self.checker.geom(self.pair.b)
+        T = pose_between(self.tracks.get(self.pair.a), self.tracks.get(self.pair.b), k, s)
+        corners = trimesh.bounds.corners(ga.bounds) @ T[:3, :3].T + T[:3, 3]
+        return float(np.linalg.norm(np.maximum(np.maximum(gb.bounds[0] - corners.max(axis=0),
+                                                          corners.min(axis=0) - gb.bounds[1]), 0.0)))
+
+    def surface_gap(self, k: int, s: float) -> float:
+        """Exact distance between the two parts' surfaces at parameter s of interval k (0 when
+        they touch or cross), or the distance between their bounding boxes where those are apart
+        (a lower bound, with no query)."""
+        box = self.box_gap(k, s)
+        if box > 0.0:
+            return box
+        ga, gb = self.checker.geom(self.pair.a), self.checker.geom(self.pair.b)
+        T = pose_between(self.tracks.get(self.pair.a), self.tracks.get(self.pair.b), k, s)
+        ga.fcl.setTransform(fcl.Transform(T[:3, :3], T[:3, 3]))
+        gb.fcl.setTransform(fcl.Transform())
+        return max(float(fcl.distance(ga.fcl, gb.fcl, fcl.DistanceRequest(), fcl.DistanceResult())), 0.0)
+
+    def fastest(self, k: int) -> float:
+        """Bound on how much any point's distance from the other part's surface changes over
+        interval k [input units]: each moving part's shift plus its turn times its reach."""
+        return sum(float(t.speed[k] + t.angle[k] * t.reach[k]) for t in self.tracks.values())
+
+    def interval(self, k: int, last: bool) -> bool:
+        """Check interval k from its first frame on; returns False once over budget.
+
+        Where the two parts' bounding boxes stay apart by more than the interval can close, no
+        point is measured. While the surfaces are apart it walks poses common to every point: at
+        each, the surfaces' exact gap g gives every point at least g plus its limit of clearance
+        (no point is inside the other, the motion having come from a measured pose), the points
+        due are measured, and the next pose is where the first point could be due, each point
+        taken to move as fast as the fastest. Once they touch, each point goes on at its own pace
+        to the interval's end."""
+        for sw in self.sweeps:
+            sw.begin(k)
+        reach = self.fastest(k)
+        clear = self.box_gap(k, 0.0) - reach
+        if clear > 0.0 and not last:
+            for sw in self.sweeps:  # at the end every point is at least `clear` from the other surface
+                sw.r = sw.limit + clear
+                sw.travel += reach
+            return True
+        s = 0.0
+        while True:
+            if self.over_budget():
+                return False
+            apart = not (k == 0 and s == 0.0)  # the run's first pose may have a part inside the other
+            self.sc.poses_checked += int(s > 0.0)
+            gap = self.surface_gap(k, s) if apart and not self.touching else 0.0
+            for sw in self.sweeps:
+                if gap > 0.0:
+                    np.maximum(sw.r, sw.limit + gap, out=sw.r)
+                due = (sw.r <= 0.0) & ~sw.post if s > 0.0 else (sw.r <= 0.0) | sw.post
+                self.measure(sw, np.flatnonzero(due))
+            if last or reach <= 0.0:
+                return True
+            if (apart or self.touching) and gap <= 0.0:
+                return self.own_pace()
+            ds = min(float(np.min(np.maximum(sw.r[~sw.post], 0.0), initial=np.inf)) for sw in self.sweeps) / reach
+            ds = min(max(ds, self.checker.motion_step / reach), 1.0 - s)
+            for sw in self.sweeps:
+                sw.s[:] = s + ds
+                sw.r -= ds * reach
+                sw.travel += ds * reach
+            s += ds
+            if s >= 1.0:
+                return True
+
+    def own_pace(self) -> bool:
+        """Every point from where it is to the interval's end at its own pace: after a measurement
+        it goes on by max(its clearance, motion_step) and is measured there; False once over
+        budget."""
+        for sw in self.sweeps:
+            sw.rate = sw.rates(np.arange(len(sw.points)))
+            live = np.flatnonzero(~sw.post & (sw.s < 1.0))
+            todo = sw.move(live, np.maximum(sw.r[live], np.where(sw.r[live] <= 0.0, sw.step, 0.0)))
+            while len(todo):
+                if self.over_budget():
+                    return False
+                self.sc.poses_checked += 1
+                self.measure(sw, todo)
+                todo = todo[~sw.post[todo]]
+                todo = sw.move(todo, np.maximum(sw.r[todo], sw.step))
+        self.touching = any(bool(np.any((sw.r - sw.limit)[~sw.post] <= sw.step)) for sw in self.sweeps)
+        return True
+
+
+def pose_between(own: Track | None, other: Track | None, k: int, s: float) -> np.ndarray:
+    """(4, 4) part ``own``'s pose in part ``other``'s assembled coordinates at parameter s of
+    interval k (a part with no track is still, at its assembled pose)."""
+    def pose(track: Track | None) -> np.ndarray:
+        T = np.eye(4)
+        if track is not None:
+            T[:3, :3] = Rotation.from_rotvec(s * track.rotvec[k]).as_matrix() @ track.rot0[k]
+            T[:3, 3] = track.start[k] + s * track.shift[k] - T[:3, :3] @ track.pivot
+        return T
+    Ta, Tb = pose(own), pose(other)
+    inv = np.eye(4)
+    inv[:3, :3] = Tb[:3, :3].T
+    inv[:3, 3] = -Tb[:3, :3].T @ Tb[:3, 3]
+    return inv @ Ta
 
 
 def walk_pair(checker: ExactChecker, pair: PairState, run: list[dict[str, np.ndarray]],
               motions: dict[str, list[Motion]], pivots: dict[str, np.ndarray], first_frame: int, sc: StepCheck,
               budget: list[int], deadline: float | None = None) -> dict[str, Any] | None:
-    """Check one pair along a run of well-formed frames: both directions (a's points in b, b's
-    in a), every point walked at its own pace (``Sweep``) from the run's first frame to its last.
-    Updates ``sc``'s maxima and counts; returns the pair's first violation (the earliest frame
-    and parameter), or None.
+    """Check one pair along a run of well-formed frames, interval by interval (``Walk``): both
+    directions (a's points in b, b's in a), from the run's first frame to its last. Updates
+    ``sc``'s maxima and counts; returns the pair's first violation (the earliest frame and
+    parameter), or None.
 
     Args:
         run: the frames, part id -> (4, 4) pose of each moving part.
         motions: moving part id -> its motion over each interval of ``run`` (len(run) - 1).
         pivots: moving part id -> the point of it on a straight line (assembled coordinates).
         first_frame: the index of ``run[0]`` among the step's frames.
-        budget: [rounds of measurement so far in the step]; updated. Past
+        budget: [poses and rounds of measurement so far in the step]; updated. Past
             ``CheckConfig.max_poses`` the walk stops (the caller reports the step unchecked).
         deadline: a ``time.perf_counter()`` past which the walk raises ``CheckDeadline``.
     """
     tracks = {p: Track(motions[p], run[-1][p], pivots[p]) for p in (pair.a, pair.b) if p in motions}
+    walk = Walk(checker, pair, tracks, first_frame, sc, budget, deadline)
     intervals = len(run) - 1
-    first = None
-    for own, other, limit in ((pair.a, pair.b, pair.limit_ab), (pair.b, pair.a, pair.limit_ba)):
-        sweep = Sweep(checker, own, other, limit, tracks, intervals)
-        todo = np.arange(len(sweep.points))
-        while len(todo):
-            if deadline is not None and time.perf_counter() > deadline:
-                raise CheckDeadline(f"step not judged by its deadline ({budget[0]} rounds of measurement)")
-            if budget[0] > checker.config.max_poses:
-                break
-            budget[0] += 1
-            k, s = sweep.k[todo], sweep.s[todo]
-            sd = sweep.depth(todo)
-            excess = sd - limit[todo]
-            sc.poses_checked += int(np.any(s > 0.0))
-            deepest = int(np.argmax(sd))
-            if sd[deepest] > sc.max_penetration:
-                sc.max_penetration, sc.max_frame = float(sd[deepest]), first_frame + int(k[deepest])
-                sc.max_part, sc.max_moving_part = pair.b, pair.a
-            over = excess > ROUND_OFF * checker.units
-            sc.violations += int(over.sum())
-            new = np.flatnonzero(over & ~sweep.post[todo])
-            if len(new):
-                j = new[np.lexsort((s[new], k[new]))[0]]
-                if first is None or (int(k[j]), float(s[j])) < (first["frame"] - first_frame, first["s"]):
-                    first = {"frame": first_frame + int(k[j]), "s": float(s[j]), "moving": pair.a, "other": pair.b,
-                             "penetration": float(sd[j]), "threshold": pair.threshold, "excess": float(excess[j])}
-                sweep.post[todo[new]] = True
-            sweep.clear[todo] = -excess
-            todo = sweep.advance(todo)
-    return first
+    for k in range(intervals + 1):
+        if not walk.interval(k, last=k == intervals):
+            break
+    return walk.first
