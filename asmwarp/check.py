@@ -171,15 +171,13 @@ def check_plan(plan: dict, assembly: Assembly, config: CheckConfig = CheckConfig
         plan: a plan dict (schema ``asmwarp.plan/1``, see ``asmwarp/schemas/plan.schema.json``);
             frames are (4, 4) row-major rigid transforms from a moving part's assembled coordinates
             to world coordinates, in the input assembly's units.
-        assembly: the assembly the plan was made for, in the same frame and units (see
-            ``load_plan_assembly``).
+        assembly: the plan's assembly, in the same frame and units (``load_plan_assembly``).
         config: the checker's sampling.
         sim: the simulation parameters whose ``collision_margin`` and ``box_size`` set the
             threshold; the plan's own copies are never read.
         gravity: the stability check's parameters, for a gravity-aware plan (one with a
             ``gravity`` block): every step's stand is simulated again (``check_stability``).
-        deadline: a ``time.perf_counter()`` value past which a step's check raises
-            ``CheckDeadline`` (the plan is then not judged either way); None: no limit.
+        deadline: a ``time.perf_counter()`` past which it raises ``CheckDeadline`` (None: none).
 
     Returns:
         A ``CheckReport``; ``valid`` is False when any frame is malformed, any point penetrates
