@@ -65,24 +65,33 @@ class Track:
     def intervals(self) -> int:
         return len(self.angle) - 1
 
-    def world(self, k: np.ndarray, s: np.ndarray, local: np.ndarray) -> np.ndarray:
-        """(N, 3) world positions at parameter s (N,) of interval k (N,) of the part's points
+    def turn(self, k: int, s: np.ndarray) -> Rotation:
+        """The rotation at parameters s (N,) of interval k, from the interval's start."""
+        return Rotation.from_rotvec(s[:, None] * self.rotvec[k])
+
+    def world(self, k: int, s: np.ndarray, local: np.ndarray) -> np.ndarray:
+        """(N, 3) world positions at parameters s (N,) of interval k of the part's points
         ``local`` (N, 3), its assembled coordinates."""
-        arm = np.einsum("nij,nj->ni", self.rot0[k], local - self.pivot)
-        return Rotation.from_rotvec(s[:, None] * self.rotvec[k]).apply(arm) + self.start[k] + s[:, None] * self.shift[k]
+        return self.turn(k, s).apply((local - self.pivot) @ self.rot0[k].T) + self.start[k] + s[:, None] * self.shift[k]
 
-    def local(self, k: np.ndarray, s: np.ndarray, world: np.ndarray) -> np.ndarray:
+    def local(self, k: int, s: np.ndarray, world: np.ndarray) -> np.ndarray:
         """(N, 3) the world points ``world`` in the part's assembled coordinates at (k, s)."""
-        v = Rotation.from_rotvec(s[:, None] * self.rotvec[k]).apply(world - self.start[k] - s[:, None] * self.shift[k],
-                                                                    inverse=True)
-        return np.einsum("nji,nj->ni", self.rot0[k], v) + self.pivot
+        v = self.turn(k, s).apply(world - self.start[k] - s[:, None] * self.shift[k], inverse=True)
+        return v @ self.rot0[k] + self.pivot
 
-    def own_rate(self, k: np.ndarray, local: np.ndarray) -> np.ndarray:
+    def pose(self, k: int, s: float) -> np.ndarray:
+        """(4, 4) the part's pose at parameter s of interval k."""
+        T = np.eye(4)
+        T[:3, :3] = self.turn(k, np.array([s])).as_matrix()[0] @ self.rot0[k]
+        T[:3, 3] = self.start[k] + s * self.shift[k] - T[:3, :3] @ self.pivot
+        return T
+
+    def own_rate(self, k: int, local: np.ndarray) -> np.ndarray:
         """(N,) path length over interval k of the part's points ``local`` [input units]."""
-        arm = np.einsum("nij,nj->ni", self.rot0[k], local - self.pivot)
+        arm = (local - self.pivot) @ self.rot0[k].T
         return self.speed[k] + self.angle[k] * np.linalg.norm(np.cross(arm, self.axis[k]), axis=1)
 
-    def surface_rate(self, k: np.ndarray, world0: np.ndarray, own: np.ndarray) -> np.ndarray:
+    def surface_rate(self, k: int, world0: np.ndarray, own: np.ndarray) -> np.ndarray:
         """(N,) bound on how much the distance from points to this part's surface changes over
         interval k [input units]: the surface's fastest point, or the points' own motion in this
         part's frame, for points at ``world0`` (N, 3) at the interval's start that themselves
@@ -127,7 +136,7 @@ class Sweep:
 
     def rates(self, idx: np.ndarray) -> np.ndarray:
         """(n,) bound on how much points ``idx``'s depth changes over the current interval."""
-        k, p = np.full(len(idx), self.k), self.points[idx]
+        k, p = self.k, self.points[idx]
         own = np.zeros(len(idx)) if self.own is None else self.own.own_rate(k, p)
         if self.other is None:
             return own
@@ -136,7 +145,7 @@ class Sweep:
 
     def place(self, idx: np.ndarray) -> np.ndarray:
         """(n, 3) points ``idx`` at their s, in ``other``'s assembled coordinates."""
-        k, s = np.full(len(idx), self.k), self.s[idx]
+        k, s = self.k, self.s[idx]
         w = self.points[idx] if self.own is None else self.own.world(k, s, self.points[idx])
         return w if self.other is None else self.other.local(k, s, w)
 
@@ -216,12 +225,23 @@ class Walk:
             sweep.post[idx[new]] = True
         sweep.r[idx] = -excess
 
-    def box_gap(self, k: int, s: float) -> float:
-        """Distance between the two parts' bounding boxes at parameter s of interval k (in the
-        second part's frame, the first's box moved): a lower bound of their surfaces' [input
-        units]."""
+    def pose(self, k: int, s: float) -> np.ndarray:
+        """(4, 4) part a's pose in part b's assembled coordinates at parameter s of interval k (a
+        part with no track is still, at its assembled pose)."""
+        ta, tb = self.tracks.get(self.pair.a), self.tracks.get(self.pair.b)
+        Ta = np.eye(4) if ta is None else ta.pose(k, s)
+        if tb is None:
+            return Ta
+        Tb = tb.pose(k, s)
+        inv = np.eye(4)
+        inv[:3, :3] = Tb[:3, :3].T
+        inv[:3, 3] = -Tb[:3, :3].T @ Tb[:3, 3]
+        return inv @ Ta
+
+    def box_gap(self, T: np.ndarray) -> float:
+        """Distance between the two parts' bounding boxes with part a at pose ``T`` in b's
+        frame: a lower bound of their surfaces' [input units]."""
         ga, gb = self.checker.geom(self.pair.a), self.checker.geom(self.pair.b)
-        T = pose_between(self.tracks.get(self.pair.a), self.tracks.get(self.pair.b), k, s)
         corners = trimesh.bounds.corners(ga.bounds) @ T[:3, :3].T + T[:3, 3]
         return float(np.linalg.norm(np.maximum(np.maximum(gb.bounds[0] - corners.max(axis=0),
                                                           corners.min(axis=0) - gb.bounds[1]), 0.0)))
@@ -230,11 +250,11 @@ class Walk:
         """Exact distance between the two parts' surfaces at parameter s of interval k (0 when
         they touch or cross), or the distance between their bounding boxes where those are apart
         (a lower bound, with no query)."""
-        box = self.box_gap(k, s)
+        T = self.pose(k, s)
+        box = self.box_gap(T)
         if box > 0.0:
             return box
         ga, gb = self.checker.geom(self.pair.a), self.checker.geom(self.pair.b)
-        T = pose_between(self.tracks.get(self.pair.a), self.tracks.get(self.pair.b), k, s)
         ga.fcl.setTransform(fcl.Transform(T[:3, :3], T[:3, 3]))
         gb.fcl.setTransform(fcl.Transform())
         return max(float(fcl.distance(ga.fcl, gb.fcl, fcl.DistanceRequest(), fcl.DistanceResult())), 0.0)
@@ -257,7 +277,7 @@ class Walk:
         for sw in self.sweeps:
             sw.begin(k)
         reach = self.fastest(k)
-        clear = self.box_gap(k, 0.0) - reach
+        clear = self.box_gap(self.pose(k, 0.0)) - reach
         if clear > 0.0 and not last:
             for sw in self.sweeps:  # at the end every point is at least `clear` from the other surface
                 sw.r = sw.limit + clear
@@ -306,22 +326,6 @@ class Walk:
                 todo = sw.move(todo, np.maximum(sw.r[todo], sw.step))
         self.touching = any(bool(np.any((sw.r - sw.limit)[~sw.post] <= sw.step)) for sw in self.sweeps)
         return True
-
-
-def pose_between(own: Track | None, other: Track | None, k: int, s: float) -> np.ndarray:
-    """(4, 4) part ``own``'s pose in part ``other``'s assembled coordinates at parameter s of
-    interval k (a part with no track is still, at its assembled pose)."""
-    def pose(track: Track | None) -> np.ndarray:
-        T = np.eye(4)
-        if track is not None:
-            T[:3, :3] = Rotation.from_rotvec(s * track.rotvec[k]).as_matrix() @ track.rot0[k]
-            T[:3, 3] = track.start[k] + s * track.shift[k] - T[:3, :3] @ track.pivot
-        return T
-    Ta, Tb = pose(own), pose(other)
-    inv = np.eye(4)
-    inv[:3, :3] = Tb[:3, :3].T
-    inv[:3, 3] = -Tb[:3, :3].T @ Tb[:3, 3]
-    return inv @ Ta
 
 
 def walk_pair(checker: ExactChecker, pair: PairState, run: list[dict[str, np.ndarray]],
